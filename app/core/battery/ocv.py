@@ -1,0 +1,86 @@
+"""Fuzzy OCV(SoC) and SoC(OCV) models (Section 3.3.1, Fig. 5, Tables 3 and 4).
+
+A model is a one-input T-S system with trapezoid premises, Eq. (3), and linear
+consequents fitted by global least squares, Eqs. (6)-(9). Fitted trapezoids are always
+proper (a <= b <= c <= d) and neighbouring rules overlap, so the model is smooth between
+segments; the first and last rules are shoulders that extend past the data.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from app.core.fuzzy import TrapezoidTS, fit_consequents
+
+
+def trapezoid_partition(x: ArrayLike, n_rules: int, *, overlap: float = 0.25) -> np.ndarray:
+    """Proper, overlapping trapezoids covering the range of ``x``.
+
+    Edges are quantiles of ``x`` so that every rule sees data; each interior edge is
+    blurred over ``overlap`` times the narrower neighbouring interval.
+
+    Returns
+    -------
+    ndarray, shape (n_rules, 4)
+    """
+    xs = np.sort(np.asarray(x, dtype=float).ravel())
+    if n_rules < 1:
+        raise ValueError("n_rules must be >= 1")
+    if xs.size < 2 * n_rules or xs[0] == xs[-1]:
+        raise ValueError(f"need at least {2 * n_rules} distinct points for {n_rules} rules")
+    edges = np.quantile(xs, np.linspace(0.0, 1.0, n_rules + 1))
+    widths = np.diff(edges)
+    if np.any(widths <= 0):
+        edges = np.linspace(xs[0], xs[-1], n_rules + 1)
+        widths = np.diff(edges)
+    half = np.zeros(n_rules + 1)
+    half[1:-1] = overlap * np.minimum(widths[:-1], widths[1:])
+    span = xs[-1] - xs[0]
+    points = np.column_stack([edges[:-1] - half[:-1], edges[:-1] + half[:-1],
+                              edges[1:] - half[1:], edges[1:] + half[1:]])
+    # Shoulders: the end rules stay at full membership well beyond the data.
+    points[0, 0], points[0, 1] = edges[0] - span, edges[0] - span
+    points[-1, 2], points[-1, 3] = edges[-1] + span, edges[-1] + span
+    return points
+
+
+def fit_trapezoid_ts(
+    x: ArrayLike, y: ArrayLike, n_rules: int = 5, *, overlap: float = 0.25
+) -> TrapezoidTS:
+    """Fit a one-input T-S model ``y(x)`` with trapezoid premises.
+
+    Premises from :func:`trapezoid_partition`, consequents from Eqs. (6)-(9).
+
+    Parameters
+    ----------
+    x, y : array_like, shape (N,)
+    n_rules : int
+    """
+    xs = np.asarray(x, dtype=float).ravel()
+    ys = np.asarray(y, dtype=float).ravel()
+    ok = np.isfinite(xs) & np.isfinite(ys)
+    xs, ys = xs[ok], ys[ok]
+    points = trapezoid_partition(xs, n_rules, overlap=overlap)
+    model = TrapezoidTS(points=points, slopes=np.zeros(n_rules), intercepts=np.zeros(n_rules))
+    fit = fit_consequents(xs, model.memberships(xs), ys)
+    return TrapezoidTS(points=points, slopes=fit.consequents[:, 0], intercepts=fit.consequents[:, 1])
+
+
+def invert_ocv_model(
+    ocv_of_soc: TrapezoidTS, n_rules: int = 5, *, soc_range: tuple[float, float] = (0.0, 1.0)
+) -> TrapezoidTS:
+    """SoC(OCV) fitted from the forward model OCV(SoC) (ERRATA 2).
+
+    Samples the forward model densely on ``soc_range`` and fits the inverse with
+    :func:`fit_trapezoid_ts`. Where the forward model is not increasing (the paper's
+    Table 3 dips by 24 mV near SoC 0.13-0.16), only the samples that set a new running
+    maximum of OCV are kept: the inverse then maps a voltage to the lowest SoC that
+    reaches it, the conservative choice for a minimum-charge limit.
+    """
+    soc = np.linspace(soc_range[0], soc_range[1], 1001)
+    ocv = ocv_of_soc(soc)
+    keep = np.concatenate([[True], ocv[1:] > np.maximum.accumulate(ocv)[:-1]])
+    if keep.sum() < 2 * n_rules:
+        raise ValueError("OCV(SoC) barely increases on the range: it cannot be inverted")
+    return fit_trapezoid_ts(ocv[keep], soc[keep], n_rules)

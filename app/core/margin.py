@@ -1,0 +1,228 @@
+"""Flight-time margin, Section 3.4: RLS on (delta_T, V_b), Eq. (33), then Eqs. (34)-(39).
+
+The thrust command delta_T rises as the battery voltage sags (Eqs. (31)-(32)). A
+recursive least-squares fit of ``V_b = alpha_1 delta_T + alpha_2`` (Eq. (33)) tells
+at which terminal voltage the command will reach its admissible maximum; that voltage
+bounds the usable charge (Eqs. (34)-(36)), and the energy left beyond the mission,
+turned into time at the mean power, is the margin (Eqs. (37)-(39)).
+
+ERRATA 8: Eq. (35) takes P_m / V_b,min as the worst-case current and Eq. (39) treats
+energy as linear in SoC through E_T = Q_B V_nom (Eq. (38)). Both are implemented as
+written.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from app.core.battery.model import BatteryModel
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class RlsResult:
+    """Result of :func:`rls_fit`.
+
+    Attributes
+    ----------
+    theta : ndarray, shape (n,)
+        Final estimate, ``[alpha_1, alpha_2]`` for Eq. (33).
+    covariance : ndarray, shape (n, n)
+    history : ndarray, shape (N, n)
+        Estimate after each sample.
+    """
+
+    theta: FloatArray
+    covariance: FloatArray
+    history: FloatArray
+
+
+class RecursiveLeastSquares:
+    """Exponentially weighted RLS for ``y = phi . theta`` (used for Eq. (33)).
+
+    Minimises ``sum_k lambda^(N-k) (y_k - phi_k . theta)^2``: with forgetting factor
+    ``lambda < 1`` old samples fade with a memory of about ``1 / (1 - lambda)`` samples,
+    so the fit follows the slow drift of V_b(delta_T) during a flight.
+
+    Parameters
+    ----------
+    n_params : int
+    forgetting : float in (0, 1]
+    initial_covariance : float
+        ``P_0 = initial_covariance * I``: large means a weak prior.
+    initial_theta : array_like, shape (n_params,), optional
+    """
+
+    def __init__(
+        self,
+        n_params: int = 2,
+        *,
+        forgetting: float = 0.999,
+        initial_covariance: float = 1e4,
+        initial_theta: ArrayLike | None = None,
+    ) -> None:
+        if not 0.0 < forgetting <= 1.0:
+            raise ValueError(f"forgetting factor must be in (0, 1], got {forgetting}")
+        self.forgetting = forgetting
+        self.theta = (
+            np.zeros(n_params)
+            if initial_theta is None
+            else np.asarray(initial_theta, dtype=float).copy()
+        )
+        self.covariance = np.eye(n_params) * initial_covariance
+        self.n_updates = 0
+
+    def update(self, phi: ArrayLike, y: float) -> FloatArray:
+        """One RLS step with regressor ``phi`` and measurement ``y``; returns theta."""
+        p = np.asarray(phi, dtype=float)
+        pp = self.covariance @ p
+        gain = pp / (self.forgetting + p @ pp)
+        self.theta = self.theta + gain * (y - p @ self.theta)
+        cov = (self.covariance - np.outer(gain, pp)) / self.forgetting
+        self.covariance = 0.5 * (cov + cov.T)  # keep it symmetric against round-off
+        self.n_updates += 1
+        return self.theta
+
+
+def rls_fit(
+    phi: ArrayLike,
+    y: ArrayLike,
+    *,
+    forgetting: float = 0.999,
+    initial_covariance: float = 1e4,
+) -> RlsResult:
+    """Run :class:`RecursiveLeastSquares` over a batch, keeping the estimate history.
+
+    Parameters
+    ----------
+    phi : array_like, shape (N, n)
+        Regressors; for Eq. (33) the rows are ``[delta_T, 1]``.
+    y : array_like, shape (N,)
+        Measurements; for Eq. (33) the battery voltage V_b in V.
+    """
+    regressors = np.atleast_2d(np.asarray(phi, dtype=float))
+    ys = np.asarray(y, dtype=float).ravel()
+    rls = RecursiveLeastSquares(
+        regressors.shape[1], forgetting=forgetting, initial_covariance=initial_covariance
+    )
+    history = np.empty_like(regressors)
+    for k in range(ys.size):  # recursive by definition: each step needs the last
+        history[k] = rls.update(regressors[k], float(ys[k]))
+    return RlsResult(theta=rls.theta.copy(), covariance=rls.covariance.copy(), history=history)
+
+
+@dataclass(frozen=True)
+class MarginSettings:
+    """The operator's limits of Section 3.4.
+
+    Attributes
+    ----------
+    delta_t_max : maximum admissible mean thrust command, 0..1 (paper: 0.78).
+    v_b_s_v : minimum voltage at which the battery may be operated, V_b,s (paper: 9.6 V).
+    soc_s : minimum SoC the operator accepts, SoC_s (paper: 0.10).
+    """
+
+    delta_t_max: float = 0.78
+    v_b_s_v: float = 9.6
+    soc_s: float = 0.10
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.delta_t_max <= 1.0:
+            raise ValueError(f"delta_t_max must be in (0, 1], got {self.delta_t_max}")
+        if not self.v_b_s_v > 0:
+            raise ValueError(f"v_b_s_v must be positive, got {self.v_b_s_v}")
+        if not 0.0 <= self.soc_s < 1.0:
+            raise ValueError(f"soc_s must be in [0, 1), got {self.soc_s}")
+
+
+@dataclass(frozen=True, eq=False)
+class MarginResult:
+    """Eqs. (34)-(39). Array-valued when the inputs were arrays (one entry per instant).
+
+    Attributes
+    ----------
+    v_b_delta_v : V_b,delta(delta_T,max) from Eq. (33); NaN when no fit is available.
+    v_b_min_v : V_b,min, Eq. (34).
+    v_oc_min_v : V_oc,min, Eq. (35).
+    soc_min : SoC_min, Eq. (36).
+    soc_final : SoC_f expected at mission end, Eq. (37).
+    energy_total_j : E_T, Eq. (38).
+    feasible : SoC_f >= SoC_min.
+    flight_time_margin_s : t_m, Eq. (39); negative when infeasible (the time missing).
+    """
+
+    v_b_delta_v: FloatArray
+    v_b_min_v: FloatArray
+    v_oc_min_v: FloatArray
+    soc_min: FloatArray
+    soc_final: FloatArray
+    energy_total_j: float
+    feasible: NDArray[np.bool_]
+    flight_time_margin_s: FloatArray
+
+
+def flight_time_margin(
+    *,
+    battery: BatteryModel,
+    settings: MarginSettings,
+    soc0: ArrayLike,
+    energy_required_j: ArrayLike,
+    mean_power_w: ArrayLike,
+    alpha: ArrayLike | None = None,
+) -> MarginResult:
+    """Minimum admissible SoC, SoC at mission end and flight-time margin, Eqs. (34)-(39).
+
+    Parameters
+    ----------
+    battery : BatteryModel
+        Supplies R_i, R_d, SoC(V_oc) and E_T.
+    settings : MarginSettings
+        delta_T,max, V_b,s and SoC_s.
+    soc0 : array_like
+        SoC now (SoC_0 of Eq. (37)).
+    energy_required_j : array_like
+        E_R still needed, Eq. (17); 0 for a manual flight.
+    mean_power_w : array_like
+        P_m, the average power, in W (> 0).
+    alpha : array_like, shape (2,) or (N, 2), optional
+        ``[alpha_1, alpha_2]`` of Eq. (33). Without it V_b,min = V_b,s.
+
+    Notes
+    -----
+    * Eq. (34): ``V_b,min = max(V_b,s, alpha_1 delta_T,max + alpha_2)``.
+    * Eq. (35): ``V_oc,min = V_b,min + P_m / V_b,min (R_i + R_d)``.
+    * Eq. (36): ``SoC_min = max(SoC_s, SoC(V_oc,min))``.
+    * Eq. (37): ``SoC_f = SoC_0 - E_R / E_T``; Eq. (38): ``E_T = Q_B V_nom``.
+    * Eq. (39): ``t_m = (SoC_f - SoC_min) E_T / P_m``; the paper defines it for feasible
+      missions only, here it is also returned when negative, as the time that is missing.
+    """
+    p_m = np.asarray(mean_power_w, dtype=float)
+    if np.any(~(p_m > 0)):
+        raise ValueError("mean power P_m must be positive")
+    s = settings
+    if alpha is None:
+        v_b_delta = np.full(p_m.shape, np.nan)
+    else:
+        a = np.asarray(alpha, dtype=float)
+        v_b_delta = a[..., 0] * s.delta_t_max + a[..., 1]  # Eq. (33) at delta_T,max
+    v_b_min = np.fmax(s.v_b_s_v, v_b_delta)  # Eq. (34); fmax ignores a NaN fit
+    r = battery.ecm.r_i_ohm + battery.ecm.r_d_ohm
+    v_oc_min = v_b_min + p_m / v_b_min * r  # Eq. (35)
+    soc_min = np.maximum(s.soc_s, battery.soc_of_ocv(v_oc_min))  # Eq. (36)
+    e_t = battery.energy_total_j  # Eq. (38)
+    soc_f = np.asarray(soc0, dtype=float) - np.asarray(energy_required_j, dtype=float) / e_t
+    t_m = (soc_f - soc_min) * e_t / p_m  # Eq. (39)
+    return MarginResult(
+        v_b_delta_v=np.asarray(v_b_delta, dtype=float),
+        v_b_min_v=np.asarray(v_b_min, dtype=float),
+        v_oc_min_v=np.asarray(v_oc_min, dtype=float),
+        soc_min=np.asarray(soc_min, dtype=float),
+        soc_final=np.asarray(soc_f, dtype=float),
+        energy_total_j=float(e_t),
+        feasible=np.asarray(soc_f >= soc_min),
+        flight_time_margin_s=np.asarray(t_m, dtype=float),
+    )

@@ -1,0 +1,1 @@
+"""Missions: one model for every planner's file, the velocity profile, the evaluation."""

@@ -1,0 +1,209 @@
+"""The cascaded fuzzy power model of Section 3.2, Eqs. (13)-(17).
+
+Subsystem 1 maps the present velocities ``[v_v, v_h]`` to the power needed now
+(Eq. (13)); its error against the measured power, Eq. (14), smoothed by a moving
+average, Eq. (15), tells how far today's vehicle is from the trained one. Subsystem 2
+maps ``[v_v, v_h, e_p]`` of each future mission segment to the power it will need
+(Eq. (16)), and the energy still required is the sum of power times duration, Eq. (17).
+
+Both subsystems are T-S systems whose premises are fuzzy C-means clusters: the
+membership of an input is Eq. (5) for the stored centres and exponent, and the output is
+Eq. (2) (memberships sum to one).
+
+Velocities are NED: ``v_v_mps`` is positive DOWN; climbing has ``v_v_mps < 0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from app.core.fcm import fcm_memberships
+from app.core.fuzzy import rule_outputs, ts_output
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class FuzzySubsystem:
+    """One T-S subsystem with FCM premises.
+
+    Attributes
+    ----------
+    centers : ndarray, shape (M, n)
+        Cluster centres in raw input units (ERRATA 5: no scaling, as in the paper).
+    m : float
+        FCM weighting exponent used in Eq. (5).
+    consequents : ndarray, shape (M, n + 1)
+        Rows ``[a_1 ... a_n, b]``.
+    inputs : tuple of str
+        Input names, for example ``("v_v_mps", "v_h_mps")``.
+    """
+
+    centers: FloatArray
+    m: float
+    consequents: FloatArray
+    inputs: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        c = np.atleast_2d(np.asarray(self.centers, dtype=float))
+        theta = np.atleast_2d(np.asarray(self.consequents, dtype=float))
+        object.__setattr__(self, "centers", c)
+        object.__setattr__(self, "consequents", theta)
+        object.__setattr__(self, "inputs", tuple(self.inputs))
+        n = len(self.inputs)
+        if c.shape[1] != n or theta.shape != (c.shape[0], n + 1):
+            raise ValueError(
+                f"subsystem with inputs {self.inputs}: centres {c.shape} and consequents "
+                f"{theta.shape} do not match (expected (M, {n}) and (M, {n + 1}))"
+            )
+        if not self.m > 1.0:
+            raise ValueError(f"FCM exponent m must be > 1, got {self.m}")
+
+    @property
+    def n_clusters(self) -> int:
+        return int(self.centers.shape[0])
+
+    def predict(self, x: ArrayLike) -> FloatArray:
+        """Output power in W, Eq. (2) with memberships of Eq. (5).
+
+        Parameters
+        ----------
+        x : array_like, shape (N, n)
+
+        Returns
+        -------
+        ndarray, shape (N,)
+        """
+        xs = np.atleast_2d(np.asarray(x, dtype=float))
+        u = fcm_memberships(xs, self.centers, self.m)
+        return ts_output(u, rule_outputs(xs, self.consequents))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "inputs": list(self.inputs),
+            "clusters": self.n_clusters,
+            "fcm_exponent_m": float(self.m),
+            "centers": self.centers.tolist(),
+            "consequents": self.consequents.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> FuzzySubsystem:
+        return cls(
+            centers=np.asarray(data["centers"], dtype=float),
+            m=float(data["fcm_exponent_m"]),
+            consequents=np.asarray(data["consequents"], dtype=float),
+            inputs=tuple(data["inputs"]),
+        )
+
+
+def moving_average(e_p_w: ArrayLike, window: int) -> FloatArray:
+    """Trailing moving average of the power error, Eq. (15).
+
+    ``e~_p[k] = (1/j) sum_{i=k-j+1..k} e_p[i]``; for the first ``j - 1`` samples the mean
+    is over the samples available so far, so the output has the input's length and no
+    start-up transient of zeros.
+
+    Parameters
+    ----------
+    e_p_w : array_like, shape (N,)
+    window : int, >= 1 (the paper's j)
+    """
+    e = np.asarray(e_p_w, dtype=float).ravel()
+    if window < 1:
+        raise ValueError(f"moving-average window must be >= 1, got {window}")
+    c = np.concatenate([[0.0], np.cumsum(e)])
+    k = np.arange(1, e.size + 1)
+    lo = np.maximum(k - window, 0)
+    return (c[k] - c[lo]) / (k - lo)
+
+
+@dataclass(frozen=True, eq=False)
+class PowerModel:
+    """The two cascaded subsystems and what is known about their accuracy.
+
+    Attributes
+    ----------
+    subsystem1 : FuzzySubsystem
+        Inputs ``(v_v_mps, v_h_mps)``, Eq. (13).
+    subsystem2 : FuzzySubsystem
+        Inputs ``(v_v_mps, v_h_mps, e_p_w)``, Eq. (16).
+    maf_window : int
+        Samples j of the moving average, Eq. (15).
+    sample_period_s : float
+        Sample period the model was trained at (the MAF window is ``maf_window`` times it).
+    validation : dict
+        Error statistics of subsystem 2 on held-out data, in W: ``mean_abs_error_w``,
+        ``max_abs_error_w``, ``rmse_w``, ``bias_w`` (measured minus predicted),
+        ``residual_std_w``, ``n_samples``; subsystem 1 likewise under ``subsystem1``.
+        Empty for a published model with no data.
+    training : dict
+        How it was trained (PSO settings, seed, chosen M and m, costs, timings, data).
+    """
+
+    subsystem1: FuzzySubsystem
+    subsystem2: FuzzySubsystem
+    maf_window: int = 10
+    sample_period_s: float = 0.1
+    validation: dict[str, Any] = field(default_factory=dict)
+    training: dict[str, Any] = field(default_factory=dict)
+
+    def power_now_w(self, v_v_mps: ArrayLike, v_h_mps: ArrayLike) -> FloatArray:
+        """Subsystem 1, Eq. (13): power for the present velocities, shape (N,)."""
+        vv, vh = np.broadcast_arrays(
+            np.asarray(v_v_mps, dtype=float), np.asarray(v_h_mps, dtype=float)
+        )
+        return self.subsystem1.predict(np.column_stack([vv.ravel(), vh.ravel()]))
+
+    def power_ahead_w(
+        self, v_v_mps: ArrayLike, v_h_mps: ArrayLike, e_p_w: ArrayLike = 0.0
+    ) -> FloatArray:
+        """Subsystem 2, Eq. (16): power of future segments given the smoothed error."""
+        vv, vh, ep = np.broadcast_arrays(
+            np.asarray(v_v_mps, dtype=float),
+            np.asarray(v_h_mps, dtype=float),
+            np.asarray(e_p_w, dtype=float),
+        )
+        return self.subsystem2.predict(np.column_stack([vv.ravel(), vh.ravel(), ep.ravel()]))
+
+    def energy_required_j(
+        self,
+        v_v_mps: ArrayLike,
+        v_h_mps: ArrayLike,
+        duration_s: ArrayLike,
+        e_p_w: float = 0.0,
+    ) -> float:
+        """Energy to fly the segments, Eq. (17): ``E_R = sum_i P_m,i T_i`` in J.
+
+        Before take-off there is no measured power, so ``e_p_w = 0``.
+        """
+        t = np.asarray(duration_s, dtype=float).ravel()
+        if np.any(t < 0):
+            raise ValueError("segment durations must be non-negative")
+        return float(np.sum(self.power_ahead_w(v_v_mps, v_h_mps, e_p_w) * t))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "kind": "flightmargin.power_model/1",
+            "subsystem1": self.subsystem1.to_dict(),
+            "subsystem2": self.subsystem2.to_dict(),
+            "maf_window": int(self.maf_window),
+            "sample_period_s": float(self.sample_period_s),
+            "validation": self.validation,
+            "training": self.training,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PowerModel:
+        return cls(
+            subsystem1=FuzzySubsystem.from_dict(data["subsystem1"]),
+            subsystem2=FuzzySubsystem.from_dict(data["subsystem2"]),
+            maf_window=int(data.get("maf_window", 10)),
+            sample_period_s=float(data.get("sample_period_s", 0.1)),
+            validation=dict(data.get("validation", {})),
+            training=dict(data.get("training", {})),
+        )
