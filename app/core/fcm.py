@@ -172,3 +172,33 @@ def fcm(
         n_iter=n_iter,
         converged=converged,
     )
+
+
+def kmeanspp_centers(
+    x: ArrayLike, n_clusters: int, rng: np.random.Generator, *, max_samples: int = 4000
+) -> FloatArray:
+    """Initial centres by k-means++ seeding (Arthur and Vassilvitskii, 2007).
+
+    Used as a warm start for :func:`fcm`: compared with random initial memberships it
+    starts near a good partition, so FCM needs far fewer iterations on large data sets.
+    Seeding runs on a random subsample of at most ``max_samples`` points.
+
+    Returns
+    -------
+    ndarray, shape (n_clusters, n)
+    """
+    xs = np.atleast_2d(np.asarray(x, dtype=float))
+    if xs.shape[0] > max_samples:
+        xs = xs[rng.choice(xs.shape[0], size=max_samples, replace=False)]
+    centers = np.empty((n_clusters, xs.shape[1]))
+    centers[0] = xs[rng.integers(xs.shape[0])]
+    closest = squared_distances(xs, centers[:1])[:, 0]
+    for i in range(1, n_clusters):  # n_clusters <= 20: a loop over clusters, not samples
+        total = closest.sum()
+        if total > 0:
+            pick = rng.choice(xs.shape[0], p=closest / total)
+        else:
+            pick = rng.integers(xs.shape[0])
+        centers[i] = xs[pick]
+        closest = np.minimum(closest, squared_distances(xs, centers[i : i + 1])[:, 0])
+    return centers

@@ -51,6 +51,21 @@ class Mission:
         File name or origin, for messages.
     warnings : tuple of str
         Everything the parser noticed and handled (unknown commands, terrain frames...).
+    file_format : str
+        ``"qgc-plan"``, ``"qgc-wpl"``, ``"mavlink-items"`` or ``"native"``.
+    firmware : str
+        ``"px4"``, ``"ardupilot"`` or ``""`` when the file does not say.
+    n_file_items : int
+        Items as stored in the file (complex items expanded, DO_JUMP not unrolled).
+    jumps_unrolled : int
+        How many DO_JUMP jumps were executed while unrolling.
+
+    Notes
+    -----
+    ``MissionItem.source_index`` is the item's sequence number with the home position as
+    0 (first item = 1): the QGroundControl ``doJumpId`` and the ``QGC WPL`` row number,
+    which is also ArduPilot's MAVLink ``seq``. PX4 stores no home item, so its
+    ``MISSION_CURRENT.seq`` is ``source_index - 1``.
     """
 
     home: HomePosition
@@ -59,3 +74,7 @@ class Mission:
     hover_speed_mps: float | None = None
     source: str = ""
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    file_format: str = ""
+    firmware: str = ""
+    n_file_items: int = 0
+    jumps_unrolled: int = 0

@@ -1,0 +1,435 @@
+"""Training the cascaded power model, Section 3.2.2, Eqs. (18)-(19).
+
+For each subsystem a PSO over particles ``p = [M', m]`` (Eq. (18)) minimises
+
+    J = w1 * mean|e_p| + w2 * round(M')                                  Eq. (19)
+
+where e_p is the validation error of the T-S system whose premises are the FCM clusters
+for (round(M'), m) and whose consequents are the least-squares fit on the training set.
+Subsystem 1 maps ``[v_v, v_h]`` to power; subsystem 2 maps ``[v_v, v_h, e~_p]`` to power,
+with e~_p the moving average (Eq. (15)) of subsystem 1's error (Eq. (14)).
+
+ERRATA 6: the paper gives no w1, w2. The defaults, w1 = 1 per W and w2 = 0.5 W per
+cluster, make an extra rule worth it only when it lowers the mean validation error by
+at least 0.5 W.
+
+What makes training take minutes instead of hours (measured in ``bench/bench_pso.py``):
+
+* the vectorised FCM of :mod:`app.core.fcm`, warm-started by k-means++ seeding and
+  stopped on the largest membership change (a criterion that does not grow with N);
+* a cache of costs per (round(M'), m rounded to ``m_resolution``): the constricted swarm
+  contracts, and late iterations mostly revisit evaluated candidates;
+* evaluation of a chunk of particles in parallel worker processes (``workers``);
+  results do not depend on the number of workers, because every candidate's FCM
+  seed is derived from (seed, subsystem, M, m), not from evaluation order.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from app.core.fcm import FcmResult, fcm, kmeanspp_centers
+from app.core.fuzzy import ConsequentFit, fit_consequents
+from app.core.power import FuzzySubsystem, PowerModel, moving_average
+from app.core.pso import pso_minimize
+
+FloatArray = NDArray[np.float64]
+
+TrainingProgress = Callable[[int, int, int, float, int, float], None]
+"""(subsystem 1|2, iteration, n_iterations, best_cost, best_M, best_m) after each iteration."""
+
+
+@dataclass(frozen=True, eq=False)
+class PowerSamples:
+    """In-flight samples to train or validate on.
+
+    Attributes
+    ----------
+    v_v_mps : ndarray, shape (N,)
+        Vertical velocity, NED (positive down).
+    v_h_mps : ndarray, shape (N,)
+        Horizontal speed, >= 0.
+    power_w : ndarray, shape (N,)
+        Measured electrical power V_b I_b.
+    flight_id : ndarray of int, shape (N,)
+        Samples with the same id are one contiguous stretch of flight at a uniform
+        ``sample_period_s``; the moving average of Eq. (15) never crosses stretches.
+    sample_period_s : float
+    """
+
+    v_v_mps: FloatArray
+    v_h_mps: FloatArray
+    power_w: FloatArray
+    flight_id: NDArray[np.int64]
+    sample_period_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("v_v_mps", "v_h_mps", "power_w"):
+            object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=float).ravel())
+        object.__setattr__(self, "flight_id", np.asarray(self.flight_id, dtype=np.int64).ravel())
+        n = self.power_w.size
+        for name in ("v_v_mps", "v_h_mps", "flight_id"):
+            if getattr(self, name).size != n:
+                raise ValueError(f"{name} has {getattr(self, name).size} samples, power_w {n}")
+        for name in ("v_v_mps", "v_h_mps", "power_w"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise ValueError(f"{name} contains NaN or infinite values")
+        if np.any(self.v_h_mps < 0):
+            raise ValueError("v_h_mps is a speed and must be >= 0")
+        if not self.sample_period_s > 0:
+            raise ValueError("sample_period_s must be positive")
+
+    def __len__(self) -> int:
+        return int(self.power_w.size)
+
+    def select(self, mask: ArrayLike) -> PowerSamples:
+        keep = np.asarray(mask)
+        return PowerSamples(
+            v_v_mps=self.v_v_mps[keep],
+            v_h_mps=self.v_h_mps[keep],
+            power_w=self.power_w[keep],
+            flight_id=self.flight_id[keep],
+            sample_period_s=self.sample_period_s,
+        )
+
+    @property
+    def velocities(self) -> FloatArray:
+        """``[v_v, v_h]`` per sample, shape (N, 2)."""
+        return np.column_stack([self.v_v_mps, self.v_h_mps])
+
+
+def split_train_validation(samples: PowerSamples, fraction: float) -> tuple[PowerSamples, PowerSamples]:
+    """The last ``fraction`` of every flight is validation data, the rest training.
+
+    Contiguous blocks, not random samples: neighbouring samples are strongly correlated,
+    and a random split would measure interpolation, not prediction.
+    """
+    if not 0.0 < fraction < 1.0:
+        raise ValueError(f"validation fraction must be in (0, 1), got {fraction}")
+    is_val = np.zeros(len(samples), dtype=bool)
+    for fid in np.unique(samples.flight_id):
+        idx = np.flatnonzero(samples.flight_id == fid)
+        n_val = int(round(fraction * idx.size))
+        if n_val:
+            is_val[idx[-n_val:]] = True
+    return samples.select(~is_val), samples.select(is_val)
+
+
+def smoothed_error(samples: PowerSamples, predicted_w: FloatArray, window: int) -> FloatArray:
+    """e~_p: Eq. (14) ``e_p = P - P_hat`` smoothed by Eq. (15) within each flight."""
+    e_p = samples.power_w - predicted_w
+    out = np.empty_like(e_p)
+    for fid in np.unique(samples.flight_id):  # a handful of flights, not samples
+        idx = samples.flight_id == fid
+        out[idx] = moving_average(e_p[idx], window)
+    return out
+
+
+@dataclass(frozen=True)
+class TrainingSettings:
+    """Settings of :func:`train_power_model` (paper defaults where the paper has one)."""
+
+    n_particles: int = 30
+    n_iterations: int = 100
+    m_bounds: tuple[float, float] = (1.01, 3.5)
+    clusters_bounds: tuple[int, int] = (2, 20)
+    w1: float = 1.0
+    w2: float = 0.5
+    maf_window: int = 50
+    validation_fraction: float = 0.3
+    fcm_tol: float = 1e-4
+    fcm_max_iter: int = 200
+    m_resolution: float = 0.01
+    chunk_size: int = 2
+    workers: int = 1
+
+
+@dataclass(frozen=True, eq=False)
+class CandidateFit:
+    """One (M, m) candidate fitted on training data and scored on validation data."""
+
+    subsystem: FuzzySubsystem
+    fcm: FcmResult
+    consequents: ConsequentFit
+    validation_errors_w: FloatArray
+    cost: float
+
+
+def fit_candidate(
+    x_train: FloatArray,
+    y_train: FloatArray,
+    x_val: FloatArray,
+    y_val: FloatArray,
+    *,
+    n_clusters: int,
+    m: float,
+    seed: int,
+    inputs: tuple[str, ...],
+    settings: TrainingSettings,
+) -> CandidateFit:
+    """FCM premises (Eqs. (4)-(5)), LSQ consequents (Eqs. (6)-(9)), cost Eq. (19)."""
+    rng = np.random.default_rng([seed, n_clusters, int(round(m * 1e6))])
+    clusters = fcm(
+        x_train,
+        n_clusters,
+        m,
+        rng,
+        max_iter=settings.fcm_max_iter,
+        tol=settings.fcm_tol,
+        init_centers=kmeanspp_centers(x_train, n_clusters, rng),
+    )
+    lsq = fit_consequents(x_train, clusters.memberships, y_train)
+    subsystem = FuzzySubsystem(
+        centers=clusters.centers, m=m, consequents=lsq.consequents, inputs=inputs
+    )
+    errors = y_val - subsystem.predict(x_val)  # Eq. (14) on the validation set
+    cost = settings.w1 * float(np.mean(np.abs(errors))) + settings.w2 * n_clusters  # Eq. (19)
+    return CandidateFit(
+        subsystem=subsystem,
+        fcm=clusters,
+        consequents=lsq,
+        validation_errors_w=errors,
+        cost=cost,
+    )
+
+
+# Worker-process state: set once per process by _init_worker, so that the data are sent
+# to each worker once, not with every candidate.
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(data: dict[str, Any]) -> None:
+    _WORKER.clear()
+    _WORKER.update(data)
+
+
+def _worker_cost(key: tuple[int, float]) -> float:
+    d = _WORKER
+    return fit_candidate(
+        d["x_train"],
+        d["y_train"],
+        d["x_val"],
+        d["y_val"],
+        n_clusters=key[0],
+        m=key[1],
+        seed=d["seed"],
+        inputs=d["inputs"],
+        settings=d["settings"],
+    ).cost
+
+
+def error_statistics(errors_w: ArrayLike) -> dict[str, float]:
+    """Summary of power errors (measured minus predicted), all in W."""
+    e = np.asarray(errors_w, dtype=float)
+    q = np.quantile(e, [0.05, 0.5, 0.95]) if e.size else [np.nan] * 3
+    return {
+        "mean_abs_error_w": float(np.mean(np.abs(e))),
+        "max_abs_error_w": float(np.max(np.abs(e))),
+        "rmse_w": float(np.sqrt(np.mean(e**2))),
+        "bias_w": float(np.mean(e)),
+        "residual_std_w": float(np.std(e)),
+        "p05_w": float(q[0]),
+        "p50_w": float(q[1]),
+        "p95_w": float(q[2]),
+        "n_samples": int(e.size),
+    }
+
+
+@dataclass(frozen=True, eq=False)
+class SubsystemTraining:
+    """The PSO outcome for one subsystem."""
+
+    best: CandidateFit
+    n_clusters: int
+    m: float
+    history: FloatArray
+    n_evaluations: int
+    n_unique_candidates: int
+    seconds: float
+
+
+def train_subsystem(
+    x_train: FloatArray,
+    y_train: FloatArray,
+    x_val: FloatArray,
+    y_val: FloatArray,
+    rng: np.random.Generator,
+    *,
+    inputs: tuple[str, ...],
+    settings: TrainingSettings,
+    progress: Callable[[int, int, float, int, float], None] | None = None,
+) -> SubsystemTraining:
+    """PSO over ``p = [M', m]`` (Eq. (18)) with cost Eq. (19) for one subsystem."""
+    seed = int(rng.integers(2**62))
+    lo_m, hi_m = settings.m_bounds
+    lo_c, hi_c = settings.clusters_bounds
+    max_clusters = len(y_train)
+    cache: dict[tuple[int, float], float] = {}
+    started = time.perf_counter()
+
+    def key_of(position: FloatArray) -> tuple[int, float]:
+        n_clusters = int(np.clip(np.round(position[0]), lo_c, min(hi_c, max_clusters)))
+        m = round(float(np.round(position[1] / settings.m_resolution)) * settings.m_resolution, 10)
+        return n_clusters, float(np.clip(m, lo_m, hi_m))
+
+    data = {
+        "x_train": x_train,
+        "y_train": y_train,
+        "x_val": x_val,
+        "y_val": y_val,
+        "seed": seed,
+        "inputs": inputs,
+        "settings": settings,
+    }
+    pool = (
+        ProcessPoolExecutor(settings.workers, initializer=_init_worker, initargs=(data,))
+        if settings.workers > 1
+        else None
+    )
+
+    def batch_cost(positions: FloatArray) -> FloatArray:
+        keys = [key_of(p) for p in positions]
+        todo = sorted({k for k in keys if k not in cache})
+        if pool is not None and len(todo) > 1:
+            cache.update(zip(todo, pool.map(_worker_cost, todo), strict=True))
+        else:
+            _init_worker(data)
+            cache.update((k, _worker_cost(k)) for k in todo)
+        return np.array([cache[k] for k in keys])
+
+    def on_iteration(it: int, n: int, best_cost: float, best_pos: FloatArray) -> None:
+        if progress is not None:
+            k = key_of(best_pos)
+            progress(it, n, best_cost, k[0], k[1])
+
+    try:
+        result = pso_minimize(
+            batch_cost,
+            [lo_c, lo_m],
+            [hi_c, hi_m],
+            rng,
+            n_particles=settings.n_particles,
+            n_iterations=settings.n_iterations,
+            chunk_size=settings.chunk_size,
+            progress=on_iteration,
+        )
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    n_clusters, m = key_of(result.best_position)
+    best = fit_candidate(
+        x_train, y_train, x_val, y_val,
+        n_clusters=n_clusters, m=m, seed=seed, inputs=inputs, settings=settings,
+    )  # fmt: skip
+    return SubsystemTraining(
+        best=best,
+        n_clusters=n_clusters,
+        m=m,
+        history=result.history,
+        n_evaluations=result.n_evaluations,
+        n_unique_candidates=len(cache),
+        seconds=time.perf_counter() - started,
+    )
+
+
+def train_power_model(
+    samples: PowerSamples,
+    rng: np.random.Generator,
+    *,
+    validation: PowerSamples | None = None,
+    settings: TrainingSettings | None = None,
+    progress: TrainingProgress | None = None,
+) -> PowerModel:
+    """Train both subsystems (Section 3.2.2) and return the cascaded model.
+
+    Parameters
+    ----------
+    samples : PowerSamples
+        In-flight training samples (ground and idle samples already removed).
+    rng : numpy.random.Generator
+        Drives the PSO and the FCM seeds: the same state gives the same model.
+    validation : PowerSamples, optional
+        Held-out flights. Without them the last ``validation_fraction`` of every flight
+        is held out (:func:`split_train_validation`).
+    settings : TrainingSettings, optional
+    progress : callable, optional
+        ``progress(subsystem, iteration, n_iterations, best_cost, best_M, best_m)``.
+
+    Returns
+    -------
+    PowerModel
+        With ``validation`` holding subsystem 2's error statistics on the validation set
+        (and subsystem 1's under ``"subsystem1"``), and ``training`` the chosen M and m,
+        the PSO cost histories, settings, timings and data sizes.
+    """
+    s = settings or TrainingSettings()
+    if validation is None:
+        train, val = split_train_validation(samples, s.validation_fraction)
+    else:
+        train, val = samples, validation
+    need = 2 * s.clusters_bounds[1]
+    if len(train) < need or len(val) < 1:
+        raise ValueError(
+            f"need at least {need} training samples and 1 validation sample, "
+            f"got {len(train)} and {len(val)}"
+        )
+
+    def report(subsystem: int) -> Callable[[int, int, float, int, float], None] | None:
+        if progress is None:
+            return None
+        return lambda it, n, cost, mm, m: progress(subsystem, it, n, cost, mm, m)
+
+    started = time.perf_counter()
+    sub1 = train_subsystem(
+        train.velocities, train.power_w, val.velocities, val.power_w, rng,
+        inputs=("v_v_mps", "v_h_mps"), settings=s, progress=report(1),
+    )  # fmt: skip
+    s1 = sub1.best.subsystem
+    ep_train = smoothed_error(train, s1.predict(train.velocities), s.maf_window)
+    ep_val = smoothed_error(val, s1.predict(val.velocities), s.maf_window)
+    x2_train = np.column_stack([train.velocities, ep_train])
+    x2_val = np.column_stack([val.velocities, ep_val])
+    sub2 = train_subsystem(
+        x2_train, train.power_w, x2_val, val.power_w, rng,
+        inputs=("v_v_mps", "v_h_mps", "e_p_w"), settings=s, progress=report(2),
+    )  # fmt: skip
+
+    validation_stats = error_statistics(sub2.best.validation_errors_w)
+    validation_stats["subsystem1"] = error_statistics(sub1.best.validation_errors_w)
+
+    def describe(t: SubsystemTraining) -> dict[str, Any]:
+        return {
+            "clusters": t.n_clusters,
+            "fcm_exponent_m": t.m,
+            "cost": t.best.cost,
+            "cost_history": t.history.tolist(),
+            "condition_number": t.best.consequents.condition_number,
+            "fcm_iterations": t.best.fcm.n_iter,
+            "n_evaluations": t.n_evaluations,
+            "n_unique_candidates": t.n_unique_candidates,
+            "seconds": t.seconds,
+        }
+
+    settings_dict = asdict(s)
+    return PowerModel(
+        subsystem1=s1,
+        subsystem2=sub2.best.subsystem,
+        maf_window=s.maf_window,
+        sample_period_s=samples.sample_period_s,
+        validation=validation_stats,
+        training={
+            "settings": settings_dict,
+            "subsystem1": describe(sub1),
+            "subsystem2": describe(sub2),
+            "n_train_samples": len(train),
+            "n_validation_samples": len(val),
+            "seconds": time.perf_counter() - started,
+        },
+    )

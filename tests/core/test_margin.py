@@ -1,0 +1,94 @@
+import numpy as np
+import pytest
+
+from app.core.battery.model import BatteryModel, EcmParameters
+from app.core.fuzzy import TrapezoidTS
+from app.core.margin import MarginSettings, RecursiveLeastSquares, flight_time_margin, rls_fit
+
+
+def linear_battery() -> BatteryModel:
+    """The paper's 4 Ah 3S pack and ECM, with a one-rule SoC(OCV) = 0.5 V - 5 (10-12 V)."""
+    one_rule = {"rules": [{"trapezoid": [9.0, 9.0, 13.0, 13.0], "slope": 0.5, "intercept": -5.0}]}
+    inverse = {"rules": [{"trapezoid": [-1.0, -1.0, 2.0, 2.0], "slope": 2.0, "intercept": 10.0}]}
+    return BatteryModel(
+        name="linear test pack",
+        capacity_ah=4.0,
+        nominal_voltage_v=11.1,
+        ecm=EcmParameters(r_i_ohm=0.0416, r_d_ohm=0.0096, c_d_f=1016.0, c_t_f=14400.0),
+        ocv_of_soc=TrapezoidTS.from_dict(inverse),
+        soc_of_ocv=TrapezoidTS.from_dict(one_rule),
+    )
+
+
+def test_hand_computed_margin_reproduces_eqs_34_to_39():
+    # alpha = (-5 V, 14 V): V_b,delta(0.78) = 14 - 3.9 = 10.1 V > V_b,s = 9.6 V      (34)
+    # V_oc,min = 10.1 + 250 / 10.1 * (0.0416 + 0.0096) = 11.367327 V                (35)
+    # SoC_min = max(0.1, 0.5 * 11.367327 - 5) = 0.683663                           (36)
+    # E_T = 4 Ah * 11.1 V * 3600 = 159840 J                                        (38)
+    # SoC_f = 1 - 40000 / 159840 = 0.749750                                        (37)
+    # t_m = (0.749750 - 0.683663) * 159840 / 250 = 42.253 s                        (39)
+    r = flight_time_margin(
+        battery=linear_battery(),
+        settings=MarginSettings(delta_t_max=0.78, v_b_s_v=9.6, soc_s=0.10),
+        soc0=1.0,
+        energy_required_j=40000.0,
+        mean_power_w=250.0,
+        alpha=[-5.0, 14.0],
+    )
+    assert r.v_b_delta_v == pytest.approx(10.1)
+    assert r.v_b_min_v == pytest.approx(10.1)
+    assert r.v_oc_min_v == pytest.approx(11.3673267, abs=1e-6)
+    assert r.soc_min == pytest.approx(0.6836634, abs=1e-6)
+    assert r.energy_total_j == pytest.approx(159840.0)
+    assert r.soc_final == pytest.approx(0.7497497, abs=1e-6)
+    assert bool(r.feasible) is True
+    assert r.flight_time_margin_s == pytest.approx(42.25299, abs=1e-4)
+
+
+def test_without_a_thrust_fit_the_operator_voltage_limit_applies_and_soc_s_floors():
+    # V_b,min = 9.6 V; V_oc,min = 9.6 + 250/9.6*0.0512 = 10.9333 V; SoC = 0.4667.
+    battery = linear_battery()
+    r = flight_time_margin(
+        battery=battery, settings=MarginSettings(soc_s=0.5), soc0=[1.0, 0.55],
+        energy_required_j=[0.0, 20000.0], mean_power_w=250.0,
+    )  # fmt: skip
+    np.testing.assert_allclose(r.v_b_min_v, 9.6)
+    np.testing.assert_allclose(r.v_oc_min_v, 10.933333, atol=1e-6)
+    np.testing.assert_allclose(r.soc_min, 0.5)  # SoC_s = 0.5 > 0.4667
+    # Manual flight (E_R = 0) from full: t_m = 0.5 * 159840 / 250 = 319.68 s.
+    assert r.flight_time_margin_s[0] == pytest.approx(319.68)
+    # Second case: SoC_f = 0.55 - 0.125125 = 0.424875 < 0.5: infeasible, negative margin.
+    assert list(r.feasible) == [True, False]
+    assert r.flight_time_margin_s[1] == pytest.approx((0.55 - 20000 / 159840 - 0.5) * 639.36)
+
+
+def test_margin_rejects_non_positive_mean_power():
+    with pytest.raises(ValueError, match="P_m must be positive"):
+        flight_time_margin(battery=linear_battery(), settings=MarginSettings(), soc0=1.0,
+                           energy_required_j=0.0, mean_power_w=0.0)  # fmt: skip
+
+
+def test_rls_recovers_the_coefficients_of_a_line_in_noise():
+    rng = np.random.default_rng(2)
+    delta_t = rng.uniform(0.4, 0.8, 3000)
+    v_b = -4.0 * delta_t + 13.5 + rng.normal(0, 0.05, delta_t.size)
+    fit = rls_fit(np.column_stack([delta_t, np.ones_like(delta_t)]), v_b, forgetting=1.0)
+    np.testing.assert_allclose(fit.theta, [-4.0, 13.5], atol=0.03)
+    # With lambda = 1 RLS equals batch least squares.
+    batch = np.linalg.lstsq(np.column_stack([delta_t, np.ones_like(delta_t)]), v_b, rcond=None)[0]
+    np.testing.assert_allclose(fit.theta, batch, atol=1e-3)  # P_0 = 1e4 I: a weak prior
+    assert fit.history.shape == (3000, 2)
+    np.testing.assert_allclose(fit.covariance, fit.covariance.T)
+    assert np.all(np.linalg.eigvalsh(fit.covariance) > 0)
+
+
+def test_rls_with_forgetting_tracks_a_drifting_line():
+    rls = RecursiveLeastSquares(2, forgetting=0.99)
+    rng = np.random.default_rng(0)
+    for k in range(4000):
+        intercept = 12.0 if k < 2000 else 11.0  # the pack sags: the line moves down
+        dt = rng.uniform(0.5, 0.7)
+        rls.update([dt, 1.0], -3.0 * dt + intercept + rng.normal(0, 0.01))
+    np.testing.assert_allclose(rls.theta, [-3.0, 11.0], atol=0.1)
+    with pytest.raises(ValueError, match="forgetting"):
+        RecursiveLeastSquares(2, forgetting=1.5)

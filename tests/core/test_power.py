@@ -1,0 +1,58 @@
+import numpy as np
+import pytest
+
+from app.core.fcm import fcm_memberships
+from app.core.power import FuzzySubsystem, PowerModel, moving_average
+from app.profiles import load_vehicle
+
+
+def test_moving_average_eq15_is_trailing_and_starts_without_zeros():
+    out = moving_average([2.0, 4.0, 6.0, 8.0, 10.0], 3)
+    np.testing.assert_allclose(out, [2.0, 3.0, 4.0, 6.0, 8.0])
+    with pytest.raises(ValueError):
+        moving_average([1.0], 0)
+
+
+def test_subsystem_prediction_is_eq2_over_eq5_memberships():
+    sub = FuzzySubsystem(
+        centers=[[0.0, 1.0], [0.0, 4.0]],
+        m=2.0,
+        consequents=[[-10.0, -2.0, 260.0], [-20.0, -4.0, 270.0]],
+        inputs=("v_v_mps", "v_h_mps"),
+    )
+    x = np.array([[0.5, 2.0]])
+    u = fcm_memberships(x, sub.centers, 2.0)[0]
+    # distances^2: 0.25 + 1 = 1.25 and 0.25 + 4 = 4.25 -> u1 = 4.25 / 5.5
+    assert u[0] == pytest.approx(4.25 / 5.5)
+    y1 = -10 * 0.5 - 2 * 2 + 260
+    y2 = -20 * 0.5 - 4 * 2 + 270
+    assert sub.predict(x)[0] == pytest.approx(u[0] * y1 + u[1] * y2)
+
+
+def test_subsystem_rejects_inconsistent_shapes():
+    with pytest.raises(ValueError, match="do not match"):
+        FuzzySubsystem(centers=[[0.0, 1.0]], m=2.0, consequents=[[1.0, 2.0]], inputs=("a", "b"))
+
+
+def test_energy_eq17_sums_power_times_duration_with_ep_zero_before_takeoff():
+    model = load_vehicle("paper-hexarotor").power_model
+    v_v = np.array([-2.0, 0.0, 1.0])
+    v_h = np.array([0.0, 5.0, 0.0])
+    t = np.array([10.0, 60.0, 20.0])
+    expected = float(np.sum(model.power_ahead_w(v_v, v_h, np.zeros(3)) * t))
+    assert model.energy_required_j(v_v, v_h, t) == pytest.approx(expected)
+    # climbing (v_v < 0) costs more than descending: a1 < 0 in Table 6 (ERRATA 7)
+    p = model.power_ahead_w([-2.0, 2.0], [0.0, 0.0])
+    assert p[0] > p[1]
+    with pytest.raises(ValueError, match="non-negative"):
+        model.energy_required_j([0.0], [0.0], [-1.0])
+
+
+def test_power_model_round_trips_through_json_dict():
+    model = load_vehicle("paper-hexarotor").power_model
+    again = PowerModel.from_dict(model.to_dict())
+    x = np.array([[-1.0, 3.0, 20.0], [0.5, 0.0, -10.0]])
+    np.testing.assert_allclose(
+        again.power_ahead_w(x[:, 0], x[:, 1], x[:, 2]), model.power_ahead_w(x[:, 0], x[:, 1], x[:, 2])
+    )
+    assert again.maf_window == model.maf_window

@@ -1,0 +1,88 @@
+import json
+
+import numpy as np
+import pytest
+
+from app.core.power import PowerModel
+from app.core.power_training import (
+    PowerSamples,
+    TrainingSettings,
+    split_train_validation,
+    train_power_model,
+)
+
+
+def synthetic_flights(rng, n=4000, flights=4):
+    """Power that depends on climb and on speed the way Table 5 does, plus a slow drift."""
+    t = np.arange(n) * 0.1
+    v_h = np.clip(3 + 3 * np.sin(t / 40) + rng.normal(0, 0.3, n), 0, None)
+    v_v = 1.5 * np.sin(t / 17) + rng.normal(0, 0.1, n)
+    power = 260 - 18 * v_v - 3 * v_h + 0.4 * v_h**2 + 8 * np.sin(t / 100) + rng.normal(0, 5, n)
+    return PowerSamples(v_v, v_h, power, np.arange(n) // (n // flights), 0.1)
+
+
+SMALL = TrainingSettings(n_particles=8, n_iterations=6, clusters_bounds=(2, 6), maf_window=20)
+
+
+def test_training_learns_the_power_surface_and_reports_progress():
+    rng = np.random.default_rng(11)
+    samples = synthetic_flights(rng)
+    events = []
+    model = train_power_model(
+        samples, np.random.default_rng(0), settings=SMALL, progress=lambda *a: events.append(a)
+    )
+    # 6 iterations per subsystem, reported in order
+    assert [e[:2] for e in events] == [(1, i) for i in range(1, 7)] + [(2, i) for i in range(1, 7)]
+    assert 2 <= model.subsystem1.n_clusters <= 6 and 1.01 <= model.subsystem1.m <= 3.5
+    # Subsystem 1 from velocities alone: its error is the noise (5 W) plus the drift (8 W).
+    s1 = model.validation["subsystem1"]
+    assert s1["mean_abs_error_w"] < 10.0
+    # Subsystem 2 sees the smoothed error, so it explains the drift: better than subsystem 1.
+    assert model.validation["mean_abs_error_w"] < s1["mean_abs_error_w"]
+    assert model.validation["n_samples"] == 1200
+    # Climb costs power: the fitted surface says so (ERRATA 7 sign convention).
+    p = model.power_now_w([-2.0, 2.0], [3.0, 3.0])
+    assert p[0] - p[1] == pytest.approx(4 * 18, rel=0.25)
+    t = model.training
+    assert t["n_train_samples"] == 2800 and t["subsystem1"]["n_evaluations"] == 8 * 7
+    assert t["subsystem1"]["n_unique_candidates"] <= t["subsystem1"]["n_evaluations"]
+
+
+def test_training_is_reproducible_and_serialisable():
+    samples = synthetic_flights(np.random.default_rng(1), n=2000, flights=2)
+    a = train_power_model(samples, np.random.default_rng(3), settings=SMALL)
+    b = train_power_model(samples, np.random.default_rng(3), settings=SMALL)
+    np.testing.assert_array_equal(a.subsystem2.centers, b.subsystem2.centers)
+    again = PowerModel.from_dict(json.loads(json.dumps(a.to_dict())))
+    np.testing.assert_allclose(again.power_ahead_w([0.0], [2.0], [5.0]), a.power_ahead_w([0.0], [2.0], [5.0]))
+
+
+def test_parallel_workers_give_the_same_model_as_one_process():
+    samples = synthetic_flights(np.random.default_rng(5), n=2000, flights=2)
+    serial = train_power_model(samples, np.random.default_rng(9), settings=SMALL)
+    parallel = train_power_model(
+        samples,
+        np.random.default_rng(9),
+        settings=TrainingSettings(**{**SMALL.__dict__, "workers": 2}),
+    )
+    np.testing.assert_allclose(parallel.subsystem1.centers, serial.subsystem1.centers)
+    np.testing.assert_allclose(parallel.subsystem2.consequents, serial.subsystem2.consequents)
+
+
+def test_split_holds_out_the_end_of_every_flight():
+    s = PowerSamples(np.zeros(10), np.ones(10), np.arange(10.0), [0] * 6 + [1] * 4)
+    train, val = split_train_validation(s, 0.5)
+    np.testing.assert_array_equal(val.power_w, [3.0, 4.0, 5.0, 8.0, 9.0])
+    np.testing.assert_array_equal(train.power_w, [0.0, 1.0, 2.0, 6.0, 7.0])
+
+
+def test_samples_reject_bad_input():
+    with pytest.raises(ValueError, match="NaN"):
+        PowerSamples([np.nan], [0.0], [1.0], [0])
+    with pytest.raises(ValueError, match=">= 0"):
+        PowerSamples([0.0], [-1.0], [1.0], [0])
+    with pytest.raises(ValueError, match="samples"):
+        PowerSamples([0.0, 1.0], [0.0], [1.0], [0])
+    with pytest.raises(ValueError, match="training samples"):
+        train_power_model(PowerSamples(np.zeros(5), np.zeros(5), np.ones(5), np.zeros(5)),
+                          np.random.default_rng(0), settings=SMALL)  # fmt: skip
