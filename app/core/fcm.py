@@ -196,9 +196,9 @@ def kmeanspp_centers(
     for i in range(1, n_clusters):  # n_clusters <= 20: a loop over clusters, not samples
         total = closest.sum()
         if total > 0:
-            pick = rng.choice(xs.shape[0], p=closest / total)
+            pick = int(rng.choice(xs.shape[0], p=closest / total))
         else:
-            pick = rng.integers(xs.shape[0])
+            pick = int(rng.integers(xs.shape[0]))
         centers[i] = xs[pick]
         closest = np.minimum(closest, squared_distances(xs, centers[i : i + 1])[:, 0])
     return centers

@@ -105,7 +105,9 @@ class PowerSamples:
         return np.column_stack([self.v_v_mps, self.v_h_mps])
 
 
-def split_train_validation(samples: PowerSamples, fraction: float) -> tuple[PowerSamples, PowerSamples]:
+def split_train_validation(
+    samples: PowerSamples, fraction: float
+) -> tuple[PowerSamples, PowerSamples]:
     """The last ``fraction`` of every flight is validation data, the rest training.
 
     Contiguous blocks, not random samples: neighbouring samples are strongly correlated,
@@ -116,7 +118,7 @@ def split_train_validation(samples: PowerSamples, fraction: float) -> tuple[Powe
     is_val = np.zeros(len(samples), dtype=bool)
     for fid in np.unique(samples.flight_id):
         idx = np.flatnonzero(samples.flight_id == fid)
-        n_val = int(round(fraction * idx.size))
+        n_val = round(fraction * idx.size)
         if n_val:
             is_val[idx[-n_val:]] = True
     return samples.select(~is_val), samples.select(is_val)
@@ -175,7 +177,7 @@ def fit_candidate(
     settings: TrainingSettings,
 ) -> CandidateFit:
     """FCM premises (Eqs. (4)-(5)), LSQ consequents (Eqs. (6)-(9)), cost Eq. (19)."""
-    rng = np.random.default_rng([seed, n_clusters, int(round(m * 1e6))])
+    rng = np.random.default_rng([seed, n_clusters, round(m * 1e6)])
     clusters = fcm(
         x_train,
         n_clusters,
@@ -401,7 +403,7 @@ def train_power_model(
         inputs=("v_v_mps", "v_h_mps", "e_p_w"), settings=s, progress=report(2),
     )  # fmt: skip
 
-    validation_stats = error_statistics(sub2.best.validation_errors_w)
+    validation_stats: dict[str, Any] = dict(error_statistics(sub2.best.validation_errors_w))
     validation_stats["subsystem1"] = error_statistics(sub1.best.validation_errors_w)
 
     def describe(t: SubsystemTraining) -> dict[str, Any]:

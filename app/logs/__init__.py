@@ -3,5 +3,6 @@
 
 from app.logs.csv_record import read_record_csv, write_record_csv
 from app.logs.errors import LogError
+from app.logs.loader import detect_format, load_flight_log
 
-__all__ = ["LogError", "read_record_csv", "write_record_csv"]
+__all__ = ["LogError", "detect_format", "load_flight_log", "read_record_csv", "write_record_csv"]

@@ -92,7 +92,11 @@ def read_battery_test_csv(path: str | Path) -> BatteryTest:
     i_x = index.get("Exclude")
     width = max(i_t, i_i, i_v, i_m, i_s or 0, i_x or 0) + 1
 
-    time, current, voltage, modes, steps = [], [], [], [], []
+    time: list[tuple[float, int]] = []  # (time, line number) for error messages
+    current: list[float] = []
+    voltage: list[float] = []
+    modes: list[str] = []
+    steps: list[int] = []
     for line_no, row in enumerate(rows[1:], start=2):
         if not row or all(not c.strip() for c in row):
             continue

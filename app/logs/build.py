@@ -96,7 +96,9 @@ def build_record(
     meta["rate_hz"] = rate_hz
     meta["log_time_offset_s"] = t0
     meta["sample_rates_hz"] = {
-        k: round(s.rate_hz, 3) for k, s in signals.items() if s.time_s.size > 1
+        k: round(s.rate_hz, 3)
+        for k, s in signals.items()
+        if s.time_s.size > 1 and s.kind == "linear"  # events have no sample rate
     }
     return FlightRecord(
         data=data, valid=valid, source=source, warnings=tuple(warnings), metadata=meta

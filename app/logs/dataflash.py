@@ -10,8 +10,10 @@ to the last GPS time. Instead:
 ``T``); else the GPS time of week (GPS ``TimeMS``/``Time``, with ``Week`` when present).
 Messages without a stamp of the chosen kind are placed by their position in the file,
 linearly between the anchors around them (old logs write messages in time order at
-steady rates, so file position is a clock). Anchors that go backwards are dropped, with a
-warning.
+steady rates, so file position is a clock), and before the first / after the last anchor
+by the mean message rate (with a warning when battery messages are placed so). Millisecond
+or GPS anchors that go backwards are dropped, with a warning; ``TimeUS`` is always used as
+logged.
 
 **Signals.**
 
@@ -29,9 +31,10 @@ warning.
   (deg).
 * Armed: ``EV`` 10 (armed) / 11 (disarmed), or ``ARM.ArmState``. In air: ``EV`` 16
   (take-off) or 28 (not landed) until 18 (land complete) or 11 (disarmed). Without any
-  of these the heuristic of :mod:`app.logs.build` is used.
+  of these the heuristic of :mod:`app.logs.build` is used. Before the first arming or
+  take-off event the vehicle is taken as disarmed and on the ground.
 * Mission: ``MISE.CNum`` (command started), else ``CMD.CNum`` logged while armed and
-  not part of an upload burst (several CMD at one instant).
+  not part of an upload burst (several CMD at one instant); item 0 (home) is ignored.
 """
 
 from __future__ import annotations
@@ -258,14 +261,26 @@ def load_dataflash(path: str, *, binary: bool, require_current: bool = True) -> 
     # --- armed, in air, mission
     t_ev, ev = col("EV", "Id")
     arm_ev = np.isin(ev, (EV_ARMED, EV_DISARMED))
+    t_first = float(np.min(times)) - 1.0  # logs start on the ground, disarmed
+
+    def from_ground(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if y.size and y[0] == 1:
+            return np.concatenate([[t_first], t]), np.concatenate([[0.0], y])
+        return t, y
+
     if has("ARM", "ArmState"):
         put("armed", *col("ARM", "ArmState"), "hold", "ARM.ArmState")
     elif np.any(arm_ev):
-        put("armed", t_ev[arm_ev], (ev[arm_ev] == EV_ARMED).astype(float), "hold", "EV 10/11")
+        put(
+            "armed",
+            *from_ground(t_ev[arm_ev], (ev[arm_ev] == EV_ARMED).astype(float)),
+            "hold",
+            "EV 10/11",
+        )
     air_ev = np.isin(ev, (EV_TAKEOFF, EV_NOT_LANDED, EV_LAND_COMPLETE, EV_DISARMED))
     if np.any(np.isin(ev, (EV_TAKEOFF, EV_NOT_LANDED, EV_LAND_COMPLETE))):
         up = np.isin(ev[air_ev], (EV_TAKEOFF, EV_NOT_LANDED)).astype(float)
-        put("in_air", t_ev[air_ev], up, "hold", "EV 16/28 (up), 18/11 (down)")
+        put("in_air", *from_ground(t_ev[air_ev], up), "hold", "EV 16/28 (up), 18/11 (down)")
 
     if has("MISE", "CNum"):
         put("mission_seq", *col("MISE", "CNum"), "hold", "MISE.CNum")
@@ -279,7 +294,7 @@ def load_dataflash(path: str, *, binary: bool, require_current: bool = True) -> 
             burst = np.zeros(t.size, dtype=bool)
             burst[:-1] |= gaps < 0.05
             burst[1:] |= gaps < 0.05
-            keep = armed_then & ~burst
+            keep = armed_then & ~burst & (cnum > 0)  # item 0 is home, never flown to
             if np.any(keep):
                 put("mission_seq", t[keep], cnum[keep], "hold", "CMD.CNum (while armed)")
 
@@ -333,7 +348,10 @@ def _message_times(
         k_arr = np.asarray(ks)[order]
         t_arr = np.asarray(ts)[order]
         # keep a non-decreasing chain: a stamp below the running maximum is a glitch/reboot
-        keep = t_arr >= np.maximum.accumulate(t_arr)
+        if label == "TimeUS":  # every message carries its own true stamp: trust it
+            keep = np.ones(t_arr.size, dtype=bool)
+        else:
+            keep = t_arr >= np.maximum.accumulate(t_arr)
         if np.count_nonzero(~keep):
             warnings.append(
                 f"{path}: {np.count_nonzero(~keep)} {label} stamps went backwards; ignored"
@@ -341,7 +359,22 @@ def _message_times(
         k_arr, t_arr = k_arr[keep], t_arr[keep]
         if t_arr[-1] - t_arr[0] <= 0:
             continue
-        return np.interp(idx, idx[k_arr], t_arr)
+        i_a = idx[k_arr]
+        out = np.interp(idx, i_a, t_arr)
+        # before the first and after the last stamp: extrapolate the mean message rate
+        rate = (i_a[-1] - i_a[0]) / (t_arr[-1] - t_arr[0])
+        before, after = idx < i_a[0], idx > i_a[-1]
+        out[before] = t_arr[0] - (i_a[0] - idx[before]) / rate
+        out[after] = t_arr[-1] + (idx[after] - i_a[-1]) / rate
+        power = np.array([m[1] in ("CURR", "BAT") for m in msgs])
+        n_out = int(np.count_nonzero(power & (before | after)))
+        if n_out:
+            warnings.append(
+                f"{path}: {n_out} battery message(s) lie before the first or after the last "
+                f"{label} stamp; placed by the mean message rate ({rate:.0f} msg/s), so "
+                "their times are approximate"
+            )
+        return out
     raise LogError(
         f"{path}: no usable clock in {n} messages (no TimeUS, TimeMS or GPS time): "
         "cannot place samples in time"

@@ -10,7 +10,8 @@ Rules (the same for every importer):
   across a gap longer than ``max_gap_s`` (default: 3 raw periods, at least 0.5 s, at most
   10 s) and outside the raw span they are NaN, never extrapolated.
 * Discrete states (``kind="hold"``: armed, in-air, mission sequence, modes) hold their last
-  value up to the end of the record and are NaN before their first message.
+  value up to the end of the record and are NaN before their first message; an event
+  within half a clock period after an instant already counts at that instant.
 * The mask ``valid[name]`` is True where a raw sample lies within half a clock period of
   the clock instant, i.e. where the value was measured rather than interpolated or held.
   A 2 Hz battery signal on a 10 Hz clock therefore has about one valid sample in five.
@@ -84,7 +85,8 @@ def resample(
     valid = nearest <= 0.5 * dt_grid + 1e-9
 
     if signal.kind == "hold":
-        k = np.searchsorted(t, grid_s + 1e-9, side="right") - 1
+        # an event within half a period after an instant already counts there
+        k = np.searchsorted(t, grid_s + 0.5 * dt_grid, side="right") - 1
         out = np.where(k >= 0, y[np.maximum(k, 0)], np.nan)
         return out, valid
 

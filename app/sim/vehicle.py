@@ -47,7 +47,7 @@ class RotorParams:
     solidity: float = 0.106
     lift_slope_per_rad: float = 5.7
     collective_rad: float = 0.255
-    profile_drag_coeff: float = 0.0619
+    profile_drag_coeff: float = 0.0692
     induced_factor: float = 1.15
     advance_ratio_k: float = 4.65
 
@@ -108,15 +108,15 @@ class TruthBatteryParams:
     cells_series: int = 3
     capacity_ah: float = 4.0
     nominal_voltage_v: float = 11.1
-    r0_ohm: float = 0.0120
-    r1_ohm: float = 0.0030
+    r0_ohm: float = 0.0110
+    r1_ohm: float = 0.0025
     tau1_s: float = 12.0
-    r2_ohm: float = 0.0040
+    r2_ohm: float = 0.0025
     tau2_s: float = 220.0
-    low_soc_rise: float = 2.0
-    low_soc_scale: float = 0.06
+    low_soc_rise: float = 1.0
+    low_soc_scale: float = 0.08
 
-    def aged(self, capacity_fraction: float = 0.8, resistance_factor: float = 1.8) -> TruthBatteryParams:
+    def aged(self, capacity_fraction: float = 0.85, resistance_factor: float = 1.5) -> TruthBatteryParams:
         """The same pack after cycling: less capacity, more resistance."""
         return replace(
             self,

@@ -64,7 +64,9 @@ def test_fit_consequents_rejects_mismatched_shapes():
 
 def test_trapezoid_ts_round_trips_through_dict_and_extrapolates_with_end_rules():
     model = TrapezoidTS(
-        points=[[0.0, 0.0, 1.0, 2.0], [1.0, 2.0, 3.0, 3.0]], slopes=[1.0, 2.0], intercepts=[0.0, -2.0]
+        points=[[0.0, 0.0, 1.0, 2.0], [1.0, 2.0, 3.0, 3.0]],
+        slopes=[1.0, 2.0],
+        intercepts=[0.0, -2.0],
     )
     again = TrapezoidTS.from_dict(model.to_dict())
     x = np.array([-1.0, 0.5, 1.5, 2.5, 10.0])

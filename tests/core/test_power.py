@@ -53,6 +53,7 @@ def test_power_model_round_trips_through_json_dict():
     again = PowerModel.from_dict(model.to_dict())
     x = np.array([[-1.0, 3.0, 20.0], [0.5, 0.0, -10.0]])
     np.testing.assert_allclose(
-        again.power_ahead_w(x[:, 0], x[:, 1], x[:, 2]), model.power_ahead_w(x[:, 0], x[:, 1], x[:, 2])
+        again.power_ahead_w(x[:, 0], x[:, 1], x[:, 2]),
+        model.power_ahead_w(x[:, 0], x[:, 1], x[:, 2]),
     )
     assert again.maf_window == model.maf_window

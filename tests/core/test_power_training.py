@@ -54,7 +54,9 @@ def test_training_is_reproducible_and_serialisable():
     b = train_power_model(samples, np.random.default_rng(3), settings=SMALL)
     np.testing.assert_array_equal(a.subsystem2.centers, b.subsystem2.centers)
     again = PowerModel.from_dict(json.loads(json.dumps(a.to_dict())))
-    np.testing.assert_allclose(again.power_ahead_w([0.0], [2.0], [5.0]), a.power_ahead_w([0.0], [2.0], [5.0]))
+    np.testing.assert_allclose(
+        again.power_ahead_w([0.0], [2.0], [5.0]), a.power_ahead_w([0.0], [2.0], [5.0])
+    )
 
 
 def test_parallel_workers_give_the_same_model_as_one_process():

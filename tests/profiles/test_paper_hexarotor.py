@@ -42,7 +42,9 @@ def test_table3_evaluates_as_published_errata_1_and_2():
 
 
 def test_published_table4_fails_the_round_trip_and_the_profile_does_not_use_it():
-    published = TrapezoidTS.from_dict(builtin_dict("paper-hexarotor")["battery"]["soc_of_ocv_published"])
+    published = TrapezoidTS.from_dict(
+        builtin_dict("paper-hexarotor")["battery"]["soc_of_ocv_published"]
+    )
     ocv = PAPER.battery.ocv_of_soc
     back = published(ocv(np.array([0.1, 0.2, 0.3])))
     np.testing.assert_allclose(back, [0.34, 0.34, 0.33], atol=0.01)  # ERRATA 2
@@ -54,7 +56,7 @@ def test_published_table4_fails_the_round_trip_and_the_profile_does_not_use_it()
     err = np.abs(published(ocv(s)) - s)
     assert np.median(err) < 0.01 and err.max() < 0.03
     # The profile's SoC(OCV) is not Table 4.
-    assert not np.allclose(PAPER.battery.soc_of_ocv.points, published.points)
+    assert PAPER.battery.soc_of_ocv.n_rules != published.n_rules
 
 
 def test_profile_soc_of_ocv_is_fitted_from_table3_and_round_trips():

@@ -8,6 +8,8 @@ segments; the first and last rules are shoulders that extend past the data.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -37,8 +39,9 @@ def trapezoid_partition(x: ArrayLike, n_rules: int, *, overlap: float = 0.25) ->
     half = np.zeros(n_rules + 1)
     half[1:-1] = overlap * np.minimum(widths[:-1], widths[1:])
     span = xs[-1] - xs[0]
-    points = np.column_stack([edges[:-1] - half[:-1], edges[:-1] + half[:-1],
-                              edges[1:] - half[1:], edges[1:] + half[1:]])
+    points = np.column_stack(
+        [edges[:-1] - half[:-1], edges[:-1] + half[:-1], edges[1:] - half[1:], edges[1:] + half[1:]]
+    )
     # Shoulders: the end rules stay at full membership well beyond the data.
     points[0, 0], points[0, 1] = edges[0] - span, edges[0] - span
     points[-1, 2], points[-1, 3] = edges[-1] + span, edges[-1] + span
@@ -64,7 +67,9 @@ def fit_trapezoid_ts(
     points = trapezoid_partition(xs, n_rules, overlap=overlap)
     model = TrapezoidTS(points=points, slopes=np.zeros(n_rules), intercepts=np.zeros(n_rules))
     fit = fit_consequents(xs, model.memberships(xs), ys)
-    return TrapezoidTS(points=points, slopes=fit.consequents[:, 0], intercepts=fit.consequents[:, 1])
+    return TrapezoidTS(
+        points=points, slopes=fit.consequents[:, 0], intercepts=fit.consequents[:, 1]
+    )
 
 
 def invert_ocv_model(
@@ -84,3 +89,102 @@ def invert_ocv_model(
     if keep.sum() < 2 * n_rules:
         raise ValueError("OCV(SoC) barely increases on the range: it cannot be inverted")
     return fit_trapezoid_ts(ocv[keep], soc[keep], n_rules)
+
+
+def arc_length_samples(
+    x: ArrayLike, y: ArrayLike, n_samples: int = 400
+) -> tuple[np.ndarray, np.ndarray]:
+    """Resample a curve ``y(x)`` uniformly in normalised arc length.
+
+    Both axes are scaled to their ranges first, so a steep end (an OCV curve near empty)
+    gets as many samples per unit of change as a flat middle. With the quantile edges of
+    :func:`trapezoid_partition` this puts rules where the curve bends.
+
+    Parameters
+    ----------
+    x, y : array_like, shape (N,)
+        ``x`` increasing; linear interpolation between the points.
+    n_samples : int
+
+    Returns
+    -------
+    xs, ys : ndarray, shape (n_samples,)
+    """
+    xv = np.asarray(x, dtype=float).ravel()
+    yv = np.asarray(y, dtype=float).ravel()
+    if xv.size < 2 or np.any(np.diff(xv) <= 0):
+        raise ValueError("arc_length_samples needs at least 2 points with increasing x")
+    sx = max(float(np.ptp(xv)), 1e-12)
+    sy = max(float(np.ptp(yv)), 1e-12)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(xv) / sx, np.diff(yv) / sy))])
+    xs = np.interp(np.linspace(0.0, s[-1], n_samples), s, xv)
+    return xs, np.interp(xs, xv, yv)
+
+
+@dataclass(frozen=True, eq=False)
+class OcvFit:
+    """Fuzzy OCV(SoC) and SoC(OCV) models fitted from one curve (:func:`fit_ocv_models`).
+
+    Attributes
+    ----------
+    ocv_of_soc, soc_of_ocv : TrapezoidTS
+    rmse_v, max_abs_error_v : float
+        Error of ``ocv_of_soc`` against the reference curve.
+    round_trip_max_abs_soc : float
+        ``max |SoC(OCV(s)) - s|`` over the curve's SoC range.
+    monotone : bool
+        Whether ``ocv_of_soc`` increases over the curve's SoC range (1001 points).
+    """
+
+    ocv_of_soc: TrapezoidTS
+    soc_of_ocv: TrapezoidTS
+    rmse_v: float
+    max_abs_error_v: float
+    round_trip_max_abs_soc: float
+    monotone: bool
+
+
+def fit_ocv_models(
+    soc: ArrayLike,
+    ocv_v: ArrayLike,
+    n_rules: int = 8,
+    *,
+    overlap: float = 0.5,
+    n_samples: int = 400,
+) -> OcvFit:
+    """Fit fuzzy OCV(SoC) and SoC(OCV), Section 3.3.1 (Fig. 5), from a dense curve.
+
+    Both models are one-input T-S systems with proper trapezoid premises (Eq. (3)) and
+    least-squares consequents (Eqs. (6)-(9)), fitted to the same arc-length resampling
+    of the curve (:func:`arc_length_samples`) so that rules gather where the curve bends
+    (a Li-ion OCV falls steeply near empty). SoC(OCV) is fitted from the part of the
+    curve where OCV sets a new running maximum (as :func:`invert_ocv_model`), not taken
+    from a separate table (ERRATA 2).
+
+    Parameters
+    ----------
+    soc, ocv_v : array_like, shape (N,)
+        Reference curve, SoC increasing (e.g. an interpolant sampled densely).
+    n_rules : int
+    overlap : float
+        Edge blur of :func:`trapezoid_partition`; 0.5 gives smoother, monotone blends.
+    n_samples : int
+    """
+    s = np.asarray(soc, dtype=float).ravel()
+    v = np.asarray(ocv_v, dtype=float).ravel()
+    xs, ys = arc_length_samples(s, v, n_samples)
+    forward = fit_trapezoid_ts(xs, ys, n_rules, overlap=overlap)
+    keep = np.concatenate([[True], ys[1:] > np.maximum.accumulate(ys)[:-1]])
+    if keep.sum() < 2 * n_rules:
+        raise ValueError("the OCV curve barely increases: SoC(OCV) cannot be fitted")
+    inverse = fit_trapezoid_ts(ys[keep], xs[keep], n_rules, overlap=overlap)
+    grid = np.linspace(s[0], s[-1], 1001)
+    err = forward(grid) - np.interp(grid, s, v)
+    return OcvFit(
+        ocv_of_soc=forward,
+        soc_of_ocv=inverse,
+        rmse_v=float(np.sqrt(np.mean(err**2))),
+        max_abs_error_v=float(np.max(np.abs(err))),
+        round_trip_max_abs_soc=float(np.max(np.abs(inverse(forward(grid)) - grid))),
+        monotone=bool(np.all(np.diff(forward(grid)) > 0)),
+    )

@@ -138,19 +138,26 @@ def _num(value: Any, *, source: str, item: str, field: str, allow_null: bool = T
     if value is None and allow_null:
         return math.nan
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise MissionError(f"expected a number, got {value!r}", source=source, item=item, field=field)
+        raise MissionError(
+            f"expected a number, got {value!r}", source=source, item=item, field=field
+        )
     return float(value)
 
 
 def _int(value: Any, *, source: str, item: str, field: str) -> int:
     f = _num(value, source=source, item=item, field=field, allow_null=False)
     if not math.isfinite(f) or f != int(f):
-        raise MissionError(f"expected an integer, got {value!r}", source=source, item=item, field=field)
+        raise MissionError(
+            f"expected an integer, got {value!r}", source=source, item=item, field=field
+        )
     return int(f)
 
 
 def _check_home(home: HomePosition, source: str, where: str) -> None:
-    for name, value, limit in (("latitude", home.lat_deg, 90.0), ("longitude", home.lon_deg, 180.0)):
+    for name, value, limit in (
+        ("latitude", home.lat_deg, 90.0),
+        ("longitude", home.lon_deg, 180.0),
+    ):
         if not (math.isfinite(value) and abs(value) <= limit):
             raise MissionError(
                 f"home {name} {value!r} is not a finite value within +/-{limit:g} deg",
@@ -220,9 +227,11 @@ def mission_from_items(
     warn: list[str] = list(warnings)
     if len(items) == 0:
         raise MissionError("the mission has no items", source=source, field="items")
-    names = list(labels) if labels is not None else [
-        f"item {k} (seq {it.source_index})" for k, it in enumerate(items)
-    ]
+    names = (
+        list(labels)
+        if labels is not None
+        else [f"item {k} (seq {it.source_index})" for k, it in enumerate(items)]
+    )
 
     if home.lat_deg == 0.0 and home.lon_deg == 0.0:
         first = next(
@@ -256,7 +265,9 @@ def mission_from_items(
         command = int(it.command)
         frame = cmd.FRAME_ALIASES.get(int(it.frame), int(it.frame))
         if command not in cmd.KNOWN:
-            warn.append(f"{where}: unknown command {command} ignored (no effect on the path assumed)")
+            warn.append(
+                f"{where}: unknown command {command} ignored (no effect on the path assumed)"
+            )
         if command == cmd.DO_JUMP:
             repeat = it.params[1]
             if not math.isfinite(repeat) or repeat < 0:
@@ -281,7 +292,10 @@ def mission_from_items(
             else:
                 if not math.isfinite(alt):
                     raise MissionError(
-                        f"altitude {alt!r} is not a finite number", source=source, item=where, field="altitude"
+                        f"altitude {alt!r} is not a finite number",
+                        source=source,
+                        item=where,
+                        field="altitude",
                     )
                 if frame == cmd.FRAME_GLOBAL:
                     if home.alt_amsl_m is None:
@@ -296,7 +310,10 @@ def mission_from_items(
                 elif frame == cmd.FRAME_GLOBAL_TERRAIN_ALT:
                     terrain_items.append(it.source_index)
                 elif frame == cmd.FRAME_MISSION:
-                    warn.append(f"{where}: frame 2 (MISSION) on a positional item: altitude taken as relative to home")
+                    warn.append(
+                        f"{where}: frame 2 (MISSION) on a positional item: altitude taken as "
+                        "relative to home"
+                    )
                 elif frame != cmd.FRAME_GLOBAL_RELATIVE_ALT:
                     raise MissionError(
                         f"frame {it.frame} is not supported for a positional item (use 0, 3 or 10)",
@@ -306,9 +323,14 @@ def mission_from_items(
                     )
                 if alt < -_ALT_TOLERANCE_M:
                     raise MissionError(
-                        f"altitude {alt:.1f} m is below home", source=source, item=where, field="altitude"
+                        f"altitude {alt:.1f} m is below home",
+                        source=source,
+                        item=where,
+                        field="altitude",
                     )
-        checked.append(replace(it, command=command, frame=frame, lat_deg=lat, lon_deg=lon, alt_rel_m=alt))
+        checked.append(
+            replace(it, command=command, frame=frame, lat_deg=lat, lon_deg=lon, alt_rel_m=alt)
+        )
     splines = [it.source_index for it in checked if it.command == cmd.NAV_SPLINE_WAYPOINT]
     if splines:
         warn.append(
@@ -335,7 +357,9 @@ def mission_from_items(
 
     for name, speed in (("cruise speed", cruise_speed_mps), ("hover speed", hover_speed_mps)):
         if speed is not None and not (math.isfinite(speed) and speed > 0):
-            raise MissionError(f"{name} {speed!r} m/s must be a positive number", source=source, field=name)
+            raise MissionError(
+                f"{name} {speed!r} m/s must be a positive number", source=source, field=name
+            )
 
     return Mission(
         home=home,
@@ -461,7 +485,9 @@ def parse_wpl(text: str, filename: str) -> Mission:
     warn: list[str] = []
     m = re.fullmatch(r"QGC WPL (\d+)", header)
     if m is None:
-        raise MissionError(f"first line {header!r} is not 'QGC WPL 110'", source=filename, item="line 1")
+        raise MissionError(
+            f"first line {header!r} is not 'QGC WPL 110'", source=filename, item="line 1"
+        )
     if m.group(1) != "110":
         warn.append(f"waypoint file version {m.group(1)} read as version 110")
     rows: list[tuple[int, list[float]]] = []
@@ -472,7 +498,8 @@ def parse_wpl(text: str, filename: str) -> Mission:
         where = f"line {lineno}"
         if len(fields) != len(_WPL_COLUMNS):
             raise MissionError(
-                f"expected {len(_WPL_COLUMNS)} tab- or space-separated columns, found {len(fields)}",
+                f"expected {len(_WPL_COLUMNS)} tab- or space-separated columns, "
+                f"found {len(fields)}",
                 source=filename,
                 item=where,
             )
@@ -500,7 +527,9 @@ def parse_wpl(text: str, filename: str) -> Mission:
         where = f"line {lineno} (seq {int(v[0])})"
         for col, idx in (("seq", 0), ("frame", 2), ("command", 3)):
             if not math.isfinite(v[idx]) or v[idx] != int(v[idx]):
-                raise MissionError(f"{v[idx]!r} is not an integer", source=filename, item=where, field=col)
+                raise MissionError(
+                    f"{v[idx]!r} is not an integer", source=filename, item=where, field=col
+                )
         items.append(
             MissionItem(
                 source_index=int(v[0]),
@@ -547,7 +576,9 @@ def parse_qgc_plan(data: Any, filename: str) -> Mission:
         raise MissionError("'mission' is not an object", source=filename, field="mission")
     raw_items = mission.get("items")
     if not isinstance(raw_items, list):
-        raise MissionError("'items' is missing or not a list", source=filename, field=f"{prefix}items")
+        raise MissionError(
+            "'items' is missing or not a list", source=filename, field=f"{prefix}items"
+        )
     if not raw_items:
         raise MissionError("the mission has no items", source=filename, field=f"{prefix}items")
     home = _qgc_home(mission.get("plannedHomePosition"), filename, f"{prefix}plannedHomePosition")
@@ -559,8 +590,10 @@ def parse_qgc_plan(data: Any, filename: str) -> Mission:
     speeds: dict[str, float | None] = {}
     for key in ("cruiseSpeed", "hoverSpeed"):
         value = mission.get(key)
-        speeds[key] = None if value is None else _num(
-            value, source=filename, item=f"{prefix}{key}", field=key, allow_null=False
+        speeds[key] = (
+            None
+            if value is None
+            else _num(value, source=filename, item=f"{prefix}{key}", field=key, allow_null=False)
         )
 
     items: list[MissionItem] = []
@@ -574,7 +607,11 @@ def parse_qgc_plan(data: Any, filename: str) -> Mission:
             ctype = it.get("complexItemType")
             transect = it.get("TransectStyleComplexItem")
             stored = transect.get("Items") if isinstance(transect, dict) else None
-            if ctype in ("survey", "CorridorScan", "StructureScan") and isinstance(stored, list) and stored:
+            if (
+                ctype in ("survey", "CorridorScan", "StructureScan")
+                and isinstance(stored, list)
+                and stored
+            ):
                 for j, sub in enumerate(stored):
                     sub_where = f"{where}.TransectStyleComplexItem.Items[{j}]"
                     items.append(_qgc_simple(sub, filename, sub_where, len(items) + 1))
@@ -604,11 +641,15 @@ def parse_qgc_plan(data: Any, filename: str) -> Mission:
                     item=where,
                     field="complexItemType",
                 )
-        elif kind in ("SimpleItem", "MissionItem", "missionItem") or (kind is None and "command" in it):
+        elif kind in ("SimpleItem", "MissionItem", "missionItem") or (
+            kind is None and "command" in it
+        ):
             items.append(_qgc_simple(it, filename, where, len(items) + 1))
             labels.append(where)
         else:
-            raise MissionError(f"unknown item type {kind!r}", source=filename, item=where, field="type")
+            raise MissionError(
+                f"unknown item type {kind!r}", source=filename, item=where, field="type"
+            )
     return mission_from_items(
         items,
         home,
@@ -631,7 +672,11 @@ def _qgc_home(value: Any, source: str, field: str) -> HomePosition:
         raise MissionError("expected [latitude, longitude, altitude]", source=source, field=field)
     lat = _num(value[0], source=source, item="home", field=f"{field}[0]", allow_null=False)
     lon = _num(value[1], source=source, item="home", field=f"{field}[1]", allow_null=False)
-    alt = _num(value[2], source=source, item="home", field=f"{field}[2]") if len(value) > 2 else math.nan
+    alt = (
+        _num(value[2], source=source, item="home", field=f"{field}[2]")
+        if len(value) > 2
+        else math.nan
+    )
     home = HomePosition(lat, lon, alt if math.isfinite(alt) else None)
     _check_home(home, source, field)
     return home
@@ -641,26 +686,47 @@ def _qgc_simple(it: Any, source: str, where: str, position: int) -> MissionItem:
     if not isinstance(it, dict):
         raise MissionError("item is not an object", source=source, item=where)
     command = _int(it.get("command"), source=source, item=where, field="command")
-    frame = _int(it.get("frame", cmd.FRAME_GLOBAL_RELATIVE_ALT), source=source, item=where, field="frame")
+    frame = _int(
+        it.get("frame", cmd.FRAME_GLOBAL_RELATIVE_ALT), source=source, item=where, field="frame"
+    )
     if "params" in it:
         params = it["params"]
         if not isinstance(params, list) or len(params) != 7:
-            raise MissionError("expected a list of 7 params", source=source, item=where, field="params")
+            raise MissionError(
+                "expected a list of 7 params", source=source, item=where, field="params"
+            )
         p = [_num(v, source=source, item=where, field=f"params[{k}]") for k, v in enumerate(params)]
-        lat_field, lon_field, alt_field = "params[4] (latitude)", "params[5] (longitude)", "params[6] (altitude)"
+        nulls = [v is None for v in params[4:7]]
+        lat_field, lon_field, alt_field = (
+            "params[4] (latitude)",
+            "params[5] (longitude)",
+            "params[6] (altitude)",
+        )
     else:  # v1: param1..param4 and coordinate [lat, lon, alt]
         coord = it.get("coordinate", [0.0, 0.0, 0.0])
         if not isinstance(coord, list) or len(coord) != 3:
-            raise MissionError("expected [latitude, longitude, altitude]", source=source, item=where, field="coordinate")
-        p = [_num(it.get(f"param{k}", 0.0), source=source, item=where, field=f"param{k}") for k in (1, 2, 3, 4)]
-        p += [_num(v, source=source, item=where, field=f"coordinate[{k}]") for k, v in enumerate(coord)]
+            raise MissionError(
+                "expected [latitude, longitude, altitude]",
+                source=source,
+                item=where,
+                field="coordinate",
+            )
+        p = [
+            _num(it.get(f"param{k}", 0.0), source=source, item=where, field=f"param{k}")
+            for k in (1, 2, 3, 4)
+        ]
+        p += [
+            _num(v, source=source, item=where, field=f"coordinate[{k}]")
+            for k, v in enumerate(coord)
+        ]
+        nulls = [v is None for v in coord]
         lat_field, lon_field, alt_field = "coordinate[0]", "coordinate[1]", "coordinate[2]"
     lat, lon, alt = p[4], p[5], p[6]
     if command in cmd.POSITIONAL:
-        if math.isnan(lat) or math.isnan(lon):
-            field = lat_field if math.isnan(lat) else lon_field
+        if nulls[0] or nulls[1]:
+            field = lat_field if nulls[0] else lon_field
             raise MissionError("position is null", source=source, item=where, field=field)
-        if math.isnan(alt) and command != cmd.NAV_LAND:
+        if nulls[2] and command != cmd.NAV_LAND:
             alt, frame = _qgc_altitude_fallback(it, source, where, alt_field)
     else:
         lat = 0.0 if math.isnan(lat) else lat
@@ -679,7 +745,9 @@ def _qgc_simple(it: Any, source: str, where: str, position: int) -> MissionItem:
     )
 
 
-def _qgc_altitude_fallback(it: dict[str, Any], source: str, where: str, alt_field: str) -> tuple[float, int]:
+def _qgc_altitude_fallback(
+    it: dict[str, Any], source: str, where: str, alt_field: str
+) -> tuple[float, int]:
     """QGC leaves params[6] null when it could not query terrain: use Altitude + AltitudeMode."""
     altitude = it.get("Altitude")
     mode = it.get("AltitudeMode")
@@ -725,8 +793,12 @@ def mission_from_native(data: Mapping[str, Any], *, source: str = "native") -> M
             raise MissionError("item is not an object", source=src, item=where)
         params = it.get("params", [0.0, 0.0, 0.0, 0.0])
         if not isinstance(params, list) or len(params) != 4:
-            raise MissionError("expected a list of 4 params", source=src, item=where, field="params")
-        p = tuple(_num(v, source=src, item=where, field=f"params[{j}]") for j, v in enumerate(params))
+            raise MissionError(
+                "expected a list of 4 params", source=src, item=where, field="params"
+            )
+        p = tuple(
+            _num(v, source=src, item=where, field=f"params[{j}]") for j, v in enumerate(params)
+        )
         items.append(
             MissionItem(
                 source_index=_int(it.get("seq", k + 1), source=src, item=where, field="seq"),
@@ -743,7 +815,9 @@ def mission_from_native(data: Mapping[str, Any], *, source: str = "native") -> M
     speeds = {}
     for key in ("cruise_speed_mps", "hover_speed_mps"):
         v = data.get(key)
-        speeds[key] = None if v is None else _num(v, source=src, item=key, field=key, allow_null=False)
+        speeds[key] = (
+            None if v is None else _num(v, source=src, item=key, field=key, allow_null=False)
+        )
     return mission_from_items(
         items,
         HomePosition(lat, lon, alt),
@@ -773,7 +847,9 @@ def mission_to_native(mission: Mission) -> dict[str, Any]:
             {
                 "seq": it.source_index,
                 "command": it.command,
-                "frame": cmd.FRAME_GLOBAL_RELATIVE_ALT if it.frame == cmd.FRAME_GLOBAL else it.frame,
+                "frame": cmd.FRAME_GLOBAL_RELATIVE_ALT
+                if it.frame == cmd.FRAME_GLOBAL
+                else it.frame,
                 "params": [None if math.isnan(p) else p for p in it.params],
                 "lat_deg": it.lat_deg,
                 "lon_deg": it.lon_deg,

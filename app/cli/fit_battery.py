@@ -1,0 +1,235 @@
+"""``flightmargin fit-battery``: identify a battery model from a pulse-discharge test CSV."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from app.cli import UserError
+from app.core.battery.identify import (
+    BatteryIdentification,
+    BatteryValidation,
+    discharge_window,
+    identify_battery,
+    validate_battery,
+)
+from app.core.battery.model import BatteryModel
+from app.core.battery.pack import scale_to_pack
+from app.logs.battery_test_csv import BatteryTestCsvError, read_battery_test_csv
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "fit-battery",
+        help="fit the 1-RC battery model and fuzzy OCV curves to a pulse-discharge test",
+        description=(
+            "Identify R_i, R_d, C_d and the fuzzy OCV(SoC)/SoC(OCV) models (paper "
+            "Section 3.3) from a cycler CSV of a pulse-discharge (HPPC) test that starts "
+            "fully charged and ends at the discharge cut-off."
+        ),
+    )
+    parser.add_argument(
+        "csv", metavar="CSV", help="cycler CSV (Time(s), Current(A), Voltage(V), Mode)"
+    )
+    parser.add_argument("--json", action="store_true", help="print the battery profile as JSON")
+    parser.add_argument(
+        "--rules",
+        type=int,
+        default=8,
+        metavar="N",
+        help="rules of each fuzzy OCV model (default 8)",
+    )
+    parser.add_argument(
+        "--series",
+        type=int,
+        default=1,
+        metavar="S",
+        help="cells in series of the pack to output (default 1)",
+    )
+    parser.add_argument(
+        "--parallel",
+        type=int,
+        default=1,
+        metavar="P",
+        help="cells in parallel of the pack to output (default 1)",
+    )
+    parser.add_argument(
+        "--validate",
+        metavar="CSV2",
+        help="a discharge test of the same cell to validate the model on",
+    )
+    parser.add_argument("--plot", metavar="PNG", help="save measured vs model plots here")
+    parser.add_argument("--name", help="name of the battery profile (default from the file)")
+    parser.set_defaults(func=run)
+
+
+def _read(path: str) -> Any:
+    try:
+        return read_battery_test_csv(path)
+    except BatteryTestCsvError as exc:
+        raise UserError(str(exc)) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    if not 2 <= args.rules <= 20:
+        raise UserError(f"--rules must be between 2 and 20, got {args.rules}")
+    if args.series < 1 or args.parallel < 1:
+        raise UserError("--series and --parallel must be >= 1")
+    test = _read(args.csv)
+    name = args.name or f"fitted-{Path(args.csv).stem}"
+    try:
+        ident = identify_battery(
+            test.time_s, test.current_a, test.voltage_v, n_rules=args.rules, name=name
+        )
+    except ValueError as exc:
+        raise UserError(f"{args.csv}: cannot identify a battery model: {exc}") from None
+
+    validation = None
+    if args.validate:
+        other = _read(args.validate)
+        try:
+            window = discharge_window(other.time_s, other.current_a)
+            validation = validate_battery(
+                ident.battery,
+                other.time_s[window],
+                other.current_a[window],
+                other.voltage_v[window],
+            )
+        except ValueError as exc:
+            raise UserError(f"{args.validate}: cannot validate on this file: {exc}") from None
+
+    cell = ident.battery
+    if validation is not None:
+        stats = dict(cell.fit_stats)
+        stats["validation"] = {"source": other.source, **validation.to_stats()}
+        cell = BatteryModel(
+            name=cell.name,
+            capacity_ah=cell.capacity_ah,
+            nominal_voltage_v=cell.nominal_voltage_v,
+            ecm=cell.ecm,
+            ocv_of_soc=cell.ocv_of_soc,
+            soc_of_ocv=cell.soc_of_ocv,
+            fit_stats=stats,
+        )
+    battery = cell
+    if args.series != 1 or args.parallel != 1:
+        battery = scale_to_pack(
+            cell,
+            args.series,
+            args.parallel,
+            name=args.name or f"{name}-{args.series}s{args.parallel}p",
+        )
+        if validation is not None:
+            # Voltages of identical cells in series add, as in scale_to_pack.
+            battery.fit_stats["validation"] = {
+                k: (v * args.series if k.endswith("_v") else v)
+                for k, v in cell.fit_stats["validation"].items()
+            }
+
+    if args.plot:
+        _plot(ident, validation, args.plot)
+
+    if args.json:
+        print(json.dumps(battery.to_dict(), indent=2))
+    else:
+        print(
+            _summary(
+                test.source,
+                ident,
+                battery,
+                validation,
+                validation_source=args.validate or "",
+                pack=battery is not cell,
+            )
+        )
+    return 0
+
+
+def _summary(
+    source: str,
+    ident: BatteryIdentification,
+    battery: BatteryModel,
+    validation: BatteryValidation | None,
+    *,
+    validation_source: str,
+    pack: bool,
+) -> str:
+    cell = ident.battery
+    s = cell.fit_stats
+    e = cell.ecm
+    lines = [
+        f"battery model fitted to {source}",
+        f"  samples used          {s['n_samples']} over {s['duration_s'] / 3600:.1f} h "
+        f"(from the first rest at t = {ident.time_s[0]:.0f} s)",
+        f"  rest (OCV) points     {s['n_rest_points']}",
+        "cell 1-RC model (Eqs. 20-23):",
+        f"  R_i                   {e.r_i_ohm * 1e3:.3f} mOhm",
+        f"  R_d                   {e.r_d_ohm * 1e3:.3f} mOhm",
+        f"  C_d                   {e.c_d_f:.0f} F   (tau = R_d C_d = {e.tau_s:.1f} s)",
+        f"  C_T                   {e.c_t_f:.0f} F   (Q_B = {cell.capacity_ah:.2f} Ah, eta = 1)",
+        f"  nominal voltage       {cell.nominal_voltage_v:.3f} V (mean OCV over SoC 0-1)",
+        f"fuzzy OCV models: {s['ocv_rules']} rules each, OCV fit error "
+        f"{s['ocv_fuzzy_max_abs_error_v'] * 1e3:.1f} mV max, "
+        f"round trip SoC(OCV(s)) within {s['round_trip_max_abs_soc']:.3f}, "
+        f"{'monotone' if s['ocv_monotone'] else 'NOT monotone: try another --rules'}",
+        f"terminal voltage error on the fit data: RMSE {s['rmse_v'] * 1e3:.1f} mV, "
+        f"max {s['max_abs_error_v'] * 1e3:.1f} mV",
+    ]
+    if validation is not None:
+        lines.append(
+            f"validation ({validation_source}, first discharge, "
+            f"{validation.n_samples} samples, start SoC {validation.soc0:.3f}): "
+            f"RMSE {validation.rmse_v * 1e3:.1f} mV, max {validation.max_abs_error_v * 1e3:.1f} mV"
+        )
+    if pack:
+        lines.append(
+            f"pack {battery.cells_series}S{battery.cells_parallel}P: "
+            f"R_i {battery.ecm.r_i_ohm * 1e3:.3f} mOhm, {battery.capacity_ah:.2f} Ah, "
+            f"{battery.nominal_voltage_v:.2f} V nominal"
+        )
+    return "\n".join(lines)
+
+
+def _plot(ident: BatteryIdentification, validation: BatteryValidation | None, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    rows = 3 if validation is not None else 2
+    fig, axes = plt.subplots(rows, 1, figsize=(10, 3.2 * rows))
+    t_h = (ident.time_s - ident.time_s[0]) / 3600
+    ax = axes[0]
+    ax.plot(t_h, ident.voltage_v, lw=0.8, label="measured")
+    ax.plot(t_h, ident.model_voltage_v, lw=0.8, label="model")
+    rmse = ident.battery.fit_stats["rmse_v"] * 1e3
+    ax.set(xlabel="time [h]", ylabel="terminal voltage [V]", title=f"fit: RMSE {rmse:.1f} mV")
+    ax.legend()
+    ax = axes[1]
+    grid = np.linspace(0, 1, 401)
+    ax.plot(ident.ocv_curve_soc, ident.ocv_curve_v, lw=1, label="interpolated OCV")
+    ax.plot(grid, ident.battery.ocv_of_soc(grid), "--", lw=1, label="fuzzy OCV(SoC)")
+    ax.plot(ident.rest_soc, ident.rest_ocv_v, "o", label="rest points")
+    ax.set(xlabel="SoC", ylabel="OCV [V]")
+    ax.legend()
+    if validation is not None:
+        ax = axes[2]
+        tv = (validation.time_s - validation.time_s[0]) / 3600
+        ax.plot(tv, validation.voltage_v, lw=0.8, label="measured")
+        ax.plot(tv, validation.model_voltage_v, lw=0.8, label="model")
+        ax.set(
+            xlabel="time [h]",
+            ylabel="terminal voltage [V]",
+            title=f"validation: RMSE {validation.rmse_v * 1e3:.1f} mV",
+        )
+        ax.legend()
+    fig.tight_layout()
+    try:
+        fig.savefig(path, dpi=110)
+    except OSError as exc:
+        raise UserError(f"cannot write the plot to {path}: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)

@@ -1,0 +1,51 @@
+"""``flightmargin import-log LOG --out record.csv``: a flight log into the normalised record."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from app.cli import UserError
+from app.logs import LogError, load_flight_log, write_record_csv
+from app.logs.summary import format_summary, summarize
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "import-log",
+        help="import a PX4 ULog / ArduPilot DataFlash log into a flight record CSV",
+        description=(
+            "Read a PX4 .ulg, an ArduPilot .bin/.log or a record CSV, resample it onto one "
+            "10 Hz clock with masks of measured samples, write the record CSV and print a "
+            "summary (duration, airborne time, ranges, raw sample rates, warnings)."
+        ),
+    )
+    p.add_argument("log", help="flight log file")
+    p.add_argument("--out", help="record CSV to write (omit to only print the summary)")
+    p.add_argument(
+        "--allow-no-current",
+        action="store_true",
+        help="import a log without battery current (with a warning) instead of refusing it",
+    )
+    p.add_argument(
+        "--with-metadata",
+        action="store_true",
+        help="write source, warnings and metadata as '#' comment lines before the header",
+    )
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        record = load_flight_log(args.log, require_current=not args.allow_no_current)
+    except LogError as exc:
+        raise UserError(str(exc)) from None
+    if args.out:
+        try:
+            write_record_csv(record, args.out, with_metadata=args.with_metadata)
+        except OSError as exc:
+            raise UserError(f"{args.out}: cannot write: {exc.strerror or exc}") from None
+    print(format_summary(summarize(record)))
+    if args.out:
+        print(f"wrote {len(record)} samples to {args.out}")
+    return 0

@@ -1,0 +1,179 @@
+"""``flightmargin replay LOG --vehicle PROFILE``: the paper's validation (Section 4.3).
+
+Runs the online estimator (:mod:`app.core.estimator`) over a recorded flight and prints
+the timeline and the error of the energy still needed, in seconds at mean power.
+LOG may be ``LOG@START:END`` to replay only a window of the record.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from typing import Any
+
+import numpy as np
+
+from app.cli import UserError
+from app.core.estimator import MissionAhead, ReplayResult, ReplaySettings, replay_flight
+from app.core.power import PowerModel
+from app.logs import LogError
+from app.logs.selection import load_log_argument
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "replay",
+        help="replay a flight log through the online estimator (EKF, RLS, power model)",
+        description=(
+            "Replay a recorded flight sample by sample: EKF SoC, RLS on (thrust, voltage), "
+            "subsystem 1 with the moving-average error, and at each waypoint subsystem 2 "
+            "over the rest of the flight. Prints max and mean |E_R - E^_R| / P_m in seconds."
+        ),
+    )
+    p.add_argument("log", help="flight log (LOG@START:END for a window)")
+    p.add_argument("--vehicle", required=True, help="vehicle profile JSON or built-in name")
+    p.add_argument("--power-model", help="power model JSON (from train-power) to use instead")
+    p.add_argument("--mission", help="mission file: predict with its remaining segments")
+    p.add_argument("--interval", type=float, default=10.0,
+                   help="seconds between evaluations when there is no mission (default 10)")  # fmt: skip
+    p.add_argument("--soc0", type=float, default=None, help="initial SoC (default: from voltage)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", help="write Fig. 14 / Fig. 17 counterparts to this PNG")
+    p.set_defaults(func=run)
+
+
+def _vehicle(args: argparse.Namespace) -> Any:
+    from app.profiles import ProfileError, load_vehicle
+
+    try:
+        vehicle = load_vehicle(args.vehicle)
+    except ProfileError as exc:
+        raise UserError(str(exc)) from None
+    if args.power_model:
+        try:
+            with open(args.power_model, encoding="utf-8") as fh:
+                model = PowerModel.from_dict(json.load(fh))
+        except OSError as exc:
+            raise UserError(f"{args.power_model}: cannot read: {exc.strerror or exc}") from None
+        except (ValueError, KeyError, TypeError) as exc:
+            raise UserError(f"{args.power_model}: not a power model JSON ({exc})") from None
+        vehicle = dataclasses.replace(vehicle, power_model=model)
+    return vehicle
+
+
+def _mission(path: str, vehicle: Any) -> MissionAhead:
+    from app.core.mission.legs import plan_legs
+    from app.core.mission.parse import MissionError, read_mission_file
+    from app.core.mission.profile import velocity_profile
+
+    try:
+        mission = read_mission_file(path)
+        prof = velocity_profile(plan_legs(mission, vehicle.navigation), vehicle.navigation)
+    except MissionError as exc:
+        raise UserError(str(exc)) from None
+    return MissionAhead(
+        v_v_mps=prof.v_v_mps, v_h_mps=prof.v_h_mps, duration_s=prof.duration_s,
+        item_index=np.asarray(prof.item_index, dtype=np.int64),
+    )  # fmt: skip
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        record = load_log_argument(args.log)
+    except LogError as exc:
+        raise UserError(str(exc)) from None
+    vehicle = _vehicle(args)
+    mission = _mission(args.mission, vehicle) if args.mission else None
+    try:
+        settings = ReplaySettings(waypoint_interval_s=args.interval, soc0=args.soc0)
+        result = replay_flight(record, vehicle, settings=settings, mission=mission)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    if args.plot:
+        plot_replay(result, args.plot, title=record.source)
+    if args.json:
+        out = result.to_dict()
+        out["source"] = record.source
+        out["vehicle"] = vehicle.name
+        print(json.dumps(out, indent=1))
+        return 0
+    print(format_replay(result, record.source, vehicle.name))
+    if args.plot:
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def format_replay(r: ReplayResult, source: str, vehicle: str) -> str:
+    tl = r.timeline
+    lines = [
+        f"replay of {source} with vehicle {vehicle!r}",
+        f"flight time {r.flight_time_s:.1f} s, energy used {r.energy_used_j / 3600:.2f} Wh, "
+        f"mean power P_m {r.mean_power_w:.1f} W",
+        f"waypoints: {tl.time_s.size} ({r.waypoint_source}); prediction from {r.prediction_source}",
+        "",
+        f"{'t [s]':>7} {'seq':>4} {'E_R meas [Wh]':>14} {'E_R pred [Wh]':>14} {'err [s]':>8} "
+        f"{'e~p [W]':>8} {'SoC ekf':>8} {'SoC cc':>7} {'SoC_min':>8} {'t_m [s]':>8}",
+    ]
+    for k in range(tl.time_s.size):
+        lines.append(
+            f"{tl.time_s[k]:7.1f} {int(tl.mission_seq[k]):4d} {tl.energy_measured_j[k] / 3600:14.3f} "
+            f"{tl.energy_predicted_j[k] / 3600:14.3f} {tl.error_s[k]:8.2f} "
+            f"{tl.e_p_smoothed_w[k]:8.1f} {tl.soc_ekf[k]:8.3f} {tl.soc_cc[k]:7.3f} "
+            f"{tl.soc_min[k]:8.3f} {tl.margin_s[k]:8.0f}"
+        )
+    lines += [
+        "",
+        f"max |E_R - E^_R| / P_m:  {r.max_abs_error_s:.2f} s "
+        f"({100 * r.max_abs_error_share:.2f} % of the flight time)",
+        f"mean |E_R - E^_R| / P_m: {r.mean_abs_error_s:.2f} s "
+        f"({100 * r.mean_abs_error_share:.2f} % of the flight time)",
+        "error histogram (Fig. 15), s: "
+        + ", ".join(
+            f"[{a:g}, {b:g}): {c}"
+            for a, b, c in zip(
+                r.histogram_edges_s[:-1], r.histogram_edges_s[1:], r.histogram_counts, strict=True
+            )
+            if c
+        ),
+        f"SoC: start {r.soc0:.3f}; EKF vs coulomb counting: max |diff| "
+        f"{r.soc_ekf_vs_cc_max_abs:.3f}, at landing {r.soc_ekf_vs_cc_final:.3f}",
+    ]
+    lines += [f"warning: {w}" for w in r.warnings]
+    return "\n".join(lines)
+
+
+def plot_replay(r: ReplayResult, path: str, *, title: str = "") -> None:
+    """Fig. 14 (E_R predicted vs measured from each waypoint) and Fig. 17 (SoC, SoC_min, t_m)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tl, tr = r.timeline, r.traces
+    fig, axes = plt.subplots(3, 1, figsize=(9, 10), sharex=True)
+    ax = axes[0]
+    ax.plot(tl.time_s, tl.energy_measured_j / 3600, "o-", label="E_R measured")
+    ax.plot(tl.time_s, tl.energy_predicted_j / 3600, "s--", label="E_R predicted (Eq. 17)")
+    ax.set_ylabel("energy still needed [Wh]")
+    ax.set_title(f"Fig. 14 counterpart: {title}", fontsize=9)
+    ax.legend()
+    ax = axes[1]
+    ax.plot(tr.time_s, tr.soc_ekf, label="SoC (EKF)")
+    ax.plot(tr.time_s, tr.soc_cc, ":", label="SoC (coulomb counting)")
+    ax.step(tl.time_s, tl.soc_min, where="post", label="SoC_min (Eq. 36)")
+    ax.set_ylabel("SoC")
+    ax.set_title("Fig. 17 counterpart", fontsize=9)
+    ax.legend()
+    ax = axes[2]
+    ax.plot(tl.time_s, tl.margin_s, "o-", label="t_m (Eq. 39)")
+    ax.set_ylabel("flight-time margin [s]")
+    ax.set_xlabel("time from take-off [s]")
+    ax.legend()
+    fig.tight_layout()
+    try:
+        fig.savefig(path, dpi=110)
+    except OSError as exc:
+        raise UserError(f"{path}: cannot write the plot: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)

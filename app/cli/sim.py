@@ -1,0 +1,152 @@
+"""``flightmargin sim``: fly a mission on the simulated vehicle (live MAVLink or offline)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.cli import UserError
+
+VALIDATION_NAME = "validation"
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "sim",
+        help="fly a mission on the simulated hexarotor (MAVLink on 127.0.0.1, or --offline)",
+        description=(
+            "Simulate a multirotor flying MISSION_FILE (QGC .plan, QGC WPL, or 'validation' for "
+            "the included 42-waypoint validation mission). Live: speaks MAVLink (PX4, AUTO.MISSION) "
+            "to --url on the loopback interface. --offline: runs as fast as possible and writes the "
+            "normalised flight record plus truth columns to --log."
+        ),
+    )
+    p.add_argument("mission", metavar="MISSION_FILE", nargs="?", help="mission file, or 'validation'")
+    p.add_argument("--vehicle", default="paper-hexarotor", help="vehicle profile (default paper-hexarotor)")
+    p.add_argument("--aged-pack", action="store_true", help="fly an aged battery (85%% capacity, 1.5x resistance)")
+    p.add_argument("--url", default="udpout:127.0.0.1:14540", help="MAVLink URL, loopback only")
+    p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
+    p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
+    p.add_argument("--wind-kmh", type=float, default=5.0, help="mean wind (default 5 km/h)")
+    p.add_argument("--gust-kmh", type=float, default=22.0, help="peak gust (default 22 km/h)")
+    p.add_argument("--wind-from-deg", type=float, default=270.0, help="wind direction, from (deg)")
+    p.add_argument("--fault", action="append", default=[], metavar="KIND=VALUE@TIME",
+                   help="inject a fault: rotor-efficiency=0.85@120, payload=0.5@60, wind=2@100, "
+                        "cell-resistance=3@200, dropout=10@150 (repeatable)")
+    p.add_argument("--soc0", type=float, default=1.0, help="initial state of charge (default 1)")
+    p.add_argument("--hover-after-mission", action="store_true",
+                   help="if the mission ends in the air, hover there until the battery ends the flight")
+    p.add_argument("--log", type=Path, help="write the flight record CSV (with truth columns) here")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--offline", action="store_true", help="no network: simulate as fast as possible")
+    p.add_argument("--max-wall-s", type=float, default=None, help="live: stop after this many wall seconds")
+    p.add_argument("--training", type=int, default=0, metavar="N",
+                   help="instead of a mission, simulate N training flights (paper's Experiment 2) "
+                        "offline into --out-dir")
+    p.add_argument("--out-dir", type=Path, help="directory for --training records")
+    p.set_defaults(func=run)
+
+
+def _build(args: argparse.Namespace) -> tuple[Any, ...]:
+    from app.core.mission.parse import MissionError, read_mission_file
+    from app.profiles import ProfileError, load_vehicle
+    from app.sim.faults import parse_fault
+    from app.sim.training import validation_mission
+    from app.sim.vehicle import truth_vehicle
+    from app.sim.wind import WindSettings
+
+    try:
+        profile = load_vehicle(args.vehicle)
+    except ProfileError as exc:
+        raise UserError(str(exc)) from None
+    try:
+        truth = truth_vehicle(profile.name)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    if args.aged_pack:
+        from dataclasses import replace
+
+        truth = replace(truth, battery=truth.battery.aged())
+    try:
+        faults = [parse_fault(f) for f in args.fault]
+        wind = WindSettings(mean_kmh=args.wind_kmh, gust_kmh=args.gust_kmh, from_deg=args.wind_from_deg)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    if not 0.0 <= args.soc0 <= 1.0:
+        raise UserError(f"--soc0 must be in [0, 1], got {args.soc0}")
+    mission = None
+    if args.mission is not None:
+        try:
+            mission = validation_mission() if args.mission == VALIDATION_NAME else read_mission_file(args.mission)
+        except MissionError as exc:
+            raise UserError(str(exc)) from None
+    return profile, truth, faults, wind, mission
+
+
+def _summary(res: Any) -> str:
+    mc = "-" if res.mission_complete_time_s is None else f"{res.mission_complete_time_s:.1f} s"
+    tm = "-" if res.true_margin_s is None else f"{res.true_margin_s:.1f} s"
+    soc = res.record["true_soc"][-1]
+    return (
+        f"end: {res.end_reason} at {res.end_time_s:.1f} s; mission complete: {mc}; "
+        f"true margin: {tm}; energy {res.energy_j / 3600:.2f} Wh; final true SoC {soc:.3f}"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.logs.csv_record import write_record_csv
+    from app.sim.simulator import SimConfig, Simulator
+    from app.sim.training import training_flights
+
+    profile, truth, faults, wind, mission = _build(args)
+    rng = np.random.default_rng(args.seed)
+    if args.training:
+        if args.out_dir is None:
+            raise UserError("--training needs --out-dir")
+        args.out_dir.mkdir(parents=True, exist_ok=True)
+        results = training_flights(args.training, rng, vehicle=truth, nav=profile.navigation)
+        for k, res in enumerate(results):
+            path = args.out_dir / f"training-{k:03d}.csv"
+            write_record_csv(res.record, path, with_metadata=True)
+            print(f"{path}: {len(res.record)} samples, {res.end_time_s:.0f} s, {res.end_reason}")
+        return 0
+    if mission is None:
+        raise UserError("give a MISSION_FILE (or 'validation'), or --training N")
+    config = SimConfig(soc0=args.soc0, hover_after_mission=args.hover_after_mission)
+    try:
+        sim = Simulator(mission, vehicle=truth, nav=profile.navigation, wind=wind, rng=rng,
+                        faults=faults, config=config)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    if args.offline:
+        if args.log is None:
+            raise UserError("--offline needs --log FILE for the flight record")
+        res = sim.run()
+    else:
+        from app.sim.mavlink_vehicle import MavlinkVehicle
+
+        try:
+            vehicle = MavlinkVehicle(sim, url=args.url, sysid=args.sysid, speedup=args.speedup)
+        except (ValueError, OSError) as exc:
+            raise UserError(str(exc)) from None
+        print(f"flying {mission.source} as system {args.sysid} on {args.url} (x{args.speedup:g}); Ctrl-C stops")
+        try:
+            vehicle.run(max_wall_s=args.max_wall_s)
+        finally:
+            vehicle.close()
+        if not sim.finished:
+            sim.end_reason, sim.end_time_s = "time_limit", sim.time_s
+        if sim.step_index == 0:
+            print("stopped before the simulation started")
+            return 0
+        res = sim.result()
+    if args.log is not None:
+        try:
+            write_record_csv(res.record, args.log, with_metadata=True)
+        except OSError as exc:
+            raise UserError(f"{args.log}: cannot write ({exc.strerror or exc})") from None
+    print(_summary(res))
+    return 0

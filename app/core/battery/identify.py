@@ -1,0 +1,492 @@
+"""Battery identification from a pulse-discharge (HPPC-like) test, Section 3.3.1 / Experiment 1.
+
+The paper characterises its battery with constant-current discharges separated by
+15-minute relaxations (Section 4.1, Fig. 11). :func:`identify_battery` does the same
+for any such test:
+
+1. Rests are runs with ``|I| < rest_current_a`` lasting at least ``min_rest_s``
+   (:func:`find_rests`). The trace starts at the relaxed end of the first rest, taken
+   as ``soc_start`` (1.0: HPPC tests begin fully charged); earlier samples are dropped.
+2. The relaxed end of every rest is an OCV point; its SoC comes from Coulomb counting,
+   Eq. (21), from the start.
+3. R_i, R_d and C_d are fitted by ``scipy.optimize.least_squares`` on the terminal
+   voltage of the whole trace, Eqs. (21)-(24), with OCV(SoC) a monotone cubic (PCHIP)
+   interpolant of the rest points. Below the lowest rest point, where the test ends in a
+   discharge to the cut-off, ``n_tail_knots`` OCV knots are fitted as well.
+4. The fuzzy OCV(SoC) and SoC(OCV) models are fitted to the interpolated curve
+   (:func:`app.core.battery.ocv.fit_ocv_models`), and the statistics are those of the
+   final :class:`BatteryModel` (fuzzy OCV) over the trace.
+
+C_T and Q_B. The voltage constrains OCV as a function of the charge removed; C_T only
+sets the scale of the SoC axis, so it is not identifiable from voltage alone (any C_T
+fits equally well with rescaled OCV points). The SoC axis is therefore fixed by
+definition: SoC = ``soc_start`` at the first rest and 0 at the end of the test (the
+discharge cut-off), so ``Q_B`` is the net charge removed between them, ``eta = 1`` and
+``C_T = 3600 Q_B`` (Eq. (20)). Pass ``capacity_ah`` to impose another capacity.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.interpolate import PchipInterpolator
+from scipy.optimize import least_squares
+
+from app.core.battery.ecm import Hold, coulomb_count, simulate_ecm, simulate_ecm_parameters
+from app.core.battery.model import SECONDS_PER_HOUR, BatteryModel, EcmParameters
+from app.core.battery.ocv import fit_ocv_models
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True, eq=False)
+class RestPeriods:
+    """Rest runs found by :func:`find_rests`.
+
+    Attributes
+    ----------
+    start_index, end_index : ndarray of int, shape (K,)
+        First and last (relaxed) sample of each rest, inclusive.
+    duration_s : ndarray, shape (K,)
+    """
+
+    start_index: IntArray
+    end_index: IntArray
+    duration_s: FloatArray
+
+    @property
+    def count(self) -> int:
+        return int(self.start_index.size)
+
+
+def find_rests(
+    time_s: ArrayLike,
+    current_a: ArrayLike,
+    *,
+    rest_current_a: float = 0.05,
+    min_rest_s: float = 600.0,
+) -> RestPeriods:
+    """Runs of samples with ``|I| < rest_current_a`` lasting at least ``min_rest_s``.
+
+    Parameters
+    ----------
+    time_s, current_a : array_like, shape (N,)
+    rest_current_a : float
+        Cyclers log a few mA during rests; the default suits cells of a few Ah and more.
+    min_rest_s : float
+        Duration from the first to the last sample of the run.
+
+    Returns
+    -------
+    RestPeriods
+    """
+    t = np.asarray(time_s, dtype=float).ravel()
+    rest = np.abs(np.asarray(current_a, dtype=float).ravel()) < rest_current_a
+    edges = np.diff(np.concatenate([[0], rest.astype(np.int8), [0]]))
+    start = np.flatnonzero(edges == 1)
+    end = np.flatnonzero(edges == -1) - 1
+    duration = t[end] - t[start]
+    ok = duration >= min_rest_s
+    return RestPeriods(
+        start_index=start[ok].astype(np.int64),
+        end_index=end[ok].astype(np.int64),
+        duration_s=duration[ok],
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class BatteryIdentification:
+    """Result of :func:`identify_battery`: the model plus what is needed to plot it.
+
+    Attributes
+    ----------
+    battery : BatteryModel
+        ``fit_stats`` holds ``rmse_v``, ``max_abs_error_v`` (final model over the
+        trace), ``n_rest_points``, ``n_samples``, the fitted parameters, the
+        least-squares cost and status, and the OCV model's own errors.
+    time_s, current_a, voltage_v : ndarray, shape (N,)
+        The trace used (from the first rest's relaxed end).
+    model_voltage_v, soc : ndarray, shape (N,)
+        The final model's terminal voltage and SoC along the trace.
+    rest_time_s, rest_soc, rest_ocv_v : ndarray, shape (K,)
+        OCV points (relaxed rest ends), SoC decreasing in test order.
+    ocv_curve_soc, ocv_curve_v : ndarray, shape (M,)
+        The interpolated OCV curve (with fitted tail knots) the fuzzy model was fitted to.
+    start_index : int
+        Index in the caller's arrays of the trace's first sample.
+    """
+
+    battery: BatteryModel
+    time_s: FloatArray
+    current_a: FloatArray
+    voltage_v: FloatArray
+    model_voltage_v: FloatArray
+    soc: FloatArray
+    rest_time_s: FloatArray
+    rest_soc: FloatArray
+    rest_ocv_v: FloatArray
+    ocv_curve_soc: FloatArray
+    ocv_curve_v: FloatArray
+    start_index: int
+
+    @property
+    def residual_v(self) -> FloatArray:
+        """Model minus measured terminal voltage, shape (N,)."""
+        return self.model_voltage_v - self.voltage_v
+
+
+def _check_trace(
+    time_s: ArrayLike, current_a: ArrayLike, voltage_v: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    t = np.asarray(time_s, dtype=float).ravel()
+    i = np.asarray(current_a, dtype=float).ravel()
+    v = np.asarray(voltage_v, dtype=float).ravel()
+    if not (t.size == i.size == v.size):
+        raise ValueError(
+            f"time_s, current_a and voltage_v have {t.size}, {i.size}, {v.size} samples: "
+            "they must agree"
+        )
+    for name, arr in (("time_s", t), ("current_a", i), ("voltage_v", v)):
+        if not np.all(np.isfinite(arr)):
+            k = int(np.flatnonzero(~np.isfinite(arr))[0])
+            raise ValueError(f"{name} is not finite at sample {k}")
+    if np.any(np.diff(t) < 0):
+        k = int(np.flatnonzero(np.diff(t) < 0)[0]) + 1
+        raise ValueError(f"time_s decreases at sample {k}")
+    return t, i, v
+
+
+def _initial_r_i(t: FloatArray, i: FloatArray, v: FloatArray) -> float:
+    """Median ``-dV/dI`` over current steps sampled within a second: R_i's first guess."""
+    di, dv, dt = np.diff(i), np.diff(v), np.diff(t)
+    step = (np.abs(di) > 0.1 * max(float(np.max(np.abs(i))), 1e-9)) & (dt <= 1.0)
+    r = -dv[step] / di[step]
+    r = r[r > 0]
+    if r.size:
+        return float(np.median(r))
+    return float(max(np.ptp(v), 0.01) / (10.0 * max(float(np.max(np.abs(i))), 1e-3)))
+
+
+def identify_battery(
+    time_s: ArrayLike,
+    current_a: ArrayLike,
+    voltage_v: ArrayLike,
+    *,
+    n_rules: int = 8,
+    rest_current_a: float = 0.05,
+    min_rest_s: float = 600.0,
+    soc_start: float = 1.0,
+    capacity_ah: float | None = None,
+    n_tail_knots: int = 2,
+    hold: Hold = "next",
+    name: str = "fitted-cell",
+) -> BatteryIdentification:
+    """Identify the 1-RC model, Eqs. (20)-(24), and fuzzy OCV models from a pulse test.
+
+    See the module docstring for the method. Every sample of the trace is used (a
+    13,000-sample HPPC fits in well under a second: the simulation is vectorised).
+
+    Parameters
+    ----------
+    time_s, current_a, voltage_v : array_like, shape (N,)
+        Discharge current positive.
+    n_rules : int
+        Rules of each fuzzy OCV model.
+    rest_current_a, min_rest_s : float
+        Rest detection, :func:`find_rests`.
+    soc_start : float
+        SoC at the relaxed end of the first rest.
+    capacity_ah : float, optional
+        Q_B; by default the net charge removed from the first rest to the end.
+    n_tail_knots : int
+        OCV knots fitted below the lowest rest point (0 to extrapolate the PCHIP).
+    hold : {"next", "previous"}
+        Current hold convention, :mod:`app.core.battery.ecm`; cyclers log "next".
+    name : str
+
+    Returns
+    -------
+    BatteryIdentification
+
+    Raises
+    ------
+    ValueError
+        Too few rests, no net discharge, or a fit that fails; the message says which.
+    """
+    started = _time.perf_counter()
+    t_all, i_all, v_all = _check_trace(time_s, current_a, voltage_v)
+    rests = find_rests(t_all, i_all, rest_current_a=rest_current_a, min_rest_s=min_rest_s)
+    if rests.count < 3:
+        raise ValueError(
+            f"found {rests.count} rest(s) of at least {min_rest_s:g} s with "
+            f"|I| < {rest_current_a:g} A; the identification needs at least 3 "
+            "(a pulse-discharge test with relaxations)"
+        )
+    k0 = int(rests.end_index[0])
+    t, i, v = t_all[k0:], i_all[k0:], v_all[k0:]
+    removed_ah = -(coulomb_count(t, i, 0.0, 1.0, hold=hold))  # Ah removed since k0
+    if capacity_ah is None:
+        if not removed_ah[-1] > 0:
+            raise ValueError(
+                "the test removes no net charge after its first rest: cannot set the capacity"
+            )
+        capacity = float(removed_ah[-1] / soc_start)
+        capacity_source = "net charge removed from the first rest to the end of the test"
+    else:
+        if not capacity_ah > 0:
+            raise ValueError(f"capacity_ah must be positive, got {capacity_ah!r}")
+        capacity = float(capacity_ah)
+        capacity_source = "given"
+    c_t = SECONDS_PER_HOUR * capacity
+    soc = soc_start - removed_ah / capacity
+
+    idx = rests.end_index - k0
+    r_soc, r_ocv, r_time = soc[idx], v[idx], t[idx]
+    order = np.argsort(r_soc, kind="stable")
+    k_soc, k_ocv = r_soc[order], r_ocv[order]
+    distinct = np.concatenate([np.diff(k_soc) > 1e-4, [True]])  # keep the later of twins
+    k_soc, k_ocv = k_soc[distinct], k_ocv[distinct]
+    if k_soc.size < 3:
+        raise ValueError("fewer than 3 rests at distinct SoC: cannot draw the OCV curve")
+
+    soc_low = float(min(soc.min(), 0.0))
+    n_tail = n_tail_knots if soc_low < k_soc[0] - 0.005 else 0
+    tail_soc = np.linspace(soc_low, k_soc[0], n_tail + 1)[:-1]
+    slope0 = (k_ocv[1] - k_ocv[0]) / (k_soc[1] - k_soc[0])
+    v_floor = float(min(v.min(), k_ocv.min()) - 1.0)
+    tail0 = np.clip(k_ocv[0] + slope0 * (tail_soc - k_soc[0]), v_floor + 1e-3, k_ocv[0] - 1e-6)
+
+    def ocv_curve(tail: FloatArray) -> PchipInterpolator:
+        return PchipInterpolator(
+            np.concatenate([tail_soc, k_soc]), np.concatenate([tail, k_ocv]), extrapolate=True
+        )
+
+    def unpack(p: FloatArray) -> tuple[EcmParameters, FloatArray]:
+        r_i, r_d, tau = np.exp(p[:3])
+        return EcmParameters(float(r_i), float(r_d), float(tau / r_d), c_t), p[3:]
+
+    def residual(p: FloatArray) -> FloatArray:
+        ecm, tail = unpack(p)
+        trace = simulate_ecm_parameters(ecm, ocv_curve(tail), t, i, soc_start, 0.0, hold=hold)
+        return trace.voltage_v - v
+
+    r_i0 = _initial_r_i(t, i, v)
+    duration = max(float(t[-1] - t[0]), 10.0)
+    p0 = np.concatenate([np.log([r_i0, r_i0, min(60.0, duration / 10)]), tail0])
+    lower = np.concatenate([np.log([1e-6, 1e-6, 0.1]), np.full(n_tail, v_floor)])
+    upper = np.concatenate([np.log([10.0, 10.0, duration]), np.full(n_tail, k_ocv[0])])
+    fit = least_squares(residual, np.clip(p0, lower + 1e-9, upper - 1e-9), bounds=(lower, upper))
+    if not fit.success:
+        raise ValueError(f"the least-squares fit did not converge: {fit.message}")
+    ecm, tail = unpack(fit.x)
+
+    curve_soc = np.linspace(soc_low, max(1.0, float(k_soc[-1])), 1001)
+    curve = ocv_curve(tail)
+    curve_v = curve(curve_soc)
+    ocv_fit = fit_ocv_models(curve_soc, curve_v, n_rules)
+    grid = np.linspace(0.0, 1.0, 1001)
+    nominal_v = float(np.mean(ocv_fit.ocv_of_soc(grid)))  # E_T = Q_B * mean OCV, Eq. (38)
+
+    dof = max(fit.fun.size - fit.x.size, 1)
+    jtj = fit.jac.T @ fit.jac
+    cov = np.linalg.pinv(jtj) * (2.0 * fit.cost / dof)
+    rel_std = np.sqrt(np.clip(np.diag(cov)[:3], 0.0, None))  # log-parameters: relative std
+
+    provisional = BatteryModel(
+        name=name,
+        capacity_ah=capacity,
+        nominal_voltage_v=nominal_v,
+        ecm=ecm,
+        ocv_of_soc=ocv_fit.ocv_of_soc,
+        soc_of_ocv=ocv_fit.soc_of_ocv,
+    )
+    final = simulate_ecm(provisional, t, i, soc_start, 0.0, hold=hold)
+    err = final.voltage_v - v
+    stats: dict[str, Any] = {
+        "method": "HPPC rests + scipy least_squares on terminal voltage, 1-RC (Eqs. 20-24)",
+        "rmse_v": float(np.sqrt(np.mean(err**2))),
+        "max_abs_error_v": float(np.max(np.abs(err))),
+        "mean_error_v": float(np.mean(err)),
+        "n_samples": int(t.size),
+        "duration_s": float(t[-1] - t[0]),
+        "n_rest_points": int(k_soc.size),
+        "rest_soc": [float(x) for x in k_soc],
+        "rest_ocv_v": [float(x) for x in k_ocv],
+        "tail_soc": [float(x) for x in tail_soc],
+        "tail_ocv_v": [float(x) for x in tail],
+        "r_i_ohm": ecm.r_i_ohm,
+        "r_d_ohm": ecm.r_d_ohm,
+        "c_d_f": ecm.c_d_f,
+        "c_t_f": ecm.c_t_f,
+        "tau_s": ecm.tau_s,
+        "relative_std": {
+            "r_i_ohm": float(rel_std[0]),
+            "r_d_ohm": float(rel_std[1]),
+            "tau_s": float(rel_std[2]),
+        },
+        "capacity_ah": capacity,
+        "capacity_source": capacity_source,
+        "eta": 1.0,
+        "soc_start": float(soc_start),
+        "interpolated_ocv_rmse_v": float(np.sqrt(np.mean(fit.fun**2))),
+        "cost": float(fit.cost),
+        "nfev": int(fit.nfev),
+        "optimality": float(fit.optimality),
+        "status": int(fit.status),
+        "message": str(fit.message),
+        "ocv_rules": int(n_rules),
+        "ocv_fuzzy_rmse_v": ocv_fit.rmse_v,
+        "ocv_fuzzy_max_abs_error_v": ocv_fit.max_abs_error_v,
+        "ocv_monotone": ocv_fit.monotone,
+        "round_trip_max_abs_soc": ocv_fit.round_trip_max_abs_soc,
+        "hold": hold,
+        "discretisation": "exact zero-order hold",
+        "fit_time_s": float(_time.perf_counter() - started),
+    }
+    battery = BatteryModel(
+        name=name,
+        capacity_ah=capacity,
+        nominal_voltage_v=nominal_v,
+        ecm=ecm,
+        ocv_of_soc=ocv_fit.ocv_of_soc,
+        soc_of_ocv=ocv_fit.soc_of_ocv,
+        fit_stats=stats,
+    )
+    return BatteryIdentification(
+        battery=battery,
+        time_s=t,
+        current_a=i,
+        voltage_v=v,
+        model_voltage_v=final.voltage_v,
+        soc=final.soc,
+        rest_time_s=r_time,
+        rest_soc=r_soc,
+        rest_ocv_v=r_ocv,
+        ocv_curve_soc=curve_soc,
+        ocv_curve_v=curve_v,
+        start_index=k0,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class BatteryValidation:
+    """Result of :func:`validate_battery`.
+
+    Attributes
+    ----------
+    rmse_v, max_abs_error_v : float
+        Terminal-voltage error of the model over the trace.
+    soc0 : float
+        Initial SoC used.
+    time_s, voltage_v, model_voltage_v, soc : ndarray, shape (N,)
+    """
+
+    rmse_v: float
+    max_abs_error_v: float
+    soc0: float
+    time_s: FloatArray
+    voltage_v: FloatArray
+    model_voltage_v: FloatArray
+    soc: FloatArray
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.time_s.size)
+
+    def to_stats(self) -> dict[str, Any]:
+        return {
+            "rmse_v": self.rmse_v,
+            "max_abs_error_v": self.max_abs_error_v,
+            "soc0": self.soc0,
+            "n_samples": self.n_samples,
+            "duration_s": float(self.time_s[-1] - self.time_s[0]),
+        }
+
+
+def validate_battery(
+    battery: BatteryModel,
+    time_s: ArrayLike,
+    current_a: ArrayLike,
+    voltage_v: ArrayLike,
+    *,
+    soc0: float | None = None,
+    hold: Hold = "next",
+) -> BatteryValidation:
+    """Simulate ``battery`` on a measured trace and compare terminal voltages, Eq. (23).
+
+    Parameters
+    ----------
+    battery : BatteryModel
+    time_s, current_a, voltage_v : array_like, shape (N,)
+    soc0 : float, optional
+        Default: ``battery.soc_of_ocv(voltage_v[0])`` clipped to [0, 1], which assumes
+        the trace starts relaxed (see :func:`discharge_window`).
+    hold : {"next", "previous"}
+    """
+    t, i, v = _check_trace(time_s, current_a, voltage_v)
+    s0 = float(np.clip(battery.soc_of_ocv(v[0]), 0.0, 1.0)) if soc0 is None else float(soc0)
+    trace = simulate_ecm(battery, t, i, s0, 0.0, hold=hold)
+    err = trace.voltage_v - v
+    return BatteryValidation(
+        rmse_v=float(np.sqrt(np.mean(err**2))),
+        max_abs_error_v=float(np.max(np.abs(err))),
+        soc0=s0,
+        time_s=t,
+        voltage_v=v,
+        model_voltage_v=trace.voltage_v,
+        soc=trace.soc,
+    )
+
+
+def discharge_window(
+    time_s: ArrayLike,
+    current_a: ArrayLike,
+    *,
+    rest_current_a: float = 0.05,
+    min_rest_s: float = 300.0,
+) -> slice:
+    """The first discharge of a test, from a relaxed start to the end of its recovery.
+
+    Starts at the last sample of the rest just before the first discharge sample
+    (``I > rest_current_a``), which must last ``min_rest_s``; ends at the last sample of
+    the rest that follows the discharge (or at the end of the data).
+
+    Returns
+    -------
+    slice
+        Into the caller's arrays.
+
+    Raises
+    ------
+    ValueError
+        No discharge, or no rest of ``min_rest_s`` right before it.
+    """
+    t = np.asarray(time_s, dtype=float).ravel()
+    i = np.asarray(current_a, dtype=float).ravel()
+    rest = np.abs(i) < rest_current_a
+    dis = np.flatnonzero(i > rest_current_a)
+    if dis.size == 0:
+        raise ValueError("the test has no discharge")
+    first = int(dis[0])
+    if first == 0 or not rest[first - 1]:
+        raise ValueError("the first discharge does not follow a rest")
+    begin = first - 1
+    while begin > 0 and rest[begin - 1]:
+        begin -= 1
+    if t[first - 1] - t[begin] < min_rest_s:
+        raise ValueError(
+            f"the rest before the first discharge lasts {t[first - 1] - t[begin]:g} s, "
+            f"less than {min_rest_s:g} s: the start is not relaxed"
+        )
+    after = np.flatnonzero(rest[first:])
+    if after.size == 0:
+        return slice(first - 1, t.size)
+    stop = first + int(after[0])
+    busy = np.flatnonzero(~rest[stop:])
+    end = t.size if busy.size == 0 else stop + int(busy[0])
+    return slice(first - 1, end)

@@ -1,0 +1,447 @@
+"""The online estimator replayed over a recorded flight (Section 4.3, Figs. 14-17).
+
+Sample by sample, as it would run on board, from take-off (first ``in_air``) to landing
+(last ``in_air``):
+
+* **SoC**: the EKF of Algorithm 1 (:class:`app.core.battery.ekf.SocEkf`), stepped at every
+  measured battery sample (``valid`` mask) with the time since the previous one. It starts
+  from ``SoC(V + R_i I)`` of the first sample unless ``soc0`` is given. Coulomb counting
+  from the same start, ``SoC_cc = SoC_0 - int I dt / C_T`` (Eq. (20)), is the reference
+  it is compared with.
+* **RLS** of ``V_b = alpha_1 delta_T + alpha_2`` (Eq. (33)) at every measured voltage with
+  a thrust command, in the air. Before :data:`MIN_RLS_UPDATES` updates the vehicle's
+  prior ``thrust_voltage_alpha`` (or none) is used.
+* **Subsystem 1**, Eq. (13), and its error ``e_p = P - P_hat`` (Eq. (14)) at every sample,
+  smoothed by the trailing moving average of Eq. (15) over ``maf_window`` samples of the
+  model's training period (rescaled to the record's period). The trailing average only
+  looks back, so computing it over the whole array gives exactly the live values.
+* **At each waypoint** (a change of ``mission_seq``; with no mission in the record, every
+  ``waypoint_interval_s``), subsystem 2 (Eq. (16)) with the current ``e~_p`` over the rest
+  of the flight gives ``E^_R`` (Eq. (17)); "the rest of the flight" is the flight's own
+  future velocities (one segment per sample), which isolates the power model's error, or
+  the remaining segments of a mission's velocity profile when one is given. Then
+  Eqs. (34)-(39) give SoC_min and t_m, with ``P_m = E^_R / T_rest`` (the mean power the
+  model expects for the rest).
+* **Measured** ``E_R`` from a waypoint is ``int V I dt`` from there to landing
+  (trapezoid; power gaps are bridged linearly).
+
+The paper's metric is ``|E_R - E^_R| / P_m`` in seconds of flight, with ``P_m`` the
+flight's mean measured power (Fig. 15 bins it; the paper reports a maximum of 7 s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from app.core.battery.ekf import EkfNoise, SocEkf
+from app.core.margin import RecursiveLeastSquares, flight_time_margin
+from app.core.power import moving_average
+from app.core.record import FlightRecord
+from app.core.vehicle import VehicleProfile
+
+FloatArray = NDArray[np.float64]
+MIN_RLS_UPDATES = 10
+
+
+@dataclass(frozen=True)
+class ReplaySettings:
+    """Knobs of :func:`replay_flight`.
+
+    Attributes
+    ----------
+    waypoint_interval_s : float
+        Evaluation period when the record has no mission sequence.
+    soc0 : float or None
+        Initial SoC; ``None`` estimates it from the first voltage.
+    rls_forgetting : float
+        Forgetting factor of the RLS of Eq. (33).
+    ekf_noise : EkfNoise or None
+        Noise model of the EKF; ``None`` for the library default.
+    histogram_bin_s : float
+        Bin width of the Fig. 15 histogram of the error in seconds.
+    """
+
+    waypoint_interval_s: float = 10.0
+    soc0: float | None = None
+    rls_forgetting: float = 0.999
+    ekf_noise: EkfNoise | None = None
+    histogram_bin_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.waypoint_interval_s > 0:
+            raise ValueError("waypoint_interval_s must be positive")
+        if self.soc0 is not None and not 0.0 <= self.soc0 <= 1.0:
+            raise ValueError(f"soc0 must be in [0, 1], got {self.soc0}")
+        if not self.histogram_bin_s > 0:
+            raise ValueError("histogram_bin_s must be positive")
+
+
+@dataclass(frozen=True, eq=False)
+class MissionAhead:
+    """A mission's velocity profile (segments of Eq. (17)) to predict the rest with.
+
+    Attributes
+    ----------
+    v_v_mps, v_h_mps, duration_s : ndarray, shape (S,)
+    item_index : ndarray of int, shape (S,)
+        Mission sequence number each segment flies towards; at a waypoint with sequence
+        ``s`` the segments with ``item_index >= s`` remain.
+    """
+
+    v_v_mps: FloatArray
+    v_h_mps: FloatArray
+    duration_s: FloatArray
+    item_index: NDArray[np.int64]
+
+
+@dataclass(frozen=True, eq=False)
+class ReplayTimeline:
+    """One entry per waypoint evaluation, arrays of shape (W,).
+
+    ``energy_*_j`` are E_R still needed from the waypoint to landing: measured
+    (``int V I dt``) and predicted (Eq. (17)). ``error_s = (E_R - E^_R) / P_m`` with the
+    flight's mean power; ``soc_ekf``/``soc_cc`` the filter and coulomb counting there;
+    ``soc_min``, ``soc_final`` and ``margin_s`` Eqs. (36), (37), (39).
+    """
+
+    time_s: FloatArray
+    mission_seq: FloatArray
+    energy_measured_j: FloatArray
+    energy_predicted_j: FloatArray
+    error_s: FloatArray
+    e_p_smoothed_w: FloatArray
+    soc_ekf: FloatArray
+    soc_cc: FloatArray
+    soc_min: FloatArray
+    soc_final: FloatArray
+    margin_s: FloatArray
+    mean_power_ahead_w: FloatArray
+    alpha: FloatArray  # shape (W, 2), NaN without a fit
+
+    def to_rows(self) -> list[dict[str, float]]:
+        names = [
+            "time_s", "mission_seq", "energy_measured_j", "energy_predicted_j", "error_s",
+            "e_p_smoothed_w", "soc_ekf", "soc_cc", "soc_min", "soc_final", "margin_s",
+            "mean_power_ahead_w",
+        ]  # fmt: skip
+        cols = {n: getattr(self, n) for n in names}
+        rows = []
+        for k in range(self.time_s.size):
+            row = {n: _jsonable(float(cols[n][k])) for n in names}
+            row["alpha_1"] = _jsonable(float(self.alpha[k, 0]))
+            row["alpha_2"] = _jsonable(float(self.alpha[k, 1]))
+            rows.append(row)
+        return rows
+
+
+@dataclass(frozen=True, eq=False)
+class ReplayTraces:
+    """Per-sample traces over the flight, arrays of shape (N,)."""
+
+    time_s: FloatArray
+    power_w: FloatArray
+    power_now_w: FloatArray  # subsystem 1, Eq. (13)
+    e_p_smoothed_w: FloatArray  # Eq. (15)
+    soc_ekf: FloatArray  # held between battery samples
+    soc_cc: FloatArray
+
+
+@dataclass(frozen=True, eq=False)
+class ReplayResult:
+    """Outcome of :func:`replay_flight` (see the module docstring for the definitions).
+
+    Attributes
+    ----------
+    max_abs_error_s, mean_abs_error_s : float
+        The paper's metric over the waypoints, seconds at the flight's mean power.
+    max_abs_error_share, mean_abs_error_share : float
+        The same divided by the flight time.
+    flight_time_s : float
+        Take-off to landing.
+    mean_power_w : float
+        P_m of the metric: mean measured power over the flight.
+    energy_used_j : float
+        Measured energy from take-off to landing.
+    histogram_edges_s, histogram_counts : ndarray
+        Fig. 15: the signed error in seconds, binned.
+    soc_ekf_vs_cc_max_abs, soc_ekf_vs_cc_final : float
+        Largest and final |SoC_EKF - SoC_cc| over the flight.
+    """
+
+    timeline: ReplayTimeline
+    traces: ReplayTraces
+    max_abs_error_s: float
+    mean_abs_error_s: float
+    max_abs_error_share: float
+    mean_abs_error_share: float
+    flight_time_s: float
+    mean_power_w: float
+    energy_used_j: float
+    histogram_edges_s: FloatArray
+    histogram_counts: NDArray[np.int64]
+    soc0: float
+    soc_ekf_vs_cc_max_abs: float
+    soc_ekf_vs_cc_final: float
+    waypoint_source: str
+    prediction_source: str
+    warnings: tuple[str, ...] = field(default_factory=tuple)
+
+    def to_dict(self, *, traces: bool = False) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "max_abs_error_s": _jsonable(self.max_abs_error_s),
+            "mean_abs_error_s": _jsonable(self.mean_abs_error_s),
+            "max_abs_error_share": _jsonable(self.max_abs_error_share),
+            "mean_abs_error_share": _jsonable(self.mean_abs_error_share),
+            "flight_time_s": self.flight_time_s,
+            "mean_power_w": _jsonable(self.mean_power_w),
+            "energy_used_j": _jsonable(self.energy_used_j),
+            "n_waypoints": int(self.timeline.time_s.size),
+            "waypoint_source": self.waypoint_source,
+            "prediction_source": self.prediction_source,
+            "histogram": {
+                "edges_s": self.histogram_edges_s.tolist(),
+                "counts": self.histogram_counts.tolist(),
+            },
+            "soc": {
+                "soc0": self.soc0,
+                "ekf_vs_coulomb_max_abs": _jsonable(self.soc_ekf_vs_cc_max_abs),
+                "ekf_vs_coulomb_final": _jsonable(self.soc_ekf_vs_cc_final),
+            },
+            "timeline": self.timeline.to_rows(),
+            "warnings": list(self.warnings),
+        }
+        if traces:
+            out["traces"] = {
+                k: [_jsonable(float(x)) for x in getattr(self.traces, k)]
+                for k in ("time_s", "power_w", "power_now_w", "e_p_smoothed_w", "soc_ekf", "soc_cc")
+            }
+        return out
+
+
+def _jsonable(x: float) -> float | None:
+    return None if not np.isfinite(x) else x
+
+
+def _fill_gaps(t: FloatArray, y: FloatArray) -> FloatArray:
+    ok = np.isfinite(y)
+    if not ok.any():
+        return y
+    return np.interp(t, t[ok], y[ok])
+
+
+def _energy_to_end_j(t: FloatArray, p: FloatArray) -> FloatArray:
+    """``int_{t_k}^{t_end} p dt`` for every k (trapezoid), shape (N,)."""
+    seg = 0.5 * (p[1:] + p[:-1]) * np.diff(t)
+    return np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])
+
+
+def replay_flight(
+    record: FlightRecord,
+    vehicle: VehicleProfile,
+    *,
+    settings: ReplaySettings | None = None,
+    mission: MissionAhead | None = None,
+) -> ReplayResult:
+    """Run the online estimator over ``record`` (see the module docstring).
+
+    Parameters
+    ----------
+    record : FlightRecord
+        With voltage, current, velocities and ``in_air``; thrust optional (RLS).
+    vehicle : VehicleProfile
+        Battery (EKF, Eqs. (34)-(39)), power model and margin settings.
+    settings : ReplaySettings, optional
+    mission : MissionAhead, optional
+        Predict with the mission's remaining segments instead of the flight's own
+        velocities; waypoints are then the record's ``mission_seq`` changes.
+
+    Raises
+    ------
+    ValueError
+        No airborne samples, no power in the air, or a mission with no sequence numbers.
+    """
+    s = settings or ReplaySettings()
+    warnings: list[str] = []
+    air = np.flatnonzero(record["in_air"] == 1)
+    if air.size < 2:
+        raise ValueError(f"{record.source}: the record has no airborne stretch to replay")
+    lo, hi = int(air[0]), int(air[-1]) + 1
+    if np.count_nonzero(record["in_air"][lo:hi] != 1):
+        warnings.append("the vehicle landed in between; replayed from first take-off to last landing")
+    t = np.asarray(record["time_s"][lo:hi], dtype=float)
+    dt = float(np.median(np.diff(t)))
+    v_v = np.asarray(record["v_v_mps"][lo:hi], dtype=float)
+    v_h = np.asarray(record["v_h_mps"][lo:hi], dtype=float)
+    volt = np.asarray(record["voltage_v"][lo:hi], dtype=float)
+    cur = np.asarray(record["current_a"][lo:hi], dtype=float)
+    thrust = np.asarray(record["thrust"][lo:hi], dtype=float)
+    p_meas = np.asarray(record["power_w"][lo:hi], dtype=float)
+    if not np.any(np.isfinite(p_meas)):
+        raise ValueError(f"{record.source}: no battery power while in the air")
+    vmask = record.valid.get("voltage_v")
+    cmask = record.valid.get("current_a")
+    measured = np.isfinite(volt) & np.isfinite(cur)
+    if vmask is not None and cmask is not None:
+        m = np.asarray(vmask[lo:hi]) & np.asarray(cmask[lo:hi])
+        if m.any():
+            measured &= m
+    vel_ok = np.isfinite(v_v) & np.isfinite(v_h)
+    if not vel_ok.all():
+        warnings.append(f"{np.count_nonzero(~vel_ok)} samples without velocity: held/bridged")
+        v_v, v_h = _fill_gaps(t, v_v), _fill_gaps(t, v_h)
+        if not np.all(np.isfinite(v_v) & np.isfinite(v_h)):
+            raise ValueError(f"{record.source}: no velocities while in the air")
+    power = _fill_gaps(t, p_meas)
+    cur_f = _fill_gaps(t, cur)
+
+    battery = vehicle.battery
+    model = vehicle.power_model
+    ocv_lo, ocv_hi = float(battery.ocv_of_soc(0.0)), float(battery.ocv_of_soc(1.0))
+    v_med = float(np.nanmedian(volt))
+    if not (0.9 * ocv_lo <= v_med <= 1.1 * ocv_hi):
+        warnings.append(
+            f"the flight's median voltage {v_med:.2f} V is far outside the profile battery's "
+            f"OCV range {ocv_lo:.2f}-{ocv_hi:.2f} V: SoC, SoC_min and t_m are not meaningful "
+            "(the energy prediction and its error do not depend on them)"
+        )
+
+    # --- subsystem 1 and the moving-average power error, Eqs. (13)-(15)
+    p_hat1 = model.power_now_w(v_v, v_h)
+    window = max(1, round(model.maf_window * model.sample_period_s / dt))
+    e_p = moving_average(power - p_hat1, window)
+
+    # --- EKF and coulomb counting, recursive by nature
+    first = int(np.flatnonzero(measured)[0]) if measured.any() else None
+    if s.soc0 is not None:
+        soc0 = float(s.soc0)
+    elif first is not None:
+        ocv0 = volt[first] + battery.ecm.r_i_ohm * cur[first]
+        soc0 = float(np.clip(battery.soc_of_ocv(ocv0), 0.0, 1.0))
+    else:
+        soc0 = 1.0
+        warnings.append("no measured battery sample: SoC starts at 1")
+    ekf = SocEkf(battery, s.ekf_noise, soc0=soc0)
+    soc_ekf = np.full(t.size, np.nan)
+    last_t: float | None = None
+    est = soc0
+    for k in range(t.size):  # the EKF is recursive: one step per measured sample
+        if measured[k]:
+            step_dt = 0.0 if last_t is None else float(t[k] - last_t)
+            est = ekf.step(float(cur[k]), float(volt[k]), step_dt).soc
+            last_t = float(t[k])
+        soc_ekf[k] = est
+    charge_c = np.concatenate([[0.0], np.cumsum(0.5 * (cur_f[1:] + cur_f[:-1]) * np.diff(t))])
+    soc_cc = soc0 - charge_c / battery.ecm.c_t_f
+
+    # --- RLS of Eq. (33), recursive
+    rls = RecursiveLeastSquares(2, forgetting=s.rls_forgetting)
+    alpha_hist = np.full((t.size, 2), np.nan)
+    prior = vehicle.thrust_voltage_alpha
+    rls_ok = measured & np.isfinite(thrust)
+    for k in range(t.size):
+        if rls_ok[k]:
+            rls.update([thrust[k], 1.0], float(volt[k]))
+        if rls.n_updates >= MIN_RLS_UPDATES:
+            alpha_hist[k] = rls.theta
+        elif prior is not None:
+            alpha_hist[k] = prior
+
+    # --- waypoints
+    seq = np.asarray(record["mission_seq"][lo:hi], dtype=float)
+    has_seq = np.any(seq >= 0)
+    if mission is not None and not has_seq:
+        raise ValueError(
+            f"{record.source}: the record has no mission sequence numbers, so the mission's "
+            "remaining segments cannot be matched to the flight"
+        )
+    if has_seq:
+        change = np.concatenate([[True], seq[1:] != seq[:-1]]) & (seq >= 0)
+        wp = np.flatnonzero(change)
+        waypoint_source = "mission_seq changes"
+    else:
+        step = max(1, round(s.waypoint_interval_s / dt))
+        wp = np.arange(0, t.size - 1, step)
+        waypoint_source = f"every {s.waypoint_interval_s:g} s (no mission in the record)"
+    wp = wp[wp < t.size - 1]
+    if wp.size == 0:
+        wp = np.array([0])
+
+    e_meas_all = _energy_to_end_j(t, power)
+    energy_used = float(e_meas_all[0])
+    flight_time = float(t[-1] - t[0])
+    p_mean = energy_used / flight_time if flight_time > 0 else float("nan")
+
+    seg_dt = np.diff(t)
+    e_pred = np.empty(wp.size)
+    rest_s = np.empty(wp.size)
+    for i, k in enumerate(wp):  # one Eq. (17) sum per waypoint, vectorised inside
+        if mission is None:
+            e_pred[i] = model.energy_required_j(v_v[k:-1], v_h[k:-1], seg_dt[k:], float(e_p[k]))
+            rest_s[i] = float(t[-1] - t[k])
+        else:
+            sel = mission.item_index >= seq[k]
+            e_pred[i] = model.energy_required_j(
+                mission.v_v_mps[sel], mission.v_h_mps[sel], mission.duration_s[sel], float(e_p[k])
+            )
+            rest_s[i] = float(np.sum(mission.duration_s[sel]))
+    e_meas = e_meas_all[wp]
+    err_s = (e_meas - e_pred) / p_mean
+    p_ahead = np.where(rest_s > 0, e_pred / np.where(rest_s > 0, rest_s, 1.0), p_mean)
+    p_ahead = np.where(p_ahead > 0, p_ahead, p_mean)
+    alpha_wp = alpha_hist[wp]
+    have_alpha = np.all(np.isfinite(alpha_wp), axis=1)
+    margin = flight_time_margin(
+        battery=battery, settings=vehicle.margin, soc0=soc_ekf[wp], energy_required_j=e_pred,
+        mean_power_w=p_ahead, alpha=None,
+    )  # fmt: skip
+    soc_min, soc_f, t_m = (
+        margin.soc_min.copy(), margin.soc_final.copy(), margin.flight_time_margin_s.copy()
+    )  # fmt: skip
+    if have_alpha.any():
+        with_alpha = flight_time_margin(
+            battery=battery, settings=vehicle.margin, soc0=soc_ekf[wp][have_alpha],
+            energy_required_j=e_pred[have_alpha], mean_power_w=p_ahead[have_alpha],
+            alpha=alpha_wp[have_alpha],
+        )  # fmt: skip
+        soc_min[have_alpha] = with_alpha.soc_min
+        t_m[have_alpha] = with_alpha.flight_time_margin_s
+
+    abs_err = np.abs(err_s)
+    lo_edge = np.floor(np.min(err_s) / s.histogram_bin_s) * s.histogram_bin_s
+    hi_edge = np.ceil(np.max(err_s) / s.histogram_bin_s) * s.histogram_bin_s
+    if hi_edge <= lo_edge:
+        hi_edge = lo_edge + s.histogram_bin_s
+    n_bins = min(int(round((hi_edge - lo_edge) / s.histogram_bin_s)), 200)
+    counts, edges = np.histogram(err_s, bins=n_bins, range=(lo_edge, hi_edge))
+    diff_soc = np.abs(soc_ekf - soc_cc)
+    return ReplayResult(
+        timeline=ReplayTimeline(
+            time_s=t[wp], mission_seq=seq[wp], energy_measured_j=e_meas,
+            energy_predicted_j=e_pred, error_s=err_s, e_p_smoothed_w=e_p[wp],
+            soc_ekf=soc_ekf[wp], soc_cc=soc_cc[wp], soc_min=soc_min, soc_final=soc_f,
+            margin_s=t_m, mean_power_ahead_w=p_ahead, alpha=alpha_wp,
+        ),  # fmt: skip
+        traces=ReplayTraces(
+            time_s=t, power_w=power, power_now_w=p_hat1, e_p_smoothed_w=e_p,
+            soc_ekf=soc_ekf, soc_cc=soc_cc,
+        ),  # fmt: skip
+        max_abs_error_s=float(np.max(abs_err)),
+        mean_abs_error_s=float(np.mean(abs_err)),
+        max_abs_error_share=float(np.max(abs_err) / flight_time),
+        mean_abs_error_share=float(np.mean(abs_err) / flight_time),
+        flight_time_s=flight_time,
+        mean_power_w=p_mean,
+        energy_used_j=energy_used,
+        histogram_edges_s=edges,
+        histogram_counts=counts.astype(np.int64),
+        soc0=soc0,
+        soc_ekf_vs_cc_max_abs=float(np.nanmax(diff_soc)),
+        soc_ekf_vs_cc_final=float(diff_soc[-1]),
+        waypoint_source=waypoint_source,
+        prediction_source="mission profile" if mission is not None else "flight's own velocities",
+        warnings=tuple(warnings),
+    )

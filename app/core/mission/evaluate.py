@@ -1,0 +1,416 @@
+"""Go/no-go for a mission: energy required (Eq. 17), SoC at the end, margin (Eqs. 34-39).
+
+Beyond the paper:
+
+* **Uncertainty band.** The power model's validation residuals (measured minus
+  predicted power, W) give a bias ``b`` and a standard deviation ``s``. The band treats the
+  model error as one offset that holds for the whole mission (a heavier payload, wind, a
+  colder battery shift every sample the same way), so it scales with the mission time T:
+  ``E_R + T * [min(0, b - k s), max(0, b + k s)]`` with ``k = 1.96`` (a 95 % range for a
+  Gaussian residual). This is conservative: residual noise that is uncorrelated from one
+  sample to the next would average out. A model with no validation data (the paper's
+  published profile) uses ``+/- DEFAULT_RELATIVE_POWER_ERROR`` of the mean power instead:
+  the paper's worst reported energy error is 2 % of the mission time, widened to 5 % for
+  a vehicle that is not the paper's own. The t_m band is Eq. (39) at the band's ends.
+* **Return reserve.** From the end of every leg: the energy to RTL from there (climb to
+  RTL_RETURN_ALT unless near home, fly home at the vehicle's cruise speed, descend and
+  land), each part a stop-to-stop leg of the same velocity model. The point of no return
+  is the last leg end, in flight order, before the first one from which the energy used
+  so far plus the reserve would take the SoC below SoC_min.
+* **Mission time and extra hover time**: ``(SoC_f - SoC_min) E_T / P_hover`` with
+  ``P_hover`` = subsystem 2 at ``v_v = v_h = e_p = 0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from app.core.margin import MarginResult, flight_time_margin
+from app.core.mission.legs import LAND_SLOW_ALT_M, RTL_MIN_DIST_M, Leg, plan_legs
+from app.core.mission.model import Mission
+from app.core.mission.parse import MissionError
+from app.core.mission.profile import VelocityProfile, path_limits, trapezoid, velocity_profile
+from app.core.vehicle import NavigationLimits, VehicleProfile
+
+FloatArray = NDArray[np.float64]
+
+DEFAULT_RELATIVE_POWER_ERROR = 0.05
+"""Relative power error used for the band when the power model carries no validation."""
+
+BAND_K = 1.96
+
+
+@dataclass(frozen=True, eq=False)
+class WaypointTable:
+    """One row per leg end (shape (L,) each), in flight order.
+
+    Attributes
+    ----------
+    leg_index, item_index : int arrays
+    kind : leg kinds
+    arrival_time_s : time at the end of the leg (after its hold), s
+    distance_m : cumulative 3-D path length, m
+    energy_j : cumulative energy used, J
+    soc : SoC after the leg (Eq. (37) with the energy so far)
+    return_energy_j : energy to return home and land from there, J
+    return_time_s : time to return home and land from there, s
+    can_return : SoC after the return would still be >= SoC_min
+    """
+
+    leg_index: NDArray[np.int64]
+    item_index: NDArray[np.int64]
+    kind: NDArray[np.str_]
+    arrival_time_s: FloatArray
+    distance_m: FloatArray
+    energy_j: FloatArray
+    soc: FloatArray
+    return_energy_j: FloatArray
+    return_time_s: FloatArray
+    can_return: NDArray[np.bool_]
+
+
+@dataclass(frozen=True, eq=False)
+class MissionEvaluation:
+    """Everything :func:`evaluate_mission` found. Segment arrays have shape (S,).
+
+    ``feasible`` and ``reason`` are the verdict; ``flight_time_margin_s`` is t_m of Eq. (39)
+    (negative: time missing); ``point_of_no_return_index`` is the item (sequence number)
+    of the last leg end from which return is feasible, None if none is.
+    """
+
+    mission: Mission
+    legs: tuple[Leg, ...]
+    profile: VelocityProfile
+    segment_power_w: FloatArray
+    segment_energy_j: FloatArray
+    segment_soc_after: FloatArray
+    waypoints: WaypointTable
+    energy_required_j: float
+    energy_required_band_j: tuple[float, float]
+    mean_power_w: float
+    hover_power_w: float
+    mission_time_s: float
+    distance_m: float
+    horizontal_distance_m: float
+    soc0: float
+    soc_final: float
+    soc_min: float
+    energy_total_j: float
+    flight_time_margin_s: float
+    flight_time_margin_band_s: tuple[float, float]
+    extra_hover_time_s: float
+    feasible: bool
+    reason: str
+    point_of_no_return_index: int | None
+    point_of_no_return_leg: int | None
+    band_method: str
+    e_p_w: float
+    margin: MarginResult
+    warnings: tuple[str, ...]
+
+    def to_dict(self, *, segments: bool = True) -> dict[str, Any]:
+        """JSON-ready summary (the CLI's ``--json`` output)."""
+        wp = self.waypoints
+        out: dict[str, Any] = {
+            "mission": self.mission.source,
+            "feasible": self.feasible,
+            "reason": self.reason,
+            "energy_required_j": self.energy_required_j,
+            "energy_required_band_j": list(self.energy_required_band_j),
+            "energy_total_j": self.energy_total_j,
+            "mean_power_w": self.mean_power_w,
+            "hover_power_w": self.hover_power_w,
+            "soc0": self.soc0,
+            "soc_final": self.soc_final,
+            "soc_min": self.soc_min,
+            "flight_time_margin_s": self.flight_time_margin_s,
+            "flight_time_margin_band_s": list(self.flight_time_margin_band_s),
+            "extra_hover_time_s": self.extra_hover_time_s,
+            "mission_time_s": self.mission_time_s,
+            "distance_m": self.distance_m,
+            "horizontal_distance_m": self.horizontal_distance_m,
+            "point_of_no_return_index": self.point_of_no_return_index,
+            "band_method": self.band_method,
+            "e_p_w": self.e_p_w,
+            "warnings": list(self.warnings),
+            "waypoints": [
+                {
+                    "leg": int(wp.leg_index[k]),
+                    "item_index": int(wp.item_index[k]),
+                    "kind": str(wp.kind[k]),
+                    "time_s": float(wp.arrival_time_s[k]),
+                    "distance_m": float(wp.distance_m[k]),
+                    "energy_j": float(wp.energy_j[k]),
+                    "soc": float(wp.soc[k]),
+                    "return_energy_j": float(wp.return_energy_j[k]),
+                    "return_time_s": float(wp.return_time_s[k]),
+                    "can_return": bool(wp.can_return[k]),
+                }
+                for k in range(wp.leg_index.size)
+            ],
+        }
+        if segments:
+            p = self.profile
+            out["segments"] = [
+                {
+                    "leg": int(p.leg_index[k]),
+                    "item_index": int(p.item_index[k]),
+                    "phase": str(p.phase[k]),
+                    "v_v_mps": float(p.v_v_mps[k]),
+                    "v_h_mps": float(p.v_h_mps[k]),
+                    "duration_s": float(p.duration_s[k]),
+                    "distance_m": float(p.distance_m[k]),
+                    "power_w": float(self.segment_power_w[k]),
+                    "energy_j": float(self.segment_energy_j[k]),
+                    "soc_after": float(self.segment_soc_after[k]),
+                }
+                for k in range(p.duration_s.size)
+            ]
+        return out
+
+
+def _power_band(vehicle: VehicleProfile, mean_power_w: float) -> tuple[float, float, str]:
+    """Offsets (W, low <= 0 <= high) added to every instant's power, and how they were derived."""
+    val = vehicle.power_model.validation or {}
+    sigma = val.get("residual_std_w", val.get("rmse_w"))
+    n = val.get("n_samples", 0) or 0
+    if sigma is not None and n > 0 and np.isfinite(sigma):
+        bias = float(val.get("bias_w", 0.0) or 0.0)
+        lo = min(0.0, bias - BAND_K * float(sigma))
+        hi = max(0.0, bias + BAND_K * float(sigma))
+        how = (
+            f"validation residuals (n={n}): bias {bias:+.1f} W, std {float(sigma):.1f} W, "
+            f"offset bias +/- {BAND_K} std held over the whole mission"
+        )
+        return lo, hi, how
+    d = DEFAULT_RELATIVE_POWER_ERROR * mean_power_w
+    how = (
+        f"no validation data in the power model: +/- {DEFAULT_RELATIVE_POWER_ERROR:.0%} of the "
+        "mean power (paper's worst reported error 2 % of mission time, widened)"
+    )
+    return -d, d, how
+
+
+def return_reserve(
+    north_m: FloatArray,
+    east_m: FloatArray,
+    alt_m: FloatArray,
+    vehicle: VehicleProfile,
+    *,
+    e_p_w: float = 0.0,
+) -> tuple[FloatArray, FloatArray]:
+    """Energy and time to RTL and land from each position (vectorised, shape (N,) each).
+
+    Follows the RTL legs of :func:`app.core.mission.legs.plan_legs`: climb to the return
+    altitude unless within ``RTL_MIN_DIST_M`` of home, fly home at the cruise speed, descend
+    at the descent speed to ``LAND_SLOW_ALT_M`` and at the land speed below it; each part
+    starts and ends at rest. Positions on the ground (alt <= 0) need no return.
+    """
+    nav: NavigationLimits = vehicle.navigation
+    n = np.asarray(north_m, dtype=float)
+    dist = np.hypot(n, np.asarray(east_m, dtype=float))
+    alt = np.asarray(alt_m, dtype=float)
+    ret_alt = np.where(dist < RTL_MIN_DIST_M, alt, np.maximum(alt, nav.rtl_return_alt_m))
+    cruise = min(nav.cruise_speed_mps, nav.max_horizontal_speed_mps)
+    zero = np.zeros_like(alt)
+    # Four stop-to-stop parts per position: climb, fly home, descend fast, descend slow.
+    h = np.concatenate([zero, dist, zero, zero])
+    v = np.concatenate(
+        [
+            alt - ret_alt,
+            zero,
+            np.maximum(ret_alt - LAND_SLOW_ALT_M, 0.0),
+            np.minimum(ret_alt, LAND_SLOW_ALT_M),
+        ]
+    )
+    v_desc = np.concatenate(
+        [np.full(alt.size * 3, nav.descent_speed_mps), np.full(alt.size, nav.land_speed_mps)]
+    )
+    length, cos_phi, sin_s, v_max, acc = path_limits(
+        h, v, np.full(h.size, cruise), np.full(h.size, nav.climb_speed_mps), v_desc, nav
+    )
+    moving = length > 1e-9
+    v_max = np.where(moving, v_max, 0.0)
+    acc = np.where(moving & np.isfinite(acc), acc, 1.0)
+    stop = np.zeros(h.size)
+    v_p, t, _ = trapezoid(np.where(moving, length, 0.0), v_max, acc, stop, stop)
+    t = np.where(moving[:, None], t, 0.0)
+    speed = np.column_stack([v_p / 2, v_p, v_p / 2])
+    power = vehicle.power_model.power_ahead_w(
+        (speed * sin_s[:, None]).ravel(), (speed * cos_phi[:, None]).ravel(), e_p_w
+    ).reshape(speed.shape)
+    e_part = np.sum(power * t, axis=1).reshape(4, alt.size).sum(axis=0)
+    t_part = np.sum(t, axis=1).reshape(4, alt.size).sum(axis=0)
+    grounded = alt <= 0.01
+    return np.where(grounded, 0.0, e_part), np.where(grounded, 0.0, t_part)
+
+
+def evaluate_mission(
+    mission: Mission,
+    vehicle: VehicleProfile,
+    soc0: float,
+    *,
+    e_p_w: float = 0.0,
+    legs: tuple[Leg, ...] | None = None,
+) -> MissionEvaluation:
+    """Evaluate a mission before (or, with ``e_p_w``, during) flight.
+
+    Parameters
+    ----------
+    mission : Mission
+    vehicle : VehicleProfile
+        Power model (subsystem 2, Eq. (16)), battery (E_T, Eq. (38)), margin settings and
+        navigation limits.
+    soc0 : float in (0, 1]
+        SoC at the start, SoC_0 of Eq. (37).
+    e_p_w : float
+        Smoothed power error of Eq. (15); 0 before take-off.
+    legs : tuple of Leg, optional
+        Precomputed :func:`plan_legs` output.
+
+    Returns
+    -------
+    MissionEvaluation
+
+    Notes
+    -----
+    ``E_R = sum_i P_m,i T_i`` (Eq. (17)) with ``P_m,i`` = subsystem 2 at the segment's
+    ``(v_v, v_h, e_p)``; ``P_m = E_R / T`` (time-weighted mean power) enters Eqs. (35) and
+    (39); ``SoC_f = SoC_0 - E_R / E_T`` (Eq. (37)); feasible when ``SoC_f >= SoC_min``.
+    """
+    if not (np.isfinite(soc0) and 0.0 < soc0 <= 1.0):
+        raise ValueError(f"initial SoC must be in (0, 1], got {soc0!r}")
+    if not np.isfinite(e_p_w):
+        raise ValueError(f"power error e_p must be finite, got {e_p_w!r}")
+    nav = vehicle.navigation
+    if legs is None:
+        legs = plan_legs(mission, nav)
+    if not legs:
+        raise MissionError("the mission never leaves the ground", source=mission.source)
+    prof = velocity_profile(legs, nav)
+    if prof.duration_s.size == 0:
+        raise MissionError("the mission has no flight segment", source=mission.source)
+
+    power = vehicle.power_model.power_ahead_w(prof.v_v_mps, prof.v_h_mps, e_p_w)  # Eq. (16)
+    energy = power * prof.duration_s  # terms of Eq. (17)
+    e_r = float(np.sum(energy))
+    t_total = prof.total_time_s
+    p_m = e_r / t_total
+    battery = vehicle.battery
+    e_t = battery.energy_total_j
+
+    lo_w, hi_w, how = _power_band(vehicle, p_m)
+    e_band = (e_r + lo_w * t_total, e_r + hi_w * t_total)
+    p_band = np.array([max(e_band[1] / t_total, 1e-6), p_m, max(e_band[0] / t_total, 1e-6)])
+    alpha = vehicle.thrust_voltage_alpha
+    res = flight_time_margin(
+        battery=battery,
+        settings=vehicle.margin,
+        soc0=soc0,
+        energy_required_j=np.array([e_band[1], e_r, e_band[0]]),
+        mean_power_w=p_band,
+        alpha=None if alpha is None else np.asarray(alpha, dtype=float),
+    )
+    soc_f = float(res.soc_final[1])
+    soc_min = float(res.soc_min[1])
+    t_m = float(res.flight_time_margin_s[1])
+    feasible = bool(res.feasible[1])
+
+    cum_e = np.cumsum(energy)
+    soc_after = soc0 - cum_e / e_t
+    n_legs = len(legs)
+    # Leg ends: the last segment of each leg (legs without segments take the previous value).
+    last_seg = np.full(n_legs, -1, dtype=np.int64)
+    np.maximum.at(last_seg, prof.leg_index, np.arange(prof.leg_index.size))
+    last_seg = np.maximum.accumulate(last_seg)
+    has = last_seg >= 0
+    idx = np.where(has, last_seg, 0)
+    cum_t = prof.end_time_s
+    cum_d = np.cumsum(prof.distance_m)
+    wp_e = np.where(has, cum_e[idx], 0.0)
+    north = np.fromiter((lg.north_m for lg in legs), float, n_legs)
+    east = np.fromiter((lg.east_m for lg in legs), float, n_legs)
+    alt = np.fromiter((lg.alt_rel_m for lg in legs), float, n_legs)
+    ret_e, ret_t = return_reserve(north, east, alt, vehicle, e_p_w=e_p_w)
+    can_return = soc0 - (wp_e + ret_e) / e_t >= soc_min
+    waypoints = WaypointTable(
+        leg_index=np.arange(n_legs, dtype=np.int64),
+        item_index=np.fromiter((lg.item_index for lg in legs), np.int64, n_legs),
+        kind=np.array([lg.kind for lg in legs], dtype="<U10"),
+        arrival_time_s=np.where(has, cum_t[idx], 0.0),
+        distance_m=np.where(has, cum_d[idx], 0.0),
+        energy_j=wp_e,
+        soc=soc0 - wp_e / e_t,
+        return_energy_j=ret_e,
+        return_time_s=ret_t,
+        can_return=can_return,
+    )
+    bad = np.flatnonzero(~can_return)
+    pnr_leg: int | None
+    if bad.size == 0:
+        pnr_leg = n_legs - 1
+    elif bad[0] == 0:
+        pnr_leg = None
+    else:
+        pnr_leg = int(bad[0] - 1)
+    pnr_item = None if pnr_leg is None else int(legs[pnr_leg].item_index)
+
+    hover_w = float(vehicle.power_model.power_ahead_w(0.0, 0.0, 0.0)[0])
+    extra_hover = (soc_f - soc_min) * e_t / hover_w if hover_w > 0 else float("nan")
+
+    warnings = list(mission.warnings)
+    if legs[-1].kind != "land":
+        warnings.append(
+            "the mission ends in the air (no LAND or RTL at the end): the energy to come "
+            f"home from there ({ret_e[-1]:.0f} J) is not included in E_R"
+        )
+    if soc_f >= soc_min:
+        reason = (
+            f"feasible: SoC at the end {soc_f:.3f} >= SoC_min {soc_min:.3f}, "
+            f"{t_m:.0f} s of flight-time margin"
+        )
+    else:
+        reason = (
+            f"infeasible: SoC at the end would be {soc_f:.3f} < SoC_min {soc_min:.3f}; the "
+            f"mission needs {e_r / 1000:.1f} kJ, {e_r / ((soc0 - soc_min) * e_t):.2f} times the "
+            f"usable {(soc0 - soc_min) * e_t / 1000:.1f} kJ ({-t_m:.0f} s of flight missing)"
+        )
+
+    return MissionEvaluation(
+        mission=mission,
+        legs=legs,
+        profile=prof,
+        segment_power_w=power,
+        segment_energy_j=energy,
+        segment_soc_after=soc_after,
+        waypoints=waypoints,
+        energy_required_j=e_r,
+        energy_required_band_j=(float(e_band[0]), float(e_band[1])),
+        mean_power_w=p_m,
+        hover_power_w=hover_w,
+        mission_time_s=t_total,
+        distance_m=float(np.sum(prof.distance_m)),
+        horizontal_distance_m=float(np.sum(prof.horizontal_m)),
+        soc0=float(soc0),
+        soc_final=soc_f,
+        soc_min=soc_min,
+        energy_total_j=float(e_t),
+        flight_time_margin_s=t_m,
+        flight_time_margin_band_s=(
+            float(res.flight_time_margin_s[0]),
+            float(res.flight_time_margin_s[2]),
+        ),
+        extra_hover_time_s=float(extra_hover),
+        feasible=feasible,
+        reason=reason,
+        point_of_no_return_index=pnr_item,
+        point_of_no_return_leg=pnr_leg,
+        band_method=how,
+        e_p_w=float(e_p_w),
+        margin=res,
+        warnings=tuple(warnings),
+    )

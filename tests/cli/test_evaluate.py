@@ -1,0 +1,114 @@
+"""``flightmargin evaluate``: exit status, readable table, JSON, bad input."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from app.cli import main
+from app.profiles import load_vehicle
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "missions"
+ROOT = Path(__file__).resolve().parents[2]
+BOX = str(DATA / "PX4-Autopilot__MC_mission_box.plan")
+
+
+def test_box_feasible_table_has_units(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["evaluate", BOX]) == 0
+    out = capsys.readouterr().out
+    assert "GO: feasible" in out
+    assert re.search(r"Flight-time margin t_m\s+5\d\d\.\d s", out)
+    summary = out.split("\n\n")[1]
+    assert len(summary.splitlines()) >= 9
+    for line in summary.splitlines():
+        if line.strip().startswith("Band"):
+            continue
+        numbers = re.findall(r"-?\d+\.\d+(?!\d)(\s*\S+)?", line)
+        assert all(u.strip() and u.strip()[0] in "skmWJ%[]" for u in numbers), line
+    rows = [ln for ln in out.splitlines() if re.match(r"\s+\d+\s+\d+ (takeoff|waypoint|land)", ln)]
+    assert len(rows) == 7 and all(
+        " s " in r and " m " in r and " kJ " in r and " % " in r for r in rows
+    )
+
+
+def test_json_fields(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["evaluate", BOX, "--json", "--soc0", "0.9"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    for key in (
+        "feasible",
+        "energy_required_j",
+        "energy_required_band_j",
+        "soc_final",
+        "soc_min",
+        "flight_time_margin_s",
+        "mission_time_s",
+        "point_of_no_return_index",
+        "warnings",
+        "segments",
+    ):
+        assert key in d
+    assert d["feasible"] is True and d["soc0"] == 0.9
+    lo, hi = d["energy_required_band_j"]
+    assert lo < d["energy_required_j"] < hi
+    assert d["soc_final"] == pytest.approx(0.9 - d["energy_required_j"] / d["energy_total_j"])
+    assert sum(s["energy_j"] for s in d["segments"]) == pytest.approx(d["energy_required_j"])
+
+
+@pytest.mark.parametrize(
+    "name",
+    ["qgroundcontrol__PX4SITL-PX4-MultiRotor.plan", "qgroundcontrol__100Waypoints.waypoints.txt"],
+)
+def test_long_missions_exit_1(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["evaluate", str(DATA / name), "--json"]) == 1
+    d = json.loads(capsys.readouterr().out)
+    assert d["feasible"] is False and d["flight_time_margin_s"] < 0
+
+
+def test_bad_input_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert (
+        main(["evaluate", str(DATA / "MAVSDK__qgroundcontrol_sample_with_structured_scan.plan")])
+        == 2
+    )
+    err = capsys.readouterr().err
+    assert "StructureScan" in err and "Traceback" not in err
+    bad = tmp_path / "bad.plan"
+    bad.write_text("not json")
+    assert main(["evaluate", str(bad)]) == 2
+    assert "bad.plan: not JSON" in capsys.readouterr().err
+    assert main(["evaluate", str(tmp_path / "missing.plan")]) == 2
+    assert "cannot read" in capsys.readouterr().err
+    assert main(["evaluate", BOX, "--vehicle", "no-such-vehicle"]) == 2
+    assert "no-such-vehicle" in capsys.readouterr().err
+    assert main(["evaluate", BOX, "--soc0", "1.7"]) == 2
+    assert "--soc0" in capsys.readouterr().err
+
+
+def test_vehicle_profile_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    profile = tmp_path / "v.json"
+    profile.write_text(json.dumps(load_vehicle("paper-hexarotor").to_dict()))
+    assert main(["evaluate", BOX, "--vehicle", str(profile), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["feasible"] is True
+
+
+def test_subprocess_run() -> None:
+    ok = subprocess.run(
+        [sys.executable, "-m", "app", "evaluate", BOX],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert ok.returncode == 0 and "GO: feasible" in ok.stdout
+    bad = subprocess.run(
+        [sys.executable, "-m", "app", "evaluate", str(DATA / "README.md")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert bad.returncode == 2 and "not JSON" in bad.stderr and "Traceback" not in bad.stderr

@@ -1,0 +1,105 @@
+"""EKF of Algorithm 1, Eqs. (24)-(30), driven by a simulated paper battery."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.core.battery.ecm import coulomb_count, simulate_ecm
+from app.core.battery.ekf import EkfNoise, SocEkf, run_soc_ekf
+
+DT_S = 0.1
+DURATION_S = 300.0
+
+
+def _flight(paper, rng: np.random.Generator, soc0: float = 0.9):
+    """A hover-like current (15-23 A on the 4 Ah, 3S battery) and the measured signals.
+
+    Current sensor: 2 % relative noise plus 50 mA (the paper's Hall sensor is 2 %);
+    voltage sensor: 10 mV.
+    """
+    t = np.arange(0.0, DURATION_S, DT_S)
+    i_true = 15 + 5 * np.sin(2 * np.pi * t / 40) + 3 * (np.floor(t / 25) % 2)
+    truth = simulate_ecm(paper, t, i_true, soc0)
+    i_meas = i_true * (1 + 0.02 * rng.standard_normal(t.size)) + 0.05 * rng.standard_normal(t.size)
+    v_meas = truth.voltage_v + 0.01 * rng.standard_normal(t.size)
+    return t, i_meas, v_meas, truth
+
+
+NOISE = EkfNoise(current_std_a=0.05, current_rel_std=0.02, voltage_std_v=0.01)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_ekf_converges_from_soc_05_to_true_09(paper, seed) -> None:
+    """Measured (seeds 0-2): |error| < 0.016 after 1 s, < 0.003 after 60 s."""
+    t, i, v, truth = _flight(paper, np.random.default_rng(seed))
+    result = run_soc_ekf(paper, t, i, v, soc0=0.5, noise=NOISE)
+    err = np.abs(result.soc - truth.soc)
+    assert err[0] > 0.1  # one update from 0.5 does not fix it
+    k5 = int(5.0 / DT_S)
+    assert np.max(err[k5:]) < 0.03  # within 0.03 after 5 s, and it stays there
+    assert np.max(err[int(60.0 / DT_S) :]) < 0.01
+    # The filter's own uncertainty shrinks from 0.3 to well below the error bound.
+    assert result.soc_std[0] < 0.3
+    assert result.soc_std[-1] < 0.005
+
+
+def test_covariance_stays_symmetric_psd(paper) -> None:
+    t, i, v, _ = _flight(paper, np.random.default_rng(7))
+    result = run_soc_ekf(paper, t, i, v, soc0=0.5, noise=NOISE)
+    cov = result.covariance
+    assert cov.shape == (t.size, 2, 2)
+    np.testing.assert_array_equal(cov, np.transpose(cov, (0, 2, 1)))
+    assert np.linalg.eigvalsh(cov).min() >= -1e-12
+
+
+def test_ekf_beats_coulomb_counting_from_a_wrong_start(paper) -> None:
+    t, i, v, truth = _flight(paper, np.random.default_rng(4))
+    ekf = run_soc_ekf(paper, t, i, v, soc0=0.5, noise=NOISE)
+    cc = coulomb_count(t, i, 0.5, paper.capacity_ah)
+    # Coulomb counting keeps the initial error for ever (Eq. (21) has no feedback) ...
+    assert abs(cc[-1] - truth.soc[-1]) == pytest.approx(0.4, abs=0.005)
+    # ... the EKF removes it.
+    assert abs(ekf.soc[-1] - truth.soc[-1]) < 0.005
+
+
+def test_innovations_are_white_noise_sized_after_convergence(paper) -> None:
+    t, i, v, _ = _flight(paper, np.random.default_rng(5))
+    result = run_soc_ekf(paper, t, i, v, soc0=0.5, noise=NOISE)
+    k = int(30 / DT_S)
+    late = result.innovation_v[k:]
+    # Expected spread: the 10 mV sensor plus the current noise seen through R_i (R, ERRATA 4).
+    sigma_i2 = 0.05**2 + (0.02 * i[k:]) ** 2
+    expected = np.sqrt(0.01**2 + paper.ecm.r_i_ohm**2 * sigma_i2)
+    assert abs(late.mean()) < 0.002
+    assert 0.9 < np.std(late / expected) < 1.1
+
+
+def test_step_api_matches_run_and_validates_input(paper) -> None:
+    t, i, v, _ = _flight(paper, np.random.default_rng(6))
+    n = 50
+    batch = run_soc_ekf(paper, t[:n], i[:n], v[:n], soc0=0.6, noise=NOISE, hold="next")
+    ekf = SocEkf(paper, NOISE, soc0=0.6)
+    state = ekf.update(i[0], v[0])
+    for k in range(1, n):
+        state = ekf.step(i[k], v[k], t[k] - t[k - 1])
+    assert state.soc == pytest.approx(batch.soc[-1], abs=1e-12)
+    assert state.covariance.shape == (2, 2)
+    assert state.predicted_voltage_v + state.innovation_v == pytest.approx(v[n - 1])
+    with pytest.raises(ValueError, match="dt_s"):
+        ekf.step(1.0, 11.0, -0.1)
+    with pytest.raises(ValueError, match="voltage_std_v"):
+        EkfNoise(voltage_std_v=-1.0)
+    with pytest.raises(ValueError, match="positive semi-definite"):
+        SocEkf(paper, NOISE, 0.5, p0=[[1.0, 2.0], [2.0, 1.0]])
+
+
+def test_voltage_noise_term_changes_the_gain(paper) -> None:
+    """ERRATA 4: the sensor's own voltage noise enters R; larger R gives slower convergence."""
+    t, i, v, truth = _flight(paper, np.random.default_rng(8))
+    fast = run_soc_ekf(paper, t, i, v, soc0=0.5, noise=NOISE)
+    slow = run_soc_ekf(
+        paper, t, i, v, soc0=0.5, noise=EkfNoise(voltage_std_v=1.0, current_rel_std=0.02)
+    )
+    k = int(0.5 / DT_S)
+    assert abs(slow.soc[k] - truth.soc[k]) > 2 * abs(fast.soc[k] - truth.soc[k])

@@ -1,0 +1,240 @@
+"""Mission evaluation: energy known by construction, verdicts, reserve, band, speed."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.core.mission.evaluate import DEFAULT_RELATIVE_POWER_ERROR, evaluate_mission
+from app.core.mission.legs import plan_legs
+from app.core.mission.model import HomePosition, MissionItem
+from app.core.mission.parse import (
+    MissionError,
+    mission_from_items,
+    parse_mission_text,
+    read_mission_file,
+)
+from app.profiles import load_vehicle
+from tests.core.mission.helpers import HOME_ALT, HOME_LAT, HOME_LON, offset, wpl
+
+DATA = Path(__file__).resolve().parents[2] / "data" / "missions"
+VEHICLE = load_vehicle("paper-hexarotor")
+
+# Paper Table 6, subsystem 2, typed in here so the check does not use the app's model.
+C2 = np.array([[-0.0014, 2.0883, -12.6536], [-0.0072, 1.4581, 50.9937]])
+M2 = 1.0338
+THETA2 = np.array([[-15.6601, -3.4644, 0.9661, 260.9404], [-16.694, -3.3685, 0.684, 277.0185]])
+
+
+def _power_by_hand(v_v: float, v_h: float, e_p: float = 0.0) -> float:
+    x = np.array([v_v, v_h, e_p])
+    d = np.linalg.norm(x - C2, axis=1)
+    u = 1.0 / np.array([np.sum((d[i] / d) ** (2 / (M2 - 1))) for i in range(2)])  # Eq. (5)
+    y = THETA2[:, :3] @ x + THETA2[:, 3]
+    return float(np.sum(u * y))  # Eq. (2), memberships sum to one
+
+
+def test_energy_known_by_construction() -> None:
+    """Takeoff to 20 m, 60 s loiter, 200 m north, land: segments worked out on paper."""
+    nav = VEHICLE.navigation
+    lat, lon = offset(200.0, 0.0)
+    m = parse_mission_text(
+        wpl(
+            [
+                (22, 3, 0, 0, 0, 0, 0, 0, 20),
+                (19, 3, 60, 0, 0, 0, 0, 0, 20),
+                (16, 3, 0, 0, 0, 0, lat, lon, 20),
+                (21, 3, 0, 0, 0, 0, 0, 0, 0),
+            ]
+        ),
+        "known.waypoints",
+    )
+    vt, au, ah, vd, ad, vl = 1.5, 4.0, 3.0, 1.5, 3.0, 0.7
+    assert (nav.takeoff_speed_mps, nav.up_accel_mps2, nav.horizontal_accel_mps2) == (vt, au, ah)
+    assert (nav.descent_speed_mps, nav.down_accel_mps2, nav.land_speed_mps) == (vd, ad, vl)
+    v = 5.0  # hoverSpeed stored? none in WPL: vehicle cruise 5 m/s
+    segments = [
+        # (v_v, v_h, T): takeoff 20 m
+        (-vt / 2, 0.0, vt / au),
+        (-vt, 0.0, (20 - vt**2 / au) / vt),
+        (-vt / 2, 0.0, vt / au),
+        (0.0, 0.0, 60.0),  # loiter
+        (0.0, v / 2, v / ah),
+        (0.0, v, (200 - v**2 / ah) / v),
+        (0.0, v / 2, v / ah),
+        # land 20 -> 5 m at descent speed, 5 -> 0 m at land speed
+        (vd / 2, 0.0, vd / ad),
+        (vd, 0.0, (15 - vd**2 / ad) / vd),
+        (vd / 2, 0.0, vd / ad),
+        (vl / 2, 0.0, vl / ad),
+        (vl, 0.0, (5 - vl**2 / ad) / vl),
+        (vl / 2, 0.0, vl / ad),
+    ]
+    e_hand = sum(_power_by_hand(a, b) * t for a, b, t in segments)  # Eq. (17)
+    t_hand = sum(t for *_, t in segments)
+    r = evaluate_mission(m, VEHICLE, 1.0)
+    assert r.energy_required_j == pytest.approx(e_hand, rel=1e-3)
+    assert r.mission_time_s == pytest.approx(t_hand, rel=1e-3)
+    assert r.profile.duration_s.size == len(segments)
+    # SoC_f, Eq. (37), with E_T = 4 Ah * 11.1 V * 3600 s/h
+    assert r.energy_total_j == pytest.approx(4 * 11.1 * 3600)
+    assert r.soc_final == pytest.approx(1.0 - e_hand / (4 * 11.1 * 3600), rel=1e-6)
+    assert r.mean_power_w == pytest.approx(e_hand / t_hand, rel=1e-3)
+    hover = _power_by_hand(0, 0)
+    assert r.hover_power_w == pytest.approx(hover, rel=1e-6)
+    assert r.extra_hover_time_s == pytest.approx(
+        (r.soc_final - r.soc_min) * r.energy_total_j / hover
+    )
+    # e_p shifts every segment's power (in-flight evaluation)
+    r2 = evaluate_mission(m, VEHICLE, 1.0, e_p_w=20.0)
+    e2 = sum(_power_by_hand(a, b, 20.0) * t for a, b, t in segments)
+    assert r2.energy_required_j == pytest.approx(e2, rel=1e-3)
+
+
+def test_box_mission_feasible_with_plausible_margin() -> None:
+    r = evaluate_mission(
+        read_mission_file(DATA / "PX4-Autopilot__MC_mission_box.plan"), VEHICLE, 1.0
+    )
+    assert r.feasible and r.reason.startswith("feasible")
+    assert 25 < r.mission_time_s < 60
+    assert 5e3 < r.energy_required_j < 15e3
+    assert r.soc_min == pytest.approx(0.10)  # SoC_s dominates at this power
+    # t_m = (SoC_f - SoC_min) E_T / P_m, Eq. (39): several minutes of hover left
+    assert r.flight_time_margin_s == pytest.approx(
+        (r.soc_final - r.soc_min) * r.energy_total_j / r.mean_power_w
+    )
+    assert 400 < r.flight_time_margin_s < 600
+    lo, hi = r.energy_required_band_j
+    assert lo < r.energy_required_j < hi
+    assert hi - r.energy_required_j == pytest.approx(
+        DEFAULT_RELATIVE_POWER_ERROR * r.energy_required_j, rel=1e-9
+    )
+    tlo, thi = r.flight_time_margin_band_s
+    assert tlo < r.flight_time_margin_s < thi
+    assert r.point_of_no_return_index == 6 and bool(np.all(r.waypoints.can_return))
+    assert r.waypoints.return_energy_j[-1] == 0.0  # landed at home
+
+
+@pytest.mark.parametrize(
+    ("name", "km"),
+    [
+        ("qgroundcontrol__PX4SITL-PX4-MultiRotor.plan", 22.0),
+        ("qgroundcontrol__100Waypoints.waypoints.txt", 824.4),
+    ],
+)
+def test_long_missions_infeasible(name: str, km: float) -> None:
+    r = evaluate_mission(read_mission_file(DATA / name), VEHICLE, 1.0)
+    assert not r.feasible and r.reason.startswith("infeasible")
+    assert r.horizontal_distance_m / 1000 == pytest.approx(km, rel=3e-3)
+    assert r.soc_final < 0 and r.flight_time_margin_s < 0
+    # the vehicle can only return from the early part: the point of no return is item 1
+    assert r.point_of_no_return_index == 1
+    first_bad = int(np.flatnonzero(~r.waypoints.can_return)[0])
+    assert first_bad > 0 and r.legs[first_bad].item_index == 2
+
+
+def test_point_of_no_return_and_reserve() -> None:
+    # out 600 m and back: reserve grows with the distance from home
+    pts = [offset(100.0 * k, 0.0) for k in range(1, 7)]
+    m = parse_mission_text(
+        wpl(
+            [(22, 3, 0, 0, 0, 0, 0, 0, 20)]
+            + [(16, 3, 2, 0, 0, 0, *p, 20) for p in pts]
+            + [(20, 3, 0, 0, 0, 0, 0, 0, 0)]
+        ),
+        "out.waypoints",
+    )
+    r = evaluate_mission(m, VEHICLE, 1.0)
+    wp = r.waypoints
+    mid = wp.kind == "waypoint"
+    assert np.all(np.diff(wp.return_energy_j[mid]) > 0)
+    assert np.all(np.diff(wp.energy_j) >= 0)
+    assert r.point_of_no_return_index == r.legs[-1].item_index
+    # with little charge, return stops being possible part-way
+    low = evaluate_mission(m, VEHICLE, 0.42)
+    assert not low.feasible
+    k = low.point_of_no_return_leg
+    assert k is not None and low.waypoints.can_return[k] and not low.waypoints.can_return[k + 1]
+    assert low.point_of_no_return_index == low.legs[k].item_index
+    soc_after_return = (
+        0.42 - (low.waypoints.energy_j + low.waypoints.return_energy_j) / low.energy_total_j
+    )
+    np.testing.assert_array_equal(soc_after_return >= low.soc_min, low.waypoints.can_return)
+
+
+def test_band_from_validation_residuals() -> None:
+    pm = replace(
+        VEHICLE.power_model,
+        validation={"bias_w": 4.0, "residual_std_w": 10.0, "rmse_w": 10.8, "n_samples": 5000},
+    )
+    vehicle = replace(VEHICLE, power_model=pm)
+    r = evaluate_mission(
+        read_mission_file(DATA / "PX4-Autopilot__MC_mission_box.plan"), vehicle, 1.0
+    )
+    lo, hi = r.energy_required_band_j
+    t = r.mission_time_s
+    assert lo == pytest.approx(r.energy_required_j + (4.0 - 1.96 * 10.0) * t)
+    assert hi == pytest.approx(r.energy_required_j + (4.0 + 1.96 * 10.0) * t)
+    assert "n=5000" in r.band_method
+
+
+def test_per_waypoint_and_segment_tables_consistent() -> None:
+    r = evaluate_mission(read_mission_file(DATA / "ardupilot__copter_mission.txt"), VEHICLE, 1.0)
+    assert r.segment_energy_j.sum() == pytest.approx(r.energy_required_j)
+    assert r.waypoints.energy_j[-1] == pytest.approx(r.energy_required_j)
+    assert r.waypoints.arrival_time_s[-1] == pytest.approx(r.mission_time_s)
+    assert r.segment_soc_after[-1] == pytest.approx(r.soc_final)
+    assert np.all(np.diff(r.segment_soc_after) < 0)
+    d = r.to_dict()
+    assert len(d["segments"]) == r.profile.duration_s.size
+    assert d["point_of_no_return_index"] == 13
+    # the loiter (35 s) is a hold segment at the item's sequence number 4
+    holds = r.profile.phase == "hold"
+    assert 35.0 in r.profile.duration_s[holds] and 4 in r.profile.item_index[holds]
+
+
+def test_bad_soc_and_ground_only() -> None:
+    m = read_mission_file(DATA / "PX4-Autopilot__MC_mission_box.plan")
+    with pytest.raises(ValueError, match="initial SoC"):
+        evaluate_mission(m, VEHICLE, 1.5)
+    ground = mission_from_items(
+        [MissionItem(1, 20, 3, (0, 0, 0, 0), 0, 0, 0)], HomePosition(HOME_LAT, HOME_LON, HOME_ALT)
+    )
+    with pytest.raises(MissionError, match="never leaves the ground"):
+        evaluate_mission(ground, VEHICLE, 1.0)
+
+
+def _grid(n: int) -> list[MissionItem]:
+    items = [MissionItem(1, 22, 3, (0, 0, 0, 0), 0, 0, 30)]
+    for k in range(n):
+        north = 50.0 * (k // 2)
+        east = 0.0 if k % 4 in (0, 3) else 200.0
+        lat, lon = offset(north, east)
+        items.append(MissionItem(k + 2, 16, 3, (0, 0, 0, 0), lat, lon, 30))
+    items.append(MissionItem(n + 2, 20, 3, (0, 0, 0, 0), 0, 0, 0))
+    return items
+
+
+def test_benchmark_100_grid_and_10000_waypoints() -> None:
+    grid = read_mission_file(DATA / "qgroundcontrol__100Waypoints.waypoints.txt")
+    big = mission_from_items(_grid(10_000), HomePosition(HOME_LAT, HOME_LON, HOME_ALT))
+    for label, m in (("100-waypoint grid", grid), ("10,000 waypoints", big)):
+        legs = plan_legs(m, VEHICLE.navigation)
+        best_eval, best_all = np.inf, np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            r = evaluate_mission(m, VEHICLE, 1.0, legs=legs)
+            t1 = time.perf_counter()
+            evaluate_mission(m, VEHICLE, 1.0)
+            t2 = time.perf_counter()
+            best_eval, best_all = min(best_eval, t1 - t0), min(best_all, t2 - t1)
+        print(
+            f"\n{label}: {len(legs)} legs, {r.profile.duration_s.size} segments: "
+            f"evaluate {best_eval * 1e3:.1f} ms, with leg planning {best_all * 1e3:.1f} ms"
+        )
+        assert best_eval < 0.5  # target well under 0.1 s; loose for slow CI machines
+    assert len(big.items) == 10_002
