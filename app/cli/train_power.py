@@ -64,7 +64,7 @@ class ProgressBar:
             self.stream.write("\n")
         self.current = subsystem
         frac = min(max(iteration / max(n_iterations, 1), 0.0), 1.0)
-        filled = int(round(frac * self.width))
+        filled = round(frac * self.width)
         bar = "#" * filled + "-" * (self.width - filled)
         self.stream.write(
             f"\rsubsystem {subsystem} [{bar}] {iteration:>4}/{n_iterations} "

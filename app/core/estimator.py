@@ -271,7 +271,9 @@ def replay_flight(
         raise ValueError(f"{record.source}: the record has no airborne stretch to replay")
     lo, hi = int(air[0]), int(air[-1]) + 1
     if np.count_nonzero(record["in_air"][lo:hi] != 1):
-        warnings.append("the vehicle landed in between; replayed from first take-off to last landing")
+        warnings.append(
+            "the vehicle landed in between; replayed from first take-off to last landing"
+        )
     t = np.asarray(record["time_s"][lo:hi], dtype=float)
     dt = float(np.median(np.diff(t)))
     v_v = np.asarray(record["v_v_mps"][lo:hi], dtype=float)
@@ -415,20 +417,33 @@ def replay_flight(
     hi_edge = np.ceil(np.max(err_s) / s.histogram_bin_s) * s.histogram_bin_s
     if hi_edge <= lo_edge:
         hi_edge = lo_edge + s.histogram_bin_s
-    n_bins = min(int(round((hi_edge - lo_edge) / s.histogram_bin_s)), 200)
+    n_bins = min(round((hi_edge - lo_edge) / s.histogram_bin_s), 200)
     counts, edges = np.histogram(err_s, bins=n_bins, range=(lo_edge, hi_edge))
     diff_soc = np.abs(soc_ekf - soc_cc)
     return ReplayResult(
         timeline=ReplayTimeline(
-            time_s=t[wp], mission_seq=seq[wp], energy_measured_j=e_meas,
-            energy_predicted_j=e_pred, error_s=err_s, e_p_smoothed_w=e_p[wp],
-            soc_ekf=soc_ekf[wp], soc_cc=soc_cc[wp], soc_min=soc_min, soc_final=soc_f,
-            margin_s=t_m, mean_power_ahead_w=p_ahead, alpha=alpha_wp,
-        ),  # fmt: skip
+            time_s=t[wp],
+            mission_seq=seq[wp],
+            energy_measured_j=e_meas,
+            energy_predicted_j=e_pred,
+            error_s=err_s,
+            e_p_smoothed_w=e_p[wp],
+            soc_ekf=soc_ekf[wp],
+            soc_cc=soc_cc[wp],
+            soc_min=soc_min,
+            soc_final=soc_f,
+            margin_s=t_m,
+            mean_power_ahead_w=p_ahead,
+            alpha=alpha_wp,
+        ),
         traces=ReplayTraces(
-            time_s=t, power_w=power, power_now_w=p_hat1, e_p_smoothed_w=e_p,
-            soc_ekf=soc_ekf, soc_cc=soc_cc,
-        ),  # fmt: skip
+            time_s=t,
+            power_w=power,
+            power_now_w=p_hat1,
+            e_p_smoothed_w=e_p,
+            soc_ekf=soc_ekf,
+            soc_cc=soc_cc,
+        ),
         max_abs_error_s=float(np.max(abs_err)),
         mean_abs_error_s=float(np.mean(abs_err)),
         max_abs_error_share=float(np.max(abs_err) / flight_time),

@@ -58,10 +58,7 @@ def write_record_csv(
     n = len(record)
     values = np.column_stack([np.asarray(record.data[c], dtype=float) for c in names])
     masks = np.column_stack(
-        [
-            np.asarray(record.valid.get(c, np.isfinite(record.data[c])), dtype=bool)
-            for c in names
-        ]
+        [np.asarray(record.valid.get(c, np.isfinite(record.data[c])), dtype=bool) for c in names]
     ).astype(int)
     with open(path, "w", newline="", encoding="utf-8") as fh:
         if with_metadata:
@@ -71,9 +68,7 @@ def write_record_csv(
             fh.write(f"# metadata: {json.dumps(record.metadata, default=str)}\n")
         fh.write(",".join(names + [VALID_PREFIX + c for c in names]) + "\n")
         for k in range(n):  # row-wise text output; formatting dominates, not the loop
-            fh.write(
-                ",".join([_fmt(v) for v in values[k]] + [str(b) for b in masks[k]]) + "\n"
-            )
+            fh.write(",".join([_fmt(v) for v in values[k]] + [str(b) for b in masks[k]]) + "\n")
 
 
 def _column_floats(cells: list[str], name: str, col: int, first_line: int, path: str) -> Any:

@@ -52,7 +52,7 @@ def in_flight_mask(record: FlightRecord) -> tuple[np.ndarray, SampleSelection]:
     air = (record["in_air"] == 1) & (record["armed"] == 1)
     settled = np.zeros_like(air)
     edges = np.flatnonzero(np.diff(np.concatenate([[0], air.astype(int), [0]])))
-    settle_n = int(round(SETTLE_S / dt))
+    settle_n = round(SETTLE_S / dt)
     for start, stop in zip(edges[::2], edges[1::2], strict=True):  # a few stretches
         if stop - start > 2 * settle_n:
             settled[start + settle_n : stop - settle_n] = True

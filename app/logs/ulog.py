@@ -131,7 +131,13 @@ def load_ulog(path: str, *, require_current: bool = True) -> FlightRecord:
         vx, vy, vz = (np.asarray(lp[k], dtype=float) for k in ("vx", "vy", "vz"))
         put("v_h_mps", lp["_t"], np.hypot(vx, vy), "linear", "vehicle_local_position.vx,vy")
         put("v_v_mps", lp["_t"], vz, "linear", "vehicle_local_position.vz")
-        put("alt_m", lp["_t"], -np.asarray(lp["z"], dtype=float), "linear", "-vehicle_local_position.z")
+        put(
+            "alt_m",
+            lp["_t"],
+            -np.asarray(lp["z"], dtype=float),
+            "linear",
+            "-vehicle_local_position.z",
+        )
 
     gp = series("vehicle_global_position")
     if gp is not None:
@@ -140,8 +146,13 @@ def load_ulog(path: str, *, require_current: bool = True) -> FlightRecord:
 
     th = series("vehicle_thrust_setpoint")
     if th is not None and "xyz[2]" in th:
-        put("thrust", th["_t"], np.abs(np.asarray(th["xyz[2]"], float)), "linear",
-            "|vehicle_thrust_setpoint.xyz[2]|")
+        put(
+            "thrust",
+            th["_t"],
+            np.abs(np.asarray(th["xyz[2]"], float)),
+            "linear",
+            "|vehicle_thrust_setpoint.xyz[2]|",
+        )
     else:
         ac = series("actuator_controls_0")
         if ac is not None and "control[3]" in ac:
@@ -162,11 +173,18 @@ def load_ulog(path: str, *, require_current: bool = True) -> FlightRecord:
         put("armed", st["_t"], armed, "hold", "vehicle_status.arming_state")
     ld = series("vehicle_land_detected")
     if ld is not None:
-        put("in_air", ld["_t"], (np.asarray(ld["landed"]) == 0).astype(float), "hold",
-            "vehicle_land_detected.landed")
+        put(
+            "in_air",
+            ld["_t"],
+            (np.asarray(ld["landed"]) == 0).astype(float),
+            "hold",
+            "vehicle_land_detected.landed",
+        )
     mr = series("mission_result")
     if mr is not None:
-        seq = np.where(np.asarray(mr["seq_total"]) > 0, np.asarray(mr["seq_current"], float), np.nan)
+        seq = np.where(
+            np.asarray(mr["seq_total"]) > 0, np.asarray(mr["seq_current"], float), np.nan
+        )
         if np.any(np.isfinite(seq)):
             put("mission_seq", mr["_t"], seq, "hold", "mission_result.seq_current")
 

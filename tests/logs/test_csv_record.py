@@ -56,7 +56,7 @@ ROW = ",".join(["0"] * len(COLUMNS))
 def test_non_number_names_line_and_column(tmp_path: Path) -> None:
     bad = ROW.split(",")
     bad[3] = "abc"
-    p = _write(tmp_path, f"{HEADER}\n{ROW}\n" + ",".join(["0.1"] + bad[1:]) + "\n")
+    p = _write(tmp_path, f"{HEADER}\n{ROW}\n" + ",".join(["0.1", *bad[1:]]) + "\n")
     with pytest.raises(LogError, match=r"line 3, column 4 \(voltage_v\): 'abc'"):
         read_record_csv(p)
 

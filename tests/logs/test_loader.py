@@ -13,9 +13,7 @@ DATA = Path(__file__).resolve().parents[1] / "data" / "logs"
 
 def _fmt(type_id: int, name: str, fmt: str, cols: str) -> bytes:
     length = 3 + struct.calcsize("<" + fmt.replace("Q", "Q").replace("f", "f"))
-    body = struct.pack(
-        "<BB4s16s64s", type_id, length, name.encode(), fmt.encode(), cols.encode()
-    )
+    body = struct.pack("<BB4s16s64s", type_id, length, name.encode(), fmt.encode(), cols.encode())
     return b"\xa3\x95\x80" + body
 
 

@@ -36,7 +36,7 @@ def test_rule_excludes_ground_transients_idle_and_saturation() -> None:
 
 
 def test_power_samples_split_stretches_at_gaps() -> None:
-    samples, sels = power_samples([synthetic(), synthetic()])
+    samples, _sels = power_samples([synthetic(), synthetic()])
     assert len(samples) == 2 * 420
     assert len(np.unique(samples.flight_id)) == 6  # 3 stretches per record
     assert samples.sample_period_s == pytest.approx(0.1)
