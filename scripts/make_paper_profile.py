@@ -20,8 +20,8 @@ from app.core.margin import MarginSettings
 from app.core.power import FuzzySubsystem, PowerModel
 from app.core.vehicle import NavigationLimits, VehicleProfile
 
-PAPER_SOC_OF_OCV_RULES = 7
-"""Rules of the fitted inverse: 7 keep the round trip within 0.01 above SoC 0.2."""
+PAPER_SOC_OF_OCV_RULES = 8
+"""Rules of the fitted inverse: 8 keep the round trip within 0.006 above SoC 0.5."""
 
 
 def main(source: str) -> None:

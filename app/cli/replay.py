@@ -35,8 +35,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--vehicle", required=True, help="vehicle profile JSON or built-in name")
     p.add_argument("--power-model", help="power model JSON (from train-power) to use instead")
     p.add_argument("--mission", help="mission file: predict with its remaining segments")
-    p.add_argument("--interval", type=float, default=10.0,
-                   help="seconds between evaluations when there is no mission (default 10)")  # fmt: skip
+    p.add_argument(
+        "--interval",
+        type=float,
+        default=10.0,
+        help="seconds between evaluations when there is no mission (default 10)",
+    )
     p.add_argument("--soc0", type=float, default=None, help="initial SoC (default: from voltage)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", help="write Fig. 14 / Fig. 17 counterparts to this PNG")
@@ -117,7 +121,8 @@ def format_replay(r: ReplayResult, source: str, vehicle: str) -> str:
     ]
     for k in range(tl.time_s.size):
         lines.append(
-            f"{tl.time_s[k]:7.1f} {int(tl.mission_seq[k]):4d} {tl.energy_measured_j[k] / 3600:14.3f} "
+            f"{tl.time_s[k]:7.1f} {int(tl.mission_seq[k]):4d} "
+            f"{tl.energy_measured_j[k] / 3600:14.3f} "
             f"{tl.energy_predicted_j[k] / 3600:14.3f} {tl.error_s[k]:8.2f} "
             f"{tl.e_p_smoothed_w[k]:8.1f} {tl.soc_ekf[k]:8.3f} {tl.soc_cc[k]:7.3f} "
             f"{tl.soc_min[k]:8.3f} {tl.margin_s[k]:8.0f}"

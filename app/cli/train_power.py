@@ -38,8 +38,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--particles", type=int, default=30, help="PSO particles (default 30)")
     p.add_argument("--iterations", type=int, default=100, help="PSO iterations (default 100)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--maf-window", type=int, default=None,
-                   help="moving-average window j of Eq. (15), samples (default: library's)")  # fmt: skip
+    p.add_argument(
+        "--maf-window",
+        type=int,
+        default=None,
+        help="moving-average window j of Eq. (15), in samples (default: the library's)",
+    )
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
     p.add_argument("--out", required=True, help="model JSON to write")
     p.add_argument("--no-progress", action="store_true", help="do not draw the progress bar")

@@ -122,7 +122,7 @@ class ReplayTimeline:
     mean_power_ahead_w: FloatArray
     alpha: FloatArray  # shape (W, 2), NaN without a fit
 
-    def to_rows(self) -> list[dict[str, float]]:
+    def to_rows(self) -> list[dict[str, float | None]]:
         names = [
             "time_s", "mission_seq", "energy_measured_j", "energy_predicted_j", "error_s",
             "e_p_smoothed_w", "soc_ekf", "soc_cc", "soc_min", "soc_final", "margin_s",
@@ -380,7 +380,8 @@ def replay_flight(
     seg_dt = np.diff(t)
     e_pred = np.empty(wp.size)
     rest_s = np.empty(wp.size)
-    for i, k in enumerate(wp):  # one Eq. (17) sum per waypoint, vectorised inside
+    for i, kw in enumerate(wp):  # one Eq. (17) sum per waypoint, vectorised inside
+        k = int(kw)
         if mission is None:
             e_pred[i] = model.energy_required_j(v_v[k:-1], v_h[k:-1], seg_dt[k:], float(e_p[k]))
             rest_s[i] = float(t[-1] - t[k])

@@ -61,10 +61,10 @@ def build_record(
             data[name], valid[name] = np.full(n, np.nan), np.zeros(n, dtype=bool)
 
     if not np.any(np.isfinite(data["current_a"])):
+        where = metadata.get("origins", {}).get("current_a")
         msg = (
             f"{source}: the log has no battery current (no valid current samples"
-            f"{'' if 'current_a' not in metadata.get('origins', {}) else ' in ' + metadata['origins']['current_a']}"
-            "), so energy cannot be measured"
+            f"{' in ' + where if where else ''}), so energy cannot be measured"
         )
         if require_current:
             raise LogError(msg)

@@ -288,8 +288,8 @@ def load_dataflash(path: str, *, binary: bool, require_current: bool = True) -> 
         t, cnum = col("CMD", "CNum")
         armed_sig = sig.get("armed")
         if t.size and armed_sig is not None:
-            k = np.searchsorted(armed_sig.time_s, t, side="right") - 1
-            armed_then = np.where(k >= 0, armed_sig.values[np.maximum(k, 0)], 0.0) == 1
+            at = np.searchsorted(armed_sig.time_s, t, side="right") - 1
+            armed_then = np.where(at >= 0, armed_sig.values[np.maximum(at, 0)], 0.0) == 1
             gaps = np.diff(t)
             burst = np.zeros(t.size, dtype=bool)
             burst[:-1] |= gaps < 0.05

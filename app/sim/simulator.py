@@ -458,7 +458,7 @@ class Simulator:
             s["pos_ned_m"][:, 1] / (EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg)))
         )
         data: dict[str, FloatArray] = {
-            "time_s": s["time_s"] - s["time_s"][0],
+            "time_s": s["time_s"],  # simulated time, the clock the fault times use
             "v_v_mps": vel[:, 2],
             "v_h_mps": np.hypot(vel[:, 0], vel[:, 1]),
             "voltage_v": volt,

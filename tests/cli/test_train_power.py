@@ -10,8 +10,9 @@ MECH = str(DATA / "ardupilot-copter-mechanical_fail.log")
 
 def test_train_power_prints_choice_and_validation(tmp_path: Path, capsys) -> None:
     out = tmp_path / "m.json"
-    status = main(["train-power", f"{MECH}@0:70", "--validation", f"{MECH}@70:93",
-                   "--particles", "6", "--iterations", "4", "--seed", "1", "--out", str(out)])  # fmt: skip
+    args = ["train-power", f"{MECH}@0:70", "--validation", f"{MECH}@70:93"]
+    args += ["--particles", "6", "--iterations", "4", "--seed", "1", "--out", str(out)]
+    status = main(args)
     cap = capsys.readouterr()
     assert status == 0, cap.err
     assert "subsystem 1: M1 = " in cap.out and "m1 = " in cap.out

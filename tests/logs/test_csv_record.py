@@ -65,7 +65,7 @@ def test_ragged_row_and_missing_column(tmp_path: Path) -> None:
     with pytest.raises(LogError, match="line 2: 3 fields"):
         read_record_csv(_write(tmp_path, f"{HEADER}\n0,1,2\n"))
     short = ",".join(c for c in COLUMNS if c != "thrust")
-    with pytest.raises(LogError, match="lacks standard column.*thrust"):
+    with pytest.raises(LogError, match=r"lacks standard column.*thrust"):
         read_record_csv(_write(tmp_path, f"{short}\n"))
 
 

@@ -70,7 +70,7 @@ def test_profile_soc_of_ocv_is_fitted_from_table3_and_round_trips():
     assert not ok[(s > 0.11) & (s < 0.16)].any() and not ok[(s > 0.36) & (s < 0.40)].any()
     err = np.abs(PAPER.battery.soc_of_ocv(o) - s)
     assert err[ok & (s >= 0.5)].max() < 0.01
-    assert err[ok].max() < 0.045
+    assert err[ok].max() < 0.035  # worst next to the dips, where OCV is nearly flat
 
 
 def test_subsystem1_hover_power_matches_a_hand_evaluation_of_table5():

@@ -72,23 +72,40 @@ def fit_trapezoid_ts(
     )
 
 
+def fit_inverse_ocv(
+    soc: ArrayLike, ocv_v: ArrayLike, n_rules: int, *, overlap: float = 0.5
+) -> TrapezoidTS:
+    """SoC(OCV) fitted from samples of a curve OCV(SoC), SoC increasing.
+
+    Where the curve is not increasing (the paper's Table 3 dips by 24 mV near SoC
+    0.10-0.17 and by 9 mV near 0.35-0.41), only the samples that set a new running
+    maximum of OCV are kept: the inverse then maps a voltage to the lowest SoC that
+    reaches it, the conservative choice for a minimum-charge limit (Eq. (36)).
+    """
+    s = np.asarray(soc, dtype=float).ravel()
+    v = np.asarray(ocv_v, dtype=float).ravel()
+    keep = np.concatenate([[True], v[1:] > np.maximum.accumulate(v)[:-1]])
+    if keep.sum() < 2 * n_rules:
+        raise ValueError("the OCV curve barely increases: SoC(OCV) cannot be fitted")
+    return fit_trapezoid_ts(v[keep], s[keep], n_rules, overlap=overlap)
+
+
 def invert_ocv_model(
-    ocv_of_soc: TrapezoidTS, n_rules: int = 5, *, soc_range: tuple[float, float] = (0.0, 1.0)
+    ocv_of_soc: TrapezoidTS,
+    n_rules: int = 8,
+    *,
+    soc_range: tuple[float, float] = (0.0, 1.0),
+    overlap: float = 0.5,
 ) -> TrapezoidTS:
     """SoC(OCV) fitted from the forward model OCV(SoC) (ERRATA 2).
 
-    Samples the forward model densely on ``soc_range`` and fits the inverse with
-    :func:`fit_trapezoid_ts`. Where the forward model is not increasing (the paper's
-    Table 3 dips by 24 mV near SoC 0.13-0.16), only the samples that set a new running
-    maximum of OCV are kept: the inverse then maps a voltage to the lowest SoC that
-    reaches it, the conservative choice for a minimum-charge limit.
+    Samples the forward model densely on ``soc_range``, resamples it by arc length
+    (:func:`arc_length_samples`, so rules gather where the curve bends) and fits the
+    inverse with :func:`fit_inverse_ocv`.
     """
-    soc = np.linspace(soc_range[0], soc_range[1], 1001)
-    ocv = ocv_of_soc(soc)
-    keep = np.concatenate([[True], ocv[1:] > np.maximum.accumulate(ocv)[:-1]])
-    if keep.sum() < 2 * n_rules:
-        raise ValueError("OCV(SoC) barely increases on the range: it cannot be inverted")
-    return fit_trapezoid_ts(ocv[keep], soc[keep], n_rules)
+    soc = np.linspace(soc_range[0], soc_range[1], 2001)
+    xs, ys = arc_length_samples(soc, ocv_of_soc(soc))
+    return fit_inverse_ocv(xs, ys, n_rules, overlap=overlap)
 
 
 def arc_length_samples(
@@ -174,10 +191,7 @@ def fit_ocv_models(
     v = np.asarray(ocv_v, dtype=float).ravel()
     xs, ys = arc_length_samples(s, v, n_samples)
     forward = fit_trapezoid_ts(xs, ys, n_rules, overlap=overlap)
-    keep = np.concatenate([[True], ys[1:] > np.maximum.accumulate(ys)[:-1]])
-    if keep.sum() < 2 * n_rules:
-        raise ValueError("the OCV curve barely increases: SoC(OCV) cannot be fitted")
-    inverse = fit_trapezoid_ts(ys[keep], xs[keep], n_rules, overlap=overlap)
+    inverse = fit_inverse_ocv(xs, ys, n_rules, overlap=overlap)
     grid = np.linspace(s[0], s[-1], 1001)
     err = forward(grid) - np.interp(grid, s, v)
     return OcvFit(
