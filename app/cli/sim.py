@@ -19,33 +19,59 @@ def register(subparsers: Any) -> None:
         help="fly a mission on the simulated hexarotor (MAVLink on 127.0.0.1, or --offline)",
         description=(
             "Simulate a multirotor flying MISSION_FILE (QGC .plan, QGC WPL, or 'validation' for "
-            "the included 42-waypoint validation mission). Live: speaks MAVLink (PX4, AUTO.MISSION) "
-            "to --url on the loopback interface. --offline: runs as fast as possible and writes the "
+            "the included 42-waypoint validation mission). Live: speaks MAVLink (PX4, "
+            "AUTO.MISSION) to --url on the loopback interface. --offline: runs as fast as "
+            "possible and writes the "
             "normalised flight record plus truth columns to --log."
         ),
     )
-    p.add_argument("mission", metavar="MISSION_FILE", nargs="?", help="mission file, or 'validation'")
-    p.add_argument("--vehicle", default="paper-hexarotor", help="vehicle profile (default paper-hexarotor)")
-    p.add_argument("--aged-pack", action="store_true", help="fly an aged battery (85%% capacity, 1.5x resistance)")
+    p.add_argument(
+        "mission", metavar="MISSION_FILE", nargs="?", help="mission file, or 'validation'"
+    )
+    p.add_argument(
+        "--vehicle", default="paper-hexarotor", help="vehicle profile (default paper-hexarotor)"
+    )
+    p.add_argument(
+        "--aged-pack",
+        action="store_true",
+        help="fly an aged battery (85%% capacity, 1.5x resistance)",
+    )
     p.add_argument("--url", default="udpout:127.0.0.1:14540", help="MAVLink URL, loopback only")
     p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
     p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
     p.add_argument("--wind-kmh", type=float, default=5.0, help="mean wind (default 5 km/h)")
     p.add_argument("--gust-kmh", type=float, default=22.0, help="peak gust (default 22 km/h)")
     p.add_argument("--wind-from-deg", type=float, default=270.0, help="wind direction, from (deg)")
-    p.add_argument("--fault", action="append", default=[], metavar="KIND=VALUE@TIME",
-                   help="inject a fault: rotor-efficiency=0.85@120, payload=0.5@60, wind=2@100, "
-                        "cell-resistance=3@200, dropout=10@150 (repeatable)")
+    p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="KIND=VALUE@TIME",
+        help="inject a fault: rotor-efficiency=0.85@120, payload=0.5@60, wind=2@100, "
+        "cell-resistance=3@200, dropout=10@150 (repeatable)",
+    )
     p.add_argument("--soc0", type=float, default=1.0, help="initial state of charge (default 1)")
-    p.add_argument("--hover-after-mission", action="store_true",
-                   help="if the mission ends in the air, hover there until the battery ends the flight")
+    p.add_argument(
+        "--hover-after-mission",
+        action="store_true",
+        help="if the mission ends in the air, hover there until the battery ends the flight",
+    )
     p.add_argument("--log", type=Path, help="write the flight record CSV (with truth columns) here")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--offline", action="store_true", help="no network: simulate as fast as possible")
-    p.add_argument("--max-wall-s", type=float, default=None, help="live: stop after this many wall seconds")
-    p.add_argument("--training", type=int, default=0, metavar="N",
-                   help="instead of a mission, simulate N training flights (paper's Experiment 2) "
-                        "offline into --out-dir")
+    p.add_argument(
+        "--offline", action="store_true", help="no network: simulate as fast as possible"
+    )
+    p.add_argument(
+        "--max-wall-s", type=float, default=None, help="live: stop after this many wall seconds"
+    )
+    p.add_argument(
+        "--training",
+        type=int,
+        default=0,
+        metavar="N",
+        help="instead of a mission, simulate N training flights (paper's Experiment 2) "
+        "offline into --out-dir",
+    )
     p.add_argument("--out-dir", type=Path, help="directory for --training records")
     p.set_defaults(func=run)
 
@@ -72,7 +98,9 @@ def _build(args: argparse.Namespace) -> tuple[Any, ...]:
         truth = replace(truth, battery=truth.battery.aged())
     try:
         faults = [parse_fault(f) for f in args.fault]
-        wind = WindSettings(mean_kmh=args.wind_kmh, gust_kmh=args.gust_kmh, from_deg=args.wind_from_deg)
+        wind = WindSettings(
+            mean_kmh=args.wind_kmh, gust_kmh=args.gust_kmh, from_deg=args.wind_from_deg
+        )
     except ValueError as exc:
         raise UserError(str(exc)) from None
     if not 0.0 <= args.soc0 <= 1.0:
@@ -80,7 +108,11 @@ def _build(args: argparse.Namespace) -> tuple[Any, ...]:
     mission = None
     if args.mission is not None:
         try:
-            mission = validation_mission() if args.mission == VALIDATION_NAME else read_mission_file(args.mission)
+            mission = (
+                validation_mission()
+                if args.mission == VALIDATION_NAME
+                else read_mission_file(args.mission)
+            )
         except MissionError as exc:
             raise UserError(str(exc)) from None
     return profile, truth, faults, wind, mission
@@ -117,8 +149,15 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("give a MISSION_FILE (or 'validation'), or --training N")
     config = SimConfig(soc0=args.soc0, hover_after_mission=args.hover_after_mission)
     try:
-        sim = Simulator(mission, vehicle=truth, nav=profile.navigation, wind=wind, rng=rng,
-                        faults=faults, config=config)
+        sim = Simulator(
+            mission,
+            vehicle=truth,
+            nav=profile.navigation,
+            wind=wind,
+            rng=rng,
+            faults=faults,
+            config=config,
+        )
     except ValueError as exc:
         raise UserError(str(exc)) from None
     if args.offline:
@@ -132,7 +171,10 @@ def run(args: argparse.Namespace) -> int:
             vehicle = MavlinkVehicle(sim, url=args.url, sysid=args.sysid, speedup=args.speedup)
         except (ValueError, OSError) as exc:
             raise UserError(str(exc)) from None
-        print(f"flying {mission.source} as system {args.sysid} on {args.url} (x{args.speedup:g}); Ctrl-C stops")
+        print(
+            f"flying {mission.source} as system {args.sysid} on {args.url} "
+            f"(x{args.speedup:g}); Ctrl-C stops"
+        )
         try:
             vehicle.run(max_wall_s=args.max_wall_s)
         finally:

@@ -175,7 +175,10 @@ class TruthBattery:
         i_a = 0.0
         for k in range(n):
             if not failed:
-                shape = [(1.0 + rise * math.exp(-max(s, 0.0) / scale)) * f for s, f in zip(soc, rf, strict=True)]
+                shape = [
+                    (1.0 + rise * math.exp(-max(s, 0.0) / scale)) * f
+                    for s, f in zip(soc, rf, strict=True)
+                ]
                 ocvs = [_ocv_scalar(s) for s in soc]
                 e = sum(ocvs) - sum(v1) - sum(v2)
                 r0 = prm.r0_ohm * sum(shape)
@@ -203,5 +206,9 @@ class TruthBattery:
                 else:
                     cur[k], vb[k], ocv[k], socm[k] = cur[k - 1], vb[k - 1], ocv[k - 1], socm[k - 1]
                     cellv[k, :] = cellv[k - 1, :]
-        self.state = BatteryState(soc=tuple(soc), v1_v=tuple(v1), v2_v=tuple(v2), consumed_ah=consumed)
-        return BatteryStep(current_a=cur, voltage_v=vb, ocv_v=ocv, soc=socm, cell_voltage_v=cellv, ok=ok)
+        self.state = BatteryState(
+            soc=tuple(soc), v1_v=tuple(v1), v2_v=tuple(v2), consumed_ah=consumed
+        )
+        return BatteryStep(
+            current_a=cur, voltage_v=vb, ocv_v=ocv, soc=socm, cell_voltage_v=cellv, ok=ok
+        )

@@ -48,7 +48,9 @@ def parse_fault(text: str) -> Fault:
     """
     spec = text.strip()
     if "=" not in spec:
-        raise ValueError(f"fault {text!r}: expected KIND=VALUE@TIME, e.g. rotor-efficiency=0.85@120")
+        raise ValueError(
+            f"fault {text!r}: expected KIND=VALUE@TIME, e.g. rotor-efficiency=0.85@120"
+        )
     kind, rest = spec.split("=", 1)
     value_s, _, time_s = rest.partition("@")
     try:

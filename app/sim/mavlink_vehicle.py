@@ -24,14 +24,14 @@ import numpy as np
 
 os.environ.setdefault("MAVLINK20", "1")  # ACTUATOR_OUTPUT_STATUS (id 375) needs MAVLink 2
 
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
 
-from app.core.mission import commands as cmd  # noqa: E402
-from app.core.mission.model import Mission, MissionItem  # noqa: E402
-from app.core.mission.parse import mission_from_items  # noqa: E402
-from app.sim.sensors import PowerSensor  # noqa: E402
-from app.sim.simulator import Simulator  # noqa: E402
+from app.core.mission import commands as cmd
+from app.core.mission.model import Mission, MissionItem
+from app.core.mission.parse import mission_from_items
+from app.sim.sensors import PowerSensor
+from app.sim.simulator import Simulator
 
 PX4_MAIN_MODE_AUTO = 4
 PX4_SUB_MODE_AUTO_MISSION = 4
@@ -71,7 +71,9 @@ def check_loopback_url(url: str) -> str:
             if not ipaddress.ip_address(host).is_loopback:
                 raise ValueError
         except ValueError:
-            raise ValueError(f"URL {url!r}: the simulator only uses loopback addresses (127.0.0.1)") from None
+            raise ValueError(
+                f"URL {url!r}: the simulator only uses loopback addresses (127.0.0.1)"
+            ) from None
     return url
 
 
@@ -101,7 +103,14 @@ class MavlinkVehicle:
         Simulated seconds per wall second.
     """
 
-    def __init__(self, sim: Simulator, *, url: str = "udpout:127.0.0.1:14540", sysid: int = 1, speedup: float = 1.0) -> None:
+    def __init__(
+        self,
+        sim: Simulator,
+        *,
+        url: str = "udpout:127.0.0.1:14540",
+        sysid: int = 1,
+        speedup: float = 1.0,
+    ) -> None:
         if not 1 <= sysid <= 255:
             raise ValueError(f"system id must be 1..255, got {sysid}")
         if not speedup > 0:
@@ -130,8 +139,10 @@ class MavlinkVehicle:
     def close(self) -> None:
         self.conn.close()
 
-    def run(self, *, max_wall_s: float | None = None, linger_s: float = 2.0, tick_s: float = 0.005) -> None:
-        """Fly until the simulated flight ends (then ``linger_s`` of heartbeats) or ``max_wall_s``."""
+    def run(
+        self, *, max_wall_s: float | None = None, linger_s: float = 2.0, tick_s: float = 0.005
+    ) -> None:
+        """Fly until the flight ends (then ``linger_s`` of heartbeats) or ``max_wall_s``."""
         start = time.monotonic()
         ended_at: float | None = None
         while True:
@@ -174,11 +185,13 @@ class MavlinkVehicle:
 
     def _in_dropout(self) -> bool:
         t = self.sim.time_s
-        return any(f.kind == "dropout" and f.time_s <= t < f.time_s + f.value for f in self.sim.faults)
+        return any(
+            f.kind == "dropout" and f.time_s <= t < f.time_s + f.value for f in self.sim.faults
+        )
 
     # ------------------------------------------------------------------ state helpers
 
-    def _s(self, key: str, default: float = 0.0) -> Any:
+    def _s(self, key: str, default: Any = 0.0) -> Any:
         return self.sim.latest.get(key, default)
 
     def _boot_ms(self) -> int:
@@ -193,8 +206,10 @@ class MavlinkVehicle:
         return lat, lon, -d
 
     def _armed(self) -> bool:
-        return bool(self._s("armed", True)) and not self.sim.finished or (
-            self.sim.finished and bool(self._s("armed", False)) and self.sim.end_reason == "time_limit"
+        return (bool(self._s("armed", True)) and not self.sim.finished) or (
+            self.sim.finished
+            and bool(self._s("armed", False))
+            and self.sim.end_reason == "time_limit"
         )
 
     def _in_air(self) -> bool:
@@ -206,14 +221,20 @@ class MavlinkVehicle:
         m = self.mav
         sim = self.sim
         vel = self._s("vel_ned_mps", None)
-        vn, ve, vd = (0.0, 0.0, 0.0) if vel is None else (float(vel[0]), float(vel[1]), float(vel[2]))
+        vn, ve, vd = (
+            (0.0, 0.0, 0.0) if vel is None else (float(vel[0]), float(vel[1]), float(vel[2]))
+        )
         yaw = float(self._s("yaw_rad"))
         hdg_deg = math.degrees(yaw) % 360.0
-        volt = float(self.sensor.voltage_v(np.array([float(self._s("voltage_v", sim.battery.rest_voltage_v()))]))[0])
+        volt = float(
+            self.sensor.voltage_v(
+                np.array([float(self._s("voltage_v", sim.battery.rest_voltage_v()))])
+            )[0]
+        )
         cur = float(self.sensor.current_a(np.array([float(self._s("current_a"))]))[0])
         consumed_ah = float(self._s("consumed_ah"))
         cap = sim.vehicle.battery.capacity_ah
-        remaining = max(0, min(100, int(round(100 * (sim.config.soc0 - consumed_ah / cap)))))
+        remaining = max(0, min(100, round(100 * (sim.config.soc0 - consumed_ah / cap))))
         lat, lon, alt = self._latlon_alt()
         home_alt = sim.home_alt_amsl_m
         armed = self._armed()
@@ -228,55 +249,108 @@ class MavlinkVehicle:
             )
             state = mavlink.MAV_STATE_ACTIVE if in_air else mavlink.MAV_STATE_STANDBY
             m.heartbeat_send(
-                mavlink.MAV_TYPE_HEXAROTOR, mavlink.MAV_AUTOPILOT_PX4, base, PX4_CUSTOM_MODE_AUTO_MISSION, state
+                mavlink.MAV_TYPE_HEXAROTOR,
+                mavlink.MAV_AUTOPILOT_PX4,
+                base,
+                PX4_CUSTOM_MODE_AUTO_MISSION,
+                state,
             )
         elif msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
-            m.sys_status_send(0, 0, 0, 200, int(volt * 1000), int(cur * 100), remaining, 0, 0, 0, 0, 0, 0)
+            m.sys_status_send(
+                0, 0, 0, 200, int(volt * 1000), int(cur * 100), remaining, 0, 0, 0, 0, 0, 0
+            )
         elif msg_id == mavlink.MAVLINK_MSG_ID_BATTERY_STATUS:
             cells = self._s("cell_voltage_v", None)
             n_cells = sim.vehicle.battery.cells_series
-            cv = [int(volt * 1000 / n_cells)] * n_cells if cells is None else [int(c * 1000) for c in cells]
+            cv = (
+                [int(volt * 1000 / n_cells)] * n_cells
+                if cells is None
+                else [int(c * 1000) for c in cells]
+            )
             voltages = (cv + [65535] * 10)[:10]
-            energy_hj = int(sum(float(c["power_w"].sum()) for c in sim._chunks) * sim.config.dt_s / 100)
+            energy_hj = int(
+                sum(float(c["power_w"].sum()) for c in sim._chunks) * sim.config.dt_s / 100
+            )
             m.battery_status_send(
-                0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, voltages,
-                int(cur * 100), int(consumed_ah * 1000), energy_hj, remaining,
+                0,
+                mavlink.MAV_BATTERY_FUNCTION_ALL,
+                mavlink.MAV_BATTERY_TYPE_LIPO,
+                32767,
+                voltages,
+                int(cur * 100),
+                int(consumed_ah * 1000),
+                energy_hj,
+                remaining,
             )
         elif msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             m.global_position_int_send(
-                self._boot_ms(), int(lat * 1e7), int(lon * 1e7), int((home_alt + alt) * 1000), int(alt * 1000),
-                int(vn * 100), int(ve * 100), int(vd * 100), int(hdg_deg * 100) % 36000,
+                self._boot_ms(),
+                int(lat * 1e7),
+                int(lon * 1e7),
+                int((home_alt + alt) * 1000),
+                int(alt * 1000),
+                int(vn * 100),
+                int(ve * 100),
+                int(vd * 100),
+                int(hdg_deg * 100) % 36000,
             )
         elif msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             p = self._s("pos_ned_m", None)
             x, y, z = (0.0, 0.0, 0.0) if p is None else (float(p[0]), float(p[1]), float(p[2]))
             m.local_position_ned_send(self._boot_ms(), x, y, z, vn, ve, vd)
         elif msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
-            m.attitude_send(self._boot_ms(), float(self._s("roll_rad")), float(self._s("pitch_rad")), yaw, 0.0, 0.0, 0.0)
+            m.attitude_send(
+                self._boot_ms(),
+                float(self._s("roll_rad")),
+                float(self._s("pitch_rad")),
+                yaw,
+                0.0,
+                0.0,
+                0.0,
+            )
         elif msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
             w = self._s("wind_ned_mps", None)
-            air = math.hypot(vn - (0.0 if w is None else float(w[0])), ve - (0.0 if w is None else float(w[1])))
-            throttle = int(round(100 * float(self._s("duty")))) if armed else 0
-            m.vfr_hud_send(air, math.hypot(vn, ve), int(hdg_deg) % 360, throttle, home_alt + alt, -vd)
+            air = math.hypot(
+                vn - (0.0 if w is None else float(w[0])), ve - (0.0 if w is None else float(w[1]))
+            )
+            throttle = round(100 * float(self._s("duty"))) if armed else 0
+            m.vfr_hud_send(
+                air, math.hypot(vn, ve), int(hdg_deg) % 360, throttle, home_alt + alt, -vd
+            )
         elif msg_id == mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS:
             duty = float(self._s("duty")) if armed else 0.0
             pwm = [1000.0 + 1000.0 * duty] * sim.vehicle.rotors
-            m.actuator_output_status_send(int(sim.time_s * 1e6), (1 << sim.vehicle.rotors) - 1, (pwm + [0.0] * 32)[:32])
+            m.actuator_output_status_send(
+                int(sim.time_s * 1e6), (1 << sim.vehicle.rotors) - 1, (pwm + [0.0] * 32)[:32]
+            )
         elif msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-            landed = mavlink.MAV_LANDED_STATE_IN_AIR if in_air else mavlink.MAV_LANDED_STATE_ON_GROUND
+            landed = (
+                mavlink.MAV_LANDED_STATE_IN_AIR if in_air else mavlink.MAV_LANDED_STATE_ON_GROUND
+            )
             m.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
         elif msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             home = sim.mission.home
             m.home_position_send(
-                int(home.lat_deg * 1e7), int(home.lon_deg * 1e7), int(home_alt * 1000), 0.0, 0.0, 0.0,
-                [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(sim.time_s * 1e6),
+                int(home.lat_deg * 1e7),
+                int(home.lon_deg * 1e7),
+                int(home_alt * 1000),
+                0.0,
+                0.0,
+                0.0,
+                [1.0, 0.0, 0.0, 0.0],
+                0.0,
+                0.0,
+                0.0,
+                int(sim.time_s * 1e6),
             )
         elif msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
             seq = int(self._s("mission_seq", 0))
             done = sim.navigator.mission_complete_time_s is not None
             m.mission_current_send(
-                max(seq, 0), len(self.items),
-                mavlink.MISSION_STATE_COMPLETE if done else mavlink.MISSION_STATE_ACTIVE, 1,
+                max(seq, 0),
+                len(self.items),
+                mavlink.MISSION_STATE_COMPLETE if done else mavlink.MISSION_STATE_ACTIVE,
+                1,
             )
         elif msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             caps = (
@@ -313,13 +387,20 @@ class MavlinkVehicle:
             if mtype != mavlink.MAV_MISSION_TYPE_MISSION or msg.count == 0:
                 m.mission_ack_send(src_sys, src_comp, mavlink.MAV_MISSION_ACCEPTED, mtype)
                 return
-            self._upload = {"count": int(msg.count), "items": {}, "src": (src_sys, src_comp), "next": 0.0}
+            self._upload = {
+                "count": int(msg.count),
+                "items": {},
+                "src": (src_sys, src_comp),
+                "next": 0.0,
+            }
             self._upload_retry(now, force=True)
         elif kind == "MISSION_ITEM_INT" and self._upload is not None:
             self._upload["items"][int(msg.seq)] = msg
             self._upload_retry(now, force=True)
         elif kind == "MISSION_CLEAR_ALL":
-            m.mission_ack_send(src_sys, src_comp, mavlink.MAV_MISSION_ACCEPTED, getattr(msg, "mission_type", 0))
+            m.mission_ack_send(
+                src_sys, src_comp, mavlink.MAV_MISSION_ACCEPTED, getattr(msg, "mission_type", 0)
+            )
 
     def _send_item(self, seq: int, sys_: int, comp: int, mtype: int) -> None:
         if mtype != mavlink.MAV_MISSION_TYPE_MISSION or not 0 <= seq < len(self.items):
@@ -327,14 +408,30 @@ class MavlinkVehicle:
             return
         it = self.items[seq]
         positional = it.command in cmd.POSITIONAL or it.command == cmd.NAV_RETURN_TO_LAUNCH
-        frame = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT if positional else mavlink.MAV_FRAME_MISSION
-        x = int(round(it.lat_deg * 1e7)) if positional else 0
-        y = int(round(it.lon_deg * 1e7)) if positional else 0
+        frame = (
+            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT if positional else mavlink.MAV_FRAME_MISSION
+        )
+        x = round(it.lat_deg * 1e7) if positional else 0
+        y = round(it.lon_deg * 1e7) if positional else 0
         z = float(it.alt_rel_m) if positional else 0.0
         current = 1 if seq == max(int(self._s("mission_seq", 0)), 0) else 0
         p = [float(v) if math.isfinite(v) else 0.0 for v in it.params]
         self.mav.mission_item_int_send(
-            sys_, comp, seq, frame, it.command, current, int(it.autocontinue), p[0], p[1], p[2], p[3], x, y, z, mtype
+            sys_,
+            comp,
+            seq,
+            frame,
+            it.command,
+            current,
+            int(it.autocontinue),
+            p[0],
+            p[1],
+            p[2],
+            p[3],
+            x,
+            y,
+            z,
+            mtype,
         )
 
     def _upload_retry(self, now: float, force: bool = False) -> None:
@@ -344,7 +441,9 @@ class MavlinkVehicle:
         sys_, comp = up["src"]
         missing = [k for k in range(up["count"]) if k not in up["items"]]
         if missing:
-            self.mav.mission_request_int_send(sys_, comp, missing[0], mavlink.MAV_MISSION_TYPE_MISSION)
+            self.mav.mission_request_int_send(
+                sys_, comp, missing[0], mavlink.MAV_MISSION_TYPE_MISSION
+            )
             up["next"] = now + 0.5
             return
         self._upload = None
@@ -352,11 +451,15 @@ class MavlinkVehicle:
             mission = self._mission_from_upload([up["items"][k] for k in range(up["count"])])
             self.sim.set_mission(mission)
         except ValueError:
-            self.mav.mission_ack_send(sys_, comp, mavlink.MAV_MISSION_ERROR, mavlink.MAV_MISSION_TYPE_MISSION)
+            self.mav.mission_ack_send(
+                sys_, comp, mavlink.MAV_MISSION_ERROR, mavlink.MAV_MISSION_TYPE_MISSION
+            )
             return
         self.items = served_items(mission)
         self.mission_uploads += 1
-        self.mav.mission_ack_send(sys_, comp, mavlink.MAV_MISSION_ACCEPTED, mavlink.MAV_MISSION_TYPE_MISSION)
+        self.mav.mission_ack_send(
+            sys_, comp, mavlink.MAV_MISSION_ACCEPTED, mavlink.MAV_MISSION_TYPE_MISSION
+        )
 
     def _mission_from_upload(self, msgs: Sequence[Any]) -> Mission:
         home = self.sim.mission.home
@@ -373,7 +476,9 @@ class MavlinkVehicle:
             )
             for g in msgs
         ]
-        return mission_from_items(items, home, source=f"upload to system {self.sysid}", firmware="px4")
+        return mission_from_items(
+            items, home, source=f"upload to system {self.sysid}", firmware="px4"
+        )
 
     def _command(self, msg: Any, sys_: int, comp: int) -> None:
         c = int(msg.command)
@@ -402,7 +507,9 @@ class MavlinkVehicle:
         self.mav.command_ack_send(c, result, 0, 0, sys_, comp)
 
 
-def run_many(vehicles: Sequence[MavlinkVehicle], *, max_wall_s: float | None = None, tick_s: float = 0.005) -> None:
+def run_many(
+    vehicles: Sequence[MavlinkVehicle], *, max_wall_s: float | None = None, tick_s: float = 0.005
+) -> None:
     """Run several vehicles (each with its own system id and port) in one loop."""
     start = time.monotonic()
     while not all(v.sim.finished for v in vehicles):

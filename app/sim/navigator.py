@@ -54,7 +54,9 @@ class NavChunk:
     armed: NDArray[np.bool_]
 
 
-def exit_speeds(legs: Sequence[Leg], nav: NavigationLimits, start_ned: Sequence[float] = (0.0, 0.0, 0.0)) -> list[float]:
+def exit_speeds(
+    legs: Sequence[Leg], nav: NavigationLimits, start_ned: Sequence[float] = (0.0, 0.0, 0.0)
+) -> list[float]:
     """Speed with which each leg's target is passed (see module notes)."""
     n = len(legs)
     pts = [tuple(start_ned)] + [(lg.north_m, lg.east_m, lg.down_m) for lg in legs]
@@ -197,7 +199,9 @@ class Navigator:
         v_des = [0.0, 0.0, 0.0]
         if dist > 1e-6:
             s_lim, a_path = _path_limit(d, leg, self.nav)
-            s = min(s_lim, math.sqrt(v_exit * v_exit + 1.4 * a_path * dist), v_exit + POS_GAIN * dist)
+            s = min(
+                s_lim, math.sqrt(v_exit * v_exit + 1.4 * a_path * dist), v_exit + POS_GAIN * dist
+            )
             v_des = [s * x / dist for x in d]
         self._velocity_loop(v_des)
         # Touchdown and ground contact.
@@ -205,7 +209,7 @@ class Navigator:
             self.p[2] = 0.0
             self.v = [0.0, 0.0, 0.0]
             self.a = [0.0, 0.0, 0.0]
-            if leg.kind == "land" and self.leg >= len(self.legs) - 1 or (
+            if (leg.kind == "land" and self.leg >= len(self.legs) - 1) or (
                 leg.kind == "land" and leg.down_m >= 0.0
             ):
                 self._touchdown()

@@ -152,7 +152,12 @@ def rotor_state(
     x = np.maximum(x, 1.0)
     mu = v_p / x
     p0 = (
-        rho * area * x**3 * rp.solidity * rp.profile_drag_coeff / 8.0
+        rho
+        * area
+        * x**3
+        * rp.solidity
+        * rp.profile_drag_coeff
+        / 8.0
         * (1.0 + rp.advance_ratio_k * mu * mu)
     )
     p_shaft = (p_ind + p0) / eta
@@ -261,5 +266,7 @@ def flight_power(
 
 def hover_power_w(vehicle: TruthVehicle, alt_amsl_m: float, mass_kg: float | None = None) -> float:
     """Electrical power of a still-air hover (a convenience for checks and calibration)."""
-    p = flight_power(np.zeros((1, 3)), np.zeros(3), np.zeros(3), [alt_amsl_m], vehicle, mass_kg=mass_kg)
+    p = flight_power(
+        np.zeros((1, 3)), np.zeros(3), np.zeros(3), [alt_amsl_m], vehicle, mass_kg=mass_kg
+    )
     return float(p.electrical_power_w[0])

@@ -53,4 +53,6 @@ class PowerSensor:
         return np.asarray(np.round(noisy / s.voltage_quantum_v) * s.voltage_quantum_v)
 
     def velocity(self, true_v: FloatArray) -> FloatArray:
-        return np.asarray(true_v + self.settings.velocity_noise_mps * self.rng.standard_normal(true_v.shape))
+        return np.asarray(
+            true_v + self.settings.velocity_noise_mps * self.rng.standard_normal(true_v.shape)
+        )

@@ -22,6 +22,7 @@ end conditions.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -45,7 +46,13 @@ from app.sim.wind import WindField, WindSettings
 FloatArray = NDArray[np.float64]
 EARTH_RADIUS_M = 6_371_008.8
 
-END_REASONS = ("thrust_saturated", "voltage_cutoff", "power_limit", "mission_complete", "time_limit")
+END_REASONS = (
+    "thrust_saturated",
+    "voltage_cutoff",
+    "power_limit",
+    "mission_complete",
+    "time_limit",
+)
 
 
 @dataclass(frozen=True)
@@ -70,7 +77,7 @@ class SimConfig:
     record_hz: float = 10.0
     soc0: float = 1.0
     max_time_s: float = 3 * 3600.0
-    end_persistence_s: float = 0.5
+    end_persistence_s: float = 2.0
     hover_after_mission: bool = False
     compute_margin: bool = True
     sensors: SensorSettings = field(default_factory=SensorSettings)
@@ -147,7 +154,9 @@ class Simulator:
         self.rng = rng
         self.faults = tuple(sorted(faults, key=lambda f: f.time_s))
         self.home_alt_amsl_m = (
-            mission.home.alt_amsl_m if mission.home.alt_amsl_m is not None else vehicle.home_alt_amsl_m
+            mission.home.alt_amsl_m
+            if mission.home.alt_amsl_m is not None
+            else vehicle.home_alt_amsl_m
         )
         self.legs = plan_legs(mission, nav)
         if not self.legs:
@@ -189,8 +198,13 @@ class Simulator:
         self.mission = mission
         self.legs = legs
         new = Navigator(
-            legs, self.nav, self.config.dt_s, start_ned=nv.p, start_vel_ned=nv.v,
-            airborne=airborne, yaw_rad=nv.yaw,
+            legs,
+            self.nav,
+            self.config.dt_s,
+            start_ned=nv.p,
+            start_vel_ned=nv.v,
+            airborne=airborne,
+            yaw_rad=nv.yaw,
         )
         new.time_s = nv.time_s
         self.navigator = new
@@ -218,7 +232,7 @@ class Simulator:
         cfg = self.config
         dt = cfg.dt_s
         veh = self.vehicle
-        t = (self.step_index + 1 + np.arange(n)) * dt
+        t: FloatArray = np.asarray((self.step_index + 1 + np.arange(n)) * dt, dtype=float)
         nv = self.navigator.run(n)
         wind = self.wind.sample(n) * self._fault_value("wind", t, 1.0, "mul")[:, None]
         mass = self._fault_value("payload", t, veh.mass_kg, "add")
@@ -228,8 +242,15 @@ class Simulator:
                 eta = np.where(t >= f.time_s, f.value, eta)
         alt_amsl = self.home_alt_amsl_m - nv.pos_ned_m[:, 2]
         fp = flight_power(
-            nv.vel_ned_mps, nv.acc_ned_mps2, wind, alt_amsl, veh,
-            mass_kg=mass, faulty_rotor_efficiency=eta, in_air=nv.in_air, armed=nv.armed,
+            nv.vel_ned_mps,
+            nv.acc_ned_mps2,
+            wind,
+            alt_amsl,
+            veh,
+            mass_kg=mass,
+            faulty_rotor_efficiency=eta,
+            in_air=nv.in_air,
+            armed=nv.armed,
         )
         bat_before = self.battery.copy()
         bs = self._battery_steps(fp.electrical_power_w, t)
@@ -245,17 +266,23 @@ class Simulator:
         mc = self.navigator.mission_complete_time_s
         mission_k: int | None = None
         if mc is not None and self.mission_complete_time_s is None:
-            mission_k = max(int(round(mc / dt)) - self.step_index - 1, 0)
+            mission_k = max(round(mc / dt) - self.step_index - 1, 0)
             if end_k is None or mission_k <= end_k:
                 self.mission_complete_time_s = mc
                 if cfg.compute_margin and not (cfg.hover_after_mission and nv.in_air[mission_k]):
                     mbat = bat_before.copy()
                     mbat.step(fp.electrical_power_w[: mission_k + 1], dt)
-                    self.true_margin_s = self._hover_endurance(mbat, alt_amsl[mission_k], float(mass[mission_k]), float(eta[mission_k]))
-                stop = self.navigator.finished or not (cfg.hover_after_mission and nv.in_air[mission_k])
+                    self.true_margin_s = self._hover_endurance(
+                        mbat, alt_amsl[mission_k], float(mass[mission_k]), float(eta[mission_k])
+                    )
+                stop = self.navigator.finished or not (
+                    cfg.hover_after_mission and nv.in_air[mission_k]
+                )
                 if stop and end_k is None:
                     end_k, reason = (
-                        (mission_k, "mission_complete") if not nv.in_air[mission_k] or not cfg.hover_after_mission else (None, None)
+                        (mission_k, "mission_complete")
+                        if not nv.in_air[mission_k] or not cfg.hover_after_mission
+                        else (None, None)
                     )
                     if self.navigator.finished:
                         # Wait for the disarm before ending the record.
@@ -322,9 +349,9 @@ class Simulator:
                 if k < len(t):
                     pending.append((k, i, f))
                     cuts.append(k)
-        cuts = sorted(set(cuts)) + [len(t)]
+        cuts = [*sorted(set(cuts)), len(t)]
         parts = []
-        for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        for a, b in itertools.pairwise(cuts):
             for k, i, f in pending:
                 if k == a:
                     self.battery.set_cell_resistance_factor(0, f.value)
@@ -336,14 +363,16 @@ class Simulator:
         from app.sim.battery import BatteryStep
 
         return BatteryStep(
-            *(np.concatenate([getattr(p, f) for p in parts]) for f in
-              ("current_a", "voltage_v", "ocv_v", "soc", "cell_voltage_v", "ok"))
+            *(
+                np.concatenate([getattr(p, f) for p in parts])
+                for f in ("current_a", "voltage_v", "ocv_v", "soc", "cell_voltage_v", "ok")
+            )
         )
 
     def _check_end(
         self, duty: FloatArray, v_b: FloatArray, ok: NDArray[np.bool_], in_air: NDArray[np.bool_]
     ) -> tuple[int | None, str | None]:
-        need = max(int(round(self.config.end_persistence_s / self.config.dt_s)), 1)
+        need = max(round(self.config.end_persistence_s / self.config.dt_s), 1)
         sat = (duty >= 1.0) & in_air
         low = (v_b <= self.vehicle.v_b_s_v) & in_air
         bad = np.flatnonzero(~ok)
@@ -370,24 +399,34 @@ class Simulator:
         self._persist_low = pl if prev == last else 0
         return None, None
 
-    def _hover_endurance(self, bat: TruthBattery, alt_amsl_m: float, mass_kg: float, eta: float) -> float:
+    def _hover_endurance(
+        self, bat: TruthBattery, alt_amsl_m: float, mass_kg: float, eta: float
+    ) -> float:
         """Seconds of hover (mean wind) until an end condition, from ``bat``'s state."""
         cfg = self.config
         veh = self.vehicle
         fp = flight_power(
-            np.zeros((1, 3)), np.zeros(3), self.wind.mean_ned_mps * self._fault_value(
-                "wind", np.array([self.time_s]), 1.0, "mul"), [alt_amsl_m], veh,
-            mass_kg=mass_kg, faulty_rotor_efficiency=eta,
+            np.zeros((1, 3)),
+            np.zeros(3),
+            self.wind.mean_ned_mps * self._fault_value("wind", np.array([self.time_s]), 1.0, "mul"),
+            [alt_amsl_m],
+            veh,
+            mass_kg=mass_kg,
+            faulty_rotor_efficiency=eta,
         )
         p = float(fp.electrical_power_w[0])
         v_m = float(fp.motor_voltage_v[0])
-        need = max(int(round(cfg.end_persistence_s / cfg.dt_s)), 1)
+        need = max(round(cfg.end_persistence_s / cfg.dt_s), 1)
         block = 2000
         elapsed = 0
         while elapsed * cfg.dt_s < cfg.max_time_s:
             bs = bat.step(np.full(block, p), cfg.dt_s)
             with np.errstate(divide="ignore"):
-                bad = (~bs.ok) | (bs.voltage_v <= veh.v_b_s_v) | (v_m / np.maximum(bs.voltage_v, 1e-9) >= 1.0)
+                bad = (
+                    (~bs.ok)
+                    | (bs.voltage_v <= veh.v_b_s_v)
+                    | (v_m / np.maximum(bs.voltage_v, 1e-9) >= 1.0)
+                )
             idx = np.flatnonzero(bad)
             if idx.size:
                 return (elapsed + int(idx[0]) + need) * cfg.dt_s
@@ -444,7 +483,7 @@ class Simulator:
 
     def _record(self, tr: dict[str, NDArray[Any]], meta: dict[str, Any]) -> FlightRecord:
         cfg = self.config
-        every = int(round(1.0 / (cfg.dt_s * cfg.record_hz)))
+        every = round(1.0 / (cfg.dt_s * cfg.record_hz))
         idx = np.arange(every - 1, len(tr["time_s"]), every)
         if idx.size == 0 or idx[-1] != len(tr["time_s"]) - 1:
             idx = np.append(idx, len(tr["time_s"]) - 1)

@@ -41,21 +41,39 @@ class _Builder:
         self.home = home
         self.items: list[MissionItem] = []
 
-    def add(self, command: int, n: float = 0.0, e: float = 0.0, alt: float = 0.0,
-            params: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)) -> None:
+    def add(
+        self,
+        command: int,
+        n: float = 0.0,
+        e: float = 0.0,
+        alt: float = 0.0,
+        params: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0),
+    ) -> None:
         positional = command in cmd.POSITIONAL
         lat, lon = _latlon(self.home, n, e) if positional else (0.0, 0.0)
-        self.items.append(MissionItem(
-            source_index=len(self.items) + 1, command=command, frame=3 if positional else 2,
-            params=params, lat_deg=lat, lon_deg=lon, alt_rel_m=alt if positional else 0.0,
-        ))
+        self.items.append(
+            MissionItem(
+                source_index=len(self.items) + 1,
+                command=command,
+                frame=3 if positional else 2,
+                params=params,
+                lat_deg=lat,
+                lon_deg=lon,
+                alt_rel_m=alt if positional else 0.0,
+            )
+        )
 
     def speed(self, kind: int, value: float) -> None:
         self.add(cmd.DO_CHANGE_SPEED, params=(float(kind), float(value), -1.0, 0.0))
 
 
-def training_mission(rng: np.random.Generator, pattern: str, *, duration_s: float = 300.0,
-                     home: HomePosition = PAPER_SITE) -> Mission:
+def training_mission(
+    rng: np.random.Generator,
+    pattern: str,
+    *,
+    duration_s: float = 300.0,
+    home: HomePosition = PAPER_SITE,
+) -> Mission:
     """A random training mission of one pattern.
 
     Parameters
@@ -132,8 +150,14 @@ def training_flights(
     out = []
     for k in range(n):
         mission = training_mission(rng, patterns[k % len(patterns)], duration_s=duration_s)
-        sim = Simulator(mission, vehicle=vehicle, nav=nav, wind=wind or WindSettings.paper(rng),
-                        rng=rng, config=SimConfig(compute_margin=False))
+        sim = Simulator(
+            mission,
+            vehicle=vehicle,
+            nav=nav,
+            wind=wind or WindSettings.paper(rng),
+            rng=rng,
+            config=SimConfig(compute_margin=False),
+        )
         out.append(sim.run())
         if progress is not None:
             progress(k + 1, n)
@@ -150,10 +174,16 @@ def validation_plan(home: HomePosition = PAPER_SITE) -> dict[str, Any]:
     items: list[dict[str, Any]] = []
 
     def simple(command: int, frame: int, params: list[Any]) -> None:
-        items.append({
-            "type": "SimpleItem", "command": command, "frame": frame, "params": params,
-            "autoContinue": True, "doJumpId": len(items) + 1,
-        })
+        items.append(
+            {
+                "type": "SimpleItem",
+                "command": command,
+                "frame": frame,
+                "params": params,
+                "autoContinue": True,
+                "doJumpId": len(items) + 1,
+            }
+        )
 
     simple(cmd.NAV_TAKEOFF, 3, [0, 0, 0, None, home.lat_deg, home.lon_deg, 10])
     speeds = [2, 3, 4, 5, 6, 7, 8, 9]
@@ -185,7 +215,11 @@ def validation_plan(home: HomePosition = PAPER_SITE) -> dict[str, Any]:
 
 def validation_mission() -> Mission:
     """The shipped validation mission file (``app/sim/missions/validation-42wp.plan``), parsed."""
-    text = resources.files("app.sim").joinpath("missions", VALIDATION_MISSION_FILE).read_text(encoding="utf-8")
+    text = (
+        resources.files("app.sim")
+        .joinpath("missions", VALIDATION_MISSION_FILE)
+        .read_text(encoding="utf-8")
+    )
     return parse_mission_text(text, VALIDATION_MISSION_FILE)
 
 

@@ -116,7 +116,9 @@ class TruthBatteryParams:
     low_soc_rise: float = 1.0
     low_soc_scale: float = 0.08
 
-    def aged(self, capacity_fraction: float = 0.85, resistance_factor: float = 1.5) -> TruthBatteryParams:
+    def aged(
+        self, capacity_fraction: float = 0.85, resistance_factor: float = 1.5
+    ) -> TruthBatteryParams:
         """The same pack after cycling: less capacity, more resistance."""
         return replace(
             self,

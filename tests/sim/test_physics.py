@@ -50,7 +50,9 @@ def test_glauert_matches_hover_closed_form_and_is_vectorised():
 def test_payload_and_rotor_fault_raise_power_and_motor_voltage():
     base = flight_power(np.zeros((1, 3)), np.zeros(3), np.zeros(3), [2245.0], V)
     heavy = flight_power(np.zeros((1, 3)), np.zeros(3), np.zeros(3), [2245.0], V, mass_kg=2.3)
-    bad = flight_power(np.zeros((1, 3)), np.zeros(3), np.zeros(3), [2245.0], V, faulty_rotor_efficiency=0.8)
+    bad = flight_power(
+        np.zeros((1, 3)), np.zeros(3), np.zeros(3), [2245.0], V, faulty_rotor_efficiency=0.8
+    )
     assert heavy.electrical_power_w[0] > base.electrical_power_w[0] * 1.3
     assert bad.electrical_power_w[0] > base.electrical_power_w[0] + 5.0
     assert bad.max_motor_voltage_v[0] > base.motor_voltage_v[0]

@@ -1,17 +1,25 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from app.core.mission.model import HomePosition
+from app.core.mission.model import HomePosition, MissionItem
 from app.core.mission.parse import mission_from_items, read_mission_file
-from app.core.mission.model import MissionItem
 from app.core.record import COLUMNS
 from app.core.vehicle import NavigationLimits
 from app.sim.faults import parse_fault
 from app.sim.simulator import SimConfig, Simulator
-from app.sim.training import PATTERNS, training_flights, training_mission, validation_mission, validation_plan
+from app.sim.training import (
+    PATTERNS,
+    training_flights,
+    training_mission,
+    validation_mission,
+    validation_plan,
+)
 from app.sim.vehicle import TruthVehicle
 from app.sim.wind import WindField, WindSettings
 
+DATA = Path(__file__).resolve().parents[1] / "data" / "sim"
 HOME = HomePosition(19.3262, -99.1763, 2245.0)
 NAV = NavigationLimits()
 
@@ -27,9 +35,15 @@ def _hover_mission(alt=10.0):
 
 def _sim(mission, **kw):
     cfg = kw.pop("config", SimConfig())
-    return Simulator(mission, vehicle=kw.pop("vehicle", TruthVehicle()), nav=NAV,
-                     wind=kw.pop("wind", WindSettings.calm()), rng=np.random.default_rng(kw.pop("seed", 0)),
-                     config=cfg, **kw)
+    return Simulator(
+        mission,
+        vehicle=kw.pop("vehicle", TruthVehicle()),
+        nav=NAV,
+        wind=kw.pop("wind", WindSettings.calm()),
+        rng=np.random.default_rng(kw.pop("seed", 0)),
+        config=cfg,
+        **kw,
+    )
 
 
 def test_battery_drains_to_cutoff_and_end_is_recorded():
@@ -45,8 +59,11 @@ def test_battery_drains_to_cutoff_and_end_is_recorded():
 
 
 def test_thrust_saturation_ends_a_heavy_flight():
-    res = _sim(_hover_mission(), faults=[parse_fault("payload=1.9@20")],
-               config=SimConfig(hover_after_mission=True)).run()
+    res = _sim(
+        _hover_mission(),
+        faults=[parse_fault("payload=1.9@20")],
+        config=SimConfig(hover_after_mission=True),
+    ).run()
     assert res.end_reason == "thrust_saturated"
     assert res.record["thrust"][-1] == pytest.approx(1.0)
 
@@ -54,9 +71,15 @@ def test_thrust_saturation_ends_a_heavy_flight():
 def test_validation_mission_has_42_waypoints_and_speeds_increase():
     m = validation_mission()
     assert sum(1 for it in m.items if it.command in (16, 21, 22)) == 42
-    assert validation_plan()["mission"]["items"] == __import__("json").loads(
-        __import__("importlib.resources").resources.files("app.sim").joinpath(
-            "missions", "validation-42wp.plan").read_text())["mission"]["items"]
+    assert (
+        validation_plan()["mission"]["items"]
+        == __import__("json").loads(
+            __import__("importlib.resources")
+            .resources.files("app.sim")
+            .joinpath("missions", "validation-42wp.plan")
+            .read_text()
+        )["mission"]["items"]
+    )
     res = _sim(m, wind=WindSettings()).run()
     rec = res.record
     assert res.end_reason == "mission_complete"
@@ -67,12 +90,12 @@ def test_validation_mission_has_42_waypoints_and_speeds_increase():
     assert res.true_margin_s is not None and 60 < res.true_margin_s < 300
     seqs = np.unique(rec["mission_seq"])
     assert seqs.min() == 0 and seqs.max() >= 40
-    for c in COLUMNS + ("true_soc", "true_ocv_v", "true_power_w"):
+    for c in (*COLUMNS, "true_soc", "true_ocv_v", "true_power_w"):
         assert c in rec.data
 
 
 def test_recorded_power_is_close_to_truth_with_sensor_errors():
-    res = _sim(read_mission_file("/work/main/tests/data/sim/PX4-Autopilot__MC_mission_box.plan")).run()
+    res = _sim(read_mission_file(DATA / "PX4-Autopilot__MC_mission_box.plan")).run()
     rec = res.record
     air = rec["in_air"] > 0
     rel = rec["power_w"][air] / rec["true_power_w"][air] - 1
@@ -92,7 +115,10 @@ def test_faults_change_the_flight():
     assert np.allclose(rotor.record["true_power_w"][t < 99], base.record["true_power_w"][t < 99])
     n = min(len(cell.record), len(base.record))
     late_n = late[:n]
-    assert cell.record["true_voltage_v"][:n][late_n].mean() < base.record["true_voltage_v"][:n][late_n].mean() - 0.1
+    assert (
+        cell.record["true_voltage_v"][:n][late_n].mean()
+        < base.record["true_voltage_v"][:n][late_n].mean() - 0.1
+    )
     drop = _sim(m, faults=[parse_fault("dropout=10@50")]).run().record
     gap = (drop["time_s"] >= 50) & (drop["time_s"] < 60)
     assert not drop.valid["voltage_v"][gap].any() and drop.valid["voltage_v"][~gap].all()
@@ -119,7 +145,8 @@ def test_training_flights_cover_speed_patterns_quickly():
     vv = [r.record["v_v_mps"].min() for r in res]
     assert vh[0] > 4.0 and vh[1] < 1.0 and vv[1] < -0.5  # horizontal vs vertical pattern
     assert {m.source for m in [training_mission(rng, p, duration_s=60) for p in PATTERNS]} == {
-        f"training-{p}" for p in PATTERNS}
+        f"training-{p}" for p in PATTERNS
+    }
     # Paper's conditions drawn per flight.
     winds = [r.metadata["wind_mean_kmh"] for r in res]
     assert all(3 <= w <= 8 for w in winds) and len(set(winds)) == 4
