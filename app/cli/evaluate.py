@@ -78,6 +78,11 @@ def format_report(r: MissionEvaluation, *, vehicle_name: str = "", max_rows: int
         if r.point_of_no_return_index is None
         else (f"item {r.point_of_no_return_index} (leg {r.point_of_no_return_leg})")
     )
+    # A negative SoC is a way of saying "the battery runs out"; print it as such.
+    soc_end = f"{r.soc_final * 100:.1f} %" if r.soc_final >= 0 else "empty before the end (< 0 %)"
+    extra_hover = (
+        f"{r.extra_hover_time_s:10.1f} s" if r.feasible else "      none (the mission does not fit)"
+    )
     lines = [
         f"Mission   {r.mission.source}  ({len(r.mission.items)} items, {len(r.legs)} legs, "
         f"{r.profile.duration_s.size} segments)",
@@ -91,10 +96,10 @@ def format_report(r: MissionEvaluation, *, vehicle_name: str = "", max_rows: int
         f"[{lo / 1000:.2f} kJ, {hi / 1000:.2f} kJ]",
         f"  Battery energy E_T       {r.energy_total_j / 1000:10.2f} kJ",
         f"  Mean power P_m           {r.mean_power_w:10.1f} W  (hover {r.hover_power_w:.1f} W)",
-        f"  SoC start / end / min    {r.soc0 * 100:6.1f} % / {r.soc_final * 100:.1f} % / "
-        f"{r.soc_min * 100:.1f} %",
-        f"  Flight-time margin t_m   {r.flight_time_margin_s:10.1f} s  [{tlo:.1f} s, {thi:.1f} s]",
-        f"  Extra hover time         {r.extra_hover_time_s:10.1f} s",
+        f"  SoC start / end / min    {r.soc0 * 100:6.1f} % / {soc_end} / {r.soc_min * 100:.1f} %",
+        f"  Flight-time margin t_m   {r.flight_time_margin_s:10.1f} s  [{tlo:.1f} s, {thi:.1f} s]"
+        + ("" if r.feasible else "  (negative: flight time missing)"),
+        f"  Extra hover time         {extra_hover}",
         f"  Point of no return       {pnr}",
         f"  Band                     {r.band_method}",
         "",

@@ -244,6 +244,47 @@ def error_statistics(errors_w: ArrayLike) -> dict[str, float]:
     }
 
 
+WINDOWS_S: tuple[float, ...] = (1.0, 5.0, 10.0, 30.0, 60.0, 120.0, 300.0, 600.0)
+"""Averaging windows for :func:`window_error_statistics`."""
+
+
+def window_error_statistics(
+    errors_w: ArrayLike,
+    flight_id: ArrayLike,
+    sample_period_s: float,
+    windows_s: tuple[float, ...] = WINDOWS_S,
+) -> dict[str, list[float]]:
+    """How large the error of the MEAN power is over windows of a given length.
+
+    The energy of a mission (Eq. (17)) is a sum over its duration, so what matters for it
+    is the error of the mean power over that duration, not the per-sample error: noise
+    averages out, slow errors (wind, a heavier payload, a colder pack) do not. For each
+    window length the validation residuals of every flight are cut into consecutive
+    non-overlapping blocks, and the block means give the RMS and maximum absolute mean
+    error. Windows longer than every validation flight are left out.
+
+    Returns
+    -------
+    dict
+        ``window_s``, ``rms_w``, ``max_abs_w`` and ``n_blocks``, lists of equal length.
+    """
+    e = np.asarray(errors_w, dtype=float).ravel()
+    fid = np.asarray(flight_id).ravel()
+    out: dict[str, list[float]] = {"window_s": [], "rms_w": [], "max_abs_w": [], "n_blocks": []}
+    flights = [e[fid == f] for f in np.unique(fid)]
+    for window in windows_s:
+        n = max(1, round(window / sample_period_s))
+        means = [f[: (f.size // n) * n].reshape(-1, n).mean(axis=1) for f in flights if f.size >= n]
+        if not means:
+            continue
+        m = np.concatenate(means)
+        out["window_s"].append(float(window))
+        out["rms_w"].append(float(np.sqrt(np.mean(m**2))))
+        out["max_abs_w"].append(float(np.max(np.abs(m))))
+        out["n_blocks"].append(float(m.size))
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class SubsystemTraining:
     """The PSO outcome for one subsystem."""
@@ -404,6 +445,9 @@ def train_power_model(
     )  # fmt: skip
 
     validation_stats: dict[str, Any] = dict(error_statistics(sub2.best.validation_errors_w))
+    validation_stats["window_mean_error"] = window_error_statistics(
+        sub2.best.validation_errors_w, val.flight_id, samples.sample_period_s
+    )
     validation_stats["subsystem1"] = error_statistics(sub1.best.validation_errors_w)
 
     def describe(t: SubsystemTraining) -> dict[str, Any]:

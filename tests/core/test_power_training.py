@@ -9,6 +9,7 @@ from app.core.power_training import (
     TrainingSettings,
     split_train_validation,
     train_power_model,
+    window_error_statistics,
 )
 
 
@@ -46,6 +47,9 @@ def test_training_learns_the_power_surface_and_reports_progress():
     t = model.training
     assert t["n_train_samples"] == 2800 and t["subsystem1"]["n_evaluations"] == 8 * 7
     assert t["subsystem1"]["n_unique_candidates"] <= t["subsystem1"]["n_evaluations"]
+    windows = model.validation["window_mean_error"]
+    assert windows["window_s"][0] == 1.0 and len(windows["rms_w"]) == len(windows["window_s"])
+    assert windows["rms_w"][-1] < model.validation["rmse_w"]  # noise averages out
 
 
 def test_training_is_reproducible_and_serialisable():
@@ -88,3 +92,18 @@ def test_samples_reject_bad_input():
     with pytest.raises(ValueError, match="training samples"):
         train_power_model(PowerSamples(np.zeros(5), np.zeros(5), np.ones(5), np.zeros(5)),
                           np.random.default_rng(0), settings=SMALL)  # fmt: skip
+
+
+def test_window_statistics_average_out_noise_but_keep_a_bias():
+    rng = np.random.default_rng(0)
+    noise = rng.normal(0.0, 10.0, 60000)  # 10 W white noise at 10 Hz, two flights
+    stats = window_error_statistics(noise, np.repeat([0, 1], 30000), 0.1, (1.0, 10.0, 100.0))
+    assert stats["window_s"] == [1.0, 10.0, 100.0]
+    # RMS of a mean of n independent samples: 10 / sqrt(n)
+    np.testing.assert_allclose(
+        stats["rms_w"], [10 / np.sqrt(10), 1.0, 10 / np.sqrt(1000)], rtol=0.1
+    )
+    assert stats["n_blocks"] == [6000.0, 600.0, 60.0]
+    biased = window_error_statistics(noise + 5.0, np.zeros(60000), 0.1, (100.0, 10000.0))
+    assert biased["rms_w"][0] == pytest.approx(5.0, abs=0.1)
+    assert biased["window_s"] == [100.0]  # a window longer than every flight is left out

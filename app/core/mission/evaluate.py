@@ -2,16 +2,20 @@
 
 Beyond the paper:
 
-* **Uncertainty band.** The power model's validation residuals (measured minus
-  predicted power, W) give a bias ``b`` and a standard deviation ``s``. The band treats the
-  model error as one offset that holds for the whole mission (a heavier payload, wind, a
-  colder battery shift every sample the same way), so it scales with the mission time T:
-  ``E_R + T * [min(0, b - k s), max(0, b + k s)]`` with ``k = 1.96`` (a 95 % range for a
-  Gaussian residual). This is conservative: residual noise that is uncorrelated from one
-  sample to the next would average out. A model with no validation data (the paper's
-  published profile) uses ``+/- DEFAULT_RELATIVE_POWER_ERROR`` of the mean power instead:
-  the paper's worst reported energy error is 2 % of the mission time, widened to 5 % for
-  a vehicle that is not the paper's own. The t_m band is Eq. (39) at the band's ends.
+* **Uncertainty band.** The energy of a mission is a sum over its duration T, so its error
+  is T times the error of the mean power over T. A power model trained by FlightMargin
+  records, from its validation flights, the RMS of the mean residual (measured minus
+  predicted power) over windows of 1 s to 600 s (``validation["window_mean_error"]``,
+  see :func:`app.core.power_training.window_error_statistics`); noise averages out in
+  long windows, slow errors (wind, payload, a colder pack) do not. The band is
+  ``E_R + T * [min(0, b - k r_T), max(0, b + k r_T)]`` with bias ``b``, ``k = 1.96`` and
+  ``r_T`` the windowed RMS interpolated at T (held at the longest window beyond it).
+  A model with only per-sample statistics uses their standard deviation as ``r_T``
+  (conservative: as if every error were slow). A model with no validation data (the
+  paper's published profile) uses ``+/- DEFAULT_RELATIVE_POWER_ERROR`` of the mean power
+  instead: the paper's worst reported energy error is 2 % of the mission time, widened
+  to 5 % for a vehicle that is not the paper's own. The t_m band is Eq. (39) at the
+  band's ends.
 * **Return reserve.** From the end of every leg: the energy to RTL from there (climb to
   RTL_RETURN_ALT unless near home, fly home at the vehicle's cruise speed, descend and
   land), each part a stop-to-stop leg of the same velocity model. The point of no return
@@ -173,26 +177,35 @@ class MissionEvaluation:
         return out
 
 
-def _power_band(vehicle: VehicleProfile, mean_power_w: float) -> tuple[float, float, str]:
+def _power_band(
+    vehicle: VehicleProfile, mean_power_w: float, mission_time_s: float
+) -> tuple[float, float, str]:
     """Offsets (W, low <= 0 <= high) added to every instant's power, and how they were derived."""
     val = vehicle.power_model.validation or {}
-    sigma = val.get("residual_std_w", val.get("rmse_w"))
     n = val.get("n_samples", 0) or 0
-    if sigma is not None and n > 0 and np.isfinite(sigma):
-        bias = float(val.get("bias_w", 0.0) or 0.0)
-        lo = min(0.0, bias - BAND_K * float(sigma))
-        hi = max(0.0, bias + BAND_K * float(sigma))
+    bias = float(val.get("bias_w", 0.0) or 0.0)
+    windows = val.get("window_mean_error") or {}
+    if n > 0 and windows.get("window_s"):
+        r_t = float(np.interp(mission_time_s, windows["window_s"], windows["rms_w"]))
         how = (
-            f"validation residuals (n={n}): bias {bias:+.1f} W, std {float(sigma):.1f} W, "
+            f"validation residuals (n={n}): bias {bias:+.1f} W, RMS of the mean error over "
+            f"{mission_time_s:.0f} s {r_t:.1f} W; bias +/- {BAND_K} RMS"
+        )
+    else:
+        sigma = val.get("residual_std_w", val.get("rmse_w"))
+        if sigma is None or n <= 0 or not np.isfinite(sigma):
+            d = DEFAULT_RELATIVE_POWER_ERROR * mean_power_w
+            how = (
+                f"no validation data in the power model: +/- {DEFAULT_RELATIVE_POWER_ERROR:.0%} "
+                "of the mean power (paper's worst reported error 2 % of mission time, widened)"
+            )
+            return -d, d, how
+        r_t = float(sigma)
+        how = (
+            f"validation residuals (n={n}): bias {bias:+.1f} W, std {r_t:.1f} W, "
             f"offset bias +/- {BAND_K} std held over the whole mission"
         )
-        return lo, hi, how
-    d = DEFAULT_RELATIVE_POWER_ERROR * mean_power_w
-    how = (
-        f"no validation data in the power model: +/- {DEFAULT_RELATIVE_POWER_ERROR:.0%} of the "
-        "mean power (paper's worst reported error 2 % of mission time, widened)"
-    )
-    return -d, d, how
+    return min(0.0, bias - BAND_K * r_t), max(0.0, bias + BAND_K * r_t), how
 
 
 def return_reserve(
@@ -303,7 +316,7 @@ def evaluate_mission(
     battery = vehicle.battery
     e_t = battery.energy_total_j
 
-    lo_w, hi_w, how = _power_band(vehicle, p_m)
+    lo_w, hi_w, how = _power_band(vehicle, p_m, t_total)
     e_band = (e_r + lo_w * t_total, e_r + hi_w * t_total)
     p_band = np.array([max(e_band[1] / t_total, 1e-6), p_m, max(e_band[0] / t_total, 1e-6)])
     alpha = vehicle.thrust_voltage_alpha

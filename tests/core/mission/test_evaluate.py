@@ -182,6 +182,30 @@ def test_band_from_validation_residuals() -> None:
     assert "n=5000" in r.band_method
 
 
+def test_band_uses_the_windowed_mean_error_at_the_mission_time() -> None:
+    windows = {"window_s": [10.0, 30.0, 60.0], "rms_w": [6.0, 4.0, 3.0], "max_abs_w": [9, 7, 5]}
+    pm = replace(
+        VEHICLE.power_model,
+        validation={
+            "bias_w": 1.0,
+            "residual_std_w": 10.0,
+            "n_samples": 5000,
+            "window_mean_error": windows,
+        },
+    )
+    r = evaluate_mission(
+        read_mission_file(DATA / "PX4-Autopilot__MC_mission_box.plan"),
+        replace(VEHICLE, power_model=pm),
+        1.0,
+    )
+    t = r.mission_time_s  # 35 s: between the 30 s and 60 s windows
+    r_t = 4.0 + (t - 30.0) / 30.0 * (3.0 - 4.0)
+    lo, hi = r.energy_required_band_j
+    assert lo == pytest.approx(r.energy_required_j + (1.0 - 1.96 * r_t) * t)
+    assert hi == pytest.approx(r.energy_required_j + (1.0 + 1.96 * r_t) * t)
+    assert "RMS of the mean error over 35 s" in r.band_method
+
+
 def test_per_waypoint_and_segment_tables_consistent() -> None:
     r = evaluate_mission(read_mission_file(DATA / "ardupilot__copter_mission.txt"), VEHICLE, 1.0)
     assert r.segment_energy_j.sum() == pytest.approx(r.energy_required_j)
