@@ -155,10 +155,19 @@ def fcm(
 
     converged = False
     n_iter = 0
+    x_sq = np.einsum("ij,ij->i", xs, xs)[:, None]
+    inv = -1.0 / (m - 1.0)
+    um = u**m
     for n_iter in range(1, max_iter + 1):  # noqa: B007 - n_iter is reported
-        um = u**m
         centers = (um.T @ xs) / np.maximum(um.sum(axis=0)[:, None], _TINY)
-        u_new = _memberships_from_d2(squared_distances(xs, centers), m)
+        d2 = x_sq - 2.0 * (xs @ centers.T) + np.einsum("ij,ij->i", centers, centers)[None, :]
+        d2 = np.maximum(d2, _TINY)
+        ratio = d2 / d2.min(axis=1, keepdims=True)
+        w = ratio**inv  # Eq. (5) numerators: the one pow per element
+        total = w.sum(axis=1, keepdims=True)
+        u_new = w / total
+        # u^m = w^m / total^m and w^m = w * w^(m-1) = w / ratio: no second pow per element.
+        um = (w / ratio) / total**m
         change = float(np.max(np.abs(u_new - u)))
         u = u_new
         if change < tol:
