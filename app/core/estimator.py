@@ -88,14 +88,22 @@ class MissionAhead:
     ----------
     v_v_mps, v_h_mps, duration_s : ndarray, shape (S,)
     item_index : ndarray of int, shape (S,)
-        Mission sequence number each segment flies towards; at a waypoint with sequence
-        ``s`` the segments with ``item_index >= s`` remain.
+        ``MissionItem.source_index`` (home = 0, first item = 1) of the item each segment
+        flies towards, as :class:`app.core.mission.profile.VelocityProfile` gives it.
+    seq_offset : int or None
+        ``item_index`` of the current target minus the record's ``mission_seq``: 1 for
+        PX4 (and the simulator, which speaks PX4), whose ``MISSION_CURRENT.seq`` counts
+        from the first item because PX4 stores no home item; 0 for ArduPilot, whose
+        ``seq``/``CMD.CNum`` has home as 0. ``None`` infers it from the record's
+        metadata (:func:`mission_seq_offset`). At a waypoint with sequence ``s`` the
+        segments with ``item_index >= s + seq_offset`` remain.
     """
 
     v_v_mps: FloatArray
     v_h_mps: FloatArray
     duration_s: FloatArray
     item_index: NDArray[np.int64]
+    seq_offset: int | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -220,6 +228,29 @@ class ReplayResult:
                 for k in ("time_s", "power_w", "power_now_w", "e_p_smoothed_w", "soc_ekf", "soc_cc")
             }
         return out
+
+
+def mission_seq_offset(record: FlightRecord) -> tuple[int, str | None]:
+    """``item_index - mission_seq`` for the record's autopilot, and a warning if assumed.
+
+    From ``metadata["mission_seq_convention"]`` (the simulator writes
+    ``"MAVLink/PX4 seq = leg item_index - 1"``), else ``metadata["autopilot"]``
+    (``"PX4"``: 1, ``"ArduPilot"``: 0, as the log importers write it). Unknown: 0, the
+    ``source_index`` convention itself, with a warning saying so.
+    """
+    meta = record.metadata or {}
+    convention = str(meta.get("mission_seq_convention", "")).replace(" ", "").lower()
+    if "item_index-1" in convention:
+        return 1, None
+    autopilot = str(meta.get("autopilot", "")).lower()
+    if autopilot == "px4":
+        return 1, None
+    if autopilot == "ardupilot":
+        return 0, None
+    return 0, (
+        "the record does not say which autopilot wrote mission_seq: taken as the mission "
+        "file's sequence numbers (home = 0, ArduPilot); for PX4 pass seq_offset=1"
+    )
 
 
 def _jsonable(x: float) -> float | None:
@@ -360,6 +391,14 @@ def replay_flight(
             f"{record.source}: the record has no mission sequence numbers, so the mission's "
             "remaining segments cannot be matched to the flight"
         )
+    seq_offset = 0
+    if mission is not None:
+        if mission.seq_offset is not None:
+            seq_offset = int(mission.seq_offset)
+        else:
+            seq_offset, note = mission_seq_offset(record)
+            if note is not None:
+                warnings.append(note)
     if has_seq:
         change = np.concatenate([[True], seq[1:] != seq[:-1]]) & (seq >= 0)
         wp = np.flatnonzero(change)
@@ -386,7 +425,7 @@ def replay_flight(
             e_pred[i] = model.energy_required_j(v_v[k:-1], v_h[k:-1], seg_dt[k:], float(e_p[k]))
             rest_s[i] = float(t[-1] - t[k])
         else:
-            sel = mission.item_index >= seq[k]
+            sel = mission.item_index >= seq[k] + seq_offset
             e_pred[i] = model.energy_required_j(
                 mission.v_v_mps[sel], mission.v_h_mps[sel], mission.duration_s[sel], float(e_p[k])
             )

@@ -70,12 +70,16 @@ def test_long_missions_exit_1(name: str, capsys: pytest.CaptureFixture[str]) -> 
 
 
 def test_bad_input_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert (
-        main(["evaluate", str(DATA / "MAVSDK__qgroundcontrol_sample_with_structured_scan.plan")])
-        == 2
+    scan = json.loads(
+        (DATA / "MAVSDK__qgroundcontrol_sample_with_structured_scan.plan").read_text()
     )
+    scan["mission"]["items"][1]["Layers"] = 0
+    bad_scan = tmp_path / "scan.plan"
+    bad_scan.write_text(json.dumps(scan))
+    assert main(["evaluate", str(bad_scan)]) == 2
     err = capsys.readouterr().err
-    assert "StructureScan" in err and "Traceback" not in err
+    assert "scan.plan, mission.items[1], field Layers" in err and "StructureScan" in err
+    assert "Traceback" not in err
     bad = tmp_path / "bad.plan"
     bad.write_text("not json")
     assert main(["evaluate", str(bad)]) == 2
