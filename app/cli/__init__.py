@@ -16,10 +16,24 @@ import importlib
 import pkgutil
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 
 class UserError(Exception):
     """Bad input from the user: printed as one line on stderr, exit status 2."""
+
+
+def save_figure(fig: Any, path: str) -> None:
+    """Write a matplotlib figure as PNG and close it; an unwritable path is a UserError."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    try:
+        fig.savefig(path, dpi=110)
+    except OSError as exc:
+        raise UserError(f"{path}: cannot write the plot: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
 
 
 def build_parser() -> argparse.ArgumentParser:

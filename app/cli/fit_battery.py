@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from app.cli import UserError
+from app.cli import UserError, save_figure
 from app.core.battery.identify import (
     BatteryIdentification,
     BatteryValidation,
@@ -226,10 +226,4 @@ def _plot(ident: BatteryIdentification, validation: BatteryValidation | None, pa
             title=f"validation: RMSE {validation.rmse_v * 1e3:.1f} mV",
         )
         ax.legend()
-    fig.tight_layout()
-    try:
-        fig.savefig(path, dpi=110)
-    except OSError as exc:
-        raise UserError(f"cannot write the plot to {path}: {exc.strerror or exc}") from None
-    finally:
-        plt.close(fig)
+    save_figure(fig, path)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from app.cli import UserError
+from app.cli import UserError, save_figure
 from app.core.estimator import MissionAhead, ReplayResult, ReplaySettings, replay_flight
 from app.core.power import PowerModel
 from app.logs import LogError
@@ -175,10 +175,4 @@ def plot_replay(r: ReplayResult, path: str, *, title: str = "") -> None:
     ax.set_ylabel("flight-time margin [s]")
     ax.set_xlabel("time from take-off [s]")
     ax.legend()
-    fig.tight_layout()
-    try:
-        fig.savefig(path, dpi=110)
-    except OSError as exc:
-        raise UserError(f"{path}: cannot write the plot: {exc.strerror or exc}") from None
-    finally:
-        plt.close(fig)
+    save_figure(fig, path)

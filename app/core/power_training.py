@@ -134,6 +134,47 @@ def smoothed_error(samples: PowerSamples, predicted_w: FloatArray, window: int) 
     return out
 
 
+def _lead_index(samples: PowerSamples, lead: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Index pairs (now, later) ``lead`` samples apart within each flight."""
+    now, later = [], []
+    for fid in np.unique(samples.flight_id):
+        idx = np.flatnonzero(samples.flight_id == fid)
+        if idx.size > lead:
+            now.append(idx[: idx.size - lead])
+            later.append(idx[lead:])
+    if not now:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty
+    return np.concatenate(now), np.concatenate(later)
+
+
+def lead_pairs(
+    samples: PowerSamples, e_p_smoothed_w: FloatArray, lead: int
+) -> tuple[FloatArray, FloatArray]:
+    """Subsystem 2's training inputs ``[v_v, v_h, e~_p]`` and targets, Eq. (16).
+
+    With ``lead = 0`` (the paper) the smoothed error and the power are taken at the same
+    instant. Subsystem 2 is used to predict the power of segments AHEAD (Eq. (17)), from
+    the error known now; with ``lead > 0`` it is trained that way: the velocities and
+    power of sample ``k`` are paired with the smoothed error of sample ``k - lead`` of the
+    same flight. The fitted weight of ``e~_p`` then measures how much of today's error
+    persists ``lead`` samples later, instead of how well the error explains itself.
+
+    Returns
+    -------
+    x : ndarray, shape (K, 3)
+    y : ndarray, shape (K,)
+    """
+    now, later = _lead_index(samples, lead)
+    x = np.column_stack([samples.velocities[later], e_p_smoothed_w[now]])
+    return x, samples.power_w[later]
+
+
+def lead_pairs_flight_id(samples: PowerSamples, lead: int) -> NDArray[np.int64]:
+    """Flight ids of the pairs of :func:`lead_pairs`, in the same order."""
+    return samples.flight_id[_lead_index(samples, lead)[1]]
+
+
 @dataclass(frozen=True)
 class TrainingSettings:
     """Settings of :func:`train_power_model` (paper defaults where the paper has one)."""
@@ -151,6 +192,7 @@ class TrainingSettings:
     m_resolution: float = 0.01
     chunk_size: int = 2
     workers: int = 1
+    e_p_lead_s: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -435,18 +477,24 @@ def train_power_model(
         inputs=("v_v_mps", "v_h_mps"), settings=s, progress=report(1),
     )  # fmt: skip
     s1 = sub1.best.subsystem
-    ep_train = smoothed_error(train, s1.predict(train.velocities), s.maf_window)
-    ep_val = smoothed_error(val, s1.predict(val.velocities), s.maf_window)
-    x2_train = np.column_stack([train.velocities, ep_train])
-    x2_val = np.column_stack([val.velocities, ep_val])
+    lead = round(s.e_p_lead_s / samples.sample_period_s)
+    x2_train, y2_train = lead_pairs(train, smoothed_error(train, s1.predict(train.velocities),
+                                                          s.maf_window), lead)  # fmt: skip
+    x2_val, y2_val = lead_pairs(val, smoothed_error(val, s1.predict(val.velocities),
+                                                    s.maf_window), lead)  # fmt: skip
+    if len(y2_train) < need or len(y2_val) < 1:
+        raise ValueError(
+            f"an e_p lead of {s.e_p_lead_s:g} s leaves {len(y2_train)} training and "
+            f"{len(y2_val)} validation samples for subsystem 2: flights are too short"
+        )
     sub2 = train_subsystem(
-        x2_train, train.power_w, x2_val, val.power_w, rng,
+        x2_train, y2_train, x2_val, y2_val, rng,
         inputs=("v_v_mps", "v_h_mps", "e_p_w"), settings=s, progress=report(2),
     )  # fmt: skip
 
     validation_stats: dict[str, Any] = dict(error_statistics(sub2.best.validation_errors_w))
     validation_stats["window_mean_error"] = window_error_statistics(
-        sub2.best.validation_errors_w, val.flight_id, samples.sample_period_s
+        sub2.best.validation_errors_w, lead_pairs_flight_id(val, lead), samples.sample_period_s
     )
     validation_stats["subsystem1"] = error_statistics(sub1.best.validation_errors_w)
 
