@@ -1,8 +1,12 @@
 """Sensor models of the simulated power module and estimator outputs.
 
-* Current: Allegro ACS758LCB-050U Hall sensor in the Mauch HS-050-LV, "2 % accuracy":
-  a per-flight gain error ~ N(0, 1 %) (so about 2 % at 2 sigma), a per-flight offset
-  ~ N(0, 0.1 A), and white noise of 1 % of the reading plus 0.05 A.
+* Current: Allegro ACS758LCB-050U Hall sensor in the Mauch HS-050-LV, "2 % accuracy".
+  Its gain and offset errors belong to the unit, not to the flight: the simulated power
+  module reads 1.2 % high with a 0.05 A offset (one unit within the 2 % specification),
+  the same on every flight of the vehicle, so a power model trained on the vehicle's own
+  logs absorbs them as the paper's did. Each flight adds a small drift (temperature):
+  gain ~ N(0, 0.2 %), offset ~ N(0, 0.02 A); and white noise of 1 % of the reading
+  plus 0.05 A.
 * Voltage: 12-bit ADC of 3.3 V behind the module's ~1:10 divider, so a quantum of
   ~8 mV, with 5 mV noise before quantisation.
 * Velocities: EKF2-like estimate noise of 0.03 m/s.
@@ -20,8 +24,10 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class SensorSettings:
-    current_gain_sigma: float = 0.01
-    current_offset_sigma_a: float = 0.1
+    current_gain: float = 1.012
+    current_offset_a: float = 0.05
+    current_gain_drift_sigma: float = 0.002
+    current_offset_drift_sigma_a: float = 0.02
     current_noise_frac: float = 0.01
     current_noise_floor_a: float = 0.05
     voltage_quantum_v: float = 3.3 / 4096 * 10.1
@@ -30,13 +36,17 @@ class SensorSettings:
 
 
 class PowerSensor:
-    """Draws the per-flight calibration errors once, then measures arrays."""
+    """The unit's calibration plus this flight's drift (drawn once), then measures arrays."""
 
     def __init__(self, settings: SensorSettings, rng: np.random.Generator) -> None:
         self.settings = settings
         self.rng = rng
-        self.gain = 1.0 + settings.current_gain_sigma * float(rng.standard_normal())
-        self.offset_a = settings.current_offset_sigma_a * float(rng.standard_normal())
+        self.gain = settings.current_gain * (
+            1.0 + settings.current_gain_drift_sigma * float(rng.standard_normal())
+        )
+        self.offset_a = settings.current_offset_a + settings.current_offset_drift_sigma_a * float(
+            rng.standard_normal()
+        )
 
     def current_a(self, true_a: FloatArray) -> FloatArray:
         """Measured current, shape like ``true_a``."""
