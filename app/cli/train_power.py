@@ -44,6 +44,13 @@ def register(subparsers: Any) -> None:
         default=None,
         help="moving-average window j of Eq. (15), in samples (default: the library's)",
     )
+    p.add_argument(
+        "--e-p-lead-s",
+        type=float,
+        default=None,
+        help="train subsystem 2 to predict the power this many seconds after the error it "
+        "sees (default 60; 0 is the paper's pairing)",
+    )
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
     p.add_argument("--out", required=True, help="model JSON to write")
     p.add_argument("--no-progress", action="store_true", help="do not draw the progress bar")
@@ -112,6 +119,8 @@ def run(args: argparse.Namespace) -> int:
     }  # fmt: skip
     if args.maf_window is not None:
         kw["maf_window"] = args.maf_window
+    if args.e_p_lead_s is not None:
+        kw["e_p_lead_s"] = args.e_p_lead_s
     settings = TrainingSettings(**kw)
     bar = None if args.no_progress else ProgressBar(sys.stderr)
     started = time.perf_counter()

@@ -367,6 +367,15 @@ def replay_flight(
             est = ekf.step(float(cur[k]), float(volt[k]), step_dt).soc
             last_t = float(t[k])
         soc_ekf[k] = est
+    soc_hi, soc_lo = float(np.nanmax(soc_ekf)), float(np.nanmin(soc_ekf))
+    if soc_hi > 1.05 or soc_lo < -0.05:
+        # The filter is not clamped on purpose: leaving [0, 1] is the clearest sign that the
+        # profile's battery (OCV curve, resistances) is not this pack's.
+        warnings.append(
+            f"the EKF SoC left [0, 1] (range {soc_lo:.2f} to {soc_hi:.2f}): the profile's "
+            "battery model does not match this pack; fit it with `flightmargin fit-battery` "
+            "and compose a profile with `flightmargin make-vehicle`"
+        )
     charge_c = np.concatenate([[0.0], np.cumsum(0.5 * (cur_f[1:] + cur_f[:-1]) * np.diff(t))])
     soc_cc = soc0 - charge_c / battery.ecm.c_t_f
 

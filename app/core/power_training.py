@@ -13,6 +13,19 @@ ERRATA 6: the paper gives no w1, w2. The defaults, w1 = 1 per W and w2 = 0.5 W p
 cluster, make an extra rule worth it only when it lowers the mean validation error by
 at least 0.5 W.
 
+Beyond the paper: subsystem 2 is trained for the way it is used. Eq. (17) applies it to
+segments ahead, with the smoothed error known now; trained on pairs taken at the same
+instant (the paper, ``e_p_lead_s = 0``), the weight of e~_p measures how well the error
+explains itself (0.7-0.95) and every braking or gust transient is then carried over the
+whole rest of the mission. With the default ``e_p_lead_s = 60`` the error of sample
+``k - 60 s`` is paired with the power of sample ``k`` (:func:`lead_pairs`), so the weight
+measures how much of an error persists a minute later. Measured with
+``bench/bench_sim_validation.py``-style runs (8 simulated training flights, 42-waypoint
+validation flights, 12 x 20 PSO; max |E_R - E^_R| / P_m in s over validation seeds 2, 3, 4):
+paper's pairing 39.5 / 54.5 / 36.8 s, lead 60 s 5.4 / 18.8 / 11.6 s; with a rotor losing
+10 % efficiency at 90 s: 40.9 / 61.0 / 41.5 s against 11.8 / 25.0 / 18.9 s; a 30 s
+moving-average window without the lead gave 10.8 / 26.6 / 18.1 s.
+
 What makes training take minutes instead of hours (measured in ``bench/bench_pso.py``):
 
 * the vectorised FCM of :mod:`app.core.fcm`, warm-started by k-means++ seeding and
@@ -148,6 +161,21 @@ def _lead_index(samples: PowerSamples, lead: int) -> tuple[NDArray[np.int64], ND
     return np.concatenate(now), np.concatenate(later)
 
 
+def effective_lead(train: PowerSamples, val: PowerSamples, lead_s: float) -> int:
+    """The e_p lead in samples: ``lead_s``, capped at half the longest validation stretch.
+
+    Short logs (a 70 s test flight holds out about 20 s) cannot supply pairs a minute
+    apart; the cap keeps such training possible, and the lead actually used is recorded
+    in the model's training metadata.
+    """
+    if lead_s < 0:
+        raise ValueError(f"the e_p lead must be >= 0 s, got {lead_s}")
+    longest = max(
+        (int(np.count_nonzero(val.flight_id == f)) for f in np.unique(val.flight_id)), default=0
+    )
+    return int(min(round(lead_s / train.sample_period_s), longest // 2))
+
+
 def lead_pairs(
     samples: PowerSamples, e_p_smoothed_w: FloatArray, lead: int
 ) -> tuple[FloatArray, FloatArray]:
@@ -192,7 +220,7 @@ class TrainingSettings:
     m_resolution: float = 0.01
     chunk_size: int = 2
     workers: int = 1
-    e_p_lead_s: float = 0.0
+    e_p_lead_s: float = 60.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -477,7 +505,7 @@ def train_power_model(
         inputs=("v_v_mps", "v_h_mps"), settings=s, progress=report(1),
     )  # fmt: skip
     s1 = sub1.best.subsystem
-    lead = round(s.e_p_lead_s / samples.sample_period_s)
+    lead = effective_lead(train, val, s.e_p_lead_s)
     x2_train, y2_train = lead_pairs(train, smoothed_error(train, s1.predict(train.velocities),
                                                           s.maf_window), lead)  # fmt: skip
     x2_val, y2_val = lead_pairs(val, smoothed_error(val, s1.predict(val.velocities),
@@ -522,6 +550,7 @@ def train_power_model(
             "settings": settings_dict,
             "subsystem1": describe(sub1),
             "subsystem2": describe(sub2),
+            "e_p_lead_s_used": lead * samples.sample_period_s,
             "n_train_samples": len(train),
             "n_validation_samples": len(val),
             "seconds": time.perf_counter() - started,

@@ -94,3 +94,14 @@ def test_no_airborne_samples_is_an_error() -> None:
     rec.data["in_air"][:] = 0
     with pytest.raises(ValueError, match="no airborne"):
         replay_flight(rec, vehicle())
+
+
+def test_replay_warns_when_the_ekf_soc_leaves_zero_to_one():
+    from pathlib import Path
+
+    from app.logs import load_flight_log
+
+    log = Path(__file__).parents[1] / "data" / "logs" / "ardupilot-copter-mechanical_fail.log"
+    r = replay_flight(load_flight_log(log), load_vehicle("paper-hexarotor"))  # a 4S log, 3S pack
+    assert np.nanmax(r.traces.soc_ekf) > 1.05
+    assert any("EKF SoC left [0, 1]" in w for w in r.warnings)

@@ -7,6 +7,7 @@ from app.core.power import PowerModel
 from app.core.power_training import (
     PowerSamples,
     TrainingSettings,
+    lead_pairs,
     split_train_validation,
     train_power_model,
     window_error_statistics,
@@ -40,7 +41,10 @@ def test_training_learns_the_power_surface_and_reports_progress():
     assert s1["mean_abs_error_w"] < 10.0
     # Subsystem 2 sees the smoothed error, so it explains the drift: better than subsystem 1.
     assert model.validation["mean_abs_error_w"] < s1["mean_abs_error_w"]
-    assert model.validation["n_samples"] == 1200
+    # Validation: the last 300 samples of each of 4 flights. The 60 s lead is capped at
+    # half a validation stretch (15 s = 150 samples), leaving 150 pairs per flight.
+    assert model.training["e_p_lead_s_used"] == pytest.approx(15.0)
+    assert model.validation["n_samples"] == 600
     # Climb costs power: the fitted surface says so (ERRATA 7 sign convention).
     p = model.power_now_w([-2.0, 2.0], [3.0, 3.0])
     assert p[0] - p[1] == pytest.approx(4 * 18, rel=0.25)
@@ -107,3 +111,22 @@ def test_window_statistics_average_out_noise_but_keep_a_bias():
     biased = window_error_statistics(noise + 5.0, np.zeros(60000), 0.1, (100.0, 10000.0))
     assert biased["rms_w"][0] == pytest.approx(5.0, abs=0.1)
     assert biased["window_s"] == [100.0]  # a window longer than every flight is left out
+
+
+def test_lead_pairs_pair_the_earlier_error_with_the_later_power():
+    s = PowerSamples(np.zeros(6), np.arange(6.0), np.arange(6.0) * 10, [0, 0, 0, 0, 1, 1])
+    x, y = lead_pairs(s, np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0]), 2)
+    np.testing.assert_array_equal(y, [20.0, 30.0])  # flight 1 is too short for the lead
+    np.testing.assert_array_equal(x[:, 2], [1.0, 2.0])  # the error two samples earlier
+    np.testing.assert_array_equal(x[:, 1], [2.0, 3.0])  # with the velocities of the power
+    x0, y0 = lead_pairs(s, np.zeros(6), 0)  # the paper's pairing
+    assert x0.shape == (6, 3)
+    assert y0.size == 6
+
+
+def test_the_paper_pairing_keeps_every_validation_sample():
+    samples = synthetic_flights(np.random.default_rng(2), n=2000, flights=2)
+    settings = TrainingSettings(**{**SMALL.__dict__, "e_p_lead_s": 0.0})
+    model = train_power_model(samples, np.random.default_rng(0), settings=settings)
+    assert model.validation["n_samples"] == 600
+    assert model.training["e_p_lead_s_used"] == 0.0
