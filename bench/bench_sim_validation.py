@@ -132,9 +132,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pso-seed", type=int, default=0)
     ap.add_argument("--validation-seed", type=int, default=2)
     ap.add_argument(
+        "--seeds",
+        default="2,3,4,5,6",
+        help="validation seeds for the table across flights (comma-separated)",
+    )
+    ap.add_argument(
         "--long-window",
         type=int,
-        default=1200,
+        default=0,
         help="diagnostic: also train with this MAF window in samples "
         "(0: skip; default 1200 = 120 s)",
     )
@@ -258,6 +263,31 @@ def main(argv: list[str] | None = None) -> int:
         print(
             metric_line("  (b) mission segments", replay_flight(rec, long_vehicle, mission=ahead))
         )
+    # --- across validation flights: FlightMargin's training against the paper's pairing
+    paper_settings = dataclasses.replace(settings, e_p_lead_s=0.0)
+    paper_method, secs = train(samples, args.pso_seed, paper_settings)
+    print(
+        f"\nacross validation flights (baseline trained in the same run with the paper's "
+        f"pairing, e_p lead 0 s, {secs:.0f} s): max |E_R - E^_R| / P_m in s, own velocities / "
+        "mission segments"
+    )
+    print(f"  {'seed':>4} | {'lead 60 s (default)':>20} | {'paper pairing':>15} | {'ratio':>5}")
+    ratios = []
+    for seed in [int(x) for x in args.seeds.split(",") if x.strip()]:
+        rec_s = simulate_validation(paper, seed).record
+        a = replay_flight(rec_s, trained)
+        am = replay_flight(rec_s, trained, mission=ahead)
+        b = replay_flight(rec_s, dataclasses.replace(paper, power_model=paper_method))
+        bm = replay_flight(
+            rec_s, dataclasses.replace(paper, power_model=paper_method), mission=ahead
+        )
+        ratios.append(b.max_abs_error_s / a.max_abs_error_s)
+        print(
+            f"  {seed:>4} | {a.max_abs_error_s:>9.1f} / {am.max_abs_error_s:>8.1f} | "
+            f"{b.max_abs_error_s:>6.1f} / {bm.max_abs_error_s:>6.1f} | {ratios[-1]:>5.1f}"
+        )
+    print(f"  median ratio paper pairing / default: {np.median(ratios):.1f}x")
+
     best = results["trained own"].max_abs_error_s
     verdict = "meets" if best < TARGET_MAX_S else "misses"
     print(

@@ -10,7 +10,13 @@ Sample by sample, as it would run on board, from take-off (first ``in_air``) to 
   it is compared with.
 * **RLS** of ``V_b = alpha_1 delta_T + alpha_2`` (Eq. (33)) at every measured voltage with
   a thrust command, in the air. Before :data:`MIN_RLS_UPDATES` updates the vehicle's
-  prior ``thrust_voltage_alpha`` (or none) is used.
+  prior ``thrust_voltage_alpha`` (or none) is used. Eq. (33) is the relation "for a
+  constant flight condition" (Fig. 7): as the pack discharges, V_b falls and delta_T
+  rises. Raw samples are dominated by manoeuvres instead (a climb raises delta_T and
+  sags V_b by R_i I within a second), which gives a steep load-sag slope and a V_b,min
+  far too high. Both signals are therefore smoothed by a trailing moving average of
+  ``rls_smoothing_s`` (default 30 s) before the RLS, which "averages the behaviour of
+  delta_T" as the paper's Fig. 16 shows; ``rls_smoothing_s = 0`` feeds the raw samples.
 * **Subsystem 1**, Eq. (13), and its error ``e_p = P - P_hat`` (Eq. (14)) at every sample,
   smoothed by the trailing moving average of Eq. (15) over ``maf_window`` samples of the
   model's training period (rescaled to the record's period). The trailing average only
@@ -38,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.core.battery.ekf import EkfNoise, SocEkf
-from app.core.margin import RecursiveLeastSquares, flight_time_margin
+from app.core.margin import RecursiveLeastSquares, flight_time_margin, rls_prediction_std
 from app.core.power import moving_average
 from app.core.record import FlightRecord
 from app.core.vehicle import VehicleProfile
@@ -59,6 +65,10 @@ class ReplaySettings:
         Initial SoC; ``None`` estimates it from the first voltage.
     rls_forgetting : float
         Forgetting factor of the RLS of Eq. (33).
+    rls_smoothing_s : float
+        Trailing moving-average window of delta_T and V_b before the RLS (0: raw).
+    rls_max_std_v : float
+        Largest standard error of V_b,delta(delta_T,max) at which Eq. (33) is used.
     ekf_noise : EkfNoise or None
         Noise model of the EKF; ``None`` for the library default.
     histogram_bin_s : float
@@ -68,6 +78,8 @@ class ReplaySettings:
     waypoint_interval_s: float = 10.0
     soc0: float | None = None
     rls_forgetting: float = 0.999
+    rls_smoothing_s: float = 30.0
+    rls_max_std_v: float = 0.2
     ekf_noise: EkfNoise | None = None
     histogram_bin_s: float = 1.0
 
@@ -78,6 +90,8 @@ class ReplaySettings:
             raise ValueError(f"soc0 must be in [0, 1], got {self.soc0}")
         if not self.histogram_bin_s > 0:
             raise ValueError("histogram_bin_s must be positive")
+        if self.rls_smoothing_s < 0:
+            raise ValueError("rls_smoothing_s must be >= 0")
 
 
 @dataclass(frozen=True, eq=False)
@@ -384,10 +398,23 @@ def replay_flight(
     alpha_hist = np.full((t.size, 2), np.nan)
     prior = vehicle.thrust_voltage_alpha
     rls_ok = measured & np.isfinite(thrust)
+    rls_window = max(1, round(s.rls_smoothing_s / dt))
+    delta_max = vehicle.margin.delta_t_max
+    thrust_s = moving_average(_fill_gaps(t, thrust), rls_window) if rls_ok.any() else thrust
+    volt_s = moving_average(_fill_gaps(t, volt), rls_window) if measured.any() else volt
     for k in range(t.size):
         if rls_ok[k]:
-            rls.update([thrust[k], 1.0], float(volt[k]))
-        if rls.n_updates >= MIN_RLS_UPDATES:
+            rls.update([thrust_s[k], 1.0], float(volt_s[k]))
+        # Eq. (33) is used once it is physically sensible (alpha_1 < 0: delta_T rises as
+        # V_b falls, Eq. (32)) and determined: the standard error of V_b at delta_T,max
+        # below rls_max_std_v. Smoothed samples are correlated over the window, so the
+        # variance is inflated by the window length (independent samples = n / window).
+        # Until then the prior, if any, else V_b,min = V_b,s.
+        if (
+            rls.n_updates >= max(MIN_RLS_UPDATES, 2 * rls_window)
+            and rls.theta[0] < 0
+            and rls_prediction_std(rls, [delta_max, 1.0]) * np.sqrt(rls_window) < s.rls_max_std_v
+        ):
             alpha_hist[k] = rls.theta
         elif prior is not None:
             alpha_hist[k] = prior

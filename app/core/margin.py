@@ -75,17 +75,38 @@ class RecursiveLeastSquares:
         )
         self.covariance = np.eye(n_params) * initial_covariance
         self.n_updates = 0
+        self.residual_variance = 0.0
 
     def update(self, phi: ArrayLike, y: float) -> FloatArray:
         """One RLS step with regressor ``phi`` and measurement ``y``; returns theta."""
         p = np.asarray(phi, dtype=float)
         pp = self.covariance @ p
-        gain = pp / (self.forgetting + p @ pp)
-        self.theta = self.theta + gain * (y - p @ self.theta)
+        denom = self.forgetting + p @ pp
+        gain = pp / denom
+        error = y - p @ self.theta
+        self.theta = self.theta + gain * error
+        # Weighted variance of the a-posteriori errors (the a-priori ones of the first,
+        # prior-dominated updates are huge), with the RLS's memory once it is full.
+        posterior = error * self.forgetting / denom
+        memory = 1.0 / (1.0 - self.forgetting) if self.forgetting < 1.0 else np.inf
+        w = 1.0 / (self.n_updates + 1) if self.n_updates + 1 < memory else 1.0 - self.forgetting
+        self.residual_variance += w * (posterior * posterior - self.residual_variance)
         cov = (self.covariance - np.outer(gain, pp)) / self.forgetting
         self.covariance = 0.5 * (cov + cov.T)  # keep it symmetric against round-off
         self.n_updates += 1
         return self.theta
+
+
+def rls_prediction_std(rls: RecursiveLeastSquares, phi: ArrayLike) -> float:
+    """Standard error of ``phi . theta``: ``sqrt(phi^T P phi * s^2)``.
+
+    ``P`` is the RLS covariance (the inverse of the weighted information matrix) and
+    ``s^2`` the weighted variance of the a-priori errors, so ``P s^2`` estimates the
+    covariance of theta. Used to decide when Eq. (33) is determined well enough to be
+    extrapolated to delta_T,max.
+    """
+    p = np.asarray(phi, dtype=float)
+    return float(np.sqrt(max(p @ rls.covariance @ p, 0.0) * rls.residual_variance))
 
 
 def rls_fit(

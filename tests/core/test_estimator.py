@@ -70,8 +70,22 @@ def test_soc_ekf_tracks_coulomb_counting_and_margin_is_finite() -> None:
     assert r.traces.soc_cc[-1] < 0.9
     assert np.all(np.isfinite(r.timeline.margin_s))
     assert np.all(np.isfinite(r.timeline.soc_min))
-    # RLS fitted after 10 updates: alpha present at every later waypoint
-    assert np.all(np.isfinite(r.timeline.alpha[1:]))
+    # Eq. (33) is used once two smoothing windows (2 x 30 s) have passed and it is
+    # determined: V_b = 12.3 - 0.0005 t and delta_T = 0.5 + 0.0001 t give
+    # alpha_1 = -5 V and alpha_2 = 12.3 + 5 * 0.5 = 14.8 V exactly.
+    late = r.timeline.time_s >= 60.0
+    assert np.all(np.isnan(r.timeline.alpha[~late]))
+    used = np.isfinite(r.timeline.alpha[:, 0])
+    assert used[-1]  # by the end of the 120 s flight the line is determined
+    np.testing.assert_allclose(r.timeline.alpha[used], [[-5.0, 14.8]] * int(used.sum()), atol=0.1)
+
+
+def test_rls_fit_with_the_wrong_sign_is_not_used() -> None:
+    rec = flight()
+    rec.data["thrust"] = 0.6 - 0.0001 * rec.data["time_s"]  # falls as the voltage falls
+    r = replay_flight(rec, vehicle(), settings=ReplaySettings(soc0=0.9))
+    assert np.all(np.isnan(r.timeline.alpha))  # alpha_1 > 0 contradicts Eq. (32)
+    np.testing.assert_allclose(r.timeline.soc_min, 0.10)  # V_b,min = V_b,s: SoC_s governs
 
 
 def test_waypoints_from_mission_sequence_and_mission_profile() -> None:
