@@ -2,11 +2,12 @@
 
 The fast counterpart of ``bench/bench_sim_validation.py`` (4 training flights of ~150 s, a
 6 x 6 PSO instead of the paper's 30 x 100). Bounds measured (train seeds 1, 3, 5 x
-validation seeds 2, 7): max |E_R - E^_R| / P_m 40-54 s, mean 11-17 s, both predictions;
-EKF SoC against the simulator's true SoC RMSE 0.063-0.065, max 0.12-0.13. The bounds
-below leave about 50 % headroom; they guard the pipeline (a broken unit, sign or
-sequence mapping gives hundreds of seconds), not the paper's 7 s, which needs the full
-benchmark.
+validation seeds 2, 7; subsystem 2 trained with the e_p lead, capped at ~35 s by these
+short flights): max |E_R - E^_R| / P_m 8.5-25.9 s, mean 2.7-7.0 s, both predictions
+(the paper's same-instant pairing gave 40-54 s and 11-17 s); EKF SoC against the
+simulator's true SoC RMSE 0.073, max 0.13-0.145. The bounds leave about 50 % headroom;
+they guard the pipeline (a broken unit, sign or sequence mapping gives hundreds of
+seconds), not the paper's 7 s, which needs the full benchmark.
 """
 
 import dataclasses
@@ -24,10 +25,10 @@ from app.sim.training import training_flights, validation_mission
 from app.sim.vehicle import truth_vehicle
 from app.sim.wind import WindSettings
 
-MAX_ERROR_BOUND_S = 80.0
-MEAN_ERROR_BOUND_S = 25.0
-SOC_RMSE_BOUND = 0.09
-SOC_MAX_BOUND = 0.18
+MAX_ERROR_BOUND_S = 40.0
+MEAN_ERROR_BOUND_S = 11.0
+SOC_RMSE_BOUND = 0.11
+SOC_MAX_BOUND = 0.22
 
 
 def test_sim_train_replay_pipeline() -> None:
