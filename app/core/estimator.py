@@ -1,35 +1,21 @@
 """The online estimator replayed over a recorded flight (Section 4.3, Figs. 14-17).
 
-Sample by sample, as it would run on board, from take-off (first ``in_air``) to landing
-(last ``in_air``):
+From take-off (first ``in_air``) to landing (last ``in_air``), every sample is fed to
+:class:`app.core.online.OnlineEstimator`, the object that runs live (EKF SoC, subsystem 1
+and the smoothed power error of Eqs. (13)-(15), the RLS of Eq. (33)); see that module for
+the definitions. The initial SoC is ``SoC(V + R_i I)`` of the first battery sample unless
+``soc0`` is given. Coulomb counting from the same start, ``SoC_cc = SoC_0 - int I dt / C_T``
+(Eq. (21)), is the reference the EKF is compared with.
 
-* **SoC**: the EKF of Algorithm 1 (:class:`app.core.battery.ekf.SocEkf`), stepped at every
-  measured battery sample (``valid`` mask) with the time since the previous one. It starts
-  from ``SoC(V + R_i I)`` of the first sample unless ``soc0`` is given. Coulomb counting
-  from the same start, ``SoC_cc = SoC_0 - int I dt / C_T`` (Eq. (20)), is the reference
-  it is compared with.
-* **RLS** of ``V_b = alpha_1 delta_T + alpha_2`` (Eq. (33)) at every measured voltage with
-  a thrust command, in the air. Before :data:`MIN_RLS_UPDATES` updates the vehicle's
-  prior ``thrust_voltage_alpha`` (or none) is used. Eq. (33) is the relation "for a
-  constant flight condition" (Fig. 7): as the pack discharges, V_b falls and delta_T
-  rises. Raw samples are dominated by manoeuvres instead (a climb raises delta_T and
-  sags V_b by R_i I within a second), which gives a steep load-sag slope and a V_b,min
-  far too high. Both signals are therefore smoothed by a trailing moving average of
-  ``rls_smoothing_s`` (default 30 s) before the RLS, which "averages the behaviour of
-  delta_T" as the paper's Fig. 16 shows; ``rls_smoothing_s = 0`` feeds the raw samples.
-* **Subsystem 1**, Eq. (13), and its error ``e_p = P - P_hat`` (Eq. (14)) at every sample,
-  smoothed by the trailing moving average of Eq. (15) over ``maf_window`` samples of the
-  model's training period (rescaled to the record's period). The trailing average only
-  looks back, so computing it over the whole array gives exactly the live values.
 * **At each waypoint** (a change of ``mission_seq``; with no mission in the record, every
-  ``waypoint_interval_s``), subsystem 2 (Eq. (16)) with the current ``e~_p`` over the rest
-  of the flight gives ``E^_R`` (Eq. (17)); "the rest of the flight" is the flight's own
-  future velocities (one segment per sample), which isolates the power model's error, or
-  the remaining segments of a mission's velocity profile when one is given. Then
-  Eqs. (34)-(39) give SoC_min and t_m, with ``P_m = E^_R / T_rest`` (the mean power the
-  model expects for the rest).
+  ``waypoint_interval_s``), :meth:`~app.core.online.OnlineEstimator.predict` with the state
+  of that sample gives ``E^_R`` (Eqs. (16)-(17)) for "the rest of the flight" - the
+  flight's own future velocities (one segment per sample), which isolates the power
+  model's error, or the remaining segments of a mission's velocity profile when one is
+  given - and Eqs. (34)-(39) give SoC_min and t_m with ``P_m = E^_R / T_rest``.
 * **Measured** ``E_R`` from a waypoint is ``int V I dt`` from there to landing
-  (trapezoid; power gaps are bridged linearly).
+  (trapezoid). Gaps in power and velocity are bridged linearly before replay (a replay
+  can; a live link holds the last value instead).
 
 The paper's metric is ``|E_R - E^_R| / P_m`` in seconds of flight, with ``P_m`` the
 flight's mean measured power (Fig. 15 bins it; the paper reports a maximum of 7 s).
@@ -43,14 +29,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from app.core.battery.ekf import EkfNoise, SocEkf
-from app.core.margin import RecursiveLeastSquares, flight_time_margin, rls_prediction_std
-from app.core.power import moving_average
+from app.core.battery.ekf import EkfNoise
+from app.core.online import OnlineEstimator, OnlineSettings, Prediction
 from app.core.record import FlightRecord
 from app.core.vehicle import VehicleProfile
 
 FloatArray = NDArray[np.float64]
-MIN_RLS_UPDATES = 10
 
 
 @dataclass(frozen=True)
@@ -346,7 +330,6 @@ def replay_flight(
     cur_f = _fill_gaps(t, cur)
 
     battery = vehicle.battery
-    model = vehicle.power_model
     ocv_lo, ocv_hi = float(battery.ocv_of_soc(0.0)), float(battery.ocv_of_soc(1.0))
     v_med = float(np.nanmedian(volt))
     if not (0.9 * ocv_lo <= v_med <= 1.1 * ocv_hi):
@@ -356,12 +339,7 @@ def replay_flight(
             "(the energy prediction and its error do not depend on them)"
         )
 
-    # --- subsystem 1 and the moving-average power error, Eqs. (13)-(15)
-    p_hat1 = model.power_now_w(v_v, v_h)
-    window = max(1, round(model.maf_window * model.sample_period_s / dt))
-    e_p = moving_average(power - p_hat1, window)
-
-    # --- EKF and coulomb counting, recursive by nature
+    # --- initial SoC: SoC(V + R_i I) of the first battery sample, unless given
     first = int(np.flatnonzero(measured)[0]) if measured.any() else None
     if s.soc0 is not None:
         soc0 = float(s.soc0)
@@ -371,53 +349,6 @@ def replay_flight(
     else:
         soc0 = 1.0
         warnings.append("no measured battery sample: SoC starts at 1")
-    ekf = SocEkf(battery, s.ekf_noise, soc0=soc0)
-    soc_ekf = np.full(t.size, np.nan)
-    last_t: float | None = None
-    est = soc0
-    for k in range(t.size):  # the EKF is recursive: one step per measured sample
-        if measured[k]:
-            step_dt = 0.0 if last_t is None else float(t[k] - last_t)
-            est = ekf.step(float(cur[k]), float(volt[k]), step_dt).soc
-            last_t = float(t[k])
-        soc_ekf[k] = est
-    soc_hi, soc_lo = float(np.nanmax(soc_ekf)), float(np.nanmin(soc_ekf))
-    if soc_hi > 1.05 or soc_lo < -0.05:
-        # The filter is not clamped on purpose: leaving [0, 1] is the clearest sign that the
-        # profile's battery (OCV curve, resistances) is not this pack's.
-        warnings.append(
-            f"the EKF SoC left [0, 1] (range {soc_lo:.2f} to {soc_hi:.2f}): the profile's "
-            "battery model does not match this pack; fit it with `flightmargin fit-battery` "
-            "and compose a profile with `flightmargin make-vehicle`"
-        )
-    charge_c = np.concatenate([[0.0], np.cumsum(0.5 * (cur_f[1:] + cur_f[:-1]) * np.diff(t))])
-    soc_cc = soc0 - charge_c / battery.ecm.c_t_f
-
-    # --- RLS of Eq. (33), recursive
-    rls = RecursiveLeastSquares(2, forgetting=s.rls_forgetting)
-    alpha_hist = np.full((t.size, 2), np.nan)
-    prior = vehicle.thrust_voltage_alpha
-    rls_ok = measured & np.isfinite(thrust)
-    rls_window = max(1, round(s.rls_smoothing_s / dt))
-    delta_max = vehicle.margin.delta_t_max
-    thrust_s = moving_average(_fill_gaps(t, thrust), rls_window) if rls_ok.any() else thrust
-    volt_s = moving_average(_fill_gaps(t, volt), rls_window) if measured.any() else volt
-    for k in range(t.size):
-        if rls_ok[k]:
-            rls.update([thrust_s[k], 1.0], float(volt_s[k]))
-        # Eq. (33) is used once it is physically sensible (alpha_1 < 0: delta_T rises as
-        # V_b falls, Eq. (32)) and determined: the standard error of V_b at delta_T,max
-        # below rls_max_std_v. Smoothed samples are correlated over the window, so the
-        # variance is inflated by the window length (independent samples = n / window).
-        # Until then the prior, if any, else V_b,min = V_b,s.
-        if (
-            rls.n_updates >= max(MIN_RLS_UPDATES, 2 * rls_window)
-            and rls.theta[0] < 0
-            and rls_prediction_std(rls, [delta_max, 1.0]) * np.sqrt(rls_window) < s.rls_max_std_v
-        ):
-            alpha_hist[k] = rls.theta
-        elif prior is not None:
-            alpha_hist[k] = prior
 
     # --- waypoints
     seq = np.asarray(record["mission_seq"][lo:hi], dtype=float)
@@ -447,46 +378,69 @@ def replay_flight(
     if wp.size == 0:
         wp = np.array([0])
 
+    # --- the online estimator, sample by sample as it runs live; a prediction at each
+    # waypoint from the state at that sample (so nothing from the future leaks in)
+    online = OnlineEstimator(
+        vehicle,
+        sample_period_s=dt,
+        soc0=soc0,
+        settings=OnlineSettings(
+            rls_forgetting=s.rls_forgetting,
+            rls_smoothing_s=s.rls_smoothing_s,
+            rls_max_std_v=s.rls_max_std_v,
+            ekf_noise=s.ekf_noise,
+        ),
+    )
+    soc_ekf = np.empty(t.size)
+    p_hat1 = np.empty(t.size)
+    e_p = np.empty(t.size)
+    seg_dt = np.diff(t)
+    predictions: list[Prediction] = []
+    alpha_wp = np.full((wp.size, 2), np.nan)
+    is_wp = np.zeros(t.size, dtype=bool)
+    is_wp[wp] = True
+    for k in range(t.size):
+        state = online.update(
+            time_s=float(t[k]), v_v_mps=float(v_v[k]), v_h_mps=float(v_h[k]),
+            power_w=float(power[k]), voltage_v=float(volt[k]), current_a=float(cur[k]),
+            thrust=float(thrust[k]), battery_valid=bool(measured[k]),
+        )  # fmt: skip
+        soc_ekf[k], p_hat1[k], e_p[k] = state.soc, state.power_now_w, state.e_p_smoothed_w
+        if is_wp[k]:
+            alpha_wp[len(predictions)] = state.alpha
+            if mission is None:
+                predictions.append(online.predict(v_v[k:-1], v_h[k:-1], seg_dt[k:]))
+            else:
+                sel = mission.item_index >= seq[k] + seq_offset
+                predictions.append(
+                    online.predict(
+                        mission.v_v_mps[sel], mission.v_h_mps[sel], mission.duration_s[sel]
+                    )
+                )
+    soc_hi, soc_lo = float(np.max(soc_ekf)), float(np.min(soc_ekf))
+    if soc_hi > 1.05 or soc_lo < -0.05:
+        # The filter is not clamped on purpose: leaving [0, 1] is the clearest sign that the
+        # profile's battery (OCV curve, resistances) is not this pack's.
+        warnings.append(
+            f"the EKF SoC left [0, 1] (range {soc_lo:.2f} to {soc_hi:.2f}): the profile's "
+            "battery model does not match this pack; fit it with `flightmargin fit-battery` "
+            "and compose a profile with `flightmargin make-vehicle`"
+        )
+    charge_c = np.concatenate([[0.0], np.cumsum(0.5 * (cur_f[1:] + cur_f[:-1]) * np.diff(t))])
+    soc_cc = soc0 - charge_c / battery.ecm.c_t_f
+
     e_meas_all = _energy_to_end_j(t, power)
     energy_used = float(e_meas_all[0])
     flight_time = float(t[-1] - t[0])
     p_mean = energy_used / flight_time if flight_time > 0 else float("nan")
 
-    seg_dt = np.diff(t)
-    e_pred = np.empty(wp.size)
-    rest_s = np.empty(wp.size)
-    for i, kw in enumerate(wp):  # one Eq. (17) sum per waypoint, vectorised inside
-        k = int(kw)
-        if mission is None:
-            e_pred[i] = model.energy_required_j(v_v[k:-1], v_h[k:-1], seg_dt[k:], float(e_p[k]))
-            rest_s[i] = float(t[-1] - t[k])
-        else:
-            sel = mission.item_index >= seq[k] + seq_offset
-            e_pred[i] = model.energy_required_j(
-                mission.v_v_mps[sel], mission.v_h_mps[sel], mission.duration_s[sel], float(e_p[k])
-            )
-            rest_s[i] = float(np.sum(mission.duration_s[sel]))
+    e_pred = np.array([p.energy_required_j for p in predictions])
+    p_ahead = np.array([p.mean_power_ahead_w for p in predictions])
+    soc_min = np.array([p.soc_min for p in predictions])
+    soc_f = np.array([p.soc_final for p in predictions])
+    t_m = np.array([p.flight_time_margin_s for p in predictions])
     e_meas = e_meas_all[wp]
     err_s = (e_meas - e_pred) / p_mean
-    p_ahead = np.where(rest_s > 0, e_pred / np.where(rest_s > 0, rest_s, 1.0), p_mean)
-    p_ahead = np.where(p_ahead > 0, p_ahead, p_mean)
-    alpha_wp = alpha_hist[wp]
-    have_alpha = np.all(np.isfinite(alpha_wp), axis=1)
-    margin = flight_time_margin(
-        battery=battery, settings=vehicle.margin, soc0=soc_ekf[wp], energy_required_j=e_pred,
-        mean_power_w=p_ahead, alpha=None,
-    )  # fmt: skip
-    soc_min, soc_f, t_m = (
-        margin.soc_min.copy(), margin.soc_final.copy(), margin.flight_time_margin_s.copy()
-    )  # fmt: skip
-    if have_alpha.any():
-        with_alpha = flight_time_margin(
-            battery=battery, settings=vehicle.margin, soc0=soc_ekf[wp][have_alpha],
-            energy_required_j=e_pred[have_alpha], mean_power_w=p_ahead[have_alpha],
-            alpha=alpha_wp[have_alpha],
-        )  # fmt: skip
-        soc_min[have_alpha] = with_alpha.soc_min
-        t_m[have_alpha] = with_alpha.flight_time_margin_s
 
     abs_err = np.abs(err_s)
     lo_edge = np.floor(np.min(err_s) / s.histogram_bin_s) * s.histogram_bin_s
