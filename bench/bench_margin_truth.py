@@ -32,22 +32,22 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_sim_validation import airborne_slice, mission_ahead  # noqa: E402
+from bench_sim_validation import airborne_slice, mission_ahead
 
-from app.core.battery.identify import BatteryIdentification, identify_battery  # noqa: E402
-from app.core.estimator import MissionAhead, ReplayResult, replay_flight  # noqa: E402
-from app.core.margin import MarginSettings  # noqa: E402
-from app.core.power_training import TrainingSettings, train_power_model  # noqa: E402
-from app.core.vehicle import VehicleProfile  # noqa: E402
-from app.logs.training import power_samples  # noqa: E402
-from app.profiles import load_vehicle  # noqa: E402
-from app.sim.battery import TruthBattery  # noqa: E402
-from app.sim.hppc import HppcSettings, HppcTest, simulate_hppc  # noqa: E402
-from app.sim.physics import flight_power  # noqa: E402
-from app.sim.simulator import SimConfig, SimResult, Simulator  # noqa: E402
-from app.sim.training import training_flights, validation_mission  # noqa: E402
-from app.sim.vehicle import TruthVehicle, truth_vehicle  # noqa: E402
-from app.sim.wind import WindSettings  # noqa: E402
+from app.core.battery.identify import BatteryIdentification, identify_battery
+from app.core.estimator import MissionAhead, ReplayResult, replay_flight
+from app.core.margin import MarginSettings
+from app.core.power_training import TrainingSettings, train_power_model
+from app.core.vehicle import VehicleProfile
+from app.logs.training import power_samples
+from app.profiles import load_vehicle
+from app.sim.battery import TruthBattery, cell_ocv_v
+from app.sim.hppc import HppcSettings, HppcTest, simulate_hppc
+from app.sim.physics import flight_power
+from app.sim.simulator import SimConfig, SimResult, Simulator
+from app.sim.training import training_flights, validation_mission
+from app.sim.vehicle import TruthVehicle, truth_vehicle
+from app.sim.wind import WindSettings
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,7 +127,9 @@ def hover_after(sim: Simulator) -> Hover:
     ok = np.concatenate([s.ok for s in steps])
     k = int(np.flatnonzero((~ok) | (vb <= veh.v_b_s_v) | (v_m / vb >= 1.0))[0])
     end = min(k + need, vb.size - 1)
-    cond = "power limit" if not ok[k] else ("V_b <= V_b,s" if vb[k] <= veh.v_b_s_v else "delta_T >= 1")
+    cond = (
+        "power limit" if not ok[k] else ("V_b <= V_b,s" if vb[k] <= veh.v_b_s_v else "delta_T >= 1")
+    )
     return Hover(
         endurance_s=(k + need) * dt,
         power_w=p,
@@ -190,16 +192,31 @@ def decompose(
             "E_T linear: (SoC_me - SoC_cut) E_T / P_m - E_hover / P_m",
             (s_me - hv.soc_end) * e_t / p - hv.energy_j / p,
         ),
-        ("P_m vs hover power: E_hover / P_m - E_hover / P_hover", hv.energy_j / p - hv.energy_j / hv.power_w),
+        (
+            "P_m vs hover power: E_hover / P_m - E_hover / P_hover",
+            hv.energy_j / p - hv.energy_j / hv.power_w,
+        ),
     ]
     total = sum(v for _, v in terms)
     lines = [
-        f"    last waypoint t = {tl.time_s[k]:.1f} s: t_m {t_m:.1f} s, true {hv.endurance_s:.1f} s, "
+        f"    last waypoint t = {tl.time_s[k]:.1f} s: t_m {t_m:.1f} s, "
+        f"true {hv.endurance_s:.1f} s, "
         f"difference {t_m - hv.endurance_s:+.1f} s = sum of (check {total:+.1f} s):"
     ]
     lines += [f"      {name:<72} {v:+7.1f} s" for name, v in terms]
     r_sum = veh.battery.ecm.r_i_ohm + veh.battery.ecm.r_d_ohm
     v_min = float(veh.margin.v_b_s_v)
+    soc_of = veh.battery.soc_of_ocv
+    s_hover_i = float(soc_of(v_min + hv.power_w / v_min * r_sum))
+    r_eff = (hv.end_ocv_v - hv.end_voltage_v) / hv.end_current_a
+    s_true_r = float(soc_of(hv.end_ocv_v))
+    lines.append(
+        "      end point split: current P_m / V_b,min -> hover P / V_b,min "
+        f"{(s_hover_i - float(tl.soc_min[k])) * e_t / p:+.1f} s; R_i + R_d -> the truth's "
+        f"{1000 * r_eff:.1f} mOhm at cut-off (polarisation included) "
+        f"{(s_true_r - s_hover_i) * e_t / p:+.1f} s; model SoC(OCV) vs true SoC at that OCV "
+        f"{(hv.soc_end - s_true_r) * e_t / p:+.1f} s"
+    )
     lines.append(
         f"      Eq. (35): V_oc,min = {v_min:.2f} V + P_m / V_b,min ({p / v_min:.1f} A) x "
         f"(R_i + R_d) {1000 * r_sum:.1f} mOhm = {v_min + p / v_min * r_sum:.3f} V -> SoC_min "
@@ -254,7 +271,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{1000 * truth.r1_ohm * truth.cells_series:.1f} mOhm (tau1 {truth.tau1_s:g} s), R2 "
         f"{1000 * truth.r2_ohm * truth.cells_series:.1f} mOhm (tau2 {truth.tau2_s:g} s), x (1 + "
         f"{truth.low_soc_rise:g} exp(-SoC/{truth.low_soc_scale:g})); paper Table 2: R_i "
-        f"{1000 * paper.battery.ecm.r_i_ohm:.1f} mOhm, R_d {1000 * paper.battery.ecm.r_d_ohm:.1f} mOhm"
+        f"{1000 * paper.battery.ecm.r_i_ohm:.1f} mOhm, "
+        f"R_d {1000 * paper.battery.ecm.r_d_ohm:.1f} mOhm"
     )
     print(
         f"  terminal voltage, fuzzy-OCV model vs measured: RMSE {1000 * st['rmse_v']:.1f} mV, "
@@ -264,19 +282,12 @@ def main(argv: list[str] | None = None) -> int:
     ts = test.true_soc[ident.start_index :]
     e_soc = ident.soc - ts
     print(
-        f"  identified SoC axis vs true SoC along the test: max |error| "
-        f"{np.max(np.abs(e_soc)):.4f}"
+        f"  identified SoC axis vs true SoC along the test: max |error| {np.max(np.abs(e_soc)):.4f}"
     )
-    rest_true_ocv = truth.cells_series * np.interp(
-        st["rest_soc"], np.linspace(0, 1, 21), np.array(_lipo_ocv())
-    )
+    rest_true_ocv = truth.cells_series * cell_ocv_v(st["rest_soc"])
     print("  rest points  SoC:  " + " ".join(f"{x:6.3f}" for x in st["rest_soc"]))
     print("               OCV V:" + " ".join(f"{x:6.3f}" for x in st["rest_ocv_v"]))
-    print(
-        "     truth OCV chart:"
-        + " ".join(f"{x:6.3f}" for x in rest_true_ocv)
-        + "  (linear between chart points)"
-    )
+    print("     truth OCV chart:" + " ".join(f"{x:6.3f}" for x in rest_true_ocv))
     grid = np.array([0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9])
     print(
         "  OCV(SoC) at SoC "
@@ -286,10 +297,16 @@ def main(argv: list[str] | None = None) -> int:
         + " V, paper Table 3 "
         + "/".join(f"{x:.2f}" for x in paper.battery.ocv_of_soc(grid))
         + " V, truth "
-        + "/".join(f"{x:.2f}" for x in truth.cells_series * np.interp(grid, np.linspace(0, 1, 21), _lipo_ocv()))
+        + "/".join(f"{x:.2f}" for x in truth.cells_series * cell_ocv_v(grid))
         + " V"
     )
     ident_veh = identified_profile(paper, ident)
+    schedules = {
+        "paper Exp. 1 (1C, 15 min rests)": HppcSettings(),
+        "HPPC pulses 5C/-3.75C, 1C steps": HppcSettings(pulses=True),
+        "C/2 steps": HppcSettings(step_current_a=0.5 * truth.capacity_ah),
+        "flight current 5C steps": HppcSettings(step_current_a=5.0 * truth.capacity_ah),
+    }
 
     # --- power models
     models: dict[str, VehicleProfile] = {"published": paper}
@@ -333,7 +350,10 @@ def main(argv: list[str] | None = None) -> int:
     print("EKF SoC and t_m (Eq. 39, mission segments, paper margin settings) against the truth:")
     results: dict[tuple[str, str], ReplayResult] = {}
     for mname, mveh in models.items():
-        for bname, bat in (("paper battery", paper.battery), ("identified battery", ident_veh.battery)):
+        for bname, bat in (
+            ("paper battery", paper.battery),
+            ("identified battery", ident_veh.battery),
+        ):
             veh = dataclasses.replace(mveh, battery=bat)
             r = replay_flight(rec, veh, mission=ahead)
             results[(mname, bname)] = r
@@ -342,7 +362,9 @@ def main(argv: list[str] | None = None) -> int:
     for mname in models:
         a = soc_errors(true_soc, results[(mname, "paper battery")])
         c = soc_errors(true_soc, results[(mname, "identified battery")])
-        ma = np.mean(np.abs(results[(mname, "paper battery")].timeline.margin_s - val.true_margin_s))
+        ma = np.mean(
+            np.abs(results[(mname, "paper battery")].timeline.margin_s - val.true_margin_s)
+        )
         mc = np.mean(
             np.abs(results[(mname, "identified battery")].timeline.margin_s - val.true_margin_s)
         )
@@ -370,6 +392,19 @@ def main(argv: list[str] | None = None) -> int:
         f"{np.median(arr[:, 1] / arr[:, 0]):.2f}"
     )
 
+    # --- test schedule: the 1-RC fit of a 2-RC pack follows the test's time scales
+    print("\ntest schedule vs identified 1-RC and EKF on the validation flight:")
+    for label, hs in schedules.items():
+        t_k, id_k, _ = identify_truth_pack(args.hppc_seed, hs)
+        bk = id_k.battery
+        err = soc_errors(true_soc, replay_flight(rec, identified_profile(paper, id_k)))
+        print(
+            f"  {label:<33} ended {t_k.end_reason:<14} Q_B {bk.capacity_ah:.3f} Ah, R_i "
+            f"{1000 * bk.ecm.r_i_ohm:4.1f} mOhm, R_d {1000 * bk.ecm.r_d_ohm:4.1f} mOhm, tau "
+            f"{bk.ecm.tau_s:5.0f} s, V RMSE {1000 * bk.fit_stats['rmse_v']:4.1f} mV; EKF RMSE "
+            f"{err[0]:.4f}, at landing {err[2]:+.4f}"
+        )
+
     # --- 4. ERRATA 8: like-for-like end conditions
     like = MarginSettings(delta_t_max=1.0, v_b_s_v=paper.margin.v_b_s_v, soc_s=0.0)
     print(
@@ -378,7 +413,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     best = "trained" if "trained" in models else "published"
     for mname in dict.fromkeys([best, "published"]):
-        for bname, bat in (("identified battery", ident_veh.battery), ("paper battery", paper.battery)):
+        for bname, bat in (
+            ("identified battery", ident_veh.battery),
+            ("paper battery", paper.battery),
+        ):
             veh = dataclasses.replace(models[mname], battery=bat, margin=like)
             r = replay_flight(rec, veh, mission=ahead)
             print(margin_line(f"{mname} model, {bname}", r.timeline.margin_s, val.true_margin_s))
@@ -386,12 +424,6 @@ def main(argv: list[str] | None = None) -> int:
                 print("\n".join(decompose(r, t_air, true_soc, veh, hv)))
     print(f"\ntotal run time {time.perf_counter() - started:.0f} s")
     return 0
-
-
-def _lipo_ocv() -> list[float]:
-    from app.sim.battery import LIPO_OCV_CELL_V
-
-    return [float(x) for x in LIPO_OCV_CELL_V]
 
 
 if __name__ == "__main__":

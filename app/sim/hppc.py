@@ -8,7 +8,7 @@ identified the way a user would identify a real one (:func:`app.core.battery.ide
 identify_battery`, ``flightmargin fit-battery``):
 
 1. Start fully charged and rest ``first_rest_s``.
-2. For every ``soc_step`` of the *nominal* capacity: optionally a discharge pulse of
+2. For every ``soc_step`` of the *nominal* capacity: optionally (``pulses``) a discharge pulse of
    ``pulse_s`` at ``pulse_current_a``, ``pulse_rest_s`` of rest, a charge pulse of
    ``pulse_s`` at ``charge_pulse_fraction * pulse_current_a`` and ``pulse_rest_s`` again
    (the USABC HPPC profile); then a constant-current discharge at ``step_current_a`` that
@@ -83,6 +83,11 @@ class CyclerAccuracy:
 class HppcSettings:
     """The test schedule (see the module docstring).
 
+    The defaults are the paper's Experiment 1: 1C discharges of 10 % separated by 15-minute
+    rests, no pulses. The schedule matters for a 1-RC fit of a 2-RC pack: the fitted time
+    constant follows the test's time scales (``bench/bench_margin_truth.py`` measures it:
+    about 240 s without pulses, 30 s with HPPC pulses).
+
     Currents default to multiples of the pack's nominal capacity (``None``): the constant
     discharge at 1C, pulses at 5C (about the hexarotor's hover current) and charge pulses
     at 0.75 of that.
@@ -113,11 +118,11 @@ class HppcSettings:
     step_current_a: float | None = None
     pulse_current_a: float | None = None
     charge_pulse_fraction: float = 0.75
-    pulses: bool = True
+    pulses: bool = False
     pulse_s: float = 10.0
     pulse_rest_s: float = 40.0
     first_rest_s: float = 900.0
-    rest_s: float = 1200.0
+    rest_s: float = 900.0
     last_rest_s: float = 1800.0
     cutoff_v: float | None = None
     fine_rest_s: float = 60.0
