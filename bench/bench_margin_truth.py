@@ -36,7 +36,7 @@ from bench_sim_validation import airborne_slice, mission_ahead
 
 from app.core.battery.identify import BatteryIdentification, identify_battery
 from app.core.estimator import MissionAhead, ReplayResult, replay_flight
-from app.core.margin import MarginSettings
+from app.core.margin import MarginSettings, hover_time_to_limit_s
 from app.core.power_training import TrainingSettings, train_power_model
 from app.core.vehicle import VehicleProfile
 from app.logs.training import power_samples
@@ -422,6 +422,23 @@ def main(argv: list[str] | None = None) -> int:
             print(margin_line(f"{mname} model, {bname}", r.timeline.margin_s, val.true_margin_s))
             if bname == "identified battery":
                 print("\n".join(decompose(r, t_air, true_soc, veh, hv)))
+                # The circuit-based hover time (beyond the paper) at the last waypoint.
+                last = -1
+                hover_w = float(
+                    veh.power_model.power_ahead_w([0.0], [0.0], r.timeline.e_p_smoothed_w[last])[0]
+                )
+                direct = float(
+                    hover_time_to_limit_s(
+                        battery=veh.battery, settings=like, soc_start=r.timeline.soc_final[last],
+                        power_w=hover_w, v_b_min_v=like.v_b_s_v,
+                    )
+                )  # fmt: skip
+                print(
+                    f"    hover on the battery circuit (hover_time_to_limit_s) from the last "
+                    f"waypoint: {direct:.1f} s vs true {val.true_margin_s:.1f} s "
+                    f"({direct - val.true_margin_s:+.1f} s; Eq. 39 "
+                    f"{r.timeline.margin_s[last] - val.true_margin_s:+.1f} s)"
+                )
     print(f"\ntotal run time {time.perf_counter() - started:.0f} s")
     return 0
 

@@ -81,7 +81,10 @@ def format_report(r: MissionEvaluation, *, vehicle_name: str = "", max_rows: int
     # A negative SoC is a way of saying "the battery runs out"; print it as such.
     soc_end = f"{r.soc_final * 100:.1f} %" if r.soc_final >= 0 else "empty before the end (< 0 %)"
     extra_hover = (
-        f"{r.extra_hover_time_s:10.1f} s" if r.feasible else "      none (the mission does not fit)"
+        f"{r.extra_hover_time_s:10.1f} s  (on the battery circuit: "
+        f"{r.extra_hover_time_direct_s:.1f} s)"
+        if r.feasible
+        else "      none (the mission does not fit)"
     )
     lines = [
         f"Mission   {r.mission.source}  ({len(r.mission.items)} items, {len(r.legs)} legs, "

@@ -247,3 +247,61 @@ def flight_time_margin(
         feasible=np.asarray(soc_f >= soc_min),
         flight_time_margin_s=np.asarray(t_m, dtype=float),
     )
+
+
+def hover_time_to_limit_s(
+    *,
+    battery: BatteryModel,
+    settings: MarginSettings,
+    soc_start: ArrayLike,
+    power_w: ArrayLike,
+    v_b_min_v: ArrayLike,
+    n_grid: int = 2000,
+) -> FloatArray:
+    """Time to draw ``power_w`` from ``soc_start`` until a limit, from the circuit itself.
+
+    Beyond the paper (ERRATA 8 asks how far Eqs. (35)-(39) are from a direct
+    simulation): instead of ``E_T = Q_B V_nom`` (Eq. (38)) and the current
+    ``P_m / V_b,min`` (Eq. (35)), the 1-RC circuit (Eqs. (21)-(23), at steady state
+    ``V_d = I R_d``) is discharged at constant power. At each SoC the current solves
+    ``P = (V_oc(SoC) - I (R_i + R_d)) I``; the flight goes on while the terminal voltage
+    stays at or above ``V_b,min`` (Eq. (34)) and SoC above SoC_s, and the time is
+    ``int C_T / I dSoC``. The power should be the power of what is flown in the margin
+    (hover, for an extra-hover figure).
+
+    Parameters
+    ----------
+    soc_start, power_w, v_b_min_v : array_like, broadcastable
+    n_grid : int
+        SoC grid points per instance.
+
+    Returns
+    -------
+    ndarray
+        Seconds (0 when already at a limit), shape of the broadcast inputs.
+    """
+    soc0, p, vmin = np.broadcast_arrays(
+        np.asarray(soc_start, dtype=float),
+        np.asarray(power_w, dtype=float),
+        np.asarray(v_b_min_v, dtype=float),
+    )
+    shape = soc0.shape
+    soc0, p, vmin = soc0.ravel(), p.ravel(), vmin.ravel()
+    if np.any(~(p > 0)):
+        raise ValueError("power must be positive")
+    r = battery.ecm.r_i_ohm + battery.ecm.r_d_ohm
+    lo = settings.soc_s
+    frac = np.linspace(1.0, 0.0, n_grid)  # from soc_start down to SoC_s
+    soc = lo + (soc0[:, None] - lo) * frac[None, :]  # (K, G), decreasing along axis 1
+    voc = np.asarray(battery.ocv_of_soc(soc.ravel()), dtype=float).reshape(soc.shape)
+    disc = voc * voc - 4.0 * r * p[:, None]
+    with np.errstate(invalid="ignore"):
+        current = (voc - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r)
+    ok = (disc > 0) & (voc - current * r >= vmin[:, None])
+    alive = np.logical_and.accumulate(ok, axis=1)  # the first failure ends the flight
+    rate = np.where(alive, battery.ecm.c_t_f / np.where(current > 0, current, np.inf), 0.0)
+    d_soc = (soc0 - lo)[:, None] / (n_grid - 1)
+    both = alive[:, 1:] & alive[:, :-1]
+    t = np.sum(np.where(both, 0.5 * (rate[:, 1:] + rate[:, :-1]), 0.0) * d_soc, axis=1)
+    t = np.where(soc0 > lo, t, 0.0)
+    return t.reshape(shape)

@@ -31,7 +31,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from app.core.battery.ekf import EkfNoise, SocEkf
-from app.core.margin import RecursiveLeastSquares, flight_time_margin, rls_prediction_std
+from app.core.margin import (
+    RecursiveLeastSquares,
+    flight_time_margin,
+    hover_time_to_limit_s,
+    rls_prediction_std,
+)
 from app.core.vehicle import VehicleProfile
 
 FloatArray = NDArray[np.float64]
@@ -122,6 +127,9 @@ class Prediction:
     soc_final, soc_min, flight_time_margin_s : float
         Eqs. (37), (36), (39).
     feasible : bool
+    hover_after_s : float
+        Hover time left after the segments, flown on the battery circuit down to V_b,min
+        or SoC_s (:func:`app.core.margin.hover_time_to_limit_s`; 0 when infeasible).
     """
 
     energy_required_j: float
@@ -130,6 +138,7 @@ class Prediction:
     soc_min: float
     flight_time_margin_s: float
     feasible: bool
+    hover_after_s: float
 
 
 class OnlineEstimator:
@@ -253,7 +262,19 @@ class OnlineEstimator:
             mean_power_w=p_m,
             alpha=alpha,
         )
+        hover_w = float(model.power_ahead_w([0.0], [0.0], self.e_p_smoothed_w)[0])
+        hover_after = (
+            float(
+                hover_time_to_limit_s(
+                    battery=self.vehicle.battery, settings=self.vehicle.margin,
+                    soc_start=float(m.soc_final), power_w=hover_w, v_b_min_v=float(m.v_b_min_v),
+                )
+            )
+            if bool(m.feasible) and hover_w > 0
+            else 0.0
+        )  # fmt: skip
         return Prediction(
+            hover_after_s=hover_after,
             energy_required_j=float(e_r),
             mean_power_ahead_w=float(p_m),
             soc_final=float(m.soc_final),

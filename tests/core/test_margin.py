@@ -3,7 +3,13 @@ import pytest
 
 from app.core.battery.model import BatteryModel, EcmParameters
 from app.core.fuzzy import TrapezoidTS
-from app.core.margin import MarginSettings, RecursiveLeastSquares, flight_time_margin, rls_fit
+from app.core.margin import (
+    MarginSettings,
+    RecursiveLeastSquares,
+    flight_time_margin,
+    hover_time_to_limit_s,
+    rls_fit,
+)
 
 
 def linear_battery() -> BatteryModel:
@@ -92,3 +98,44 @@ def test_rls_with_forgetting_tracks_a_drifting_line():
     np.testing.assert_allclose(rls.theta, [-3.0, 11.0], atol=0.1)
     with pytest.raises(ValueError, match="forgetting"):
         RecursiveLeastSquares(2, forgetting=1.5)
+
+
+def flat_battery(ocv_v: float = 12.0) -> BatteryModel:
+    flat = {"rules": [{"trapezoid": [-1.0, -1.0, 2.0, 2.0], "slope": 0.0, "intercept": ocv_v}]}
+    b = linear_battery()
+    return BatteryModel(
+        name="flat", capacity_ah=4.0, nominal_voltage_v=ocv_v, ecm=b.ecm,
+        ocv_of_soc=TrapezoidTS.from_dict(flat), soc_of_ocv=b.soc_of_ocv,
+    )  # fmt: skip
+
+
+def test_hover_time_on_a_flat_ocv_is_charge_over_the_constant_power_current():
+    b = flat_battery(12.0)
+    r = b.ecm.r_i_ohm + b.ecm.r_d_ohm
+    current = (12.0 - np.sqrt(144.0 - 4 * r * 250.0)) / (2 * r)  # P = (V_oc - I R) I
+    t = hover_time_to_limit_s(
+        battery=b, settings=MarginSettings(soc_s=0.1), soc_start=[0.9, 0.1, 0.05],
+        power_w=250.0, v_b_min_v=9.6,
+    )  # fmt: skip
+    assert t[0] == pytest.approx(0.8 * b.ecm.c_t_f / current, rel=1e-9)
+    assert t[1] == 0.0 and t[2] == 0.0  # already at SoC_s
+
+
+def test_hover_time_stops_where_the_terminal_voltage_reaches_v_b_min():
+    # OCV(SoC) = 10 + 2 SoC; at 250 W the terminal voltage V_oc - I R reaches 11 V at a
+    # SoC found by bisection of the same relation; the time is int C_T / I dSoC above it.
+    b = linear_battery()
+    r = b.ecm.r_i_ohm + b.ecm.r_d_ohm
+    s = np.linspace(0.0, 1.0, 200001)
+    voc = 10.0 + 2.0 * s
+    i = (voc - np.sqrt(voc**2 - 4 * r * 250.0)) / (2 * r)
+    above = (voc - i * r >= 11.0) & (s <= 0.9)
+    expected = np.trapezoid(b.ecm.c_t_f / i[above], s[above])
+    t = hover_time_to_limit_s(
+        battery=b, settings=MarginSettings(soc_s=0.0), soc_start=0.9, power_w=250.0,
+        v_b_min_v=11.0, n_grid=20001,
+    )  # fmt: skip
+    assert float(t) == pytest.approx(expected, rel=2e-3)
+    with pytest.raises(ValueError, match="positive"):
+        hover_time_to_limit_s(battery=b, settings=MarginSettings(), soc_start=0.9,
+                              power_w=0.0, v_b_min_v=9.6)  # fmt: skip

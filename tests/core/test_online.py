@@ -43,6 +43,9 @@ def test_smoothed_error_and_prediction_follow_the_model():
     t_m = (pred.soc_final - pred.soc_min) * e_t / pred.mean_power_ahead_w  # Eq. (39)
     assert pred.flight_time_margin_s == pytest.approx(t_m)
     assert pred.feasible
+    hover = float(PAPER.power_model.power_ahead_w([0.0], [0.0], 30.0)[0])
+    linear = (pred.soc_final - pred.soc_min) * e_t / hover  # Eq. (39) at hover power
+    assert 0.8 * linear < pred.hover_after_s < linear  # the circuit pays R I^2 and a lower V
 
 
 def test_a_manual_flight_has_no_energy_ahead_and_uses_hover_power():
@@ -52,6 +55,7 @@ def test_a_manual_flight_has_no_energy_ahead_and_uses_hover_power():
     hover2 = float(PAPER.power_model.power_ahead_w([0.0], [0.0], 0.0)[0])
     assert pred.mean_power_ahead_w == pytest.approx(hover2)
     assert pred.soc_final == pytest.approx(0.6)
+    assert pred.hover_after_s > 0
 
 
 def test_eq33_is_used_once_determined_and_moves_soc_min():

@@ -22,7 +22,9 @@ Beyond the paper:
   is the last leg end, in flight order, before the first one from which the energy used
   so far plus the reserve would take the SoC below SoC_min.
 * **Mission time and extra hover time**: ``(SoC_f - SoC_min) E_T / P_hover`` with
-  ``P_hover`` = subsystem 2 at ``v_v = v_h = e_p = 0``.
+  ``P_hover`` = subsystem 2 at ``v_v = v_h = e_p = 0``; and the same hover flown on the
+  battery's circuit until V_b,min or SoC_s (:func:`app.core.margin.hover_time_to_limit_s`),
+  which drops Eq. (38)'s energy linear in SoC and Eq. (35)'s current (ERRATA 8).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from app.core.margin import MarginResult, flight_time_margin
+from app.core.margin import MarginResult, flight_time_margin, hover_time_to_limit_s
 from app.core.mission.legs import LAND_SLOW_ALT_M, RTL_MIN_DIST_M, Leg, plan_legs
 from app.core.mission.model import Mission
 from app.core.mission.parse import MissionError
@@ -107,6 +109,7 @@ class MissionEvaluation:
     flight_time_margin_s: float
     flight_time_margin_band_s: tuple[float, float]
     extra_hover_time_s: float
+    extra_hover_time_direct_s: float
     feasible: bool
     reason: str
     point_of_no_return_index: int | None
@@ -134,6 +137,7 @@ class MissionEvaluation:
             "flight_time_margin_s": self.flight_time_margin_s,
             "flight_time_margin_band_s": list(self.flight_time_margin_band_s),
             "extra_hover_time_s": self.extra_hover_time_s,
+            "extra_hover_time_direct_s": self.extra_hover_time_direct_s,
             "mission_time_s": self.mission_time_s,
             "distance_m": self.distance_m,
             "horizontal_distance_m": self.horizontal_distance_m,
@@ -374,6 +378,19 @@ def evaluate_mission(
 
     hover_w = float(vehicle.power_model.power_ahead_w(0.0, 0.0, 0.0)[0])
     extra_hover = (soc_f - soc_min) * e_t / hover_w if hover_w > 0 else float("nan")
+    extra_hover_direct = (
+        float(
+            hover_time_to_limit_s(
+                battery=battery,
+                settings=vehicle.margin,
+                soc_start=soc_f,
+                power_w=hover_w,
+                v_b_min_v=float(res.v_b_min_v[1]),
+            )
+        )
+        if hover_w > 0 and soc_f > vehicle.margin.soc_s
+        else 0.0
+    )
 
     warnings = list(mission.warnings)
     if legs[-1].kind != "land":
@@ -418,6 +435,7 @@ def evaluate_mission(
             float(res.flight_time_margin_s[2]),
         ),
         extra_hover_time_s=float(extra_hover),
+        extra_hover_time_direct_s=extra_hover_direct,
         feasible=feasible,
         reason=reason,
         point_of_no_return_index=pnr_item,

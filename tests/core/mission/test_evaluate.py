@@ -262,3 +262,13 @@ def test_benchmark_100_grid_and_10000_waypoints() -> None:
         )
         assert best_eval < 0.5  # target well under 0.1 s; loose for slow CI machines
     assert len(big.items) == 10_002
+
+
+def test_extra_hover_on_the_battery_circuit_is_below_the_linear_energy_estimate() -> None:
+    r = evaluate_mission(
+        read_mission_file(DATA / "PX4-Autopilot__MC_mission_box.plan"), VEHICLE, 1.0
+    )
+    # The paper pack hovers at 10-11.5 V, below its 11.1 V nominal only near empty, and
+    # pays R I^2: the circuit gives less time than (SoC_f - SoC_min) E_T / P_hover.
+    assert 0.8 * r.extra_hover_time_s < r.extra_hover_time_direct_s < r.extra_hover_time_s
+    assert r.to_dict()["extra_hover_time_direct_s"] == pytest.approx(r.extra_hover_time_direct_s)
