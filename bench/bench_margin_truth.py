@@ -32,7 +32,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_sim_validation import airborne_slice, mission_ahead
+from bench_sim_validation import airborne_slice, mission_ahead, validation_simulator
 
 from app.core.battery.identify import BatteryIdentification, identify_battery
 from app.core.estimator import MissionAhead, ReplayResult, replay_flight
@@ -44,10 +44,9 @@ from app.profiles import load_vehicle
 from app.sim.battery import TruthBattery, cell_ocv_v
 from app.sim.hppc import HppcSettings, HppcTest, simulate_hppc
 from app.sim.physics import flight_power
-from app.sim.simulator import SimConfig, SimResult, Simulator
-from app.sim.training import training_flights, validation_mission
+from app.sim.simulator import SimResult, Simulator
+from app.sim.training import training_flights
 from app.sim.vehicle import TruthVehicle, truth_vehicle
-from app.sim.wind import WindSettings
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,15 +85,7 @@ def identified_profile(paper: VehicleProfile, ident: BatteryIdentification) -> V
 
 def simulate(vehicle: VehicleProfile, seed: int) -> tuple[SimResult, Simulator]:
     """As ``bench_sim_validation.simulate_validation`` (same seed path), keeping the sim."""
-    rng = np.random.default_rng(seed)
-    sim = Simulator(
-        validation_mission(),
-        vehicle=truth_vehicle(vehicle.name),
-        nav=vehicle.navigation,
-        wind=WindSettings.paper(rng),
-        rng=rng,
-        config=SimConfig(),
-    )
+    sim = validation_simulator(vehicle, seed)
     return sim.run(), sim
 
 

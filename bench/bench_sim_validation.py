@@ -62,9 +62,10 @@ def mission_ahead(vehicle: VehicleProfile) -> MissionAhead:
     )
 
 
-def simulate_validation(vehicle: VehicleProfile, seed: int) -> SimResult:
+def validation_simulator(vehicle: VehicleProfile, seed: int) -> Simulator:
+    """The 42-waypoint validation flight on the truth vehicle, paper wind, seeded."""
     rng = np.random.default_rng(seed)
-    sim = Simulator(
+    return Simulator(
         validation_mission(),
         vehicle=truth_vehicle(vehicle.name),
         nav=vehicle.navigation,
@@ -72,7 +73,10 @@ def simulate_validation(vehicle: VehicleProfile, seed: int) -> SimResult:
         rng=rng,
         config=SimConfig(),
     )
-    return sim.run()
+
+
+def simulate_validation(vehicle: VehicleProfile, seed: int) -> SimResult:
+    return validation_simulator(vehicle, seed).run()
 
 
 def airborne_slice(record: FlightRecord) -> slice:
