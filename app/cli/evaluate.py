@@ -11,7 +11,7 @@ import math
 import sys
 from typing import Any
 
-from app.cli import UserError
+from app.cli import UserError, save_figure
 from app.core.mission.evaluate import MissionEvaluation, evaluate_mission
 from app.core.mission.parse import MissionError, read_mission_file
 
@@ -33,6 +33,12 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--soc0", type=float, default=1.0, help="state of charge at take-off, 0-1")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    p.add_argument(
+        "--plot",
+        metavar="PNG",
+        help="also draw the mission: path with the point of no return, SoC along the flight, "
+        "and the return reserve at every waypoint",
+    )
     p.set_defaults(func=run)
 
 
@@ -50,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
         result = evaluate_mission(mission, vehicle, args.soc0)
     except MissionError as exc:
         raise UserError(str(exc)) from exc
+    if args.plot:
+        plot_evaluation(result, args.plot, vehicle_name=vehicle.name)
     if args.json:
         json.dump(_jsonable(result.to_dict()), sys.stdout, indent=1, allow_nan=False)
         sys.stdout.write("\n")
@@ -132,3 +140,75 @@ def format_report(r: MissionEvaluation, *, vehicle_name: str = "", max_rows: int
         lines.append("")
         lines.extend(f"warning: {w}" for w in r.warnings)
     return "\n".join(lines) + "\n"
+
+
+def plot_evaluation(r: MissionEvaluation, path: str, *, vehicle_name: str = "") -> None:
+    """Three panels an operator reads at a glance.
+
+    1. The path seen from above (east/north from home, m), legs coloured by whether a return
+       home is still possible from their end, the point of no return marked.
+    2. SoC along the flight (%, against mission time), with SoC_min and, at the end, the
+       band of SoC_f from the band on E_R.
+    3. At every waypoint: SoC on arrival and SoC after flying home from there, against
+       SoC_min: where the second falls below the line, a return is no longer possible.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    wp = r.waypoints
+    legs = r.legs
+    fig, axes = plt.subplots(3, 1, figsize=(9, 12))
+    verdict = "GO" if r.feasible else "NO-GO"
+    fig.suptitle(
+        f"{r.mission.source} on {vehicle_name}: {verdict}, "
+        f"E_R {r.energy_required_j / 1000:.1f} kJ, t_m {r.flight_time_margin_s:.0f} s",
+        fontsize=10,
+    )
+
+    ax = axes[0]
+    east = np.concatenate([[0.0], [lg.east_m for lg in legs]])
+    north = np.concatenate([[0.0], [lg.north_m for lg in legs]])
+    for k in range(len(legs)):
+        ok = bool(wp.can_return[k])
+        ax.plot(east[k : k + 2], north[k : k + 2], color="tab:green" if ok else "tab:red", lw=1.5)
+    ax.plot(0.0, 0.0, "k^", ms=9, label="home")
+    ax.plot(east[1:], north[1:], "o", color="tab:blue", ms=3)
+    title = "path: a return home is possible from every waypoint"
+    if not wp.can_return.all():
+        title = "path (red: legs after which a return home is no longer possible)"
+        if r.point_of_no_return_leg is not None:
+            k = r.point_of_no_return_leg
+            ax.plot(east[k + 1], north[k + 1], "X", color="tab:red", ms=11,
+                    label="point of no return")  # fmt: skip
+    ax.set(xlabel="east of home [m]", ylabel="north of home [m]", title=title)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(fontsize=8)
+
+    ax = axes[1]
+    t_end = np.cumsum(r.profile.duration_s)
+    ax.plot(np.concatenate([[0.0], t_end]), 100 * np.concatenate([[r.soc0], r.segment_soc_after]),
+            label="SoC, Eq. (37) along the mission")  # fmt: skip
+    ax.axhline(100 * r.soc_min, color="tab:red", ls="--", label="SoC_min, Eq. (36)")
+    e_t = r.energy_total_j
+    lo, hi = r.energy_required_band_j
+    ax.errorbar([t_end[-1]], [100 * r.soc_final],
+                yerr=[[100 * (hi - r.energy_required_j) / e_t],
+                      [100 * (r.energy_required_j - lo) / e_t]],
+                fmt="o", color="k", capsize=4, label="SoC_f with the band")  # fmt: skip
+    ax.set(xlabel="mission time [s]", ylabel="state of charge [%]", title="charge along the flight")
+    ax.legend(fontsize=8)
+
+    ax = axes[2]
+    idx = np.arange(wp.leg_index.size)
+    ax.plot(idx, 100 * wp.soc, "o-", label="SoC on arrival")
+    after = 100 * (wp.soc - wp.return_energy_j / e_t)
+    ax.plot(idx, after, "s-", label="SoC after returning home from there")
+    ax.axhline(100 * r.soc_min, color="tab:red", ls="--", label="SoC_min")
+    ax.set_xticks(idx, [str(int(i)) for i in wp.item_index], fontsize=7)
+    ax.set(xlabel="mission item at the end of each leg", ylabel="state of charge [%]",
+           title="return reserve")  # fmt: skip
+    ax.legend(fontsize=8)
+    save_figure(fig, path)

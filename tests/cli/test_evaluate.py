@@ -116,3 +116,15 @@ def test_subprocess_run() -> None:
         timeout=60,
     )
     assert bad.returncode == 2 and "not JSON" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_plot_is_a_png_and_the_verdict_is_unchanged(tmp_path: Path) -> None:
+    out = tmp_path / "mission.png"
+    code = main(["evaluate", str(DATA / "qgroundcontrol__PX4SITL-PX4-MultiRotor.plan"),
+                 "--plot", str(out)])  # fmt: skip
+    assert code == 1  # still NO-GO
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert out.stat().st_size > 20_000  # three panels were drawn
+    bad = tmp_path / "missing-dir" / "x.png"
+    assert main(["evaluate", str(DATA / "PX4-Autopilot__MC_mission_box.plan"),
+                 "--plot", str(bad)]) == 2  # fmt: skip
