@@ -177,6 +177,7 @@ class OnlineEstimator:
         self._volt_mean = TrailingMean(self.rls_window)
         self._rls = RecursiveLeastSquares(2, forgetting=s.rls_forgetting)
         self._last_battery_time_s: float | None = None
+        self._last_current_a: float | None = None
         prior = vehicle.thrust_voltage_alpha
         self._prior = None if prior is None else np.asarray(prior, dtype=float)
         self.soc = float(soc0)
@@ -203,8 +204,13 @@ class OnlineEstimator:
         if battery_valid:
             last = self._last_battery_time_s
             dt = 0.0 if last is None else float(time_s - last)
-            self.soc = self._ekf.step(float(current_a), float(voltage_v), dt).soc
+            # Eq. (24): the state moves with the current of the previous sample, u[k-1].
+            held = float(current_a) if self._last_current_a is None else self._last_current_a
+            self.soc = self._ekf.step(
+                float(current_a), float(voltage_v), dt, input_current_a=held
+            ).soc
             self._last_battery_time_s = float(time_s)
+            self._last_current_a = float(current_a)
         p_now = float(self.vehicle.power_model.power_now_w([v_v_mps], [v_h_mps])[0])
         self.e_p_smoothed_w = self._ep_mean.push(float(power_w) - p_now)  # Eqs. (14)-(15)
 
