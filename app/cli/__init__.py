@@ -60,6 +60,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UserError as exc:
         print(f"flightmargin {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except (ValueError, OSError) as exc:
+        # A bad input that a command did not anticipate still gets one line and exit 2,
+        # never a traceback with exit 1 (which evaluate uses to mean "infeasible").
+        print(f"flightmargin {args.command}: error: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

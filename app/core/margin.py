@@ -101,7 +101,7 @@ def rls_prediction_std(rls: RecursiveLeastSquares, phi: ArrayLike) -> float:
     """Standard error of ``phi . theta``: ``sqrt(phi^T P phi * s^2)``.
 
     ``P`` is the RLS covariance (the inverse of the weighted information matrix) and
-    ``s^2`` the weighted variance of the a-priori errors, so ``P s^2`` estimates the
+    ``s^2`` the weighted variance of the a-posteriori errors, so ``P s^2`` estimates the
     covariance of theta. Used to decide when Eq. (33) is determined well enough to be
     extrapolated to delta_T,max.
     """

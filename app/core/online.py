@@ -24,6 +24,7 @@ Eqs. (16)-(17), with the current e~_p) and SoC_min, SoC_f and t_m (Eqs. (34)-(39
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -57,6 +58,8 @@ class TrailingMean:
         self._sum = 0.0
 
     def push(self, value: float) -> float:
+        if not math.isfinite(value):
+            raise ValueError(f"moving average: value must be finite, got {value!r}")
         if len(self._values) == self.window:
             self._sum -= self._values[0]
         self._values.append(value)
@@ -198,9 +201,15 @@ class OnlineEstimator:
     ) -> OnlineState:
         """Feed one sample; returns the state after it.
 
-        ``power_w`` must be finite (bridge gaps before feeding); ``voltage_v``,
-        ``current_a`` are used only when ``battery_valid``; ``thrust`` may be NaN.
+        ``v_v_mps``, ``v_h_mps`` and ``power_w`` must be finite (a live link holds the
+        last value over a gap); ``voltage_v``, ``current_a`` are used only when
+        ``battery_valid``, and must then be finite; ``thrust`` may be NaN.
         """
+        for name, value in (("v_v_mps", v_v_mps), ("v_h_mps", v_h_mps), ("power_w", power_w)):
+            if not math.isfinite(value):
+                raise ValueError(f"online estimator: {name} must be finite, got {value!r}")
+        if battery_valid and not (math.isfinite(voltage_v) and math.isfinite(current_a)):
+            raise ValueError("online estimator: a valid battery sample needs finite V and I")
         if battery_valid:
             last = self._last_battery_time_s
             dt = 0.0 if last is None else float(time_s - last)

@@ -69,10 +69,14 @@ def load_vehicle(name_or_path: str | Path) -> VehicleProfile:
             f"{key}: no such profile file, and not a built-in profile "
             f"(built-in: {', '.join(builtin_names())})"
         )
-    if path.stat().st_size > MAX_PROFILE_BYTES:
+    if path.is_file() and path.stat().st_size > MAX_PROFILE_BYTES:
         raise ProfileError(f"{key}: file is larger than {MAX_PROFILE_BYTES} bytes")
+    if not path.is_file():
+        raise ProfileError(f"{key}: not a file")
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ProfileError(f"{key}: cannot read it ({exc.strerror or exc})") from exc
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ProfileError(f"{key}: not valid JSON ({exc})") from exc
     return profile_from_dict(data, source=key)

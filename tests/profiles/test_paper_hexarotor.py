@@ -101,3 +101,21 @@ def test_load_vehicle_reports_bad_names_and_files(tmp_path: Path):
     assert load_vehicle(good).power_model.power_now_w([0.0], [3.0]) == pytest.approx(
         PAPER.power_model.power_now_w([0.0], [3.0])
     )
+
+
+def test_bad_profiles_are_refused_not_evaluated(tmp_path: Path, capsys):
+    from app.cli import main
+
+    with pytest.raises(ProfileError, match="not a file"):
+        load_vehicle(tmp_path)  # a directory
+    data = PAPER.to_dict()
+    data["battery"]["capacity_ah"] = -4.0
+    neg = tmp_path / "neg.json"
+    neg.write_text(json.dumps(data))
+    with pytest.raises(ProfileError, match="capacity_ah must be positive"):
+        load_vehicle(neg)
+    mission = Path(__file__).parents[1] / "data" / "missions" / "PX4-Autopilot__MC_mission_box.plan"
+    assert main(["evaluate", str(mission), "--vehicle", str(neg)]) == 2  # not a GO
+    assert main(["evaluate", str(mission), "--vehicle", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "capacity_ah must be positive" in err and "not a file" in err

@@ -6,6 +6,7 @@ Current is positive when the battery discharges.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -33,8 +34,8 @@ class EcmParameters:
     def __post_init__(self) -> None:
         for name in ("r_i_ohm", "r_d_ohm", "c_d_f", "c_t_f"):
             value = getattr(self, name)
-            if not value > 0:
-                raise ValueError(f"{name} must be positive, got {value!r}")
+            if not (value > 0 and math.isfinite(value)):
+                raise ValueError(f"{name} must be positive and finite, got {value!r}")
 
     @property
     def tau_s(self) -> float:
@@ -66,6 +67,16 @@ class BatteryModel:
     cells_series: int = 1
     cells_parallel: int = 1
     fit_stats: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("capacity_ah", "nominal_voltage_v"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and value > 0 and math.isfinite(value)):
+                raise ValueError(f"battery {name} must be positive and finite, got {value!r}")
+        for name in ("cells_series", "cells_parallel"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"battery {name} must be an integer >= 1, got {value!r}")
 
     @property
     def energy_total_j(self) -> float:
