@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from typing import Any
 
@@ -47,6 +48,12 @@ def run(args: argparse.Namespace) -> int:
 
     if not (math.isfinite(args.soc0) and 0.0 < args.soc0 <= 1.0):
         raise UserError(f"--soc0 must be in (0, 1], got {args.soc0}")
+    if args.plot is not None:
+        # matplotlib would quietly write DIR.png for a directory, or guess a format
+        if os.path.isdir(args.plot):
+            raise UserError(f"--plot {args.plot}: is a directory; give a .png file to write")
+        if not args.plot.lower().endswith(".png"):
+            raise UserError(f"--plot {args.plot}: the plot is a PNG; the name must end in .png")
     try:
         vehicle = load_vehicle(args.vehicle)
     except ProfileError as exc:

@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
+import tempfile
 import time
 from typing import Any, TextIO
 
@@ -29,7 +32,7 @@ def register(subparsers: Any) -> None:
         description=(
             "Train subsystems 1 and 2 of the power model on the in-flight samples of the "
             "given logs (PX4 .ulg, ArduPilot .bin/.log or record CSV; LOG@START:END for a "
-            "window). Without --validation the last 30%% of every flight is held out."
+            "window). Without --validation the last 30% of every flight is held out."
         ),
     )
     p.add_argument("logs", nargs="+", metavar="LOG", help="training flight logs")
@@ -96,9 +99,38 @@ def _load(args_logs: list[str]) -> list[Any]:
         raise UserError(str(exc)) from None
 
 
+def _check_out(path: str) -> None:
+    """Refuse an --out that cannot be written, before minutes of training are spent."""
+    if os.path.isdir(path):
+        raise UserError(f"--out {path}: is a directory; give the model JSON file to write")
+    parent = os.path.dirname(path) or "."
+    if not os.path.isdir(parent):
+        raise UserError(f"--out {path}: the directory {parent} does not exist")
+    try:
+        # os.access says yes to root everywhere (even /proc): try creating a file instead
+        fd, probe = tempfile.mkstemp(dir=parent, prefix=".flightmargin-", suffix=".tmp")
+    except OSError as exc:
+        raise UserError(
+            f"--out {path}: cannot create files in {parent} ({exc.strerror or exc})"
+        ) from None
+    os.close(fd)
+    os.unlink(probe)
+    if os.path.exists(path) and not os.access(path, os.W_OK):
+        raise UserError(f"--out {path}: the file exists and is not writable")
+
+
 def run(args: argparse.Namespace) -> int:
     if args.particles < 2 or args.iterations < 1:
         raise UserError("--particles must be >= 2 and --iterations >= 1")
+    if args.workers < 1:
+        raise UserError(f"--workers must be >= 1, got {args.workers}")
+    if args.e_p_lead_s is not None and not (
+        math.isfinite(args.e_p_lead_s) and args.e_p_lead_s >= 0
+    ):
+        raise UserError(
+            f"--e-p-lead-s must be a finite number of seconds >= 0, got {args.e_p_lead_s}"
+        )
+    _check_out(args.out)
     records = _load(args.logs)
     try:
         samples, selections = power_samples(records)
@@ -115,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
         )
     kw: dict[str, Any] = {
         "n_particles": args.particles, "n_iterations": args.iterations,
-        "workers": max(1, args.workers),
+        "workers": args.workers,
     }  # fmt: skip
     if args.maf_window is not None:
         kw["maf_window"] = args.maf_window

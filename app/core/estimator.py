@@ -291,7 +291,9 @@ def replay_flight(
     Raises
     ------
     ValueError
-        No airborne samples, no power in the air, or a mission with no sequence numbers.
+        No airborne samples, no power in the air, a measured voltage <= 0 or a current
+        marked measured that is NaN or infinite in the air, or a mission with no
+        sequence numbers.
     """
     s = settings or ReplaySettings()
     warnings: list[str] = []
@@ -315,6 +317,26 @@ def replay_flight(
         raise ValueError(f"{record.source}: no battery power while in the air")
     vmask = record.valid.get("voltage_v")
     cmask = record.valid.get("current_a")
+    # A pack voltage <= 0 or a "measured" current that is not a number is a broken log, not
+    # a flight: replayed, it drives the EKF to SoC far below 0 without any complaint.
+    v_valid = np.isfinite(volt)
+    if vmask is not None:
+        v_valid &= np.asarray(vmask[lo:hi], dtype=bool)
+    bad_v = np.flatnonzero(v_valid & (volt <= 0))
+    if bad_v.size:
+        k = int(bad_v[0])
+        raise ValueError(
+            f"{record.source}: voltage_v is {volt[k]:g} V at t = {t[k]:.2f} s in the air "
+            f"({bad_v.size} airborne samples <= 0 V); a battery voltage must be > 0"
+        )
+    if cmask is not None:
+        bad_c = np.flatnonzero(np.asarray(cmask[lo:hi], dtype=bool) & ~np.isfinite(cur))
+        if bad_c.size:
+            k = int(bad_c[0])
+            raise ValueError(
+                f"{record.source}: current_a is {cur[k]} at t = {t[k]:.2f} s in the air, "
+                f"marked measured ({bad_c.size} such airborne samples)"
+            )
     measured = np.isfinite(volt) & np.isfinite(cur)
     if vmask is not None and cmask is not None:
         m = np.asarray(vmask[lo:hi]) & np.asarray(cmask[lo:hi])

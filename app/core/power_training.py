@@ -39,6 +39,7 @@ What makes training take minutes instead of hours (measured in ``bench/bench_pso
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -168,8 +169,8 @@ def effective_lead(train: PowerSamples, val: PowerSamples, lead_s: float) -> int
     apart; the cap keeps such training possible, and the lead actually used is recorded
     in the model's training metadata.
     """
-    if lead_s < 0:
-        raise ValueError(f"the e_p lead must be >= 0 s, got {lead_s}")
+    if not (lead_s >= 0) or not math.isfinite(lead_s):
+        raise ValueError(f"the e_p lead must be a finite number of seconds >= 0, got {lead_s}")
     longest = max(
         (int(np.count_nonzero(val.flight_id == f)) for f in np.unique(val.flight_id)), default=0
     )
@@ -355,6 +356,23 @@ def window_error_statistics(
     return out
 
 
+def candidate_key(
+    position: ArrayLike, settings: TrainingSettings, max_clusters: int
+) -> tuple[int, float]:
+    """The candidate ``(M, m)`` a PSO position ``[M', m]`` stands for (Eq. (19)).
+
+    M' is rounded to the nearest integer, halves up (``floor(M' + 0.5)``; ``np.round``
+    would round halves to even, 2.5 to 2), and clipped to ``clusters_bounds`` and to
+    ``max_clusters``; m is rounded to ``m_resolution`` and clipped to ``m_bounds``.
+    """
+    p = np.asarray(position, dtype=float)
+    lo_c, hi_c = settings.clusters_bounds
+    lo_m, hi_m = settings.m_bounds
+    n_clusters = int(np.clip(math.floor(float(p[0]) + 0.5), lo_c, min(hi_c, max_clusters)))
+    m = round(float(np.round(p[1] / settings.m_resolution)) * settings.m_resolution, 10)
+    return n_clusters, float(np.clip(m, lo_m, hi_m))
+
+
 @dataclass(frozen=True, eq=False)
 class SubsystemTraining:
     """The PSO outcome for one subsystem."""
@@ -388,9 +406,7 @@ def train_subsystem(
     started = time.perf_counter()
 
     def key_of(position: FloatArray) -> tuple[int, float]:
-        n_clusters = int(np.clip(np.round(position[0]), lo_c, min(hi_c, max_clusters)))
-        m = round(float(np.round(position[1] / settings.m_resolution)) * settings.m_resolution, 10)
-        return n_clusters, float(np.clip(m, lo_m, hi_m))
+        return candidate_key(position, settings, max_clusters)
 
     data = {
         "x_train": x_train,

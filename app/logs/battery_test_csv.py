@@ -64,8 +64,9 @@ def read_battery_test_csv(path: str | Path) -> BatteryTest:
     Raises
     ------
     BatteryTestCsvError
-        Missing file or column, a non-numeric value, an unknown mode, time going
-        backwards, or a current whose sign contradicts its mode, with the line number.
+        Missing file or column, a non-numeric or non-finite value, a voltage <= 0, an
+        unknown mode, time going backwards, or a current whose sign contradicts its mode,
+        with the line number.
     """
     p = Path(path)
     try:
@@ -116,6 +117,10 @@ def read_battery_test_csv(path: str | Path) -> BatteryTest:
             ) from None
         if not (np.isfinite(t) and np.isfinite(i) and np.isfinite(v)):
             raise BatteryTestCsvError(f"{p}: line {line_no}: non-finite value")
+        if not v > 0:
+            raise BatteryTestCsvError(
+                f"{p}: line {line_no}: Voltage(V) {row[i_v].strip()!r} is not positive"
+            )
         mode = row[i_m].strip().upper()
         if mode not in MODES:
             raise BatteryTestCsvError(
