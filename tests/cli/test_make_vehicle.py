@@ -259,10 +259,31 @@ def test_subprocess_then_evaluate_and_replay(
     assert "wrote vehicle profile 'quad 4S'" in proc.stdout
     assert "E_T (Eq. 38)   213.12 kJ" in proc.stdout
 
-    assert main(["evaluate", str(MISSION), "--vehicle", str(out), "--json"]) in (0, 1)
+    # exit 0: feasible (1 would be infeasible)
+    assert main(["evaluate", str(MISSION), "--vehicle", str(out), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["energy_total_j"] == pytest.approx(4 * 14.8 * 3600)
     assert result["energy_required_j"] > 0
+    # Rescaling the pack leaves the paper's power model and navigation: the same E_R
+    # (measured 69982.5 J) and mean power as the paper-hexarotor profile on this mission.
+    assert main(["evaluate", str(MISSION), "--vehicle", "paper-hexarotor", "--json"]) == 0
+    paper = json.loads(capsys.readouterr().out)
+    assert result["energy_required_j"] == pytest.approx(paper["energy_required_j"], rel=1e-12)
+    assert result["mean_power_w"] == pytest.approx(paper["mean_power_w"], rel=1e-12)
+    assert result["energy_required_j"] == pytest.approx(69982.5, abs=0.1)
+    # The verdict, Eqs. (37)-(39) with E_T = 213.12 kJ: SoC_f = 1 - E_R / E_T = 0.672,
+    # SoC_min = SoC_s = 0.1, t_m = (SoC_f - 0.1) E_T / P_m = 485 s (paper 3S pack: 294 s).
+    soc_f = 1.0 - paper["energy_required_j"] / (4 * 14.8 * 3600)
+    t_m = (soc_f - 0.1) * 4 * 14.8 * 3600 / paper["mean_power_w"]
+    assert result["feasible"] is True and result["soc_min"] == pytest.approx(0.1)
+    assert result["soc_final"] == pytest.approx(soc_f, rel=1e-12)
+    assert result["flight_time_margin_s"] == pytest.approx(t_m, rel=1e-9)
+    assert result["reason"] == (
+        f"feasible: SoC at the end {soc_f:.3f} >= SoC_min 0.100, {t_m:.0f} s of flight-time margin"
+    )
+    assert result["reason"] == (
+        "feasible: SoC at the end 0.672 >= SoC_min 0.100, 485 s of flight-time margin"
+    )
 
     assert main(["replay", str(LOG_4S), "--vehicle", str(out), "--json"]) == 0
     replay = json.loads(capsys.readouterr().out)

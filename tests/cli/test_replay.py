@@ -4,7 +4,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 from app.cli import main
+from app.logs import load_flight_log
+from app.logs.selection import load_log_argument
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "logs"
 ROOT = Path(__file__).resolve().parents[2]
@@ -26,10 +31,37 @@ def test_trained_on_first_part_replayed_on_rest(tmp_path: Path, capsys) -> None:
     assert math.isfinite(out["max_abs_error_s"]) and math.isfinite(out["mean_abs_error_s"])
     assert 0 < out["mean_abs_error_s"] <= out["max_abs_error_s"] < 15.0
     assert abs(out["flight_time_s"] - 40.1) < 0.05
+    _assert_summary_is_the_timeline(out, load_log_argument(f"{MECH}@70:"))
+    # Measured max 11.59 s, mean 5.93 s: 29 % of the 40.1 s, far from the paper's 2 %; the
+    # stretch after 70 s is the failure and the landing, outside what 0-70 s trained on.
+    # Seeded PSO and FCM: the figures are reproducible, so they are pinned.
+    assert out["max_abs_error_s"] == pytest.approx(11.59, abs=0.1)
+    assert out["mean_abs_error_s"] == pytest.approx(5.93, abs=0.1)
     assert len(out["timeline"]) == 9
     assert sum(out["histogram"]["counts"]) == 9
     assert any("OCV range" in w for w in out["warnings"])  # 4S log, 3S profile battery
     assert plot.stat().st_size > 10_000
+
+
+def _assert_summary_is_the_timeline(out: dict, record) -> None:
+    """The summary figures of ``replay --json`` recomputed from its own timeline."""
+    tl = out["timeline"]
+    err = np.array([row["error_s"] for row in tl])
+    # error_s = (E_R - E^_R) / P_m with the flight's mean power, E_used / flight time
+    e_r = np.array([row["energy_measured_j"] for row in tl])
+    e_hat = np.array([row["energy_predicted_j"] for row in tl])
+    np.testing.assert_allclose(err, (e_r - e_hat) / out["mean_power_w"], rtol=1e-12, atol=1e-9)
+    assert out["mean_power_w"] == pytest.approx(out["energy_used_j"] / out["flight_time_s"])
+    assert e_r[0] == pytest.approx(out["energy_used_j"], rel=1e-12)  # first point at take-off
+    assert out["max_abs_error_s"] == pytest.approx(np.max(np.abs(err)), rel=1e-12)
+    assert out["mean_abs_error_s"] == pytest.approx(np.mean(np.abs(err)), rel=1e-12)
+    assert out["max_abs_error_share"] == pytest.approx(
+        out["max_abs_error_s"] / out["flight_time_s"], rel=1e-12
+    )
+    # the flight time is the record's airborne span, first to last sample in the air
+    air = np.flatnonzero(record["in_air"] == 1)
+    span = record["time_s"][air[-1]] - record["time_s"][air[0]]
+    assert out["flight_time_s"] == pytest.approx(span, abs=1e-9)
 
 
 def test_replay_text_output_and_errors(capsys) -> None:
@@ -53,3 +85,7 @@ def test_replay_subprocess_json() -> None:
     for key in ("max_abs_error_s", "mean_abs_error_s", "flight_time_s", "timeline"):
         assert key in out
     assert out["flight_time_s"] > 150
+    record = load_flight_log(DATA / "ardupilot-octo-power-module.log")
+    _assert_summary_is_the_timeline(out, record)
+    assert out["flight_time_s"] == pytest.approx(161.0, abs=1e-6)  # in the air 3.4-164.4 s
+    assert len(out["timeline"]) == 17  # every 10 s over 161 s

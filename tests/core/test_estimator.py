@@ -9,6 +9,7 @@ from app.core.estimator import MissionAhead, ReplaySettings, replay_flight
 from app.core.power import FuzzySubsystem, PowerModel
 from app.core.record import COLUMNS, FlightRecord
 from app.profiles import load_vehicle
+from tests.paper_by_hand import C_D_F, C_T_F, E_T_J, R_D_OHM, R_I_OHM
 
 A_VV, A_VH, B = -30.0, 10.0, 200.0  # P = 200 + 10 v_h - 30 v_v, W
 
@@ -68,6 +69,17 @@ def test_soc_ekf_tracks_coulomb_counting_and_margin_is_finite() -> None:
     r = replay_flight(flight(), vehicle(), settings=ReplaySettings(soc0=0.9))
     assert r.soc0 == 0.9
     assert r.traces.soc_cc[-1] < 0.9
+    # Eq. (21) by hand: 0.9 - int I dt / C_T (trapezoid), C_T = 14400 F = 4 Ah: 0.743074
+    rec = flight()
+    t, current = rec["time_s"], rec["current_a"]
+    soc_cc_end = 0.9 - np.trapezoid(current, t) / C_T_F
+    assert soc_cc_end == pytest.approx(0.743074, abs=1e-6)
+    assert r.traces.soc_cc[-1] == pytest.approx(soc_cc_end, rel=1e-12)
+    # This fixture's 12.3 V at ~19 A means V_oc = V + (R_i + R_d) I ~ 13.3 V, above the 3S
+    # pack's full 12.6 V: the EKF reads it as charge (SoC 1.21-1.37) and says so; measured
+    # 0.5193 away from coulomb counting. Tracking is checked on a consistent voltage below.
+    assert any("EKF SoC left [0, 1]" in w for w in r.warnings)
+    assert r.soc_ekf_vs_cc_max_abs == pytest.approx(0.5193, abs=1e-3)
     assert np.all(np.isfinite(r.timeline.margin_s))
     assert np.all(np.isfinite(r.timeline.soc_min))
     # Eq. (33) is used once two smoothing windows (2 x 30 s) have passed and it is
@@ -78,6 +90,56 @@ def test_soc_ekf_tracks_coulomb_counting_and_margin_is_finite() -> None:
     used = np.isfinite(r.timeline.alpha[:, 0])
     assert used[-1]  # by the end of the 120 s flight the line is determined
     np.testing.assert_allclose(r.timeline.alpha[used], [[-5.0, 14.8]] * int(used.sum()), atol=0.1)
+    # t_m by hand, Eqs. (34)-(39), at the first point (no fit) and the last (fit in use).
+    tl = r.timeline
+    r_ohm = R_I_OHM + R_D_OHM
+    battery = vehicle().battery
+    for k in (0, tl.time_s.size - 1):
+        p_m = tl.mean_power_ahead_w[k]
+        if np.isfinite(tl.alpha[k, 0]):
+            v_b_min = max(9.6, tl.alpha[k, 0] * 0.78 + tl.alpha[k, 1])  # Eq. (34)
+        else:
+            v_b_min = 9.6
+        v_oc_min = v_b_min + p_m / v_b_min * r_ohm  # Eq. (35)
+        soc_min = max(0.10, float(battery.soc_of_ocv(v_oc_min)))  # Eq. (36)
+        soc_f = tl.soc_ekf[k] - tl.energy_predicted_j[k] / E_T_J  # Eq. (37)
+        t_m = (soc_f - soc_min) * E_T_J / p_m  # Eq. (39)
+        assert tl.soc_min[k] == pytest.approx(soc_min, rel=1e-9)
+        assert tl.margin_s[k] == pytest.approx(t_m, rel=1e-9)
+    # first point: V_oc,min = 10.83 V, SoC(V_oc,min) = 0.0067, so SoC_s = 0.1 holds
+    assert tl.soc_min[0] == 0.10 and tl.margin_s[0] == pytest.approx(669.98, abs=0.01)
+    # last point: V_b,min = 10.92 V from the fit, SoC_min = 0.7978
+    assert tl.soc_min[-1] == pytest.approx(0.7978, abs=1e-4)
+
+
+def test_soc_ekf_equals_coulomb_counting_on_a_consistent_noise_free_voltage() -> None:
+    # The same flight with the voltage the paper pack gives, worked out here: Eq. (24)
+    # with the previous sample's current held (exact RC decay), V_b from Eq. (23).
+    rec = flight()
+    t, current = rec["time_s"], rec["current_a"]
+    tau = R_D_OHM * C_D_F
+    soc = np.empty(t.size)
+    v_d = np.empty(t.size)
+    soc[0], v_d[0] = 0.9, 0.0
+    for k in range(1, t.size):  # recursive
+        dt, decay = t[k] - t[k - 1], np.exp(-(t[k] - t[k - 1]) / tau)
+        soc[k] = soc[k - 1] - dt * current[k - 1] / C_T_F
+        v_d[k] = decay * v_d[k - 1] + R_D_OHM * (1 - decay) * current[k - 1]
+    battery = vehicle().battery
+    data = {c: rec[c].copy() for c in rec.data}
+    data["voltage_v"] = np.asarray(battery.ocv_of_soc(soc)) - R_I_OHM * current - v_d
+    consistent = FlightRecord(data, {c: np.isfinite(v) for c, v in data.items()}, source="rc")
+    r = replay_flight(consistent, vehicle(), settings=ReplaySettings(soc0=0.9))
+    assert r.warnings == ()
+    # Noise-free and the filter's model is the truth: the innovations vanish and the EKF
+    # follows the held-current state. Coulomb counting integrates the same current by
+    # trapezoid, so the two differ by exactly dt (I[k] - I[0]) / (2 C_T): at most
+    # 0.05 s * 4.16 A / 14400 F = 1.44e-5 here (measured 1.4438e-5).
+    half_step = 0.1 * (current - current[0]) / (2 * C_T_F)
+    np.testing.assert_allclose(r.traces.soc_ekf - r.traces.soc_cc, half_step, atol=1e-9)
+    np.testing.assert_allclose(r.traces.soc_ekf, soc, atol=1e-9)
+    assert r.soc_ekf_vs_cc_max_abs == pytest.approx(np.max(np.abs(half_step)), abs=1e-9)
+    assert r.soc_ekf_vs_cc_max_abs < 1.5e-5
 
 
 def test_rls_fit_with_the_wrong_sign_is_not_used() -> None:

@@ -6,6 +6,13 @@ import pytest
 from app.core.online import OnlineEstimator, OnlineSettings, TrailingMean
 from app.core.power import moving_average
 from app.profiles import load_vehicle
+from tests.paper_by_hand import (
+    R_D_OHM,
+    R_I_OHM,
+    hover_time_by_hand,
+    power_ahead_by_hand,
+    power_now_by_hand,
+)
 
 PAPER = load_vehicle("paper-hexarotor")
 
@@ -20,18 +27,24 @@ def test_trailing_mean_is_the_incremental_moving_average_eq15():
 
 def test_smoothed_error_and_prediction_follow_the_model():
     est = OnlineEstimator(PAPER, sample_period_s=0.1, soc0=0.8)
-    hover = float(PAPER.power_model.power_now_w([0.0], [0.0])[0])
+    # Table 5 at rest by hand (Eq. (5) with m = 1.4628, Eq. (2)): 258.4611 W
+    hover = power_now_by_hand(0.0, 0.0)
+    assert hover == pytest.approx(258.461103, abs=1e-6)
     for k in range(200):  # 20 s of hover drawing 30 W more than subsystem 1 predicts
         state = est.update(
             time_s=0.1 * k, v_v_mps=0.0, v_h_mps=0.0, power_w=hover + 30.0, voltage_v=11.8,
             current_a=(hover + 30.0) / 11.8, thrust=0.55, battery_valid=k % 5 == 0,
         )  # fmt: skip
-    assert state.power_now_w == pytest.approx(hover)
+    assert state.power_now_w == pytest.approx(hover, rel=1e-12)
     assert state.e_p_smoothed_w == pytest.approx(30.0)
     assert np.all(np.isnan(state.alpha))  # no thrust excursion: Eq. (33) undetermined
     pred = est.predict([0.0, -1.0], [5.0, 0.0], [60.0, 10.0])
-    expected = PAPER.power_model.energy_required_j([0.0, -1.0], [5.0, 0.0], [60.0, 10.0], 30.0)
-    assert pred.energy_required_j == pytest.approx(expected)
+    # Eq. (17) with Table 6 by hand at e_p = 30 W: 60 s * 280.6960 W + 10 s * 314.2325 W
+    expected = 60.0 * power_ahead_by_hand(0.0, 5.0, 30.0) + 10.0 * power_ahead_by_hand(
+        -1.0, 0.0, 30.0
+    )
+    assert expected == pytest.approx(19984.085, abs=1e-3)
+    assert pred.energy_required_j == pytest.approx(expected, rel=1e-9)
     assert pred.mean_power_ahead_w == pytest.approx(expected / 70.0)
     e_t = PAPER.battery.energy_total_j
     assert pred.soc_final == pytest.approx(est.soc - expected / e_t)  # Eq. (37)
@@ -43,19 +56,31 @@ def test_smoothed_error_and_prediction_follow_the_model():
     t_m = (pred.soc_final - pred.soc_min) * e_t / pred.mean_power_ahead_w  # Eq. (39)
     assert pred.flight_time_margin_s == pytest.approx(t_m)
     assert pred.feasible
-    hover = float(PAPER.power_model.power_ahead_w([0.0], [0.0], 30.0)[0])
+    hover = power_ahead_by_hand(0.0, 0.0, 30.0)  # Table 6 at rest, e_p = 30 W: 297.5385 W
     linear = (pred.soc_final - pred.soc_min) * e_t / hover  # Eq. (39) at hover power
     assert 0.8 * linear < pred.hover_after_s < linear  # the circuit pays R I^2 and a lower V
+    # int C_T / I dSoC on a fine grid, from SoC_f down to V_b = 9.6 V or SoC_s = 0.1;
+    # measured 435.04 s against 435.23 s by hand (0.04 %, the app's 2000-point grid).
+    by_hand = hover_time_by_hand(
+        PAPER.battery.ocv_of_soc, soc_start=pred.soc_final, power_w=hover, v_b_min_v=9.6,
+        soc_s=0.10,
+    )  # fmt: skip
+    assert pred.hover_after_s == pytest.approx(by_hand, rel=0.005)
 
 
 def test_a_manual_flight_has_no_energy_ahead_and_uses_hover_power():
     est = OnlineEstimator(PAPER, sample_period_s=0.1, soc0=0.6)
     pred = est.predict([], [], [])
     assert pred.energy_required_j == 0.0
-    hover2 = float(PAPER.power_model.power_ahead_w([0.0], [0.0], 0.0)[0])
-    assert pred.mean_power_ahead_w == pytest.approx(hover2)
+    hover2 = power_ahead_by_hand(0.0, 0.0, 0.0)  # Table 6 at rest, e_p = 0: 260.9404 W
+    assert pred.mean_power_ahead_w == pytest.approx(hover2, rel=1e-12)
     assert pred.soc_final == pytest.approx(0.6)
     assert pred.hover_after_s > 0
+    # measured 276.411 s, by hand on a 400001-point grid 276.411 s
+    by_hand = hover_time_by_hand(
+        PAPER.battery.ocv_of_soc, soc_start=0.6, power_w=hover2, v_b_min_v=9.6, soc_s=0.10
+    )
+    assert pred.hover_after_s == pytest.approx(by_hand, rel=0.005)
 
 
 def test_eq33_is_used_once_determined_and_moves_soc_min():
@@ -68,9 +93,34 @@ def test_eq33_is_used_once_determined_and_moves_soc_min():
             time_s=0.1 * k, v_v_mps=0.0, v_h_mps=0.0, power_w=260.0, voltage_v=14.0 - 4.0 * delta,
             current_a=22.0, thrust=delta, battery_valid=True,
         )  # fmt: skip
-    np.testing.assert_allclose(est.alpha, [-4.0, 14.0], atol=0.15)
+    np.testing.assert_allclose(est.alpha, [-4.0, 14.0], atol=1e-3)  # measured -3.99989, 13.99995
     # V_b,delta(0.78) = 14 - 3.12 = 10.88 V > 9.6 V: the thrust limit now sets SoC_min.
     pred = est.predict([0.0], [0.0], [1.0])
     assert pred.soc_min > 0.10
+    # By hand: e~_p = 260 - 258.4611 W (Table 5 at rest), P_m = Table 6 at rest with it;
+    # Eq. (35) V_oc,min = 10.88 + P_m / 10.88 (R_i + R_d); Eq. (36) with the profile's
+    # SoC(OCV). Measured 0.810754 against 0.810747. alpha within 1e-3 moves V_b,min by at
+    # most 1.78 mV, and SoC(OCV) rises 0.45 per V there: 1e-3 covers it.
+    p_m = power_ahead_by_hand(0.0, 0.0, 260.0 - power_now_by_hand(0.0, 0.0))
+    assert pred.mean_power_ahead_w == pytest.approx(p_m, rel=1e-9)
+    v_oc_min = 10.88 + p_m / 10.88 * (R_I_OHM + R_D_OHM)
+    soc_min = max(0.10, float(PAPER.battery.soc_of_ocv(v_oc_min)))
+    assert soc_min == pytest.approx(0.81075, abs=1e-4)
+    assert pred.soc_min == pytest.approx(soc_min, abs=1e-3)
     with pytest.raises(ValueError):
         OnlineSettings(rls_smoothing_s=-1.0)
+
+
+def test_non_finite_samples_are_refused_instead_of_poisoning_the_average():
+    est = OnlineEstimator(PAPER, sample_period_s=0.1, soc0=0.8)
+    ok = dict(time_s=0.0, v_v_mps=0.0, v_h_mps=0.0, power_w=260.0, voltage_v=11.8,
+              current_a=22.0, thrust=0.5, battery_valid=True)  # fmt: skip
+    est.update(**ok)
+    with pytest.raises(ValueError, match="power_w must be finite"):
+        est.update(**{**ok, "time_s": 0.1, "power_w": float("nan")})
+    with pytest.raises(ValueError, match="finite V and I"):
+        est.update(**{**ok, "time_s": 0.1, "voltage_v": float("nan")})
+    state = est.update(**{**ok, "time_s": 0.2})
+    assert np.isfinite(state.e_p_smoothed_w)  # the refused samples left no trace
+    with pytest.raises(ValueError, match="finite"):
+        TrailingMean(3).push(float("nan"))

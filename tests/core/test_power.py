@@ -4,6 +4,7 @@ import pytest
 from app.core.fcm import fcm_memberships
 from app.core.power import FuzzySubsystem, PowerModel, moving_average
 from app.profiles import load_vehicle
+from tests.paper_by_hand import power_ahead_by_hand
 
 
 def test_moving_average_eq15_is_trailing_and_starts_without_zeros():
@@ -39,8 +40,11 @@ def test_energy_eq17_sums_power_times_duration_with_ep_zero_before_takeoff():
     v_v = np.array([-2.0, 0.0, 1.0])
     v_h = np.array([0.0, 5.0, 0.0])
     t = np.array([10.0, 60.0, 20.0])
-    expected = float(np.sum(model.power_ahead_w(v_v, v_h, np.zeros(3)) * t))
-    assert model.energy_required_j(v_v, v_h, t) == pytest.approx(expected)
+    # Table 6 evaluated by hand (Eqs. (5) and (2)), e_p = 0: 292.2606, 243.6184, 245.2803 W
+    p_hand = [power_ahead_by_hand(a, b, 0.0) for a, b in zip(v_v, v_h, strict=True)]
+    assert p_hand == pytest.approx([292.2606, 243.6184, 245.2803], abs=1e-4)
+    expected = sum(p * d for p, d in zip(p_hand, t, strict=True))  # Eq. (17): 22445.32 J
+    assert model.energy_required_j(v_v, v_h, t) == pytest.approx(expected, rel=1e-12)
     # climbing (v_v < 0) costs more than descending: a1 < 0 in Table 6 (ERRATA 7)
     p = model.power_ahead_w([-2.0, 2.0], [0.0, 0.0])
     assert p[0] > p[1]

@@ -36,6 +36,18 @@ def test_training_learns_the_power_surface_and_reports_progress():
     # 6 iterations per subsystem, reported in order
     assert [e[:2] for e in events] == [(1, i) for i in range(1, 7)] + [(2, i) for i in range(1, 7)]
     assert 2 <= model.subsystem1.n_clusters <= 6 and 1.01 <= model.subsystem1.m <= 3.5
+    # Eq. (19) for the chosen candidates: J = w1 mean|e_p| + w2 M on the validation set
+    # (measured J1 = 5.7243 + 0.5 * 2, J2 = 5.6466 + 0.5 * 2)
+    t = model.training
+    v = model.validation
+    assert SMALL.w1 == 1.0 and SMALL.w2 == 0.5
+    maes = {"subsystem1": v["subsystem1"]["mean_abs_error_w"], "subsystem2": v["mean_abs_error_w"]}
+    subs = {"subsystem1": model.subsystem1, "subsystem2": model.subsystem2}
+    for name, mae in maes.items():
+        clusters = t[name]["clusters"]
+        assert t[name]["cost"] == pytest.approx(1.0 * mae + 0.5 * clusters, rel=1e-12)
+        assert clusters == subs[name].n_clusters and t[name]["fcm_exponent_m"] == subs[name].m
+        assert t[name]["cost"] == pytest.approx(min(t[name]["cost_history"]), rel=1e-12)
     # Subsystem 1 from velocities alone: its error is the noise (5 W) plus the drift (8 W).
     s1 = model.validation["subsystem1"]
     assert s1["mean_abs_error_w"] < 10.0
@@ -46,11 +58,18 @@ def test_training_learns_the_power_surface_and_reports_progress():
     assert model.training["e_p_lead_s_used"] == pytest.approx(15.0)
     assert model.validation["n_samples"] == 600
     # Climb costs power: the fitted surface says so (ERRATA 7 sign convention).
+    # The surface's only climb term is -18 v_v: 4 * 18 = 72 W between v_v = -2 and +2 m/s.
+    # The fit departs from it by what of the drift 8 sin(t / 100) the v_v slope absorbs
+    # (least squares of the training drift on [v_v, v_h, 1]: -0.77 W per m/s, 3.1 W over
+    # the 4 m/s) and by the 5 W noise (slope s.e. 5 / (1.07 sqrt(2800)) = 0.09 W per m/s,
+    # 0.35 W over 4 m/s): within 72 +- (3.1 + 3 * 0.35) = 72 +- 4.2 W. Measured 69.67 W.
     p = model.power_now_w([-2.0, 2.0], [3.0, 3.0])
-    assert p[0] - p[1] == pytest.approx(4 * 18, rel=0.25)
-    t = model.training
+    assert p[0] - p[1] == pytest.approx(4 * 18, abs=4.2)
+    assert p[0] - p[1] == pytest.approx(69.67, abs=0.5)
     assert t["n_train_samples"] == 2800 and t["subsystem1"]["n_evaluations"] == 8 * 7
-    assert t["subsystem1"]["n_unique_candidates"] <= t["subsystem1"]["n_evaluations"]
+    # The constricted swarm revisits candidates: measured 28 and 23 distinct of 56.
+    assert t["subsystem1"]["n_unique_candidates"] < t["subsystem1"]["n_evaluations"]
+    assert t["subsystem2"]["n_unique_candidates"] < t["subsystem2"]["n_evaluations"]
     windows = model.validation["window_mean_error"]
     assert windows["window_s"][0] == 1.0 and len(windows["rms_w"]) == len(windows["window_s"])
     assert windows["rms_w"][-1] < model.validation["rmse_w"]  # noise averages out
@@ -61,6 +80,15 @@ def test_training_is_reproducible_and_serialisable():
     a = train_power_model(samples, np.random.default_rng(3), settings=SMALL)
     b = train_power_model(samples, np.random.default_rng(3), settings=SMALL)
     np.testing.assert_array_equal(a.subsystem2.centers, b.subsystem2.centers)
+    for sa, sb in ((a.subsystem1, b.subsystem1), (a.subsystem2, b.subsystem2)):
+        np.testing.assert_array_equal(sa.centers, sb.centers)
+        np.testing.assert_array_equal(sa.consequents, sb.consequents)
+        assert sa.m == sb.m
+    assert a.training["subsystem2"]["cost_history"] == b.training["subsystem2"]["cost_history"]
+    # Another seed flies another swarm: the cost histories differ (measured first-iteration
+    # J1 5.0683 against 5.0594).
+    c = train_power_model(samples, np.random.default_rng(4), settings=SMALL)
+    assert c.training["subsystem1"]["cost_history"] != a.training["subsystem1"]["cost_history"]
     again = PowerModel.from_dict(json.loads(json.dumps(a.to_dict())))
     np.testing.assert_allclose(
         again.power_ahead_w([0.0], [2.0], [5.0]), a.power_ahead_w([0.0], [2.0], [5.0])
@@ -119,9 +147,13 @@ def test_lead_pairs_pair_the_earlier_error_with_the_later_power():
     np.testing.assert_array_equal(y, [20.0, 30.0])  # flight 1 is too short for the lead
     np.testing.assert_array_equal(x[:, 2], [1.0, 2.0])  # the error two samples earlier
     np.testing.assert_array_equal(x[:, 1], [2.0, 3.0])  # with the velocities of the power
-    x0, y0 = lead_pairs(s, np.zeros(6), 0)  # the paper's pairing
+    e_p = np.array([0.5, -1.5, 2.5, -3.5, 4.5, -5.5])
+    x0, y0 = lead_pairs(s, e_p, 0)  # the paper's pairing: every sample with its own error
     assert x0.shape == (6, 3)
     assert y0.size == 6
+    np.testing.assert_array_equal(x0[:, 2], e_p)
+    np.testing.assert_array_equal(x0[:, :2], s.velocities)
+    np.testing.assert_array_equal(y0, s.power_w)
 
 
 def test_the_paper_pairing_keeps_every_validation_sample():

@@ -7,6 +7,7 @@ from app.core.mission.model import HomePosition, MissionItem
 from app.core.mission.parse import mission_from_items, read_mission_file
 from app.core.record import COLUMNS
 from app.core.vehicle import NavigationLimits
+from app.sim.battery import cell_ocv_v
 from app.sim.faults import parse_fault
 from app.sim.simulator import SimConfig, Simulator
 from app.sim.training import (
@@ -88,6 +89,29 @@ def test_validation_mission_has_42_waypoints_and_speeds_increase():
     assert vh[t < 60].max() < 2.6 and vh.max() > 7.5
     assert rec["v_v_mps"].min() < -1.0 and rec["v_v_mps"].max() > 1.0  # climbs and descents
     assert res.true_margin_s is not None and 60 < res.true_margin_s < 300
+    # The margin from the charge left at completion and the hover power of this run: at
+    # the power P of the in-mission hover samples the current solves P = (E - I R) I with
+    # the pack OCV E(SoC); the hover lasts int Q / I dSoC down to V_b = 9.6 V. R: the ohmic
+    # and the 12 s pair at steady state, the 220 s pair half charged (1 - exp(-170 / 220)),
+    # all rising toward empty as the truth pack's do. Estimate 170.0 s, measured 172.45 s;
+    # 5 % covers the hover power (mean 260.9 W, median 265.1 W of the samples: 1.6 %) and
+    # the polarisation state (the 220 s pair at 0.4 or 0.6 of steady state: +-4 %).
+    hover = (rec["in_air"] > 0) & (np.hypot(rec["v_h_mps"], rec["v_v_mps"]) < 0.2)
+    assert hover.sum() >= 10
+    p_hover = float(np.mean(rec["true_power_w"][hover]))
+    k_end = int(np.searchsorted(t, res.mission_complete_time_s))
+    b = TruthVehicle().battery
+    soc = np.linspace(0.0, float(rec["true_soc"][k_end]), 20001)
+    e = b.cells_series * cell_ocv_v(soc)
+    r = b.cells_series * (b.r0_ohm + b.r1_ohm + 0.5 * b.r2_ohm)
+    r = r * (1 + b.low_soc_rise * np.exp(-soc / b.low_soc_scale))
+    disc = e**2 - 4 * r * p_hover
+    current = (e - np.sqrt(np.maximum(disc, 0.0))) / (2 * r)
+    alive = (disc > 0) & (e - current * r > 9.6)
+    first = int(np.flatnonzero(~alive)[-1]) + 1
+    expected = np.trapezoid(b.capacity_ah * 3600 / current[first:], soc[first:])
+    assert expected == pytest.approx(170.0, abs=1.0)
+    assert res.true_margin_s == pytest.approx(expected, rel=0.05)
     seqs = np.unique(rec["mission_seq"])
     assert seqs.min() == 0 and seqs.max() >= 40
     for c in (*COLUMNS, "true_soc", "true_ocv_v", "true_power_w"):

@@ -41,7 +41,42 @@ def test_ekf_converges_from_soc_05_to_true_09(paper, seed) -> None:
     assert np.max(err[int(60.0 / DT_S) :]) < 0.01
     # The filter's own uncertainty shrinks from 0.3 to well below the error bound.
     assert result.soc_std[0] < 0.3
+    # ... after the first update, by hand: P00 - (P00 C0)^2 / S, C0 = 1.325 at SoC 0.5
+    r = 0.0416**2 * (0.05**2 + (0.02 * i[0]) ** 2) + 0.01**2
+    s = 1.325**2 * 0.09 + 1e-4 + r
+    assert result.soc_std[0] == pytest.approx(np.sqrt(0.09 - (0.09 * 1.325) ** 2 / s), rel=1e-9)
     assert result.soc_std[-1] < 0.005
+
+
+def test_one_update_matches_eqs_28_to_30_by_hand(paper) -> None:
+    """One measurement update from x_0 = [0.5, 0], P_0 = diag(0.3^2, 0.01^2), no prediction."""
+    # Table 3 at SoC 0.5: only rule 3 (core 0.3055-0.5641) fires, V_oc = 1.325 * 0.5 + 10.83
+    assert float(paper.ocv_of_soc(0.5)) == pytest.approx(11.4925, abs=1e-12)
+    assert float(paper.ocv_of_soc.slope(0.5)) == pytest.approx(1.325, abs=1e-12)
+    current, voltage = 20.0, 10.60
+    p0 = np.diag([0.09, 1e-4])
+    c = np.array([1.325, -1.0])  # Eq. (25): [dV_oc/dSoC, -1]
+    # R = R_i^2 sigma_I^2 + sigma_V^2, sigma_I^2 = 0.05^2 + (0.02 * 20)^2 = 0.1625 A^2
+    r = 0.0416**2 * 0.1625 + 0.01**2
+    assert r == pytest.approx(3.81216e-4, abs=1e-12)
+    s = c @ p0 @ c + r  # 1.325^2 * 0.09 + 1e-4 + R = 0.158487466
+    assert s == pytest.approx(0.158487466, abs=1e-12)
+    k = p0 @ c / s  # Eq. (28)
+    innovation = voltage - (11.4925 - 0.0416 * current - 0.0)  # Eq. (23): -0.0605 V
+    x_post = np.array([0.5, 0.0]) + k * innovation  # Eq. (29)
+    p_post = (np.eye(2) - np.outer(k, c)) @ p0  # Eq. (30)
+
+    ekf = SocEkf(paper, NOISE, soc0=0.5)
+    np.testing.assert_array_equal(ekf.covariance, p0)
+    state = ekf.update(current, voltage)
+    assert state.innovation_v == pytest.approx(-0.0605, abs=1e-12)
+    assert state.predicted_voltage_v == pytest.approx(10.6605, abs=1e-12)
+    assert state.soc == pytest.approx(x_post[0], abs=1e-12)  # 0.5 - 0.752425 * 0.0605
+    assert state.soc == pytest.approx(0.4544783, abs=1e-7)
+    assert state.v_d_v == pytest.approx(x_post[1], abs=1e-12)
+    np.testing.assert_allclose(state.covariance, p_post, rtol=0, atol=1e-12)
+    # SoC std after it: sqrt(0.09 - 0.11925^2 / S) = 0.01653, from 0.3
+    assert np.sqrt(state.covariance[0, 0]) == pytest.approx(0.0165308, abs=1e-7)
 
 
 def test_covariance_stays_symmetric_psd(paper) -> None:
