@@ -149,14 +149,17 @@ def format_replay(r: ReplayResult, source: str, vehicle: str) -> str:
 
 
 def plot_replay(r: ReplayResult, path: str, *, title: str = "") -> None:
-    """Fig. 14 (E_R predicted vs measured from each waypoint) and Fig. 17 (SoC, SoC_min, t_m)."""
+    """Figs. 14 (E_R predicted vs measured), 17 (SoC, SoC_min, t_m) and 15 (error histogram)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     tl, tr = r.timeline, r.traces
-    fig, axes = plt.subplots(3, 1, figsize=(9, 10), sharex=True)
+    fig = plt.figure(figsize=(9, 13))
+    grid = fig.add_gridspec(4, 1, height_ratios=[1, 1, 1, 0.8])
+    first = fig.add_subplot(grid[0])
+    axes = [first, fig.add_subplot(grid[1], sharex=first), fig.add_subplot(grid[2], sharex=first)]
     ax = axes[0]
     ax.plot(tl.time_s, tl.energy_measured_j / 3600, "o-", label="E_R measured")
     ax.plot(tl.time_s, tl.energy_predicted_j / 3600, "s--", label="E_R predicted (Eq. 17)")
@@ -175,4 +178,13 @@ def plot_replay(r: ReplayResult, path: str, *, title: str = "") -> None:
     ax.set_ylabel("flight-time margin [s]")
     ax.set_xlabel("time from take-off [s]")
     ax.legend()
+    ax = fig.add_subplot(grid[3])
+    ax.stairs(r.histogram_counts, r.histogram_edges_s, fill=True, alpha=0.7)
+    ax.set(
+        xlabel="(E_R - E^_R) / P_m from each waypoint [s of flight]",
+        ylabel="waypoints",
+        title=f"Fig. 15 counterpart: max |error| {r.max_abs_error_s:.1f} s, "
+        f"mean {r.mean_abs_error_s:.1f} s (paper: max 7 s)",
+    )
+    ax.title.set_fontsize(9)
     save_figure(fig, path)

@@ -54,7 +54,12 @@ def register(subparsers: Any) -> None:
         help="train subsystem 2 to predict the power this many seconds after the error it "
         "sees (default 60; 0 is the paper's pairing)",
     )
-    p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="parallel worker processes (default: one per CPU; the model does not depend on it)",
+    )
     p.add_argument("--out", required=True, help="model JSON to write")
     p.add_argument("--no-progress", action="store_true", help="do not draw the progress bar")
     p.set_defaults(func=run)
