@@ -1,0 +1,1 @@
+"""Live vehicle links (adapters around :mod:`app.core`; the core never imports them)."""
