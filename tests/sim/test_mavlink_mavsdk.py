@@ -3,96 +3,42 @@
 Nothing is mocked: if mavsdk does not import, these tests fail.
 """
 
-import socket
 import threading
 import time
 
-import numpy as np
 import pytest
 from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.mission_raw import MissionRaw
 from mavsdk.plugins.telemetry import Telemetry
 from pymavlink import mavutil
 
-from app.core.vehicle import NavigationLimits
-from app.sim.mavlink_vehicle import MavlinkVehicle, check_loopback_url, run_many
-from app.sim.simulator import Simulator
-from app.sim.training import validation_mission
-from app.sim.vehicle import TruthVehicle
-from app.sim.wind import WindSettings
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _vehicle(port: int, sysid: int = 1, speedup: float = 5.0) -> MavlinkVehicle:
-    sim = Simulator(
-        validation_mission(),
-        vehicle=TruthVehicle(),
-        nav=NavigationLimits(),
-        wind=WindSettings(),
-        rng=np.random.default_rng(sysid),
-    )
-    return MavlinkVehicle(sim, url=f"udpout:127.0.0.1:{port}", sysid=sysid, speedup=speedup)
-
-
-class _Runner:
-    def __init__(self, vehicles):
-        self.vehicles = vehicles
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._loop, daemon=True)
-
-    def _loop(self):
-        while not self.stop.is_set():
-            for v in self.vehicles:
-                v.tick()
-            time.sleep(0.005)
-
-    def __enter__(self):
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self.stop.set()
-        self.thread.join(5)
-        for v in self.vehicles:
-            v.close()
-
-
-def _wait(pred, timeout_s=10.0):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        value = pred()
-        if value:
-            return value
-        time.sleep(0.05)
-    return pred()
+from app.sim.mavlink_vehicle import check_loopback_url, run_many
+from tests.sim_link import VehicleRunner, free_port, validation_vehicle, wait_for
 
 
 def test_mavsdk_connects_gets_battery_velocity_throttle_and_downloads_mission():
-    port = _free_port()
-    veh = _vehicle(port)
+    port = free_port()
+    veh = validation_vehicle(port)
     mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
-        with _Runner([veh]):
+        with VehicleRunner([veh]):
             mav.add_any_connection(f"udpin://0.0.0.0:{port}")
             system = mav.first_autopilot(10.0)
             assert system is not None
             assert system.get_system_id() == 1
             tel = Telemetry(system)
             # Wait for the takeoff climb so the velocity and throttle are non-trivial.
-            bat = _wait(
+            bat = wait_for(
                 lambda: (b := tel.battery()) and b.voltage_v > 10 and b.current_battery_a > 10 and b
             )
             assert 10.0 < bat.voltage_v < 12.7
             assert 10.0 < bat.current_battery_a < 40.0
             assert 0.0 <= bat.capacity_consumed_ah < 1.0
-            vel = _wait(lambda: (v := tel.velocity_ned()) and abs(v.down_m_s) > 0.3 and v)
+            vel = wait_for(lambda: (v := tel.velocity_ned()) and abs(v.down_m_s) > 0.3 and v)
             assert -3.5 < vel.down_m_s < 2.0
-            fw = _wait(lambda: (f := tel.fixedwing_metrics()) and f.throttle_percentage > 0.3 and f)
+            fw = wait_for(
+                lambda: (f := tel.fixedwing_metrics()) and f.throttle_percentage > 0.3 and f
+            )
             assert 0.3 < fw.throttle_percentage < 0.9  # VFR_HUD throttle (MAVSDK gives a fraction)
             items = MissionRaw(system).download_mission()
             assert len(items) == len(veh.items) == 50
@@ -102,17 +48,17 @@ def test_mavsdk_connects_gets_battery_velocity_throttle_and_downloads_mission():
             first_wp = next(i for i in items if i.command == 16)
             assert first_wp.z == pytest.approx(20.0)
             assert abs(first_wp.x / 1e7 - veh.sim.mission.home.lat_deg) < 1e-3
-            assert _wait(lambda: veh.mission_downloads >= 1, 3.0)
+            assert wait_for(lambda: veh.mission_downloads >= 1, 3.0)
     finally:
         mav.destroy()
 
 
 def test_pymavlink_ground_station_uploads_mission_and_sets_interval():
-    port = _free_port()
-    veh = _vehicle(port, sysid=7)
+    port = free_port()
+    veh = validation_vehicle(port, sysid=7)
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, dialect="common")
     try:
-        with _Runner([veh]):
+        with VehicleRunner([veh]):
             hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
             assert hb is not None and gcs.target_system == 7
             assert hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
@@ -156,8 +102,11 @@ def test_pymavlink_ground_station_uploads_mission_and_sets_interval():
 
 
 def test_two_vehicles_with_own_sysid_and_port():
-    ports = [_free_port(), _free_port()]
-    vehicles = [_vehicle(ports[0], sysid=1, speedup=20), _vehicle(ports[1], sysid=2, speedup=20)]
+    ports = [free_port(), free_port()]
+    vehicles = [
+        validation_vehicle(ports[0], sysid=1, speedup=20),
+        validation_vehicle(ports[1], sysid=2, speedup=20),
+    ]
     gcss = [mavutil.mavlink_connection(f"udpin:127.0.0.1:{p}", source_system=255) for p in ports]
     try:
         th = threading.Thread(

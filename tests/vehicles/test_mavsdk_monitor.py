@@ -6,70 +6,24 @@ Nothing is mocked: the simulated hexarotor flies the 42-waypoint validation miss
 
 import json
 import math
-import socket
-import threading
 import time
 
-import numpy as np
 import pytest
 
 from app.cli import main
 from app.core.mission import commands as cmd
-from app.core.vehicle import NavigationLimits
 from app.profiles import load_vehicle
-from app.sim.mavlink_vehicle import MavlinkVehicle
-from app.sim.simulator import Simulator
-from app.sim.training import validation_mission
-from app.sim.vehicle import TruthVehicle
-from app.sim.wind import WindSettings
 from app.vehicles.mavsdk_monitor import MavsdkMonitor, VehicleLinkError, check_monitor_url
+from tests.sim_link import VehicleRunner, free_port, validation_vehicle
 
 SPEEDUP = 10.0
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _vehicle(port: int, seed: int = 1) -> MavlinkVehicle:
-    sim = Simulator(
-        validation_mission(),
-        vehicle=TruthVehicle(),
-        nav=NavigationLimits(),
-        wind=WindSettings(),
-        rng=np.random.default_rng(seed),
-    )
-    return MavlinkVehicle(sim, url=f"udpout:127.0.0.1:{port}", sysid=1, speedup=SPEEDUP)
-
-
-class _Runner:
-    def __init__(self, vehicle):
-        self.vehicle = vehicle
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._loop, daemon=True)
-
-    def _loop(self):
-        while not self.stop.is_set():
-            self.vehicle.tick()
-            time.sleep(0.005)
-
-    def __enter__(self):
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self.stop.set()
-        self.thread.join(5)
-        self.vehicle.close()
-
-
 def test_monitor_downloads_the_mission_and_predicts_while_flying():
-    port = _free_port()
-    veh = _vehicle(port)
+    port = free_port()
+    veh = validation_vehicle(port, speedup=SPEEDUP)
     t0 = time.monotonic()
-    with _Runner(veh):
+    with VehicleRunner([veh]):
         with MavsdkMonitor(
             load_vehicle("paper-hexarotor"), url=f"udpin://0.0.0.0:{port}", time_scale=SPEEDUP
         ) as mon:
@@ -92,8 +46,8 @@ def test_monitor_downloads_the_mission_and_predicts_while_flying():
 
 
 def test_cli_monitor_prints_json_lines_for_the_duration(capsys):
-    port = _free_port()
-    with _Runner(_vehicle(port, seed=2)):
+    port = free_port()
+    with VehicleRunner([validation_vehicle(port, seed=2, speedup=SPEEDUP)]):
         status = main(
             [
                 "monitor",
@@ -127,7 +81,7 @@ def test_cli_refuses_non_loopback_or_non_udpin_urls(url, capsys):
 
 
 def test_no_vehicle_is_a_clear_bounded_error():
-    port = _free_port()
+    port = free_port()
     t0 = time.monotonic()
     with pytest.raises(
         VehicleLinkError, match=rf"no vehicle heartbeat on udpin://127.0.0.1:{port}"
