@@ -3,5 +3,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-flightmargin evaluate tests/data/missions/PX4-Autopilot__MC_mission_box.plan --vehicle paper-hexarotor "$@" || status=$?
+.venv/bin/flightmargin evaluate tests/data/missions/PX4-Autopilot__MC_mission_box.plan --vehicle paper-hexarotor "$@" || status=$?
 exit "${status:-0}"
