@@ -1,0 +1,68 @@
+"""Server settings, read from the environment (pydantic-settings).
+
+Nothing here is read at import: :func:`app.api.app.create_app` builds a :class:`Settings`
+in its lifespan (or takes one from the caller, as the tests do).
+
+=================================  =====================================================
+variable                           meaning
+=================================  =====================================================
+``DATABASE_URL``                   SQLAlchemy URL; default ``sqlite:///DATA_DIR/flightmargin.db``
+                                   (WAL journal). PostgreSQL: ``postgresql+psycopg://...``
+``FLIGHTMARGIN_DATA_DIR``          where the default SQLite file lives (default ``./data``)
+``FLIGHTMARGIN_API_TOKEN``         when set, every write needs ``Authorization: Bearer TOKEN``
+``FLIGHTMARGIN_UPLOAD_LIMIT_BYTES`` largest accepted upload or JSON body (default 64 MiB)
+``FLIGHTMARGIN_CORS_ORIGINS``      comma-separated origins allowed by CORS (default none)
+``FLIGHTMARGIN_JOB_WORKERS``       embedded job pool size (default 2: two jobs at once)
+``REDIS_URL``                      when set, jobs go through RQ to ``flightmargin worker``
+=================================  =====================================================
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import AliasChoices, Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+from app.db.engine import normalise_database_url
+
+DEFAULT_UPLOAD_LIMIT_BYTES = 64 * 1024 * 1024
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="FLIGHTMARGIN_", extra="ignore")
+
+    data_dir: Path = Path("data")
+    database_url: str | None = Field(
+        default=None, validation_alias=AliasChoices("DATABASE_URL", "FLIGHTMARGIN_DATABASE_URL")
+    )
+    api_token: str | None = None
+    upload_limit_bytes: int = Field(default=DEFAULT_UPLOAD_LIMIT_BYTES, gt=0)
+    cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
+    job_workers: int = Field(default=2, ge=1, le=64)
+    redis_url: str | None = Field(
+        default=None, validation_alias=AliasChoices("REDIS_URL", "FLIGHTMARGIN_REDIS_URL")
+    )
+    rq_queue: str = "flightmargin"
+    migrate_on_start: bool = True
+    seed_on_start: bool = True
+
+    @field_validator("cors_origins", mode="before")
+    @classmethod
+    def _split_origins(cls, value: object) -> object:
+        if isinstance(value, str):
+            return [o.strip() for o in value.split(",") if o.strip()]
+        return value
+
+    @field_validator("api_token", "redis_url", "database_url", mode="before")
+    @classmethod
+    def _empty_is_unset(cls, value: object) -> object:
+        return None if isinstance(value, str) and not value.strip() else value
+
+    def resolved_database_url(self) -> str:
+        """``DATABASE_URL``, or the default SQLite file in the data directory."""
+        if self.database_url:
+            return normalise_database_url(self.database_url)
+        path = self.data_dir.expanduser().resolve() / "flightmargin.db"
+        return f"sqlite:///{path}"

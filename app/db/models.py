@@ -1,0 +1,206 @@
+"""The database tables, as SQLAlchemy 2 typed ORM models.
+
+A profile (battery, power model, vehicle) is stored as the JSON document the services
+layer writes (``dump_battery`` & co., with ``kind`` and a version), beside a few columns
+copied out of it for listing. Rows never hold objects that only this process could read:
+:mod:`app.db.repositories` turns them back into the core's dataclasses through the same
+validating loaders that read files.
+
+Every schema change is an Alembic revision in ``migrations/versions`` (``0001_initial``
+is this module as first released); ``tests/db/test_migrations.py`` checks that the head
+revision and these models agree.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any, ClassVar
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Integer,
+    LargeBinary,
+    MetaData,
+    String,
+    Text,
+)
+from sqlalchemy.dialects.postgresql import JSONB
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+JsonType = JSON().with_variant(JSONB(), "postgresql")
+
+NAMING_CONVENTION = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING_CONVENTION)
+    type_annotation_map: ClassVar[dict[Any, Any]] = {dict[str, Any]: JsonType, list[Any]: JsonType}
+
+
+class TimestampMixin:
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(
+        DateTime(timezone=True), default=utcnow, onupdate=utcnow
+    )
+
+
+class BatteryRow(TimestampMixin, Base):
+    """A battery model (cell or pack): ``document`` is ``dump_battery(BatteryModel)``."""
+
+    __tablename__ = "batteries"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    capacity_ah: Mapped[float] = mapped_column(Float)
+    nominal_voltage_v: Mapped[float] = mapped_column(Float)
+    cells_series: Mapped[int] = mapped_column(Integer)
+    cells_parallel: Mapped[int] = mapped_column(Integer)
+    document: Mapped[dict[str, Any]]
+    source: Mapped[str] = mapped_column(String(500), default="")
+    builtin: Mapped[bool] = mapped_column(Boolean, default=False)
+
+
+class PowerModelRow(TimestampMixin, Base):
+    """A trained (or published) power model: ``document`` is ``dump_power_model(...)``."""
+
+    __tablename__ = "power_models"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    document: Mapped[dict[str, Any]]
+    source: Mapped[str] = mapped_column(String(500), default="")
+    builtin: Mapped[bool] = mapped_column(Boolean, default=False)
+
+
+class VehicleRow(TimestampMixin, Base):
+    """A vehicle: references its battery and power model, holds its own limits.
+
+    ``margin`` and ``navigation`` are the JSON forms of ``MarginSettings`` and
+    ``NavigationLimits``; the full profile is assembled by the repository.
+    """
+
+    __tablename__ = "vehicles"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    description: Mapped[str] = mapped_column(Text, default="")
+    battery_id: Mapped[int] = mapped_column(
+        ForeignKey("batteries.id", ondelete="RESTRICT"), index=True
+    )
+    power_model_id: Mapped[int] = mapped_column(
+        ForeignKey("power_models.id", ondelete="RESTRICT"), index=True
+    )
+    mass_kg: Mapped[float | None] = mapped_column(Float)
+    rotors: Mapped[int | None] = mapped_column(Integer)
+    mavlink_url: Mapped[str | None] = mapped_column(String(500))
+    margin: Mapped[dict[str, Any]]
+    navigation: Mapped[dict[str, Any]]
+    thrust_voltage_alpha: Mapped[list[Any] | None]
+    builtin: Mapped[bool] = mapped_column(Boolean, default=False)
+
+    battery: Mapped[BatteryRow] = relationship(lazy="joined")
+    power_model: Mapped[PowerModelRow] = relationship(lazy="joined")
+
+
+class MissionRow(Base):
+    """A mission file as uploaded (``content``) and as parsed (``parsed``, native JSON)."""
+
+    __tablename__ = "missions"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(255))
+    filename: Mapped[str] = mapped_column(String(255))
+    content: Mapped[bytes] = mapped_column(LargeBinary)
+    size_bytes: Mapped[int] = mapped_column(Integer)
+    sha256: Mapped[str] = mapped_column(String(64))
+    file_format: Mapped[str] = mapped_column(String(32))
+    firmware: Mapped[str] = mapped_column(String(32), default="")
+    n_items: Mapped[int] = mapped_column(Integer)
+    parsed: Mapped[dict[str, Any]]
+    warnings: Mapped[list[Any]]
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class EvaluationRow(Base):
+    """One go/no-go as it was given: the report, and the vehicle profile it used."""
+
+    __tablename__ = "evaluations"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    mission_id: Mapped[int] = mapped_column(
+        ForeignKey("missions.id", ondelete="RESTRICT"), index=True
+    )
+    vehicle_id: Mapped[int] = mapped_column(
+        ForeignKey("vehicles.id", ondelete="RESTRICT"), index=True
+    )
+    soc0: Mapped[float] = mapped_column(Float)
+    rested_voltage_v: Mapped[float | None] = mapped_column(Float)
+    extra_hover_s: Mapped[float] = mapped_column(Float, default=0.0)
+    feasible: Mapped[bool] = mapped_column(Boolean)
+    flight_time_margin_s: Mapped[float | None] = mapped_column(Float)
+    energy_required_j: Mapped[float | None] = mapped_column(Float)
+    report: Mapped[dict[str, Any]]
+    vehicle_document: Mapped[dict[str, Any]]
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class JobRow(Base):
+    """A fitting or training job; the row is the job's single source of truth.
+
+    ``state``: ``queued`` -> ``running`` -> ``succeeded`` | ``failed`` | ``cancelled``.
+    Workers (embedded pool or ``flightmargin worker``) write ``progress`` as they go and
+    ``result`` / ``error`` at the end; the API only reads it, and sets
+    ``cancel_requested``.
+    """
+
+    __tablename__ = "jobs"
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    kind: Mapped[str] = mapped_column(String(32))
+    state: Mapped[str] = mapped_column(String(16), index=True)
+    backend: Mapped[str] = mapped_column(String(16), default="embedded")
+    params: Mapped[dict[str, Any]]
+    progress: Mapped[dict[str, Any]]
+    result: Mapped[dict[str, Any] | None]
+    error: Mapped[str | None] = mapped_column(Text)
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+    updated_at: Mapped[datetime] = mapped_column(
+        DateTime(timezone=True), default=utcnow, onupdate=utcnow
+    )
+
+    files: Mapped[list[JobFileRow]] = relationship(
+        back_populates="job", cascade="all, delete-orphan", order_by="JobFileRow.position"
+    )
+
+
+class JobFileRow(Base):
+    """An uploaded input of a job, kept as uploaded (workers may run on other machines)."""
+
+    __tablename__ = "job_files"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    job_id: Mapped[str] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
+    role: Mapped[str] = mapped_column(String(32))
+    position: Mapped[int] = mapped_column(Integer)
+    filename: Mapped[str] = mapped_column(String(255))
+    size_bytes: Mapped[int] = mapped_column(Integer)
+    content: Mapped[bytes] = mapped_column(LargeBinary)
+
+    job: Mapped[JobRow] = relationship(back_populates="files")
