@@ -1,0 +1,271 @@
+"""Go/no-go for a mission on a vehicle: the report the CLI prints and the API returns.
+
+:func:`evaluate` wraps :func:`app.core.mission.evaluate.evaluate_mission` with what a
+service needs around it:
+
+* the start SoC either given or from a rested pack voltage, through the fuzzy SoC(OCV)
+  of the battery (Table 4 / Eq. (36)'s inverse model);
+* optional extra hover time, flown at the last waypoint before the landing;
+* guards that make nonsense a refusal, never a GO: a power model that predicts zero,
+  negative or non-finite power on this mission's segments, a verdict computed from
+  non-finite numbers;
+* :meth:`EvaluationReport.to_json`: exactly the keys of ``flightmargin evaluate --json``
+  plus ``schema_version``, the vehicle's name, the mission in native form, every leg's
+  coordinates and the point of no return's leg and position, so a map can draw it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from app.core.mission.evaluate import MissionEvaluation, evaluate_mission
+from app.core.mission.legs import Leg, plan_legs
+from app.core.mission.model import Mission
+from app.core.mission.parse import MissionError, mission_to_native
+from app.core.vehicle import VehicleProfile
+from app.services.documents import json_safe
+from app.services.errors import InvalidInput, located
+
+REPORT_SCHEMA_VERSION = 1
+MAX_EXTRA_HOVER_S = 24 * 3600.0
+
+
+def check_soc0(soc0: float, *, name: str = "soc0") -> float:
+    """The one rule for a start SoC, used by evaluate, sim and replay: a number in (0, 1].
+
+    An empty pack (0) cannot fly a mission; the simulator and the evaluation agree.
+    """
+    if isinstance(soc0, bool) or not isinstance(soc0, int | float):
+        raise InvalidInput(f"{name} must be a number, got {soc0!r}", location=(name,))
+    if not (math.isfinite(soc0) and 0.0 < soc0 <= 1.0):
+        raise InvalidInput(
+            f"{name} must be a state of charge in (0, 1] (1 = full), got {soc0!r}",
+            location=(name,),
+        )
+    return float(soc0)
+
+
+def soc_from_rested_voltage(vehicle: VehicleProfile, voltage_v: float) -> float:
+    """SoC of a pack at rest from its terminal voltage (= OCV after rest), fuzzy SoC(OCV).
+
+    Raises
+    ------
+    InvalidInput
+        The voltage is not finite, or outside the pack's OCV range by more than 5 %
+        (a wrong pack or a wrong cell count), or the pack is empty.
+    """
+    b = vehicle.battery
+    loc = ("rested_voltage_v",)
+    if isinstance(voltage_v, bool) or not isinstance(voltage_v, int | float):
+        raise InvalidInput(f"rested voltage must be a number, got {voltage_v!r}", location=loc)
+    ocv_lo, ocv_hi = float(b.ocv_of_soc(0.0)), float(b.ocv_of_soc(1.0))
+    if not (math.isfinite(voltage_v) and 0.95 * ocv_lo <= voltage_v <= 1.05 * ocv_hi):
+        raise InvalidInput(
+            f"rested voltage {voltage_v!r} V is outside the OCV range {ocv_lo:.2f}-{ocv_hi:.2f} V "
+            f"of the vehicle's {b.cells_series}S battery {b.name!r}: wrong pack or cell count?",
+            location=loc,
+        )
+    soc = float(np.clip(b.soc_of_ocv(float(voltage_v)), 0.0, 1.0))
+    if voltage_v >= ocv_hi:
+        soc = 1.0
+    if not soc > 0.0:
+        raise InvalidInput(
+            f"rested voltage {voltage_v:g} V means an empty pack (SoC 0): charge it",
+            location=loc,
+        )
+    return soc
+
+
+@dataclass(frozen=True, eq=False)
+class EvaluationReport:
+    """Result of :func:`evaluate`.
+
+    Attributes
+    ----------
+    evaluation : MissionEvaluation
+        Everything the core found (arrays included).
+    vehicle : VehicleProfile
+    soc0 : float
+        Start SoC used.
+    soc0_source : str
+        ``"given"``, ``"default (full pack)"`` or ``"rested voltage 12.35 V"``.
+    rested_voltage_v : float or None
+    extra_hover_s : float
+    """
+
+    evaluation: MissionEvaluation
+    vehicle: VehicleProfile
+    soc0: float
+    soc0_source: str
+    rested_voltage_v: float | None
+    extra_hover_s: float
+
+    @property
+    def feasible(self) -> bool:
+        return self.evaluation.feasible
+
+    @property
+    def mission(self) -> Mission:
+        return self.evaluation.mission
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``evaluate --json`` object plus what a map needs; JSON-safe (no NaN)."""
+        ev = self.evaluation
+        out = ev.to_dict()
+        legs = ev.legs
+        home = ev.mission.home
+        prev = (home.lat_deg, home.lon_deg, 0.0)
+        leg_rows = []
+        for k, lg in enumerate(legs):
+            leg_rows.append(
+                {
+                    "leg": k,
+                    "item_index": int(lg.item_index),
+                    "kind": lg.kind,
+                    "from": {"lat_deg": prev[0], "lon_deg": prev[1], "alt_m": prev[2]},
+                    "to": {"lat_deg": lg.lat_deg, "lon_deg": lg.lon_deg, "alt_m": lg.alt_rel_m},
+                    "north_m": lg.north_m,
+                    "east_m": lg.east_m,
+                    "horizontal_m": lg.horizontal_m,
+                    "hold_s": lg.hold_s,
+                    "can_return": bool(ev.waypoints.can_return[k]),
+                }
+            )
+            prev = (lg.lat_deg, lg.lon_deg, lg.alt_rel_m)
+        pnr_leg = ev.point_of_no_return_leg
+        out.update(
+            {
+                "schema_version": REPORT_SCHEMA_VERSION,
+                "vehicle": self.vehicle.name,
+                "soc0_source": self.soc0_source,
+                "rested_voltage_v": self.rested_voltage_v,
+                "extra_hover_s": self.extra_hover_s,
+                "mission_native": mission_to_native(ev.mission),
+                "home": {
+                    "lat_deg": home.lat_deg,
+                    "lon_deg": home.lon_deg,
+                    "alt_amsl_m": home.alt_amsl_m,
+                },
+                "legs": leg_rows,
+                "point_of_no_return_leg": pnr_leg,
+                "point_of_no_return": (
+                    None
+                    if pnr_leg is None
+                    else {
+                        "lat_deg": legs[pnr_leg].lat_deg,
+                        "lon_deg": legs[pnr_leg].lon_deg,
+                        "alt_m": legs[pnr_leg].alt_rel_m,
+                    }
+                ),
+            }
+        )
+        return json_safe(out)
+
+
+def _with_extra_hover(legs: tuple[Leg, ...], extra_s: float) -> tuple[Leg, ...]:
+    """Add ``extra_s`` of hover at the last leg end before the landing descent."""
+    airborne = [k for k, lg in enumerate(legs) if lg.kind not in ("land", "takeoff")]
+    k = airborne[-1] if airborne else len(legs) - 1
+    out = list(legs)
+    out[k] = dataclasses.replace(legs[k], hold_s=legs[k].hold_s + extra_s)
+    return tuple(out)
+
+
+def evaluate(
+    mission: Mission,
+    vehicle: VehicleProfile,
+    *,
+    soc0: float | None = None,
+    rested_voltage_v: float | None = None,
+    extra_hover_s: float = 0.0,
+) -> EvaluationReport:
+    """Is there enough battery for ``mission`` on ``vehicle``?
+
+    Parameters
+    ----------
+    mission : Mission
+        From :func:`app.services.missions.parse_mission`.
+    vehicle : VehicleProfile
+        From :func:`app.services.documents.parse_vehicle` (or a stored one).
+    soc0 : float in (0, 1], optional
+        Start SoC. Default 1 (full) unless ``rested_voltage_v`` is given.
+    rested_voltage_v : float, optional
+        Pack voltage after rest; turned into SoC by the fuzzy SoC(OCV). Not with ``soc0``.
+    extra_hover_s : float >= 0
+        Hover time added at the last waypoint before landing (a reserve the operator
+        wants to keep, or a planned wait).
+
+    Raises
+    ------
+    InvalidInput
+        Bad SoC/voltage/hover, a mission that never leaves the ground, a power model that
+        gives non-positive or non-finite power on this mission.
+    """
+    if soc0 is not None and rested_voltage_v is not None:
+        raise InvalidInput(
+            "give either soc0 or rested_voltage_v, not both", location=("rested_voltage_v",)
+        )
+    if rested_voltage_v is not None:
+        start = soc_from_rested_voltage(vehicle, rested_voltage_v)
+        source = f"rested voltage {rested_voltage_v:g} V"
+    elif soc0 is not None:
+        start = check_soc0(soc0)
+        source = "given"
+    else:
+        start, source = 1.0, "default (full pack)"
+    if isinstance(extra_hover_s, bool) or not isinstance(extra_hover_s, int | float):
+        raise InvalidInput(
+            f"extra hover time must be a number of seconds, got {extra_hover_s!r}",
+            location=("extra_hover_s",),
+        )
+    if not (math.isfinite(extra_hover_s) and 0.0 <= extra_hover_s <= MAX_EXTRA_HOVER_S):
+        raise InvalidInput(
+            f"extra hover time must be 0-{MAX_EXTRA_HOVER_S:.0f} s, got {extra_hover_s!r}",
+            location=("extra_hover_s",),
+        )
+    try:
+        legs = plan_legs(mission, vehicle.navigation)
+        if legs and extra_hover_s > 0:
+            legs = _with_extra_hover(legs, float(extra_hover_s))
+        with np.errstate(all="ignore"):
+            ev = evaluate_mission(mission, vehicle, start, legs=legs)
+    except MissionError as exc:
+        raise located(exc, source=mission.source) from None
+    power = ev.segment_power_w
+    if not (np.all(np.isfinite(power)) and np.all(power > 0)):
+        k = int(np.argmin(np.where(np.isfinite(power), power, -np.inf)))
+        p = ev.profile
+        raise InvalidInput(
+            f"the power model predicts {float(power[k]):.6g} W at v_v = {p.v_v_mps[k]:.2f} m/s, "
+            f"v_h = {p.v_h_mps[k]:.2f} m/s (segment {k}, item {int(p.item_index[k])}): a "
+            "power model must give positive power on every segment; it is not usable here",
+            location=(f"vehicle {vehicle.name!r}", "field power_model"),
+        )
+    numbers = (
+        ev.energy_required_j,
+        ev.mission_time_s,
+        ev.flight_time_margin_s,
+        ev.soc_final,
+        ev.soc_min,
+        *ev.energy_required_band_j,
+        *ev.flight_time_margin_band_s,
+    )
+    if not all(math.isfinite(x) for x in numbers):
+        raise InvalidInput(
+            "the evaluation gives non-finite numbers for this vehicle (check its battery "
+            "and margin limits); no verdict",
+            location=(f"vehicle {vehicle.name!r}",),
+        )
+    return EvaluationReport(
+        evaluation=ev,
+        vehicle=vehicle,
+        soc0=start,
+        soc0_source=source,
+        rested_voltage_v=None if rested_voltage_v is None else float(rested_voltage_v),
+        extra_hover_s=float(extra_hover_s),
+    )

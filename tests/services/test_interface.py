@@ -1,0 +1,70 @@
+"""The application layer's contract, as the CLI and the API call it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from app.services.documents import dump_vehicle, json_safe, load_json_bytes, parse_vehicle
+from app.services.errors import InvalidInput, PayloadTooLarge
+from app.services.evaluation import evaluate
+from app.services.missions import parse_mission
+from app.services.vehicles import builtin_document, builtin_vehicle, compose_vehicle
+
+REPO = Path(__file__).resolve().parents[2]
+MISSION = REPO / "tests" / "data" / "missions" / "ardupilot__copter_mission.txt"
+
+
+def test_evaluation_report_round_trip_and_map_fields() -> None:
+    mission = parse_mission(MISSION.read_bytes(), filename=MISSION.name)
+    report = evaluate(mission, builtin_vehicle("paper-hexarotor"), soc0=1.0)
+    out = report.to_json()
+    text = json.dumps(out, allow_nan=False)  # never NaN
+    assert json.loads(text) == out
+    assert out["schema_version"] == 1 and out["feasible"] is report.feasible is True
+    assert out["mission_native"]["kind"] == "flightmargin.mission/1"
+    assert len(out["legs"]) == len(out["waypoints"]) > 0
+    pnr = out["point_of_no_return_leg"]
+    assert out["legs"][pnr]["to"]["lat_deg"] == out["point_of_no_return"]["lat_deg"]
+
+
+def test_vehicle_document_round_trip_carries_kind_and_version() -> None:
+    v = builtin_vehicle("paper-hexarotor")
+    doc = dump_vehicle(v)
+    assert (doc["kind"], doc["version"]) == ("flightmargin.vehicle/1", 1)
+    assert doc["battery"]["kind"] == "flightmargin.battery/1"
+    back = parse_vehicle(json.loads(json.dumps(doc)), source="x")
+    assert dump_vehicle(back) == doc
+
+
+def test_future_version_is_refused() -> None:
+    doc = builtin_document("paper-hexarotor")
+    doc["version"] = 2
+    with pytest.raises(InvalidInput, match="schema version 2 is not supported"):
+        parse_vehicle(doc, source="v.json")
+
+
+def test_json_safe_is_the_one_nan_policy() -> None:
+    assert json_safe({"a": float("nan"), "b": [float("inf"), 1.0], "c": (2,)}) == {
+        "a": None,
+        "b": [None, 1.0],
+        "c": [2],
+    }
+
+
+def test_load_json_bytes_limits() -> None:
+    with pytest.raises(PayloadTooLarge):
+        load_json_bytes(b"{}" * 10, source="x", max_bytes=5)
+    with pytest.raises(InvalidInput, match="nested"):
+        load_json_bytes(b"[" * 100_000 + b"]" * 100_000, source="x")
+    with pytest.raises(InvalidInput, match="NaN is not a JSON number"):
+        load_json_bytes(b'{"a": NaN}', source="x")
+    assert load_json_bytes(b"\xef\xbb\xbf{}", source="x") == {}
+
+
+def test_compose_rescales_v_b_s() -> None:
+    c = compose_vehicle(base=builtin_vehicle("paper-hexarotor"), cells_series=4, name="q")
+    assert c.vehicle.margin.v_b_s_v == pytest.approx(12.8)
+    assert c.to_json()["vehicle"]["name"] == "q"
