@@ -1,0 +1,113 @@
+"""The FastAPI application: :func:`create_app` builds it, the lifespan connects it.
+
+Nothing happens at import. ``create_app(settings=None)`` assembles routes and
+middleware; when the server starts, the lifespan builds the settings (from the
+environment unless given), migrates the database, stores the built-in
+``paper-hexarotor`` on first start, marks jobs the last run left unfinished as failed,
+and starts the job runner. ``uvicorn --factory app.api.app:create_app`` and
+``flightmargin serve`` both use it.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import AsyncExitStack, asynccontextmanager
+from pathlib import Path
+
+from fastapi import Depends, FastAPI
+from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
+
+from app.api import errors
+from app.api.deps import require_write_token
+from app.api.middleware import BodyLimitMiddleware, SettingsCORSMiddleware
+from app.api.routers import API_ROUTERS, LIFESPAN_HOOKS, WS_ROUTERS
+from app.api.settings import Settings
+from app.db import migrate
+from app.db import repositories as repo
+from app.db.engine import make_engine, make_session_factory, session_scope
+from app.jobs.runner import make_runner
+
+log = logging.getLogger("app.api")
+
+FRONTEND_DIR = Path(__file__).resolve().parents[2] / "frontend"
+
+DESCRIPTION = """
+Is there enough battery for this multirotor mission, and how much is left over?
+
+Upload a mission (`POST /api/missions`, multipart field `file`), then ask
+`POST /api/missions/{id}/evaluations` with a vehicle. Batteries are fitted from a
+pulse-discharge test and power models trained from flight logs as jobs
+(`/api/jobs/{id}`). With `FLIGHTMARGIN_API_TOKEN` set, writes need
+`Authorization: Bearer TOKEN`.
+"""
+
+
+@asynccontextmanager
+async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+    settings: Settings = app.state.configured_settings or Settings()
+    url = settings.resolved_database_url()
+    if settings.migrate_on_start:
+        await run_in_threadpool(migrate.upgrade, url)
+    engine = make_engine(url)
+    sessions = make_session_factory(engine)
+    if settings.seed_on_start:
+
+        def seed() -> None:
+            with session_scope(sessions) as session:
+                if repo.seed_builtin(session):
+                    log.info("stored the built-in vehicle %s", repo.BUILTIN_VEHICLE)
+
+        await run_in_threadpool(seed)
+    runner = make_runner(
+        url,
+        redis_url=settings.redis_url,
+        workers=settings.job_workers,
+        queue=settings.rq_queue,
+    )
+    failed = await run_in_threadpool(runner.recover, sessions)
+    if failed:
+        log.warning("marked %d unfinished job(s) of the previous run as failed", failed)
+    app.state.settings = settings
+    app.state.engine = engine
+    app.state.sessions = sessions
+    app.state.runner = runner
+    try:
+        async with AsyncExitStack() as stack:
+            for hook in LIFESPAN_HOOKS:
+                await stack.enter_async_context(hook(app))
+            yield
+    finally:
+        await run_in_threadpool(runner.shutdown)
+        engine.dispose()
+        app.state.settings = None
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The app; ``settings`` default to the environment's, read when the server starts."""
+    app = FastAPI(
+        title="FlightMargin",
+        description=DESCRIPTION,
+        version="1",
+        lifespan=lifespan,
+        docs_url="/docs",
+        openapi_url="/openapi.json",
+    )
+    app.state.configured_settings = settings
+    app.state.settings = None
+    errors.install(app)
+    for router in API_ROUTERS:
+        app.include_router(
+            router,
+            dependencies=[Depends(require_write_token)],
+            responses=errors.ERROR_RESPONSES,
+        )
+    for router in WS_ROUTERS:
+        app.include_router(router)
+    app.add_middleware(BodyLimitMiddleware)
+    app.add_middleware(SettingsCORSMiddleware)
+    if FRONTEND_DIR.is_dir():
+        # last, so that every API route and /docs match first
+        app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True), name="frontend")
+    return app

@@ -1,0 +1,128 @@
+"""``/api/missions``: mission files (stored as uploaded and parsed) and their evaluations."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, File, Form, Response, UploadFile, status
+from starlette.concurrency import run_in_threadpool
+
+from app.api.deps import PageDep, SessionDep, SettingsDep
+from app.api.errors import CONFLICT, NOT_FOUND
+from app.api.routes.evaluations import evaluation_out
+from app.api.schemas import EvaluationCreate, EvaluationOut, MissionDetail, MissionOut
+from app.api.uploads import read_upload
+from app.db import repositories as repo
+from app.services.evaluation import evaluate
+from app.services.missions import parse_mission
+
+router = APIRouter(prefix="/api/missions", tags=["missions"])
+
+
+@router.get("", response_model=list[MissionOut])
+def list_missions(session: SessionDep, page: PageDep) -> list[MissionOut]:
+    limit, offset = page
+    return [
+        MissionOut.model_validate(r)
+        for r in repo.list_missions(session, limit=limit, offset=offset)
+    ]
+
+
+@router.post("", response_model=MissionDetail, status_code=status.HTTP_201_CREATED)
+async def upload_mission(
+    session: SessionDep,
+    settings: SettingsDep,
+    file: Annotated[
+        UploadFile,
+        File(description="QGroundControl .plan, 'QGC WPL 110' .waypoints, or native JSON"),
+    ],
+    name: Annotated[str | None, Form(min_length=1, max_length=255)] = None,
+) -> MissionDetail:
+    filename, content = await read_upload(
+        file, default_name="mission", limit=settings.upload_limit_bytes
+    )
+    mission = await run_in_threadpool(parse_mission, content, filename=filename)
+    row = repo.create_mission(
+        session, filename=filename, content=content, mission=mission, name=name
+    )
+    session.commit()
+    return MissionDetail.model_validate(row)
+
+
+@router.get("/{mission_id}", response_model=MissionDetail, responses=NOT_FOUND)
+def get_mission(mission_id: int, session: SessionDep) -> MissionDetail:
+    return MissionDetail.model_validate(repo.get_mission(session, mission_id=mission_id))
+
+
+@router.get(
+    "/{mission_id}/file",
+    responses={
+        **NOT_FOUND,
+        200: {"content": {"application/octet-stream": {}}, "description": "as uploaded"},
+    },
+    response_class=Response,
+)
+def download_mission(mission_id: int, session: SessionDep) -> Response:
+    row = repo.get_mission(session, mission_id=mission_id)
+    safe = row.filename.replace('"', "")
+    return Response(
+        row.content,
+        media_type="application/octet-stream",
+        headers={"Content-Disposition": f'attachment; filename="{safe}"'},
+    )
+
+
+@router.delete(
+    "/{mission_id}", status_code=status.HTTP_204_NO_CONTENT, responses={**NOT_FOUND, **CONFLICT}
+)
+def delete_mission(mission_id: int, session: SessionDep) -> Response:
+    repo.delete_mission(session, mission_id=mission_id)
+    session.commit()
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.post(
+    "/{mission_id}/evaluations",
+    response_model=EvaluationOut,
+    status_code=status.HTTP_201_CREATED,
+    responses=NOT_FOUND,
+    summary="Go/no-go: is there enough battery for this mission on this vehicle?",
+)
+def create_evaluation(
+    mission_id: int, body: EvaluationCreate, session: SessionDep
+) -> EvaluationOut:
+    mission_row = repo.get_mission(session, mission_id=mission_id)
+    vehicle_row = repo.get_vehicle(session, vehicle_id=body.vehicle_id)
+    # the stored file is parsed again exactly as the CLI parses a file
+    mission = parse_mission(mission_row.content, filename=mission_row.filename)
+    document = repo.vehicle_document(vehicle_row)
+    vehicle = repo.vehicle_profile(vehicle_row)
+    report = evaluate(
+        mission,
+        vehicle,
+        soc0=body.soc0,
+        rested_voltage_v=body.rested_voltage_v,
+        extra_hover_s=body.extra_hover_s,
+    )
+    row = repo.create_evaluation(
+        session,
+        mission_id=mission_row.id,
+        vehicle_id=vehicle_row.id,
+        soc0=report.soc0,
+        rested_voltage_v=body.rested_voltage_v,
+        extra_hover_s=body.extra_hover_s,
+        report=report.to_json(),
+        vehicle_document=document,
+    )
+    session.commit()
+    return evaluation_out(row)
+
+
+@router.get("/{mission_id}/evaluations", response_model=list[EvaluationOut], responses=NOT_FOUND)
+def list_mission_evaluations(
+    mission_id: int, session: SessionDep, page: PageDep
+) -> list[EvaluationOut]:
+    repo.get_mission(session, mission_id=mission_id)
+    limit, offset = page
+    rows = repo.list_evaluations(session, mission_id=mission_id, limit=limit, offset=offset)
+    return [evaluation_out(r) for r in rows]

@@ -1,0 +1,149 @@
+"""``/api/power-models``: power models (CRUD) and ``POST /api/power-models/train`` (a job)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, File, Form, Query, Request, Response, UploadFile, status
+from starlette.concurrency import run_in_threadpool
+
+from app.api.deps import PageDep, RunnerDep, SessionDep, SettingsDep
+from app.api.errors import CONFLICT, NOT_FOUND
+from app.api.routes.common import document_body
+from app.api.schemas import JobOut, PowerModelDetail, PowerModelOut
+from app.api.uploads import read_json_body, read_upload
+from app.db import repositories as repo
+from app.jobs.tasks import TRAIN_POWER, training_settings
+from app.services.documents import parse_power_model
+from app.services.errors import InvalidInput
+from app.services.power_models import load_log
+
+router = APIRouter(prefix="/api/power-models", tags=["power models"])
+
+MODEL_DOCUMENT = document_body(
+    "a power model document, as `flightmargin train-power --out` writes it "
+    "(kind flightmargin.power_model/1)"
+)
+MAX_LOGS = 50
+Name = Annotated[str, Query(min_length=1, max_length=200, description="a name for the model")]
+
+
+@router.get("", response_model=list[PowerModelOut])
+def list_power_models(session: SessionDep, page: PageDep) -> list[PowerModelOut]:
+    limit, offset = page
+    rows = repo.list_power_models(session, limit=limit, offset=offset)
+    return [PowerModelOut.model_validate(r) for r in rows]
+
+
+@router.post(
+    "",
+    response_model=PowerModelDetail,
+    status_code=status.HTTP_201_CREATED,
+    openapi_extra=MODEL_DOCUMENT,
+)
+async def create_power_model(
+    request: Request, session: SessionDep, settings: SettingsDep, name: Name = "uploaded"
+) -> PowerModelDetail:
+    data = await read_json_body(request, limit=settings.upload_limit_bytes, source="body")
+    model = parse_power_model(data, source="body")
+    row = repo.create_power_model(session, name=name, model=model, source="uploaded document")
+    session.commit()
+    return PowerModelDetail.model_validate(row)
+
+
+@router.post(
+    "/train",
+    response_model=JobOut,
+    status_code=status.HTTP_202_ACCEPTED,
+    summary="Train the fuzzy power model (Section 3.2.2) on flight logs, as a job",
+)
+async def train_power_model(
+    response: Response,
+    session: SessionDep,
+    settings: SettingsDep,
+    runner: RunnerDep,
+    file: Annotated[
+        list[UploadFile],
+        File(description="one or more flight logs: PX4 .ulg, ArduPilot .bin/.log, record CSV"),
+    ],
+    validation: Annotated[
+        list[UploadFile] | None, File(description="held-out validation logs (optional)")
+    ] = None,
+    name: Annotated[str, Form(min_length=1, max_length=200)] = "trained",
+    particles: Annotated[int, Form(ge=2, le=200, description="PSO particles")] = 30,
+    iterations: Annotated[int, Form(ge=1, le=1000, description="PSO iterations")] = 100,
+    seed: Annotated[int, Form(ge=0, le=2**32 - 1)] = 0,
+    maf_window: Annotated[
+        int | None, Form(ge=1, le=100_000, description="moving-average window j, samples")
+    ] = None,
+    e_p_lead_s: Annotated[
+        float | None, Form(ge=0, le=3600, allow_inf_nan=False, description="e_p lead, s")
+    ] = None,
+    workers: Annotated[int, Form(ge=1, le=8, description="processes inside the job")] = 1,
+) -> JobOut:
+    limit = settings.upload_limit_bytes
+    uploads = [("log", f) for f in file] + [("validation", f) for f in validation or []]
+    if len(uploads) > MAX_LOGS:
+        raise InvalidInput(f"at most {MAX_LOGS} logs per training", location=["file"])
+    files = []
+    for k, (role, upload) in enumerate(uploads):
+        files.append((role, *await read_upload(upload, default_name=f"log-{k}", limit=limit)))
+    values = {
+        "n_particles": particles,
+        "n_iterations": iterations,
+        "maf_window": maf_window,
+        "e_p_lead_s": e_p_lead_s,
+        "workers": workers,
+    }
+    training_settings(values)  # bounds checked now, not minutes later in the job
+    # read every log now, so that a bad one is a 422 and no job is stored
+    for _role, fname, data in files:
+        await run_in_threadpool(load_log, (fname, data))
+    job = repo.create_job(
+        session,
+        kind=TRAIN_POWER,
+        params={"name": name, "seed": seed, "settings": values},
+        files=files,
+        backend=runner.backend,
+    )
+    session.commit()
+    runner.submit(job.id)
+    response.headers["Location"] = f"/api/jobs/{job.id}"
+    return JobOut.model_validate(job)
+
+
+@router.get("/{power_model_id}", response_model=PowerModelDetail, responses=NOT_FOUND)
+def get_power_model(power_model_id: int, session: SessionDep) -> PowerModelDetail:
+    row = repo.get_power_model(session, power_model_id=power_model_id)
+    return PowerModelDetail.model_validate(row)
+
+
+@router.put(
+    "/{power_model_id}",
+    response_model=PowerModelDetail,
+    responses={**NOT_FOUND, **CONFLICT},
+    openapi_extra=MODEL_DOCUMENT,
+)
+async def replace_power_model(
+    power_model_id: int,
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    name: Annotated[str | None, Query(min_length=1, max_length=200)] = None,
+) -> PowerModelDetail:
+    data = await read_json_body(request, limit=settings.upload_limit_bytes, source="body")
+    model = parse_power_model(data, source="body")
+    row = repo.replace_power_model(session, power_model_id=power_model_id, name=name, model=model)
+    session.commit()
+    return PowerModelDetail.model_validate(row)
+
+
+@router.delete(
+    "/{power_model_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    responses={**NOT_FOUND, **CONFLICT},
+)
+def delete_power_model(power_model_id: int, session: SessionDep) -> Response:
+    repo.delete_power_model(session, power_model_id=power_model_id)
+    session.commit()
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
