@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import uuid
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from datetime import UTC, datetime
 from typing import Any, TypeVar
 
@@ -58,6 +58,17 @@ def _get(session: Session, model: type[RowT], key: Any, what: str) -> RowT:
     if row is None:
         raise NotFound(f"no {what} with id {key}", location=[f"{what} {key}"])
     return row
+
+
+def referenced(lookup: Callable[[], RowT], *, field: str) -> RowT:
+    """A row a request body refers to: missing is bad input (422) at that field, not 404
+    (404 is for a missing object in the path)."""
+    try:
+        return lookup()
+    except NotFound as exc:
+        raise InvalidInput(
+            f"refers to a {exc.message.removeprefix('no ')}", location=["body", field]
+        ) from None
 
 
 def _page(stmt: Any, *, limit: int, offset: int) -> Any:
@@ -289,8 +300,10 @@ def create_vehicle(
     power_model_id: int,
     builtin: bool = False,
 ) -> VehicleRow:
-    battery = get_battery(session, battery_id=battery_id)
-    power_model = get_power_model(session, power_model_id=power_model_id)
+    battery = referenced(lambda: get_battery(session, battery_id=battery_id), field="battery_id")
+    power_model = referenced(
+        lambda: get_power_model(session, power_model_id=power_model_id), field="power_model_id"
+    )
     _check_name_free(session, fields.name)
     document = _profile_document(None, fields, battery, power_model)
     profile = parse_vehicle(document, source="vehicle")
@@ -337,9 +350,14 @@ def update_vehicle(
     battery = row.battery
     power_model = row.power_model
     if "battery_id" in changes:
-        battery = get_battery(session, battery_id=changes["battery_id"])
+        battery = referenced(
+            lambda: get_battery(session, battery_id=changes["battery_id"]), field="battery_id"
+        )
     if "power_model_id" in changes:
-        power_model = get_power_model(session, power_model_id=changes["power_model_id"])
+        power_model = referenced(
+            lambda: get_power_model(session, power_model_id=changes["power_model_id"]),
+            field="power_model_id",
+        )
     merged: dict[str, Any] = {}
     for key in ("margin", "navigation"):
         if changes.get(key) is not None:

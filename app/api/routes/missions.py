@@ -92,7 +92,9 @@ def create_evaluation(
     mission_id: int, body: EvaluationCreate, session: SessionDep
 ) -> EvaluationOut:
     mission_row = repo.get_mission(session, mission_id=mission_id)
-    vehicle_row = repo.get_vehicle(session, vehicle_id=body.vehicle_id)
+    vehicle_row = repo.referenced(
+        lambda: repo.get_vehicle(session, vehicle_id=body.vehicle_id), field="vehicle_id"
+    )
     # the stored file is parsed again exactly as the CLI parses a file
     mission = parse_mission(mission_row.content, filename=mission_row.filename)
     document = repo.vehicle_document(vehicle_row)

@@ -47,7 +47,7 @@ def list_vehicles(session: SessionDep, page: PageDep) -> list[VehicleOut]:
     "",
     response_model=VehicleDetail,
     status_code=status.HTTP_201_CREATED,
-    responses={**NOT_FOUND, **CONFLICT},
+    responses=CONFLICT,
 )
 def create_vehicle(body: VehicleCreate, session: SessionDep) -> VehicleDetail:
     fields = repo.VehicleFields(
@@ -101,7 +101,7 @@ async def import_vehicle(
     "/compose",
     response_model=ComposedOut,
     status_code=status.HTTP_201_CREATED,
-    responses={**NOT_FOUND, **CONFLICT},
+    responses=CONFLICT,
     summary="Compose or rescale a vehicle, as flightmargin make-vehicle does",
 )
 def compose(body: VehicleCompose, session: SessionDep) -> ComposedOut:
