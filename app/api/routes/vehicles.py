@@ -105,13 +105,23 @@ async def import_vehicle(
     summary="Compose or rescale a vehicle, as flightmargin make-vehicle does",
 )
 def compose(body: VehicleCompose, session: SessionDep) -> ComposedOut:
-    base_row = repo.get_vehicle(session, vehicle_id=body.base_vehicle_id)
-    battery_row = repo.get_battery(session, battery_id=body.battery_id) if body.battery_id else None
-    model_row = (
-        repo.get_power_model(session, power_model_id=body.power_model_id)
-        if body.power_model_id
-        else None
+    base_row = repo.referenced(
+        lambda: repo.get_vehicle(session, vehicle_id=body.base_vehicle_id),
+        field="base_vehicle_id",
     )
+    battery_row = None
+    if body.battery_id is not None:
+        battery_id = body.battery_id
+        battery_row = repo.referenced(
+            lambda: repo.get_battery(session, battery_id=battery_id), field="battery_id"
+        )
+    model_row = None
+    if body.power_model_id is not None:
+        model_id = body.power_model_id
+        model_row = repo.referenced(
+            lambda: repo.get_power_model(session, power_model_id=model_id),
+            field="power_model_id",
+        )
     composed = compose_vehicle(
         base=repo.vehicle_profile(base_row),
         battery=None if battery_row is None else repo.battery_from_row(battery_row),
