@@ -1,6 +1,7 @@
 """Engines and sessions.
 
-SQLite gets WAL (readers never wait for the writer), foreign keys and a busy timeout,
+SQLite gets WAL, foreign keys, a busy timeout, transactions that take the write lock
+up front (``BEGIN IMMEDIATE``: several processes write, the server and its job workers),
 and SQLAlchemy's recipe that lets pysqlite run real SAVEPOINTs (the tests wrap every case
 in a transaction with savepoints; pysqlite's own transaction handling would commit them).
 """
@@ -61,7 +62,11 @@ def _sqlite_pragmas(engine: Engine) -> None:
 
     @event.listens_for(engine, "begin")
     def _begin(conn: Any) -> None:
-        conn.exec_driver_sql("BEGIN")
+        # IMMEDIATE: take the write lock at BEGIN, waiting up to busy_timeout. A deferred
+        # transaction that reads and then writes fails at once with "database is locked"
+        # when a job worker has written in between (WAL's busy snapshot), so every
+        # read-then-write (an API write, a worker's progress) would be a race.
+        conn.exec_driver_sql("BEGIN IMMEDIATE")
 
 
 def make_session_factory(engine: Engine) -> sessionmaker[Session]:
