@@ -155,9 +155,10 @@ class RqRunner:
         from rq.job import Job
 
         try:
-            return str(Job.fetch(job_id, connection=self.redis).get_status(refresh=True))
+            status = Job.fetch(job_id, connection=self.redis).get_status(refresh=True)
         except NoSuchJobError:
             return None
+        return None if status is None else str(getattr(status, "value", status))
 
     def cancel(self, job_id: str) -> None:
         from rq.exceptions import InvalidJobOperation, NoSuchJobError
@@ -175,7 +176,7 @@ class RqRunner:
         status = self._rq_status(job.id)
         if status is None:
             return f"the job queue no longer knows this job (it was {job.state}); submit it again"
-        if status.endswith(("failed", "stopped", "canceled")):
+        if status in ("failed", "stopped", "canceled"):
             return f"the worker running it stopped ({status}); see the worker's log"
         return None
 

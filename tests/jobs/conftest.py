@@ -68,10 +68,11 @@ def make_client(tmp_path: Path) -> Callable[..., Any]:
 
     @contextmanager
     def make(url: str, **overrides: Any) -> Iterator[TestClient]:
-        settings = Settings(
-            database_url=url, data_dir=tmp_path / "data", api_token=None, redis_url=None,
-            job_workers=2, **overrides,
-        )  # fmt: skip
+        values: dict[str, Any] = {
+            "database_url": url, "data_dir": tmp_path / "data", "api_token": None,
+            "redis_url": None, "job_workers": 2, **overrides,
+        }  # fmt: skip
+        settings = Settings(**values)
         with TestClient(create_app(settings), raise_server_exceptions=False) as client:
             yield client
 
