@@ -6,15 +6,18 @@ Exit status 0 feasible, 1 infeasible, 2 bad input (error on stderr).
 from __future__ import annotations
 
 import argparse
-import json
-import math
-import os
-import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from app.cli import UserError, save_figure
-from app.core.mission.evaluate import MissionEvaluation, evaluate_mission
-from app.core.mission.parse import MissionError, read_mission_file
+from app.cli import check_png_path, emit, emit_json, save_figure
+
+if TYPE_CHECKING:
+    from app.core.mission.evaluate import MissionEvaluation
+
+FLAGS = {
+    "soc0": "--soc0",
+    "rested_voltage_v": "--rested-voltage",
+    "extra_hover_s": "--extra-hover-s",
+}
 
 
 def register(subparsers: Any) -> None:
@@ -22,8 +25,9 @@ def register(subparsers: Any) -> None:
         "evaluate",
         help="go/no-go, energy and flight-time margin for a mission file",
         description=(
-            "Read a QGroundControl .plan or a 'QGC WPL 110' waypoint file, predict the "
-            "velocity profile, and answer whether the battery suffices (paper Eqs. 17, 34-39)."
+            "Read a QGroundControl .plan, a 'QGC WPL 110' waypoint file or a native mission "
+            "JSON, predict the velocity profile, and answer whether the battery suffices "
+            "(paper Eqs. 17, 34-39). Exit status 0 GO, 1 NO-GO, 2 bad input, 3 internal error."
         ),
     )
     p.add_argument("mission_file", metavar="MISSION_FILE", help=".plan or .waypoints file")
@@ -32,7 +36,24 @@ def register(subparsers: Any) -> None:
         default="paper-hexarotor",
         help="built-in profile name or profile JSON path (default: paper-hexarotor)",
     )
-    p.add_argument("--soc0", type=float, default=1.0, help="state of charge at take-off, 0-1")
+    start = p.add_mutually_exclusive_group()
+    start.add_argument(
+        "--soc0", type=float, default=None, help="state of charge at take-off, 0-1 (default 1)"
+    )
+    start.add_argument(
+        "--rested-voltage",
+        type=float,
+        default=None,
+        metavar="V",
+        help="pack voltage after rest, V: the start SoC comes from the fuzzy SoC(OCV)",
+    )
+    p.add_argument(
+        "--extra-hover-s",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="hover this long at the last waypoint before landing (default 0)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.add_argument(
         "--plot",
@@ -40,48 +61,31 @@ def register(subparsers: Any) -> None:
         help="also draw the mission: path with the point of no return, SoC along the flight, "
         "and the return reserve at every waypoint",
     )
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, flags=FLAGS)
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.profiles import ProfileError, load_vehicle
+    from app.cli._common import load_mission_arg, load_vehicle_arg
+    from app.services.evaluation import evaluate
 
-    if not (math.isfinite(args.soc0) and 0.0 < args.soc0 <= 1.0):
-        raise UserError(f"--soc0 must be in (0, 1], got {args.soc0}")
     if args.plot is not None:
-        # matplotlib would quietly write DIR.png for a directory, or guess a format
-        if os.path.isdir(args.plot):
-            raise UserError(f"--plot {args.plot}: is a directory; give a .png file to write")
-        if not args.plot.lower().endswith(".png"):
-            raise UserError(f"--plot {args.plot}: the plot is a PNG; the name must end in .png")
-    try:
-        vehicle = load_vehicle(args.vehicle)
-    except ProfileError as exc:
-        raise UserError(str(exc)) from exc
-    try:
-        mission = read_mission_file(args.mission_file)
-        result = evaluate_mission(mission, vehicle, args.soc0)
-    except MissionError as exc:
-        raise UserError(str(exc)) from exc
+        check_png_path(args.plot)
+    vehicle = load_vehicle_arg(args.vehicle)
+    mission = load_mission_arg(args.mission_file)
+    report = evaluate(
+        mission,
+        vehicle,
+        soc0=args.soc0,
+        rested_voltage_v=args.rested_voltage,
+        extra_hover_s=args.extra_hover_s,
+    )
     if args.plot:
-        plot_evaluation(result, args.plot, vehicle_name=vehicle.name)
+        plot_evaluation(report.evaluation, args.plot, vehicle_name=vehicle.name)
     if args.json:
-        json.dump(_jsonable(result.to_dict()), sys.stdout, indent=1, allow_nan=False)
-        sys.stdout.write("\n")
+        emit_json(report.to_json())
     else:
-        sys.stdout.write(format_report(result, vehicle_name=vehicle.name))
-    return 0 if result.feasible else 1
-
-
-def _jsonable(obj: Any) -> Any:
-    """NaN/inf are not JSON: write them as null."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    return obj
+        emit(format_report(report.evaluation, vehicle_name=vehicle.name))
+    return 0 if report.feasible else 1
 
 
 def format_report(r: MissionEvaluation, *, vehicle_name: str = "", max_rows: int = 60) -> str:

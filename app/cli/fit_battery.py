@@ -3,21 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from app.cli import UserError, save_figure
-from app.core.battery.identify import (
-    BatteryIdentification,
-    BatteryValidation,
-    discharge_window,
-    identify_battery,
-    validate_battery,
-)
-from app.core.battery.model import BatteryModel
-from app.core.battery.pack import scale_to_pack
-from app.logs.battery_test_csv import BatteryTestCsvError, read_battery_test_csv
+from app.cli import check_png_path, emit, emit_json, save_figure
+
+if TYPE_CHECKING:
+    from app.core.battery.identify import BatteryIdentification, BatteryValidation
+    from app.core.battery.model import BatteryModel
+
+FLAGS = {"n_rules": "--rules", "cells_series": "--series", "cells_parallel": "--parallel"}
 
 
 def register(subparsers: Any) -> None:
@@ -62,88 +57,38 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument("--plot", metavar="PNG", help="save measured vs model plots here")
     parser.add_argument("--name", help="name of the battery profile (default from the file)")
-    parser.set_defaults(func=run)
-
-
-def _read(path: str) -> Any:
-    try:
-        return read_battery_test_csv(path)
-    except BatteryTestCsvError as exc:
-        raise UserError(str(exc)) from None
+    parser.set_defaults(func=run, flags=FLAGS)
 
 
 def run(args: argparse.Namespace) -> int:
-    if not 2 <= args.rules <= 20:
-        raise UserError(f"--rules must be between 2 and 20, got {args.rules}")
-    if args.series < 1 or args.parallel < 1:
-        raise UserError("--series and --parallel must be >= 1")
-    test = _read(args.csv)
-    name = args.name or f"fitted-{Path(args.csv).stem}"
-    try:
-        ident = identify_battery(
-            test.time_s, test.current_a, test.voltage_v, n_rules=args.rules, name=name
-        )
-    except ValueError as exc:
-        raise UserError(f"{args.csv}: cannot identify a battery model: {exc}") from None
+    from app.services.batteries import fit_battery
 
-    validation = None
-    if args.validate:
-        other = _read(args.validate)
-        try:
-            window = discharge_window(other.time_s, other.current_a)
-            validation = validate_battery(
-                ident.battery,
-                other.time_s[window],
-                other.current_a[window],
-                other.voltage_v[window],
-            )
-        except ValueError as exc:
-            raise UserError(f"{args.validate}: cannot validate on this file: {exc}") from None
-
-    cell = ident.battery
-    if validation is not None:
-        stats = dict(cell.fit_stats)
-        stats["validation"] = {"source": other.source, **validation.to_stats()}
-        cell = BatteryModel(
-            name=cell.name,
-            capacity_ah=cell.capacity_ah,
-            nominal_voltage_v=cell.nominal_voltage_v,
-            ecm=cell.ecm,
-            ocv_of_soc=cell.ocv_of_soc,
-            soc_of_ocv=cell.soc_of_ocv,
-            fit_stats=stats,
-        )
-    battery = cell
-    if args.series != 1 or args.parallel != 1:
-        battery = scale_to_pack(
-            cell,
-            args.series,
-            args.parallel,
-            name=args.name or f"{name}-{args.series}s{args.parallel}p",
-        )
-        if validation is not None:
-            # Voltages of identical cells in series add, as in scale_to_pack.
-            battery.fit_stats["validation"] = {
-                k: (v * args.series if k.endswith("_v") else v)
-                for k, v in cell.fit_stats["validation"].items()
-            }
-
+    if args.plot is not None:
+        check_png_path(args.plot)
+    fit = fit_battery(
+        Path(args.csv),
+        source=args.csv,
+        validation=None if args.validate is None else Path(args.validate),
+        validation_source=args.validate,
+        n_rules=args.rules,
+        cells_series=args.series,
+        cells_parallel=args.parallel,
+        name=args.name,
+    )
     if args.plot:
-        _plot(ident, validation, args.plot)
-
+        _plot(fit.identification, fit.validation, args.plot)
     if args.json:
-        print(json.dumps(battery.to_dict(), indent=2))
+        emit_json(fit.to_json())
     else:
-        print(
-            _summary(
-                test.source,
-                ident,
-                battery,
-                validation,
-                validation_source=args.validate or "",
-                pack=battery is not cell,
-            )
+        text = _summary(
+            fit.source,
+            fit.identification,
+            fit.battery,
+            fit.validation,
+            validation_source=fit.validation_source,
+            pack=fit.is_pack,
         )
+        emit(text + "".join(f"\nwarning: {w}" for w in fit.warnings))
     return 0
 
 

@@ -5,9 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from app.cli import UserError
-from app.logs import LogError, load_flight_log, write_record_csv
-from app.logs.summary import format_summary, summarize
+from app.cli import UserError, emit
 
 
 def register(subparsers: Any) -> None:
@@ -36,16 +34,23 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from app.logs import LogError, load_flight_log, write_record_csv
+    from app.logs.summary import format_summary, summarize
+    from app.services.files import atomic_output, resolve_output
+
+    label = f"--out {args.out}"
+    if args.out:
+        resolve_output(args.out, label=label)
     try:
         record = load_flight_log(args.log, require_current=not args.allow_no_current)
     except LogError as exc:
         raise UserError(str(exc)) from None
     if args.out:
-        try:
-            write_record_csv(record, args.out, with_metadata=args.with_metadata)
-        except OSError as exc:
-            raise UserError(f"{args.out}: cannot write: {exc.strerror or exc}") from None
-    print(format_summary(summarize(record)))
+        # Atomic: a failed write (disk full) leaves no partial record and keeps an old one.
+        with atomic_output(args.out, label=label) as tmp:
+            write_record_csv(record, tmp, with_metadata=args.with_metadata)
+    text = format_summary(summarize(record))
     if args.out:
-        print(f"wrote {len(record)} samples to {args.out}")
+        text += f"\nwrote {len(record)} samples to {args.out}"
+    emit(text)
     return 0

@@ -10,29 +10,25 @@ written atomically, so a failed run leaves no output (and keeps an older file in
 from __future__ import annotations
 
 import argparse
-import contextlib
-import dataclasses
-import json
-import math
-import os
-import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from app.cli import UserError
-from app.core.battery.model import BatteryModel, EcmParameters
-from app.core.battery.pack import rescale_pack
-from app.core.margin import MarginSettings
-from app.core.power import PowerModel
-from app.core.vehicle import VehicleProfile
-from app.profiles import MAX_PROFILE_BYTES, ProfileError, load_vehicle, profile_from_dict
+from app.cli import emit, emit_json
 
-POWER_MODEL_KIND = "flightmargin.power_model/1"
-VEHICLE_KIND = "flightmargin.vehicle/1"
+if TYPE_CHECKING:
+    from app.services.vehicles import ComposedVehicle
 
-# A Li-ion / LiPo / LiFePO4 cell's nominal voltage lies well inside this range; outside it
-# the battery's cells_series is probably not the number of cells in series.
-CELL_NOMINAL_RANGE_V = (1.8, 4.5)
+FLAGS = {
+    "capacity_ah": "--capacity-ah",
+    "cells_series": "--cells-series",
+    "cells_parallel": "--cells-parallel",
+    "delta_t_max": "--delta-t-max",
+    "v_b_s_v": "--v-b-s",
+    "soc_s": "--soc-s",
+    "cruise_speed_mps": "--cruise-speed-mps",
+    "mass_kg": "--mass-kg",
+    "name": "--name",
+}
 
 
 def register(subparsers: Any) -> None:
@@ -80,347 +76,69 @@ def register(subparsers: Any) -> None:
     p.add_argument("--soc-s", type=float, metavar="SOC", help="SoC_s, 0-1 (paper 0.10)")
     p.add_argument("--cruise-speed-mps", type=float, metavar="V", help="mission cruise speed")
     p.add_argument("--mass-kg", type=float, metavar="M", help="take-off mass")
-    p.set_defaults(func=run)
+    p.add_argument(
+        "--json", action="store_true", help="print the result as JSON instead of the summary"
+    )
+    p.set_defaults(func=run, flags=FLAGS)
 
 
-# --- reading inputs ---------------------------------------------------------------------
+def compose(args: argparse.Namespace) -> ComposedVehicle:
+    """The profile the flags describe, fully validated (raises ServiceError/UserError)."""
+    from app.cli import UserError
+    from app.cli._common import _with_hint, load_battery_arg, load_power_model_arg, read_json
+    from app.profiles import ProfileError, load_vehicle
+    from app.services.documents import parse_vehicle
+    from app.services.errors import InvalidInput
+    from app.services.vehicles import compose_vehicle
 
-
-def _read_json(path: str, flag: str) -> dict[str, Any]:
-    where = f"{flag} {path}"
     try:
-        size = os.stat(path).st_size
-        if size > MAX_PROFILE_BYTES:
-            raise UserError(f"{where}: file is larger than {MAX_PROFILE_BYTES} bytes")
-        with open(path, encoding="utf-8") as fh:
-            data = json.load(fh)
-    except FileNotFoundError:
-        raise UserError(f"{where}: no such file") from None
-    except OSError as exc:
-        raise UserError(f"{where}: cannot read: {exc.strerror or exc}") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise UserError(f"{where}: not valid JSON ({exc})") from None
-    if not isinstance(data, dict):
-        raise UserError(f"{where}: expected a JSON object, got a JSON {type(data).__name__}")
-    return data
-
-
-def _kind_of(data: dict[str, Any]) -> str:
-    """What a JSON object looks like: 'vehicle', 'power model', 'battery' or ''."""
-    kind = data.get("kind")
-    if kind == VEHICLE_KIND or ("battery" in data and "power_model" in data):
-        return "vehicle profile"
-    if kind == POWER_MODEL_KIND or "subsystem1" in data:
-        return "power model"
-    if "ecm" in data or "ocv_of_soc" in data:
-        return "battery model"
-    return ""
-
-
-def _load_battery(path: str) -> BatteryModel:
-    data = _read_json(path, "--battery")
-    where = f"--battery {path}"
-    kind = _kind_of(data)
-    if kind == "power model":
-        raise UserError(f"{where}: is a power model JSON, not a battery model (use --power-model)")
-    if kind == "vehicle profile":
-        raise UserError(f"{where}: is a vehicle profile, not a battery model (use --from)")
-    for key in ("cells_series", "cells_parallel"):
-        n = data.get(key, 1)
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise UserError(f"{where}: {key} must be an integer >= 1, got {n!r}")
-    try:
-        battery = BatteryModel.from_dict(data)
-    except KeyError as exc:
-        raise UserError(
-            f"{where}: not a battery model JSON (missing field {exc.args[0]!r}; "
-            "make one with fit-battery --json)"
-        ) from None
-    except (TypeError, ValueError, AttributeError, IndexError) as exc:
-        raise UserError(f"{where}: not a usable battery model ({exc})") from None
-    _check_battery(battery, where)
-    return battery
-
-
-def _load_power_model(path: str) -> PowerModel:
-    data = _read_json(path, "--power-model")
-    where = f"--power-model {path}"
-    kind = _kind_of(data)
-    if kind == "battery model":
-        raise UserError(f"{where}: is a battery model JSON, not a power model (use --battery)")
-    if kind == "vehicle profile":
-        raise UserError(f"{where}: is a vehicle profile, not a power model (use --from)")
-    try:
-        model = PowerModel.from_dict(data)
-        hover = float(model.power_now_w(0.0, 0.0)[0])
-        ahead = float(model.power_ahead_w(0.0, 0.0, 0.0)[0])
-    except KeyError as exc:
-        raise UserError(
-            f"{where}: not a power model JSON (missing field {exc.args[0]!r}; "
-            "make one with train-power)"
-        ) from None
-    except (TypeError, ValueError, AttributeError, IndexError) as exc:
-        raise UserError(f"{where}: not a usable power model ({exc})") from None
-    if model.maf_window < 1 or not (
-        math.isfinite(model.sample_period_s) and model.sample_period_s > 0
-    ):
-        raise UserError(
-            f"{where}: maf_window must be >= 1 and sample_period_s positive, got "
-            f"{model.maf_window} and {model.sample_period_s}"
-        )
-    if not (math.isfinite(hover) and math.isfinite(ahead)):
-        raise UserError(f"{where}: the model's hover power is not a finite number")
-    return model
-
-
-def _load_base(name_or_path: str) -> VehicleProfile:
-    try:
-        return load_vehicle(name_or_path)
+        base = load_vehicle(args.base)
     except ProfileError as exc:
-        kind = ""
-        if os.path.isfile(name_or_path):
-            with contextlib.suppress(OSError, UnicodeDecodeError, ValueError):
-                with open(name_or_path, encoding="utf-8") as fh:
-                    data = json.load(fh)
-                kind = _kind_of(data) if isinstance(data, dict) else ""
-        if kind == "battery model":
-            raise UserError(
-                f"--from {name_or_path}: is a battery model, not a vehicle profile (use --battery)"
-            ) from None
-        if kind == "power model":
-            raise UserError(
-                f"--from {name_or_path}: is a power model, not a vehicle profile "
-                "(use --power-model)"
-            ) from None
+        if Path(args.base).is_file():
+            # Say what the file is when it is another kind of document.
+            label = f"--from {args.base}"
+            try:
+                parse_vehicle(read_json(args.base, label=label), source=label)
+            except InvalidInput as inner:
+                raise _with_hint(inner) from None
         raise UserError(f"--from {exc}") from None
-
-
-def _check_battery(battery: BatteryModel, where: str) -> None:
-    """Checks BatteryModel itself does not make: positive sizes, a usable OCV curve."""
-    for label, value in (
-        ("capacity_ah", battery.capacity_ah),
-        ("nominal_voltage_v", battery.nominal_voltage_v),
-    ):
-        if not (math.isfinite(value) and value > 0):
-            raise UserError(f"{where}: {label} must be a positive number, got {value!r}")
-    try:
-        ocv_lo = float(battery.ocv_of_soc(0.0))
-        ocv_hi = float(battery.ocv_of_soc(1.0))
-        soc_mid = float(battery.soc_of_ocv(float(battery.ocv_of_soc(0.5))))
-    except (TypeError, ValueError, IndexError) as exc:
-        raise UserError(f"{where}: cannot evaluate the OCV models ({exc})") from None
-    if not (math.isfinite(ocv_lo) and math.isfinite(ocv_hi) and ocv_hi > ocv_lo > 0):
-        raise UserError(
-            f"{where}: OCV(SoC) must rise from SoC 0 to 1, got {ocv_lo:g} V to {ocv_hi:g} V"
-        )
-    if not math.isfinite(soc_mid):
-        raise UserError(f"{where}: SoC(OCV) is not finite inside the OCV range")
-    if not 0.9 * ocv_lo <= battery.nominal_voltage_v <= 1.1 * ocv_hi:
-        raise UserError(
-            f"{where}: nominal voltage {battery.nominal_voltage_v:g} V does not fit the "
-            f"battery's OCV range {ocv_lo:.2f}-{ocv_hi:.2f} V"
-        )
-
-
-def _finite(value: float | None, flag: str) -> None:
-    if value is not None and not math.isfinite(value):
-        raise UserError(f"{flag} must be a finite number, got {value}")
-
-
-# --- composing --------------------------------------------------------------------------
-
-
-@dataclasses.dataclass(frozen=True)
-class _Composed:
-    profile: VehicleProfile
-    base: VehicleProfile
-    changes: tuple[str, ...]
-    v_b_s_note: str
-    cell_note: str
-
-
-def _with_capacity(battery: BatteryModel, capacity_ah: float) -> BatteryModel:
-    # Same cells, more or less charge: C_T = 3600 Q_B eta (Eq. 20) keeps its eta.
-    ratio = capacity_ah / battery.capacity_ah
-    ecm = battery.ecm
-    return dataclasses.replace(
-        battery,
-        capacity_ah=capacity_ah,
-        ecm=EcmParameters(
-            r_i_ohm=ecm.r_i_ohm, r_d_ohm=ecm.r_d_ohm, c_d_f=ecm.c_d_f, c_t_f=ecm.c_t_f * ratio
-        ),
+    battery = load_battery_arg(args.battery) if args.battery else None
+    power_model = load_power_model_arg(args.power_model) if args.power_model else None
+    return compose_vehicle(
+        base=base,
+        battery=battery,
+        power_model=power_model,
+        cells_series=args.cells_series,
+        cells_parallel=args.cells_parallel,
+        capacity_ah=args.capacity_ah,
+        delta_t_max=args.delta_t_max,
+        v_b_s_v=args.v_b_s,
+        soc_s=args.soc_s,
+        cruise_speed_mps=args.cruise_speed_mps,
+        mass_kg=args.mass_kg,
+        name=args.name if args.name is not None else Path(args.out).stem,
+        battery_label=str(args.battery),
+        power_model_label=str(args.power_model),
     )
 
 
-def compose(args: argparse.Namespace) -> _Composed:
-    """The profile the flags describe, fully validated; raises UserError."""
-    for flag in ("capacity_ah", "delta_t_max", "v_b_s", "soc_s", "cruise_speed_mps", "mass_kg"):
-        _finite(getattr(args, flag), "--" + flag.replace("_", "-"))
-    base = _load_base(args.base)
-    changes: list[str] = []
-
-    battery = base.battery
-    if args.battery:
-        battery = _load_battery(args.battery)
-        changes.append(f"battery from {args.battery}")
-    if args.cells_series is not None or args.cells_parallel is not None:
-        s = battery.cells_series if args.cells_series is None else args.cells_series
-        p = battery.cells_parallel if args.cells_parallel is None else args.cells_parallel
-        if s < 1 or p < 1:
-            raise UserError(f"--cells-series and --cells-parallel must be >= 1, got {s} and {p}")
-        if (s, p) != (battery.cells_series, battery.cells_parallel):
-            old = f"{battery.cells_series}S{battery.cells_parallel}P"
-            try:
-                battery = rescale_pack(battery, s, p)
-            except ValueError as exc:
-                raise UserError(f"cannot rescale the battery: {exc}") from None
-            changes.append(f"cells rearranged {old} -> {s}S{p}P")
-    if args.capacity_ah is not None:
-        if not args.capacity_ah > 0:
-            raise UserError(f"--capacity-ah must be positive, got {args.capacity_ah}")
-        battery = _with_capacity(battery, args.capacity_ah)
-        changes.append(f"capacity {args.capacity_ah:g} Ah")
-    _check_battery(battery, "the battery")
-
-    per_cell_v = battery.nominal_voltage_v / battery.cells_series
-    cell_note = ""
-    if not CELL_NOMINAL_RANGE_V[0] <= per_cell_v <= CELL_NOMINAL_RANGE_V[1]:
-        cell_note = (
-            f"note: {per_cell_v:.2f} V nominal per cell is not a lithium cell's; check that "
-            f"the battery's cells_series ({battery.cells_series}) is right"
-        )
-
-    power_model = base.power_model
-    if args.power_model:
-        power_model = _load_power_model(args.power_model)
-        changes.append(f"power model from {args.power_model}")
-
-    s0, s1 = base.battery.cells_series, battery.cells_series
-    margin = base.margin
-    v_b_s_note = ""
-    if args.v_b_s is not None:
-        v_b_s = args.v_b_s
-        v_b_s_note = "(given)"
-    elif s1 != s0:
-        v_b_s = margin.v_b_s_v * s1 / s0
-        v_b_s_note = (
-            f"(scaled from {margin.v_b_s_v:.2f} V with the cells in series, {s0}S -> {s1}S)"
-        )
-        changes.append(f"V_b,s scaled to {v_b_s:.2f} V")
-    else:
-        v_b_s = margin.v_b_s_v
-    try:
-        margin = MarginSettings(
-            delta_t_max=margin.delta_t_max if args.delta_t_max is None else args.delta_t_max,
-            v_b_s_v=v_b_s,
-            soc_s=margin.soc_s if args.soc_s is None else args.soc_s,
-        )
-    except ValueError as exc:
-        flags = {"delta_t_max": "--delta-t-max", "v_b_s_v": "--v-b-s", "soc_s": "--soc-s"}
-        which = next((f for k, f in flags.items() if str(exc).startswith(k)), "margin")
-        raise UserError(f"{which}: {exc}") from None
-    ocv_full = float(battery.ocv_of_soc(1.0))
-    if not margin.v_b_s_v < ocv_full:
-        raise UserError(
-            f"V_b,s {margin.v_b_s_v:.2f} V is not below the battery's full-charge OCV "
-            f"{ocv_full:.2f} V: no charge would be usable (set --v-b-s)"
-        )
-    for flag in ("delta_t_max", "v_b_s", "soc_s"):
-        if getattr(args, flag) is not None:
-            changes.append(f"--{flag.replace('_', '-')} {getattr(args, flag):g}")
-
-    navigation = base.navigation
-    if args.cruise_speed_mps is not None:
-        if args.cruise_speed_mps > navigation.max_horizontal_speed_mps:
-            raise UserError(
-                f"--cruise-speed-mps {args.cruise_speed_mps:g} exceeds the profile's maximum "
-                f"horizontal speed {navigation.max_horizontal_speed_mps:g} m/s"
-            )
-        try:
-            navigation = dataclasses.replace(navigation, cruise_speed_mps=args.cruise_speed_mps)
-        except ValueError as exc:
-            raise UserError(f"--cruise-speed-mps: {exc}") from None
-        changes.append(f"cruise speed {args.cruise_speed_mps:g} m/s")
-    mass_kg = base.mass_kg
-    if args.mass_kg is not None:
-        if not args.mass_kg > 0:
-            raise UserError(f"--mass-kg must be positive, got {args.mass_kg}")
-        mass_kg = args.mass_kg
-        changes.append(f"mass {args.mass_kg:g} kg")
-
-    name = (args.name if args.name is not None else Path(args.out).stem).strip()
-    if not name:
-        raise UserError("--name must not be empty")
-    description = base.description
-    if changes:
-        description = f"made by make-vehicle from {base.name}: " + "; ".join(changes)
-    try:
-        profile = VehicleProfile(
-            name=name,
-            battery=battery,
-            power_model=power_model,
-            margin=margin,
-            navigation=navigation,
-            mass_kg=mass_kg,
-            rotors=base.rotors,
-            # Eq. (33)'s prior was fitted to the base battery's voltages.
-            thrust_voltage_alpha=base.thrust_voltage_alpha if s1 == s0 else None,
-            description=description,
-        )
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
-    return _Composed(profile, base, tuple(changes), v_b_s_note, cell_note)
-
-
-# --- writing ----------------------------------------------------------------------------
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file in the same directory."""
-    if path.is_dir():
-        raise UserError(f"--out {path}: is a directory")
-    directory = path.parent
-    try:
-        fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise UserError(
-            f"--out {path}: cannot write in {directory}: {exc.strerror or exc}"
-        ) from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file mode
-        os.replace(tmp, path)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise UserError(f"--out {path}: cannot write: {exc.strerror or exc}") from None
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
 def run(args: argparse.Namespace) -> int:
+    from app.services.documents import dump_vehicle, dumps
+    from app.services.files import resolve_output, write_atomic
+
+    label = f"--out {args.out}"
+    resolve_output(args.out, label=label)  # a directory or a missing one: before any work
     composed = compose(args)
-    out = Path(args.out)
-    text = json.dumps(composed.profile.to_dict(), indent=1) + "\n"
-    try:
-        # What evaluate/replay will do with the file, before it exists.
-        profile_from_dict(json.loads(text), source=str(out))
-    except ProfileError as exc:  # pragma: no cover - compose() validated everything
-        raise UserError(f"the composed profile does not load back: {exc}") from None
-    _write_atomic(out, text)
-    print(format_summary(composed, str(out)))
+    write_atomic(args.out, dumps(dump_vehicle(composed.vehicle)) + "\n", label=label)
+    if args.json:
+        emit_json(composed.to_json())
+    else:
+        emit(format_summary(composed, str(args.out)))
     return 0
 
 
-def format_summary(c: _Composed, out: str) -> str:
-    v = c.profile
+def format_summary(c: ComposedVehicle, out: str) -> str:
+    v = c.vehicle
     b = v.battery
     e = b.ecm
     pm = v.power_model

@@ -64,6 +64,7 @@ def format_update(u: Any) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from app.core.mission.commands import POSITIONAL
+    from app.core.serial import json_safe
     from app.profiles import ProfileError, load_vehicle
     from app.vehicles.mavsdk_monitor import MavsdkMonitor, VehicleLinkError, check_monitor_url
 
@@ -104,7 +105,11 @@ def run(args: argparse.Namespace) -> int:
             )
         try:
             for u in monitor.updates(duration_s=args.duration_s):
-                line = json.dumps(u.to_dict()) if args.json_lines else format_update(u)
+                line = (
+                    json.dumps(json_safe(u.to_dict()), allow_nan=False)
+                    if args.json_lines
+                    else format_update(u)
+                )
                 print(line, flush=True)
         except VehicleLinkError as exc:
             raise UserError(str(exc)) from None

@@ -8,17 +8,14 @@ LOG may be ``LOG@START:END`` to replay only a window of the record.
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+from app.cli import check_png_path, emit, emit_json, save_figure
 
-from app.cli import UserError, save_figure
-from app.core.estimator import MissionAhead, ReplayResult, ReplaySettings, replay_flight
-from app.core.power import PowerModel
-from app.logs import LogError
-from app.logs.selection import load_log_argument
+if TYPE_CHECKING:
+    from app.core.estimator import ReplayResult
+
+FLAGS = {"interval_s": "--interval", "soc0": "--soc0"}
 
 
 def register(subparsers: Any) -> None:
@@ -44,67 +41,36 @@ def register(subparsers: Any) -> None:
     p.add_argument("--soc0", type=float, default=None, help="initial SoC (default: from voltage)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", help="write Fig. 14 / Fig. 17 counterparts to this PNG")
-    p.set_defaults(func=run)
-
-
-def _vehicle(args: argparse.Namespace) -> Any:
-    from app.profiles import ProfileError, load_vehicle
-
-    try:
-        vehicle = load_vehicle(args.vehicle)
-    except ProfileError as exc:
-        raise UserError(str(exc)) from None
-    if args.power_model:
-        try:
-            with open(args.power_model, encoding="utf-8") as fh:
-                model = PowerModel.from_dict(json.load(fh))
-        except OSError as exc:
-            raise UserError(f"{args.power_model}: cannot read: {exc.strerror or exc}") from None
-        except (ValueError, KeyError, TypeError) as exc:
-            raise UserError(f"{args.power_model}: not a power model JSON ({exc})") from None
-        vehicle = dataclasses.replace(vehicle, power_model=model)
-    return vehicle
-
-
-def _mission(path: str, vehicle: Any) -> MissionAhead:
-    from app.core.mission.legs import plan_legs
-    from app.core.mission.parse import MissionError, read_mission_file
-    from app.core.mission.profile import velocity_profile
-
-    try:
-        mission = read_mission_file(path)
-        prof = velocity_profile(plan_legs(mission, vehicle.navigation), vehicle.navigation)
-    except MissionError as exc:
-        raise UserError(str(exc)) from None
-    return MissionAhead(
-        v_v_mps=prof.v_v_mps, v_h_mps=prof.v_h_mps, duration_s=prof.duration_s,
-        item_index=np.asarray(prof.item_index, dtype=np.int64),
-    )  # fmt: skip
+    p.set_defaults(func=run, flags=FLAGS)
 
 
 def run(args: argparse.Namespace) -> int:
+    from app.cli import UserError
+    from app.cli._common import load_mission_arg, load_power_model_arg, load_vehicle_arg
+    from app.logs import LogError
+    from app.logs.selection import load_log_argument
+    from app.services.replay import replay
+
+    if args.plot is not None:
+        check_png_path(args.plot)
+    vehicle = load_vehicle_arg(args.vehicle)
+    model = load_power_model_arg(args.power_model) if args.power_model else None
+    mission = load_mission_arg(args.mission) if args.mission else None
     try:
         record = load_log_argument(args.log)
     except LogError as exc:
         raise UserError(str(exc)) from None
-    vehicle = _vehicle(args)
-    mission = _mission(args.mission, vehicle) if args.mission else None
-    try:
-        settings = ReplaySettings(waypoint_interval_s=args.interval, soc0=args.soc0)
-        result = replay_flight(record, vehicle, settings=settings, mission=mission)
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
+    report = replay(
+        record, vehicle, power_model=model, mission=mission, interval_s=args.interval,
+        soc0=args.soc0,
+    )  # fmt: skip
     if args.plot:
-        plot_replay(result, args.plot, title=record.source)
+        plot_replay(report.result, args.plot, title=record.source)
     if args.json:
-        out = result.to_dict()
-        out["source"] = record.source
-        out["vehicle"] = vehicle.name
-        print(json.dumps(out, indent=1))
+        emit_json(report.to_json())
         return 0
-    print(format_replay(result, record.source, vehicle.name))
-    if args.plot:
-        print(f"wrote {args.plot}")
+    text = format_replay(report.result, record.source, report.vehicle.name)
+    emit(text + (f"\nwrote {args.plot}" if args.plot else ""))
     return 0
 
 

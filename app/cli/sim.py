@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 from typing import Any
 
@@ -73,21 +74,19 @@ def register(subparsers: Any) -> None:
         "offline into --out-dir",
     )
     p.add_argument("--out-dir", type=Path, help="directory for --training records")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, flags={"soc0": "--soc0"})
 
 
 def _build(args: argparse.Namespace) -> tuple[Any, ...]:
-    from app.core.mission.parse import MissionError, read_mission_file
-    from app.profiles import ProfileError, load_vehicle
+    from app.cli._common import load_mission_arg
+    from app.profiles import load_vehicle
+    from app.services.evaluation import check_soc0
     from app.sim.faults import parse_fault
     from app.sim.training import validation_mission
     from app.sim.vehicle import truth_vehicle
     from app.sim.wind import WindSettings
 
-    try:
-        profile = load_vehicle(args.vehicle)
-    except ProfileError as exc:
-        raise UserError(str(exc)) from None
+    profile = load_vehicle(args.vehicle)
     try:
         truth = truth_vehicle(profile.name)
     except ValueError as exc:
@@ -103,18 +102,15 @@ def _build(args: argparse.Namespace) -> tuple[Any, ...]:
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    if not 0.0 <= args.soc0 <= 1.0:
-        raise UserError(f"--soc0 must be in [0, 1], got {args.soc0}")
+    # The same rule as evaluate: a start SoC in (0, 1].
+    check_soc0(args.soc0, name="soc0")
     mission = None
     if args.mission is not None:
-        try:
-            mission = (
-                validation_mission()
-                if args.mission == VALIDATION_NAME
-                else read_mission_file(args.mission)
-            )
-        except MissionError as exc:
-            raise UserError(str(exc)) from None
+        mission = (
+            validation_mission()
+            if args.mission == VALIDATION_NAME
+            else load_mission_arg(args.mission)
+        )
     return profile, truth, faults, wind, mission
 
 
@@ -128,11 +124,26 @@ def _summary(res: Any) -> str:
     )
 
 
-def run(args: argparse.Namespace) -> int:
+def _write_record(record: Any, path: Path, label: str) -> None:
+    """Atomically: a failed write (disk full) leaves no partial record."""
     from app.logs.csv_record import write_record_csv
+    from app.services.files import atomic_output
+
+    with atomic_output(path, label=label) as tmp:
+        write_record_csv(record, tmp, with_metadata=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.services.files import resolve_output
     from app.sim.simulator import SimConfig, Simulator
     from app.sim.training import training_flights
 
+    for name in ("speedup", "wind_kmh", "gust_kmh", "wind_from_deg"):
+        value = getattr(args, name)
+        if not math.isfinite(value):
+            raise UserError(f"--{name.replace('_', '-')} must be a finite number, got {value}")
+    if args.log is not None:
+        resolve_output(args.log, label=f"--log {args.log}")
     profile, truth, faults, wind, mission = _build(args)
     rng = np.random.default_rng(args.seed)
     if args.training:
@@ -142,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
         results = training_flights(args.training, rng, vehicle=truth, nav=profile.navigation)
         for k, res in enumerate(results):
             path = args.out_dir / f"training-{k:03d}.csv"
-            write_record_csv(res.record, path, with_metadata=True)
+            _write_record(res.record, path, str(path))
             print(f"{path}: {len(res.record)} samples, {res.end_time_s:.0f} s, {res.end_reason}")
         return 0
     if mission is None:
@@ -186,9 +197,6 @@ def run(args: argparse.Namespace) -> int:
             return 0
         res = sim.result()
     if args.log is not None:
-        try:
-            write_record_csv(res.record, args.log, with_metadata=True)
-        except OSError as exc:
-            raise UserError(f"{args.log}: cannot write ({exc.strerror or exc})") from None
+        _write_record(res.record, args.log, f"--log {args.log}")
     print(_summary(res))
     return 0

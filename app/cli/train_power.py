@@ -8,21 +8,20 @@ ground and idle samples excluded by the rule of :mod:`app.logs.training`. Any LO
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import os
 import sys
-import tempfile
-import time
 from typing import Any, TextIO
 
-import numpy as np
+from app.cli import emit, emit_json
 
-from app.cli import UserError
-from app.core.power_training import TrainingSettings, train_power_model
-from app.logs import LogError
-from app.logs.selection import load_log_argument
-from app.logs.training import power_samples
+FLAGS = {
+    "n_particles": "--particles",
+    "n_iterations": "--iterations",
+    "seed": "--seed",
+    "maf_window": "--maf-window",
+    "e_p_lead_s": "--e-p-lead-s",
+    "workers": "--workers",
+}
 
 
 def register(subparsers: Any) -> None:
@@ -61,95 +60,103 @@ def register(subparsers: Any) -> None:
         help="parallel worker processes (default: one per CPU; the model does not depend on it)",
     )
     p.add_argument("--out", required=True, help="model JSON to write")
-    p.add_argument("--no-progress", action="store_true", help="do not draw the progress bar")
-    p.set_defaults(func=run)
+    p.add_argument("--no-progress", action="store_true", help="do not show progress")
+    p.add_argument(
+        "--json", action="store_true", help="print the training report as JSON (after training)"
+    )
+    p.set_defaults(func=run, flags=FLAGS)
 
 
-class ProgressBar:
-    """A one-line progress bar on a terminal stream, fed by the training callback."""
+class Progress:
+    """PSO progress on stderr: a tqdm bar on a terminal, plain lines otherwise.
 
-    def __init__(self, stream: TextIO, width: int = 30) -> None:
+    tqdm detects a terminal; in a file or a pipe there are no ``\\r`` frames, only a line
+    every tenth of the iterations and at the end of each subsystem.
+    """
+
+    def __init__(self, stream: TextIO) -> None:
         self.stream = stream
-        self.width = width
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self.bar: Any = None
         self.current: int | None = None
-        self.calls = 0
+        self.last_line = -1
 
     def __call__(
         self, subsystem: int, iteration: int, n_iterations: int, best_cost: float,
         best_m_clusters: int, best_m: float,
     ) -> None:  # fmt: skip
-        self.calls += 1
-        if self.current is not None and subsystem != self.current:
-            self.stream.write("\n")
-        self.current = subsystem
-        frac = min(max(iteration / max(n_iterations, 1), 0.0), 1.0)
-        filled = round(frac * self.width)
-        bar = "#" * filled + "-" * (self.width - filled)
-        self.stream.write(
-            f"\rsubsystem {subsystem} [{bar}] {iteration:>4}/{n_iterations} "
-            f"cost {best_cost:8.2f}  M={best_m_clusters:<2d} m={best_m:.2f}"
-        )
-        self.stream.flush()
+        label = f"cost {best_cost:8.2f}  M={best_m_clusters:<2d} m={best_m:.2f}"
+        if self.tty:
+            from tqdm import tqdm
 
-    def close(self) -> None:
-        if self.current is not None:
-            self.stream.write("\n")
+            if subsystem != self.current:
+                self.close()
+                self.bar = tqdm(
+                    total=n_iterations, desc=f"subsystem {subsystem}", file=self.stream,
+                    unit="it", leave=True, dynamic_ncols=True,
+                )  # fmt: skip
+            self.current = subsystem
+            self.bar.n = iteration
+            self.bar.set_postfix_str(label, refresh=False)
+            self.bar.refresh()
+            return
+        if subsystem != self.current:
+            self.current, self.last_line = subsystem, -1
+        step = max(n_iterations // 10, 1)
+        tenth = iteration // step
+        if tenth != self.last_line or iteration >= n_iterations:
+            if iteration >= n_iterations and self.last_line == n_iterations:
+                return
+            self.last_line = n_iterations if iteration >= n_iterations else tenth
+            self.stream.write(
+                f"subsystem {subsystem}: iteration {iteration}/{n_iterations}, best {label}\n"
+            )
             self.stream.flush()
 
-
-def _load(args_logs: list[str]) -> list[Any]:
-    try:
-        return [load_log_argument(a) for a in args_logs]
-    except LogError as exc:
-        raise UserError(str(exc)) from None
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
 
 
-def _check_out(path: str) -> None:
-    """Refuse an --out that cannot be written, before minutes of training are spent."""
-    if os.path.isdir(path):
-        raise UserError(f"--out {path}: is a directory; give the model JSON file to write")
-    parent = os.path.dirname(path) or "."
-    if not os.path.isdir(parent):
-        raise UserError(f"--out {path}: the directory {parent} does not exist")
-    try:
-        # os.access says yes to root everywhere (even /proc): try creating a file instead
-        fd, probe = tempfile.mkstemp(dir=parent, prefix=".flightmargin-", suffix=".tmp")
-    except OSError as exc:
-        raise UserError(
-            f"--out {path}: cannot create files in {parent} ({exc.strerror or exc})"
-        ) from None
-    os.close(fd)
-    os.unlink(probe)
-    if os.path.exists(path) and not os.access(path, os.W_OK):
-        raise UserError(f"--out {path}: the file exists and is not writable")
+def _log_inputs(args_logs: list[str]) -> list[Any]:
+    from pathlib import Path
+
+    from app.cli import UserError
+    from app.logs import LogError
+    from app.logs.selection import parse_log_argument
+    from app.services.power_models import LogInput
+
+    out = []
+    for arg in args_logs:
+        try:
+            path, start, end = parse_log_argument(arg)
+        except LogError as exc:
+            raise UserError(str(exc)) from None
+        if not Path(path).is_file():
+            raise UserError(f"{path}: no such file" if not Path(path).exists() else
+                            f"{path}: not a file")  # fmt: skip
+        out.append(LogInput(arg, Path(path), start, end))
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.particles < 2 or args.iterations < 1:
-        raise UserError("--particles must be >= 2 and --iterations >= 1")
-    if args.workers < 1:
-        raise UserError(f"--workers must be >= 1, got {args.workers}")
+    import time
+
+    from app.cli import UserError
+    from app.core.power_training import TrainingSettings
+    from app.services.documents import dumps
+    from app.services.files import check_writable, write_atomic
+    from app.services.power_models import check_settings, train_power
+
     if args.e_p_lead_s is not None and not (
-        math.isfinite(args.e_p_lead_s) and args.e_p_lead_s >= 0
+        args.e_p_lead_s == args.e_p_lead_s and 0 <= args.e_p_lead_s < float("inf")
     ):
         raise UserError(
             f"--e-p-lead-s must be a finite number of seconds >= 0, got {args.e_p_lead_s}"
         )
-    _check_out(args.out)
-    records = _load(args.logs)
-    try:
-        samples, selections = power_samples(records)
-        validation = None
-        if args.validation:
-            validation, vsel = power_samples(_load(args.validation), first_flight_id=10_000)
-            selections += vsel
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
-    for s in selections:
-        print(
-            f"{s.source}: {s.kept} of {s.total} samples in flight "
-            f"(in air {s.in_air}, settled {s.settled}, powered {s.powered})"
-        )
+    if args.workers < 1:
+        raise UserError(f"--workers must be >= 1, got {args.workers}")
     kw: dict[str, Any] = {
         "n_particles": args.particles, "n_iterations": args.iterations,
         "workers": args.workers,
@@ -159,44 +166,46 @@ def run(args: argparse.Namespace) -> int:
     if args.e_p_lead_s is not None:
         kw["e_p_lead_s"] = args.e_p_lead_s
     settings = TrainingSettings(**kw)
-    bar = None if args.no_progress else ProgressBar(sys.stderr)
+    check_settings(settings)
+    label = f"--out {args.out}"
+    check_writable(args.out, label=label)  # before minutes of training
+    logs = _log_inputs(args.logs)
+    validation = _log_inputs(args.validation or [])
+    progress = None if args.no_progress else Progress(sys.stderr)
     started = time.perf_counter()
     try:
-        model = train_power_model(
-            samples, np.random.default_rng(args.seed), validation=validation,
-            settings=settings, progress=bar,
+        report = train_power(
+            logs, settings=settings, progress=progress, validation_logs=validation,
+            seed=args.seed,
         )  # fmt: skip
-    except ValueError as exc:
-        raise UserError(f"training failed: {exc}") from None
     finally:
-        if bar is not None:
-            bar.close()
-    training = dict(model.training)
-    training["logs"] = list(args.logs)
-    training["validation_logs"] = list(args.validation or [])
-    training["seed"] = args.seed
-    training["selection_rule"] = "app.logs.training (in air, armed, settled 3 s, powered)"
-    out = model.to_dict()
-    out["training"] = training
-    try:
-        with open(args.out, "w", encoding="utf-8") as fh:
-            json.dump(out, fh, indent=1)
-    except OSError as exc:
-        raise UserError(f"{args.out}: cannot write: {exc.strerror or exc}") from None
+        if progress is not None:
+            progress.close()
+    write_atomic(args.out, dumps(report.model_document()) + "\n", label=label)
+    if args.json:
+        emit_json(report.to_json())
+        return 0
+    model = report.model
+    lines = [
+        f"{s.source}: {s.kept} of {s.total} samples in flight "
+        f"(in air {s.in_air}, settled {s.settled}, powered {s.powered})"
+        for s in report.selections
+    ]
     t1, t2 = model.training["subsystem1"], model.training["subsystem2"]
     v = model.validation
-    print(f"samples: {len(samples)} in flight ({samples.sample_period_s:g} s period)")
-    print(f"subsystem 1: M1 = {t1['clusters']} clusters, m1 = {t1['fcm_exponent_m']:.3f}")
-    print(f"subsystem 2: M2 = {t2['clusters']} clusters, m2 = {t2['fcm_exponent_m']:.3f}")
-    print(
-        f"validation |e_p|: mean {v['mean_abs_error_w']:.2f} W, max {v['max_abs_error_w']:.2f} W "
-        f"({v['n_samples']} samples)"
-    )
+    lines += [
+        f"samples: {report.n_samples} in flight ({report.sample_period_s:g} s period)",
+        f"subsystem 1: M1 = {t1['clusters']} clusters, m1 = {t1['fcm_exponent_m']:.3f}",
+        f"subsystem 2: M2 = {t2['clusters']} clusters, m2 = {t2['fcm_exponent_m']:.3f}",
+        f"validation |e_p|: mean {v['mean_abs_error_w']:.2f} W, "
+        f"max {v['max_abs_error_w']:.2f} W ({v['n_samples']} samples)",
+    ]
     s1 = v.get("subsystem1", {})
     if s1:
-        print(
+        lines.append(
             f"subsystem 1 validation |e_p|: mean {s1['mean_abs_error_w']:.2f} W, "
             f"max {s1['max_abs_error_w']:.2f} W"
         )
-    print(f"trained in {time.perf_counter() - started:.1f} s; wrote {args.out}")
+    lines.append(f"trained in {time.perf_counter() - started:.1f} s; wrote {args.out}")
+    emit("\n".join(lines))
     return 0

@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from app.core.battery.ekf import EkfNoise
 from app.core.online import OnlineEstimator, OnlineSettings, Prediction
 from app.core.record import FlightRecord
+from app.core.serial import json_safe
 from app.core.vehicle import VehicleProfile
 
 FloatArray = NDArray[np.float64]
@@ -137,9 +138,9 @@ class ReplayTimeline:
         cols = {n: getattr(self, n) for n in names}
         rows = []
         for k in range(self.time_s.size):
-            row = {n: _jsonable(float(cols[n][k])) for n in names}
-            row["alpha_1"] = _jsonable(float(self.alpha[k, 0]))
-            row["alpha_2"] = _jsonable(float(self.alpha[k, 1]))
+            row = {n: json_safe(float(cols[n][k])) for n in names}
+            row["alpha_1"] = json_safe(float(self.alpha[k, 0]))
+            row["alpha_2"] = json_safe(float(self.alpha[k, 1]))
             rows.append(row)
         return rows
 
@@ -198,13 +199,13 @@ class ReplayResult:
 
     def to_dict(self, *, traces: bool = False) -> dict[str, Any]:
         out: dict[str, Any] = {
-            "max_abs_error_s": _jsonable(self.max_abs_error_s),
-            "mean_abs_error_s": _jsonable(self.mean_abs_error_s),
-            "max_abs_error_share": _jsonable(self.max_abs_error_share),
-            "mean_abs_error_share": _jsonable(self.mean_abs_error_share),
+            "max_abs_error_s": json_safe(self.max_abs_error_s),
+            "mean_abs_error_s": json_safe(self.mean_abs_error_s),
+            "max_abs_error_share": json_safe(self.max_abs_error_share),
+            "mean_abs_error_share": json_safe(self.mean_abs_error_share),
             "flight_time_s": self.flight_time_s,
-            "mean_power_w": _jsonable(self.mean_power_w),
-            "energy_used_j": _jsonable(self.energy_used_j),
+            "mean_power_w": json_safe(self.mean_power_w),
+            "energy_used_j": json_safe(self.energy_used_j),
             "n_waypoints": int(self.timeline.time_s.size),
             "waypoint_source": self.waypoint_source,
             "prediction_source": self.prediction_source,
@@ -214,15 +215,15 @@ class ReplayResult:
             },
             "soc": {
                 "soc0": self.soc0,
-                "ekf_vs_coulomb_max_abs": _jsonable(self.soc_ekf_vs_cc_max_abs),
-                "ekf_vs_coulomb_final": _jsonable(self.soc_ekf_vs_cc_final),
+                "ekf_vs_coulomb_max_abs": json_safe(self.soc_ekf_vs_cc_max_abs),
+                "ekf_vs_coulomb_final": json_safe(self.soc_ekf_vs_cc_final),
             },
             "timeline": self.timeline.to_rows(),
             "warnings": list(self.warnings),
         }
         if traces:
             out["traces"] = {
-                k: [_jsonable(float(x)) for x in getattr(self.traces, k)]
+                k: [json_safe(float(x)) for x in getattr(self.traces, k)]
                 for k in ("time_s", "power_w", "power_now_w", "e_p_smoothed_w", "soc_ekf", "soc_cc")
             }
         return out
@@ -249,10 +250,6 @@ def mission_seq_offset(record: FlightRecord) -> tuple[int, str | None]:
         "the record does not say which autopilot wrote mission_seq: taken as the mission "
         "file's sequence numbers (home = 0, ArduPilot); for PX4 pass seq_offset=1"
     )
-
-
-def _jsonable(x: float) -> float | None:
-    return None if not np.isfinite(x) else x
 
 
 def _fill_gaps(t: FloatArray, y: FloatArray) -> FloatArray:

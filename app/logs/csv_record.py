@@ -103,7 +103,7 @@ def read_record_csv(path: str | Path) -> FlightRecord:
     """
     p = str(path)
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
             lines = fh.read().splitlines()
     except OSError as exc:
         raise LogError(f"{p}: cannot read: {exc.strerror or exc}") from None
@@ -127,7 +127,10 @@ def read_record_csv(path: str | Path) -> FlightRecord:
     if i >= len(lines):
         raise LogError(f"{p}: no header line (expected {', '.join(COLUMNS[:3])}, ...)")
     header_line = i + 1
-    header = [h.strip() for h in next(csv.reader([lines[i]]))]
+    try:
+        header = [h.strip() for h in next(csv.reader([lines[i]]))]
+    except csv.Error as exc:
+        raise LogError(f"{p}: line {header_line}: not a CSV header ({exc})") from None
     if tuple(header[: len(COLUMNS)]) != COLUMNS:
         missing = [c for c in COLUMNS if c not in header]
         if missing:
@@ -144,7 +147,10 @@ def read_record_csv(path: str | Path) -> FlightRecord:
         dup = sorted({h for h in header if header.count(h) > 1})
         raise LogError(f"{p}: line {header_line}: duplicate column(s) {', '.join(dup)}")
 
-    rows = list(csv.reader(lines[i + 1 :]))
+    try:
+        rows = list(csv.reader(lines[i + 1 :]))
+    except csv.Error as exc:  # a field over the csv module's 128 KiB limit, a NUL byte
+        raise LogError(f"{p}: not a readable record CSV ({exc})") from None
     body: list[list[str]] = []
     for j, row in enumerate(rows):
         if not row or (len(row) == 1 and not row[0].strip()):

@@ -11,6 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from app.core.record import FlightRecord
+from app.logs.checks import check_record
 from app.logs.csv_record import read_record_csv
 from app.logs.errors import LogError
 
@@ -39,7 +40,7 @@ def detect_format(path: str | Path) -> str:
         return "ulog"
     if head[:2] == b"\xa3\x95":
         return "dataflash-bin"
-    text = head.decode("utf-8", errors="replace")
+    text = head.decode("utf-8", errors="replace").removeprefix("\ufeff")
     first = next((ln for ln in text.splitlines() if ln.strip() and not ln.startswith("#")), "")
     if first.replace(" ", "").startswith("time_s,"):
         return "csv"
@@ -80,12 +81,14 @@ def load_flight_log(path: str | Path, *, require_current: bool = True) -> Flight
     if kind == "ulog":
         from app.logs.ulog import load_ulog
 
-        return load_ulog(p, require_current=require_current)
+        return check_record(load_ulog(p, require_current=require_current))
     if kind in ("dataflash-bin", "dataflash-text"):
         from app.logs.dataflash import load_dataflash
 
-        return load_dataflash(p, binary=kind == "dataflash-bin", require_current=require_current)
+        return check_record(
+            load_dataflash(p, binary=kind == "dataflash-bin", require_current=require_current)
+        )
     record = read_record_csv(p)
     if require_current and not (record["current_a"] == record["current_a"]).any():
         raise LogError(f"{p}: the record has no battery current, so energy cannot be measured")
-    return record
+    return check_record(record)

@@ -45,6 +45,7 @@ from app.core.battery.model import BatteryModel, EcmParameters
 from app.core.fuzzy import TrapezoidTS
 from app.core.margin import MarginSettings
 from app.core.power import FuzzySubsystem, PowerModel
+from app.core.serial import json_safe
 from app.core.vehicle import NavigationLimits, VehicleProfile
 from app.services.errors import InvalidInput, PayloadTooLarge
 
@@ -88,30 +89,17 @@ SUBSYSTEM_INPUTS = (("v_v_mps", "v_h_mps"), ("v_v_mps", "v_h_mps", "e_p_w"))
 
 # --------------------------------------------------------------------------- JSON policy
 
-
-def json_safe(obj: Any) -> Any:
-    """The one NaN/infinity policy: a non-finite float becomes ``None`` (JSON ``null``).
-
-    Also turns tuples into lists and numpy scalars/arrays into Python values, so the result
-    always passes ``json.dumps(..., allow_nan=False)``. Iterative on nesting depth only
-    through Python recursion over containers, which :data:`MAX_JSON_DEPTH` bounds for
-    parsed input.
-    """
-    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
-        return obj
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, int):
-        return obj
-    if isinstance(obj, np.generic):
-        return json_safe(obj.item())
-    if isinstance(obj, np.ndarray):
-        return json_safe(obj.tolist())
-    if isinstance(obj, Mapping):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [json_safe(v) for v in obj]
-    raise TypeError(f"not JSON data: {type(obj).__name__}")
+__all__ = [
+    "dump_battery",
+    "dump_power_model",
+    "dump_vehicle",
+    "dumps",
+    "json_safe",
+    "load_json_bytes",
+    "parse_battery",
+    "parse_power_model",
+    "parse_vehicle",
+]
 
 
 def dumps(obj: Any, *, indent: int | None = 1) -> str:
@@ -349,7 +337,22 @@ def _validation_error(exc: ValidationError, *, source: str, prefix: str = "") ->
     for err in exc.errors(include_url=False):
         field = _loc_str(tuple(err["loc"]), prefix)
         typ = err["type"]
+        ctx = err.get("ctx", {})
         msg = _TYPE_WORDS.get(typ)
+        if typ == "greater_than":
+            msg = (
+                "must be positive"
+                if ctx.get("gt") == 0
+                else f"must be greater than {ctx.get('gt')}"
+            )
+        elif typ == "greater_than_equal":
+            msg = f"must be at least {ctx.get('ge')}"
+        elif typ == "less_than_equal":
+            msg = f"must be at most {ctx.get('le')}"
+        elif typ == "less_than":
+            msg = f"must be less than {ctx.get('lt')}"
+        elif typ in ("too_short", "too_long"):
+            msg = f"must have {ctx.get('min_length', 0)}-{ctx.get('max_length', '...')} entries"
         if msg is None:
             msg = str(err["msg"])
             msg = msg.removeprefix("Value error, ").replace("Input should be", "must be")

@@ -51,7 +51,8 @@ def resolve_output(path: str | Path, *, label: str = "") -> tuple[Path, bool]:
     parent = real.parent
     if not parent.is_dir():
         raise InvalidInput(
-            f"cannot write in {parent}: the directory does not exist", location=(where,)
+            f"cannot write in {parent}: the directory {parent} does not exist",
+            location=(where,),
         )
     return real, True
 
@@ -67,7 +68,7 @@ def check_writable(path: str | Path, *, label: str = "") -> None:
         fd, probe = tempfile.mkstemp(dir=real.parent, prefix=".flightmargin-", suffix=".tmp")
     except OSError as exc:
         raise InvalidInput(
-            f"cannot write in {real.parent}: {_describe(exc)}", location=(where,)
+            f"cannot create files in {real.parent} ({_describe(exc)})", location=(where,)
         ) from None
     os.close(fd)
     os.unlink(probe)

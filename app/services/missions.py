@@ -108,19 +108,20 @@ def parse_mission(
             if n > max_items + 1:  # + the home row
                 raise _too_many(n, max_items, filename)
             return parse_wpl(body, filename)
-        if body[0] not in "[{":
-            raise InvalidInput(
-                "neither JSON (a QGroundControl .plan or native mission) nor a "
-                "'QGC WPL 110' waypoint file",
-                location=(filename,),
-            )
         encoded = body.encode("utf-8")
         if json_depth(encoded) > MAX_JSON_DEPTH:
             raise InvalidInput(
                 f"JSON nested deeper than {MAX_JSON_DEPTH} levels: not a mission",
                 location=(filename,),
             )
-        data = load_json_bytes(encoded, source=filename, max_bytes=max_bytes)
+        try:
+            data = load_json_bytes(encoded, source=filename, max_bytes=max_bytes)
+        except InvalidInput as exc:
+            raise InvalidInput(
+                exc.message.replace("not valid JSON", "not JSON", 1)
+                + " and not a 'QGC WPL 110' waypoint file",
+                location=exc.location,
+            ) from None
         n = _count_plan_items(data)
         if n > max_items:
             raise _too_many(n, max_items, filename)

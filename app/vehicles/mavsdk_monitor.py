@@ -39,6 +39,7 @@ from app.core.mission.model import HomePosition, Mission, MissionItem
 from app.core.mission.parse import mission_from_items
 from app.core.mission.profile import VelocityProfile, velocity_profile
 from app.core.online import OnlineEstimator
+from app.core.serial import json_safe
 from app.core.vehicle import VehicleProfile
 
 DEFAULT_URL = "udpin://0.0.0.0:14540"
@@ -127,10 +128,8 @@ class MonitorUpdate:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (non-finite numbers become ``None``)."""
-        return {
-            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-            for k, v in asdict(self).items()
-        }
+        out: dict[str, Any] = json_safe(asdict(self))
+        return out
 
 
 def mission_item_from_raw(raw: Any) -> MissionItem:

@@ -18,6 +18,7 @@ from app.core.estimator import replay_flight
 from app.core.power import FuzzySubsystem, PowerModel
 from app.logs.selection import load_log_argument
 from app.profiles import load_vehicle
+from app.services.documents import dump_battery
 
 REPO = Path(__file__).resolve().parents[2]
 HPPC = REPO / "tests" / "data" / "battery" / "ornl-cell-hppc-25c.csv"
@@ -88,7 +89,9 @@ def test_compose_fitted_battery_and_power_model_round_trips(
     vehicle = load_vehicle(out)
     battery_in = json.loads(fitted_4s.read_text(encoding="utf-8"))
     assert vehicle.name == "leaf quad"
-    assert vehicle.battery.to_dict() == battery_in  # the fitted battery, exactly
+    # the fitted battery, exactly (the document adds kind and version)
+    assert dump_battery(vehicle.battery) == battery_in
+    assert (battery_in["kind"], battery_in["version"]) == ("flightmargin.battery/1", 1)
     assert (vehicle.battery.cells_series, vehicle.battery.cells_parallel) == (4, 1)
     model = _power_model()
     vv, vh = np.array([-2.0, 0.0, 1.0, 0.5]), np.array([0.0, 5.0, 10.0, 3.0])
@@ -191,27 +194,31 @@ def _write(path: Path, text: str) -> Path:
                 "--battery",
                 str(_write(d / "pm.json", json.dumps(_power_model().to_dict()))),
             ],
-            "--battery {d}/pm.json: is a power model JSON, not a battery model (use --power-model)",
+            "--battery {d}/pm.json, field kind: is a power model, not a battery (expected kind "
+            "'flightmargin.battery') (use --power-model)",
         ),
         (
             lambda d: ["--power-model", str(_write(d / "b.json", json.dumps({"ecm": {}})))],
-            "--power-model {d}/b.json: is a battery model JSON, not a power model",
+            "--power-model {d}/b.json: is a battery, not a power model (use --battery)",
         ),
         (
             lambda d: ["--power-model", str(_write(d / "list.json", "[1, 2]"))],
-            "--power-model {d}/list.json: expected a JSON object, got a JSON list",
+            "--power-model {d}/list.json: a power model must be a JSON object, got a JSON array",
         ),
         (
             lambda d: ["--battery", str(_write(d / "half.json", json.dumps({"name": "x"})))],
-            "--battery {d}/half.json: not a battery model JSON (missing field",
+            "--battery {d}/half.json, field capacity_ah: is missing (and",
         ),
         (lambda d: ["--capacity-ah", "-2"], "--capacity-ah must be positive, got -2.0"),
         (lambda d: ["--capacity-ah", "nan"], "--capacity-ah must be a finite number"),
         (lambda d: ["--from", str(d / "missing.json")], "--from {d}/missing.json: no such"),
-        (lambda d: ["--soc-s", "1.5"], "--soc-s: soc_s must be in [0, 1), got 1.5"),
+        (lambda d: ["--soc-s", "1.5"], "--soc-s must be in [0, 1), got 1.5"),
         (lambda d: ["--v-b-s", "13"], "V_b,s 13.00 V is not below the battery's full-charge OCV"),
-        (lambda d: ["--cells-series", "0"], "--cells-series and --cells-parallel must be >= 1"),
-        (lambda d: ["--cruise-speed-mps", "-1"], "--cruise-speed-mps: navigation limit"),
+        (
+            lambda d: ["--cells-series", "0"],
+            "--cells-series must be an integer from 1 to 400, got 0",
+        ),
+        (lambda d: ["--cruise-speed-mps", "-1"], "--cruise-speed-mps must be positive, got -1.0"),
         (lambda d: ["--mass-kg", "0"], "--mass-kg must be positive"),
         (lambda d: ["--name", "  "], "--name must not be empty"),
     ],

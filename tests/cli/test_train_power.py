@@ -20,7 +20,9 @@ def test_train_power_prints_choice_and_validation(tmp_path: Path, capsys) -> Non
     assert "subsystem 1: M1 = " in cap.out and "m1 = " in cap.out
     assert "subsystem 2: M2 = " in cap.out
     assert "validation |e_p|: mean " in cap.out and " W, max " in cap.out
-    assert "[" in cap.err and "4/4" in cap.err  # the progress bar reached the end
+    # stderr is not a terminal here: plain progress lines, no "\r" frames, to the end
+    assert "\r" not in cap.err
+    assert "subsystem 1: iteration 4/4" in cap.err and "subsystem 2: iteration 4/4" in cap.err
     model = PowerModel.from_dict(json.loads(out.read_text()))
     assert 2 <= model.subsystem1.n_clusters <= 20
     assert 0 < model.validation["mean_abs_error_w"] <= model.validation["max_abs_error_w"]

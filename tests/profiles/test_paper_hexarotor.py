@@ -94,7 +94,7 @@ def test_load_vehicle_reports_bad_names_and_files(tmp_path: Path):
     data = PAPER.to_dict()
     del data["battery"]
     partial.write_text(json.dumps(data))
-    with pytest.raises(ProfileError, match="missing field 'battery'"):
+    with pytest.raises(ProfileError, match="field battery: is missing"):
         load_vehicle(partial)
     good = tmp_path / "good.json"
     good.write_text(json.dumps(PAPER.to_dict()))
@@ -112,10 +112,10 @@ def test_bad_profiles_are_refused_not_evaluated(tmp_path: Path, capsys):
     data["battery"]["capacity_ah"] = -4.0
     neg = tmp_path / "neg.json"
     neg.write_text(json.dumps(data))
-    with pytest.raises(ProfileError, match="capacity_ah must be positive"):
+    with pytest.raises(ProfileError, match=r"field battery\.capacity_ah: must be positive"):
         load_vehicle(neg)
     mission = Path(__file__).parents[1] / "data" / "missions" / "PX4-Autopilot__MC_mission_box.plan"
     assert main(["evaluate", str(mission), "--vehicle", str(neg)]) == 2  # not a GO
     assert main(["evaluate", str(mission), "--vehicle", str(tmp_path)]) == 2
     err = capsys.readouterr().err
-    assert "capacity_ah must be positive" in err and "not a file" in err
+    assert "field battery.capacity_ah: must be positive" in err and "not a file" in err

@@ -1,0 +1,102 @@
+"""Replaying a recorded flight through the online estimator (``replay``, Section 4.3).
+
+:func:`mission_ahead` builds the segments the estimator predicts with from a mission
+(its velocity profile on the vehicle's navigation limits, Eq. (17)); :func:`replay`
+validates the knobs with the same rules as everywhere else (start SoC by
+:func:`app.services.evaluation.check_soc0`) and runs
+:func:`app.core.estimator.replay_flight`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from app.core.estimator import MissionAhead, ReplayResult, ReplaySettings, replay_flight
+from app.core.mission.legs import plan_legs
+from app.core.mission.model import Mission
+from app.core.mission.parse import MissionError
+from app.core.mission.profile import velocity_profile
+from app.core.power import PowerModel
+from app.core.record import FlightRecord
+from app.core.vehicle import VehicleProfile
+from app.services.errors import InvalidInput, located
+from app.services.evaluation import check_soc0
+
+MAX_INTERVAL_S = 3600.0
+
+
+def mission_ahead(mission: Mission, vehicle: VehicleProfile) -> MissionAhead:
+    """The mission's velocity profile as the estimator's :class:`MissionAhead`."""
+    try:
+        prof = velocity_profile(plan_legs(mission, vehicle.navigation), vehicle.navigation)
+    except MissionError as exc:
+        raise located(exc, source=mission.source) from None
+    if prof.duration_s.size == 0:
+        raise InvalidInput("the mission never leaves the ground", location=(mission.source,))
+    return MissionAhead(
+        v_v_mps=prof.v_v_mps, v_h_mps=prof.v_h_mps, duration_s=prof.duration_s,
+        item_index=np.asarray(prof.item_index, dtype=np.int64),
+    )  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class ReplayReport:
+    """Result of :func:`replay`: the core's result with the names it was run with."""
+
+    result: ReplayResult
+    source: str
+    vehicle: VehicleProfile
+
+    def to_json(self) -> dict[str, Any]:
+        out = self.result.to_dict()
+        out["source"] = self.source
+        out["vehicle"] = self.vehicle.name
+        from app.services.documents import json_safe
+
+        safe: dict[str, Any] = json_safe(out)
+        return safe
+
+
+def replay(
+    record: FlightRecord,
+    vehicle: VehicleProfile,
+    *,
+    power_model: PowerModel | None = None,
+    mission: Mission | None = None,
+    interval_s: float = 10.0,
+    soc0: float | None = None,
+) -> ReplayReport:
+    """Replay ``record`` with ``vehicle`` (and ``power_model`` instead of the vehicle's).
+
+    Raises
+    ------
+    InvalidInput
+        ``interval_s`` not in (0, 3600] s, a bad ``soc0``, a record the estimator refuses.
+    """
+    if not (
+        isinstance(interval_s, int | float)
+        and math.isfinite(interval_s)
+        and 0 < interval_s <= MAX_INTERVAL_S
+    ):
+        raise InvalidInput(
+            f"must be a number of seconds in (0, {MAX_INTERVAL_S:g}], got {interval_s!r}",
+            location=("interval_s",),
+        )
+    if soc0 is not None:
+        soc0 = check_soc0(soc0)
+    if power_model is not None:
+        vehicle = dataclasses.replace(vehicle, power_model=power_model)
+    ahead = mission_ahead(mission, vehicle) if mission is not None else None
+    try:
+        settings = ReplaySettings(waypoint_interval_s=float(interval_s), soc0=soc0)
+        with np.errstate(all="ignore"):
+            result = replay_flight(record, vehicle, settings=settings, mission=ahead)
+    except ValueError as exc:
+        message = str(exc).removeprefix(f"{record.source}: ")
+        raise InvalidInput(message, location=(record.source,)) from None
+    return ReplayReport(result=result, source=record.source, vehicle=vehicle)
