@@ -8,11 +8,11 @@ Every log importer (ULog, DataFlash, record CSV) returns through
 * a clock that is not finite, not increasing, longer than :data:`MAX_DURATION_S`, with
   times beyond :data:`MAX_ABS_TIME_S` (a 1e15 s timestamp has a resolution of 0.125 s),
   or a median sample period outside :data:`SAMPLE_PERIOD_RANGE_S`;
-* a measured current that is infinite, or beyond :data:`MAX_CURRENT_A` (1e300 A
-  overflows the EKF's variance), or negative in flight (current is positive while
+* a current that is infinite, or beyond :data:`MAX_CURRENT_A` (1e300 A overflows the
+  EKF's variance), or, measured, negative in flight (current is positive while
   discharging: a flipped sign);
-* a measured voltage that is negative or beyond :data:`MAX_VOLTAGE_V`, or ~0 V beside a
-  measured power;
+* a voltage that is negative or beyond :data:`MAX_VOLTAGE_V`, or, measured, ~0 V beside
+  a measured power;
 * a measured power that is not voltage x current.
 
 Messages name the file, the column, the time and the value.
@@ -103,8 +103,8 @@ def check_record(record: FlightRecord) -> FlightRecord:
     v_ok = _measured(record, "voltage_v")
     p_ok = _measured(record, "power_w")
 
-    bad = np.flatnonzero(c_ok & np.isfinite(cur) & (np.abs(cur) > MAX_CURRENT_A))
-    bad = np.union1d(bad, np.flatnonzero(c_ok & np.isinf(cur)))
+    # Whether marked measured or filled in, a value is used downstream: check all of them.
+    bad = np.flatnonzero(~np.isnan(cur) & ~(np.abs(cur) <= MAX_CURRENT_A))
     if bad.size:
         k = int(bad[0])
         raise LogError(
@@ -121,7 +121,7 @@ def check_record(record: FlightRecord) -> FlightRecord:
                 f"({neg.size} airborne samples below {NEGATIVE_CURRENT_A:g} A): current is "
                 "positive while discharging; is the sign flipped?"
             )
-    bad = np.flatnonzero(v_ok & ~(np.isnan(volt) | ((volt >= 0) & (volt <= MAX_VOLTAGE_V))))
+    bad = np.flatnonzero(~(np.isnan(volt) | ((volt >= 0) & (volt <= MAX_VOLTAGE_V))))
     if bad.size:
         k = int(bad[0])
         raise LogError(

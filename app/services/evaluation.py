@@ -27,6 +27,7 @@ from app.core.mission.evaluate import MissionEvaluation, evaluate_mission
 from app.core.mission.legs import Leg, plan_legs
 from app.core.mission.model import Mission
 from app.core.mission.parse import MissionError, mission_to_native
+from app.core.mission.profile import velocity_profile
 from app.core.vehicle import VehicleProfile
 from app.services.documents import json_safe
 from app.services.errors import InvalidInput, located
@@ -41,10 +42,10 @@ def check_soc0(soc0: float, *, name: str = "soc0") -> float:
     An empty pack (0) cannot fly a mission; the simulator and the evaluation agree.
     """
     if isinstance(soc0, bool) or not isinstance(soc0, int | float):
-        raise InvalidInput(f"{name} must be a number, got {soc0!r}", location=(name,))
+        raise InvalidInput(f"must be a number, got {soc0!r}", location=(name,))
     if not (math.isfinite(soc0) and 0.0 < soc0 <= 1.0):
         raise InvalidInput(
-            f"{name} must be a state of charge in (0, 1] (1 = full), got {soc0!r}",
+            f"must be a state of charge in (0, 1] (1 = full), got {soc0!r}",
             location=(name,),
         )
     return float(soc0)
@@ -232,20 +233,27 @@ def evaluate(
         legs = plan_legs(mission, vehicle.navigation)
         if legs and extra_hover_s > 0:
             legs = _with_extra_hover(legs, float(extra_hover_s))
+        prof = velocity_profile(legs, vehicle.navigation) if legs else None
+    except MissionError as exc:
+        raise located(exc, source=mission.source) from None
+    if prof is not None and prof.duration_s.size:
+        # Before Eqs. (34)-(39): zero or negative power makes any mission "free" (GO).
+        with np.errstate(all="ignore"):
+            power = vehicle.power_model.power_ahead_w(prof.v_v_mps, prof.v_h_mps, 0.0)
+        if not (np.all(np.isfinite(power)) and np.all(power > 0)):
+            k = int(np.argmin(np.where(np.isfinite(power), power, -np.inf)))
+            raise InvalidInput(
+                f"the power model predicts {float(power[k]):.6g} W at v_v = "
+                f"{prof.v_v_mps[k]:.2f} m/s, v_h = {prof.v_h_mps[k]:.2f} m/s (segment {k}, "
+                f"item {int(prof.item_index[k])}): a power model must give positive power "
+                "on every segment; it is not usable for this mission",
+                location=(f"vehicle {vehicle.name!r}", "field power_model"),
+            )
+    try:
         with np.errstate(all="ignore"):
             ev = evaluate_mission(mission, vehicle, start, legs=legs)
     except MissionError as exc:
         raise located(exc, source=mission.source) from None
-    power = ev.segment_power_w
-    if not (np.all(np.isfinite(power)) and np.all(power > 0)):
-        k = int(np.argmin(np.where(np.isfinite(power), power, -np.inf)))
-        p = ev.profile
-        raise InvalidInput(
-            f"the power model predicts {float(power[k]):.6g} W at v_v = {p.v_v_mps[k]:.2f} m/s, "
-            f"v_h = {p.v_h_mps[k]:.2f} m/s (segment {k}, item {int(p.item_index[k])}): a "
-            "power model must give positive power on every segment; it is not usable here",
-            location=(f"vehicle {vehicle.name!r}", "field power_model"),
-        )
     numbers = (
         ev.energy_required_j,
         ev.mission_time_s,

@@ -31,9 +31,14 @@ from app.core.mission.structure_scan import (
     StructureScanPath,
     structure_scan_path,
 )
+from app.core.serial import json_safe
 
-MAX_MISSION_BYTES = 5_000_000
-"""Largest mission file accepted (5 MB: a QGC survey of 10,000 waypoints is about 3 MB)."""
+MAX_MISSION_BYTES = 64_000_000
+"""Largest mission file accepted (64 MB). The real limit is :data:`MAX_FILE_ITEMS`:
+QGroundControl's indented layout takes about 550 bytes per item (10,000 waypoints: 5.5 MB)."""
+
+MAX_FILE_ITEMS = 100_000
+"""Most items a mission file may hold (complex items' stored items counted)."""
 
 MAX_UNROLLED_ITEMS = 200_000
 """Largest mission after DO_JUMP unrolling; beyond it the jumps are refused as runaway."""
@@ -232,6 +237,12 @@ def mission_from_items(
     warn: list[str] = list(warnings)
     if len(items) == 0:
         raise MissionError("the mission has no items", source=source, field="items")
+    if len(items) > MAX_FILE_ITEMS:
+        raise MissionError(
+            f"the mission has {len(items)} items, more than the limit of {MAX_FILE_ITEMS}",
+            source=source,
+            field="items",
+        )
     names = (
         list(labels)
         if labels is not None
@@ -261,6 +272,8 @@ def mission_from_items(
             "home position is 0/0 (unknown): the first positioned item "
             f"({first.lat_deg:.7f}, {first.lon_deg:.7f}) is used as home, ground at its level"
         )
+    else:
+        _check_zero_positions(items, names, source, warn)
     _check_home(home, source, "home")
 
     terrain_items: list[int] = []
@@ -273,6 +286,7 @@ def mission_from_items(
             warn.append(
                 f"{where}: unknown command {command} ignored (no effect on the path assumed)"
             )
+        _check_times_and_speeds(it, command, source, where)
         if command == cmd.DO_JUMP:
             repeat = it.params[1]
             if not math.isfinite(repeat) or repeat < 0:
@@ -378,6 +392,75 @@ def mission_from_items(
         n_file_items=len(items),
         jumps_unrolled=jumps,
     )
+
+
+def _check_zero_positions(
+    items: Sequence[MissionItem], names: Sequence[str], source: str, warn: list[str]
+) -> None:
+    """Latitude = longitude = 0 means "where the vehicle is" (MAVLink), which is right for a
+    take-off, a land or a loiter, but a waypoint's purpose is a position: with a real home,
+    waypoints at 0/0 are a planner that wrote no coordinates, and all of them at 0/0 is a
+    mission that would be evaluated as never leaving home (a wrong GO)."""
+    waypoints = [
+        k for k, it in enumerate(items) if it.command in (cmd.NAV_WAYPOINT, cmd.NAV_SPLINE_WAYPOINT)
+    ]
+    at_zero = [k for k in waypoints if items[k].lat_deg == 0.0 and items[k].lon_deg == 0.0]
+    if not at_zero:
+        return
+    if len(at_zero) == len(waypoints):
+        raise MissionError(
+            f"every waypoint ({len(waypoints)}) is at latitude = longitude = 0 while home is a "
+            "real position: the file has no waypoint coordinates",
+            source=source,
+            item=names[at_zero[0]],
+            field="latitude",
+        )
+    shown = ", ".join(names[k] for k in at_zero[:5]) + (" ..." if len(at_zero) > 5 else "")
+    warn.append(
+        f"{len(at_zero)} waypoint(s) at latitude = longitude = 0 ({shown}): flown as "
+        "'stay where the vehicle is', as MAVLink reads 0/0"
+    )
+
+
+# Commands whose param1 is a time in seconds that must not be negative.
+_TIME_PARAM1 = {
+    cmd.NAV_WAYPOINT: "param1 (hold time, s)",
+    cmd.NAV_SPLINE_WAYPOINT: "param1 (hold time, s)",
+    cmd.NAV_LOITER_TIME: "param1 (loiter time, s)",
+    cmd.CONDITION_DELAY: "param1 (delay, s)",
+}
+
+
+def _check_times_and_speeds(it: MissionItem, command: int, source: str, where: str) -> None:
+    """A negative hold, loiter or delay time, or a negative speed, is not a plan: refused."""
+    field = _TIME_PARAM1.get(command)
+    if field is not None:
+        value = it.params[0]
+        if math.isinf(value) or value < 0:
+            raise MissionError(
+                f"{value:g} s is not a time: it must be >= 0", source=source, item=where,
+                field=field,
+            )  # fmt: skip
+    if command == cmd.NAV_DELAY:
+        value = it.params[0]
+        if math.isinf(value) or (value < 0 and value != -1):
+            raise MissionError(
+                f"delay {value:g} s must be >= 0 (or -1 for a time of day)",
+                source=source, item=where, field="param1 (delay, s)",
+            )  # fmt: skip
+    if command == cmd.DO_CHANGE_SPEED:
+        value = it.params[1]
+        # MAVLink: -1 "no change", -2 "return to default"; other negatives are nonsense.
+        if math.isinf(value) or (value < 0 and value not in (-1.0, -2.0)):
+            raise MissionError(
+                f"speed {value:g} m/s must be >= 0 (or -1 for no change, -2 for the default)",
+                source=source, item=where, field="param2 (speed, m/s)",
+            )  # fmt: skip
+        if value > 1000:
+            raise MissionError(
+                f"speed {value:g} m/s is not a multirotor's", source=source, item=where,
+                field="param2 (speed, m/s)",
+            )  # fmt: skip
 
 
 def _unroll_jumps(
@@ -729,7 +812,15 @@ def _qgc_simple(it: Any, source: str, where: str, position: int) -> MissionItem:
             "params[6] (altitude)",
         )
     else:  # v1: param1..param4 and coordinate [lat, lon, alt]
-        coord = it.get("coordinate", [0.0, 0.0, 0.0])
+        if "coordinate" not in it:
+            raise MissionError(
+                "the item has neither 'params' (QGroundControl plan v2) nor 'coordinate' "
+                "(v1): its position is unknown",
+                source=source,
+                item=where,
+                field="params",
+            )
+        coord = it["coordinate"]
         if not isinstance(coord, list) or len(coord) != 3:
             raise MissionError(
                 "expected [latitude, longitude, altitude]",
@@ -857,31 +948,35 @@ def mission_from_native(data: Mapping[str, Any], *, source: str = "native") -> M
 
 
 def mission_to_native(mission: Mission) -> dict[str, Any]:
-    """The native JSON form of a parsed mission (already unrolled, altitudes relative)."""
-    return {
-        "kind": NATIVE_KIND,
-        "source": mission.source,
-        "firmware": mission.firmware,
-        "home": {
-            "lat_deg": mission.home.lat_deg,
-            "lon_deg": mission.home.lon_deg,
-            "alt_amsl_m": mission.home.alt_amsl_m,
-        },
-        "cruise_speed_mps": mission.cruise_speed_mps,
-        "hover_speed_mps": mission.hover_speed_mps,
-        "items": [
-            {
-                "seq": it.source_index,
-                "command": it.command,
-                "frame": cmd.FRAME_GLOBAL_RELATIVE_ALT
-                if it.frame == cmd.FRAME_GLOBAL
-                else it.frame,
-                "params": [None if math.isnan(p) else p for p in it.params],
-                "lat_deg": it.lat_deg,
-                "lon_deg": it.lon_deg,
-                "alt_m": it.alt_rel_m,
-                "autocontinue": it.autocontinue,
-            }
-            for it in mission.items
-        ],
-    }
+    """The native JSON form of a parsed mission (already unrolled, altitudes relative);
+    a NaN parameter (MAVLink's "unchanged") is written as null."""
+    out: dict[str, Any] = json_safe(
+        {
+            "kind": NATIVE_KIND,
+            "source": mission.source,
+            "firmware": mission.firmware,
+            "home": {
+                "lat_deg": mission.home.lat_deg,
+                "lon_deg": mission.home.lon_deg,
+                "alt_amsl_m": mission.home.alt_amsl_m,
+            },
+            "cruise_speed_mps": mission.cruise_speed_mps,
+            "hover_speed_mps": mission.hover_speed_mps,
+            "items": [
+                {
+                    "seq": it.source_index,
+                    "command": it.command,
+                    "frame": cmd.FRAME_GLOBAL_RELATIVE_ALT
+                    if it.frame == cmd.FRAME_GLOBAL
+                    else it.frame,
+                    "params": list(it.params),
+                    "lat_deg": it.lat_deg,
+                    "lon_deg": it.lon_deg,
+                    "alt_m": it.alt_rel_m,
+                    "autocontinue": it.autocontinue,
+                }
+                for it in mission.items
+            ],
+        }
+    )
+    return out

@@ -14,6 +14,7 @@ from app.core.mission import commands as cmd
 from app.core.mission.legs import plan_legs
 from app.core.mission.model import HomePosition, MissionItem
 from app.core.mission.parse import (
+    MAX_MISSION_BYTES,
     MissionError,
     mission_from_items,
     mission_from_native,
@@ -371,9 +372,12 @@ def test_bad_file_over_size_limit(tmp_path: Path) -> None:
     big.write_text(_plan([_wp(HOME_LAT, HOME_LON)] * 40))
     with pytest.raises(MissionError, match=r"big\.plan.*larger than the 1000 byte limit"):
         read_mission_file(big, max_bytes=1000)
+    # The cap is by items (MAX_FILE_ITEMS); bytes only guard memory, at 64 MB: a 5 MB file
+    # passes the size check and is judged on its content.
+    assert MAX_MISSION_BYTES == 64_000_000
     huge = tmp_path / "huge.waypoints"
     huge.write_bytes(b"QGC WPL 110\n" + b" " * 5_000_001)
-    with pytest.raises(MissionError, match="larger than the 5000000 byte limit"):
+    with pytest.raises(MissionError, match="the mission has no items"):
         read_mission_file(huge)
     with pytest.raises(MissionError, match="cannot read"):
         read_mission_file(tmp_path / "missing.plan")
