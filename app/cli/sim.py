@@ -36,6 +36,13 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="fly an aged battery (85%% capacity, 1.5x resistance)",
     )
+    p.add_argument(
+        "--navigator",
+        choices=("px4", "ardupilot"),
+        default="px4",
+        help="how the simulated autopilot flies the legs: px4 (default) or ardupilot "
+        "(slows at corners, S-curve accelerations, ArduCopter climb/descent speeds)",
+    )
     p.add_argument("--url", default="udpout:127.0.0.1:14540", help="MAVLink URL, loopback only")
     p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
     p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
@@ -157,6 +164,7 @@ def run(args: argparse.Namespace) -> int:
             rng=rng,
             faults=faults,
             config=config,
+            navigator=args.navigator,
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None

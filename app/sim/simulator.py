@@ -38,6 +38,7 @@ from app.core.vehicle import NavigationLimits
 from app.sim.battery import TruthBattery
 from app.sim.faults import Fault
 from app.sim.navigator import Navigator
+from app.sim.navigator_ardupilot import ArduPilotNavigator
 from app.sim.physics import flight_power
 from app.sim.sensors import PowerSensor, SensorSettings
 from app.sim.vehicle import TruthVehicle
@@ -45,6 +46,22 @@ from app.sim.wind import WindField, WindSettings
 
 FloatArray = NDArray[np.float64]
 EARTH_RADIUS_M = 6_371_008.8
+
+NAVIGATORS = ("px4", "ardupilot")
+"""Navigators the simulated vehicle can fly with (:mod:`app.sim.navigator`,
+:mod:`app.sim.navigator_ardupilot`)."""
+
+
+def make_navigator(
+    kind: str, legs: Sequence[Leg], nav: NavigationLimits, dt_s: float, **kwargs: Any
+) -> Navigator | ArduPilotNavigator:
+    """The navigator of ``kind`` (one of :data:`NAVIGATORS`) for these legs."""
+    if kind == "px4":
+        return Navigator(legs, nav, dt_s, **kwargs)
+    if kind == "ardupilot":
+        return ArduPilotNavigator(legs, nav, dt_s, **kwargs)
+    raise ValueError(f"unknown navigator {kind!r}; known: {', '.join(NAVIGATORS)}")
+
 
 END_REASONS = (
     "thrust_saturated",
@@ -134,6 +151,9 @@ class Simulator:
     rng : np.random.Generator
     faults : sequence of Fault
     config : SimConfig
+    navigator : str
+        ``"px4"`` (:class:`app.sim.navigator.Navigator`) or ``"ardupilot"``
+        (:class:`app.sim.navigator_ardupilot.ArduPilotNavigator`): how the legs are flown.
     """
 
     def __init__(
@@ -146,7 +166,11 @@ class Simulator:
         rng: np.random.Generator,
         faults: Sequence[Fault] = (),
         config: SimConfig | None = None,
+        navigator: str = "px4",
     ) -> None:
+        if navigator not in NAVIGATORS:
+            raise ValueError(f"unknown navigator {navigator!r}; known: {', '.join(NAVIGATORS)}")
+        self.navigator_kind = navigator
         self.config = config or SimConfig()
         self.vehicle = vehicle
         self.nav = nav
@@ -162,7 +186,7 @@ class Simulator:
         if not self.legs:
             raise ValueError(f"{mission.source or 'mission'}: the mission never leaves the ground")
         dt = self.config.dt_s
-        self.navigator = Navigator(self.legs, nav, dt)
+        self.navigator = make_navigator(navigator, self.legs, nav, dt)
         self.battery = TruthBattery(vehicle.battery, soc0=self.config.soc0)
         self.wind_settings = wind
         self.wind = WindField(wind, dt, rng)
@@ -197,7 +221,8 @@ class Simulator:
         airborne = nv.in_air
         self.mission = mission
         self.legs = legs
-        new = Navigator(
+        new = make_navigator(
+            self.navigator_kind,
             legs,
             self.nav,
             self.config.dt_s,
@@ -454,6 +479,7 @@ class Simulator:
         energy = float(np.sum(tr["power_w"]) * self.config.dt_s)
         meta = {
             "simulator": "flightmargin.sim",
+            "navigator": self.navigator_kind,
             "vehicle": self.vehicle.name,
             "end_reason": self.end_reason,
             "end_time_s": self.end_time_s,
