@@ -107,7 +107,9 @@ def format_report(r: MissionEvaluation, *, vehicle_name: str = "", max_rows: int
         f"Vehicle   {vehicle_name}",
         f"Verdict   {'GO' if r.feasible else 'NO-GO'}: {r.reason}",
         "",
-        f"  Mission time             {r.mission_time_s:10.1f} s  ({r.mission_time_s / 60:.1f} min)",
+        f"  Mission time             {r.mission_time_s:10.1f} s  ({r.mission_time_s / 60:.1f} min)"
+        f"  [{r.mission_time_band_s[0]:.1f} s, {r.mission_time_band_s[1]:.1f} s]",
+        f"  Flight model             {r.flight_model_note}",
         f"  Path length              {r.distance_m / 1000:10.3f} km (horizontal "
         f"{r.horizontal_distance_m / 1000:.3f} km)",
         f"  Energy required E_R      {r.energy_required_j / 1000:10.2f} kJ  "

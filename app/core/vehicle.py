@@ -7,11 +7,14 @@ profile without them flies missions the way a stock PX4 would.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.core.battery.model import BatteryModel
 from app.core.margin import MarginSettings
 from app.core.power import PowerModel
+
+if TYPE_CHECKING:
+    from app.core.mission.flight_model import FlightModel
 
 
 @dataclass(frozen=True)
@@ -44,6 +47,10 @@ class VehicleProfile:
     ``thrust_voltage_alpha`` is a prior ``[alpha_1, alpha_2]`` for Eq. (33) from earlier
     flights, used before take-off when no RLS fit exists yet; ``None`` means
     V_b,min = V_b,s before take-off.
+
+    ``flight_model`` (optional, JSON key ``"flight_model"``) is how this vehicle flies its
+    legs, fitted from its logs (:mod:`app.core.mission.flight_model`, ``flightmargin
+    fit-flight``); ``None``: the PX4-like velocity profile, with a wider time band.
     """
 
     name: str
@@ -55,6 +62,7 @@ class VehicleProfile:
     rotors: int | None = None
     thrust_voltage_alpha: tuple[float, float] | None = None
     description: str = ""
+    flight_model: FlightModel | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -70,11 +78,15 @@ class VehicleProfile:
             "thrust_voltage_alpha": (
                 None if self.thrust_voltage_alpha is None else list(self.thrust_voltage_alpha)
             ),
+            "flight_model": None if self.flight_model is None else self.flight_model.to_dict(),
         }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> VehicleProfile:
+        from app.core.mission.flight_model import FlightModel  # mission imports this module
+
         alpha = data.get("thrust_voltage_alpha")
+        flight = data.get("flight_model")
         return cls(
             name=str(data["name"]),
             description=str(data.get("description", "")),
@@ -85,4 +97,5 @@ class VehicleProfile:
             margin=MarginSettings(**data.get("margin", {})),
             navigation=NavigationLimits(**data.get("navigation", {})),
             thrust_voltage_alpha=None if alpha is None else (float(alpha[0]), float(alpha[1])),
+            flight_model=None if flight is None else FlightModel.from_dict(flight),
         )

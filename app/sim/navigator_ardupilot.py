@@ -199,6 +199,18 @@ class ArduPilotNavigator:
                 v_c = math.sqrt(par.accel_mps2 * d / half)
             self._corner_v[k] = v_c
             self._corner_d[k] = d
+        # Backward pass: never arrive at a corner faster than the next leg can shed
+        # before its own end (half the S-curve's deceleration, for the jerk ramps).
+        for k in range(n - 2, -1, -1):
+            room = 0.5 * par.brake_fraction * self._alim[k + 1] * self._len[k + 1]
+            cap = math.sqrt(self._corner_v[k + 1] ** 2 + room)
+            if self._corner_v[k] > cap:
+                self._corner_v[k] = cap
+                if self._corner_d[k] > 0:
+                    turn = math.acos(float(np.clip(np.dot(self._u[k], self._u[k + 1]), -1, 1)))
+                    self._corner_d[k] = min(
+                        self._corner_d[k], cap * cap * math.tan(turn / 2) / par.accel_mps2
+                    )
 
     def _limits(self, u: np.ndarray, leg: Leg) -> tuple[float, float]:
         par = self.params
@@ -332,7 +344,9 @@ class ArduPilotNavigator:
                 self._braking = True
             if v_end == 0.0 and rem < 0.3:
                 self._speed_control(min(self._vlim[k], par.speed_gain * rem + 0.05), a_max)
-            elif self._braking and v - v_end > self._acc**2 / (2 * par.jerk_mps3) + 0.02:
+            elif self._braking and (
+                v > 0.3 if v_end == 0.0 else v - v_end > self._acc**2 / (2 * par.jerk_mps3) + 0.02
+            ):
                 a_req = (v * v - v_end * v_end) / (2 * max(rem, 0.05))
                 # Ramp into the deceleration as fast as the jerk allows, then follow it.
                 a_cmd = -a_max if self._acc > -a_req else -a_req
@@ -352,14 +366,20 @@ class ArduPilotNavigator:
                              np.zeros(3))  # fmt: skip
             self._touchdown()
             return
+        if v_end == 0.0 and self._s >= end_s and self._speed >= 0.3:
+            # Overshot a stop target: brake hard along the line, then come to rest there.
+            self._braking = True
+            self._speed_control(0.0, a_max, a_cmd=-a_max)
+            self._set_motion(p0 + u * self._s, u * self._speed)
+            return
         if self._s >= end_s or (v_end == 0.0 and rem < 0.05 and self._speed < 0.2):
-            self._s = min(self._s, length) if d_end == 0.0 else end_s
-            pos = p0 + u * self._s
             if v_end > 0.0 and k + 1 < len(self.legs):
+                self._s = end_s
+                pos = p0 + u * self._s
                 self._set_motion(pos, u * self._speed)
                 self._start_next(k, pos, self._speed)
                 return
-            self._set_motion(p0 + u * length, np.zeros(3))
+            self._set_motion(p0 + u * max(self._s, length), np.zeros(3))
             self._speed = self._acc = 0.0
             self._arrived(k)
             return

@@ -16,6 +16,16 @@ Beyond the paper:
   instead: the paper's worst reported energy error is 2 % of the mission time, widened
   to 5 % for a vehicle that is not the paper's own. The t_m band is Eq. (39) at the
   band's ends.
+* **Flight time.** The velocity profile flies the vehicle's fitted flight model
+  (:mod:`app.core.mission.flight_model`) when the profile has one, else the PX4-like
+  model. A mission's time error adds ``P_m dT`` to the energy band: with a fitted model
+  ``dT = +/- 1.96 time_error_rel T`` (the model's own flight-time residuals); without,
+  ``dT`` from ``-DEFAULT_TIME_BAND_REL[0] T`` to ``+DEFAULT_TIME_BAND_REL[1] T``: the
+  PX4-like profile was within +/-2 % of the PX4-like simulator's flights, but an unseen
+  ArduCopter-like vehicle flew the same missions 12 % longer (issue 9) and the project's
+  ArduPilot-like navigator 19-24 % longer, while no vehicle flew them more than ~3 %
+  faster; so -5 % / +25 %, wider on the optimistic side of time. ``mission_time_band_s``
+  and ``flight_model`` (fitted or not, and the note) are in the result.
 * **Return reserve.** From the end of every leg: the energy to RTL from there (climb to
   RTL_RETURN_ALT unless near home, fly home at the vehicle's cruise speed, descend and
   land), each part a stop-to-stop leg of the same velocity model. The point of no return
@@ -36,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.core.margin import MarginResult, flight_time_margin, hover_time_to_limit_s
+from app.core.mission.flight_model import apply_flight_model
 from app.core.mission.legs import LAND_SLOW_ALT_M, RTL_MIN_DIST_M, Leg, plan_legs
 from app.core.mission.model import Mission
 from app.core.mission.parse import MissionError
@@ -48,6 +59,9 @@ DEFAULT_RELATIVE_POWER_ERROR = 0.05
 """Relative power error used for the band when the power model carries no validation."""
 
 BAND_K = 1.96
+
+DEFAULT_TIME_BAND_REL = (0.05, 0.25)
+"""Mission-time band (shorter, longer) as a share of the time, without a flight model."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,6 +129,9 @@ class MissionEvaluation:
     point_of_no_return_index: int | None
     point_of_no_return_leg: int | None
     band_method: str
+    mission_time_band_s: tuple[float, float]
+    flight_model_fitted: bool
+    flight_model_note: str
     e_p_w: float
     margin: MarginResult
     warnings: tuple[str, ...]
@@ -143,6 +160,8 @@ class MissionEvaluation:
             "horizontal_distance_m": self.horizontal_distance_m,
             "point_of_no_return_index": self.point_of_no_return_index,
             "band_method": self.band_method,
+            "mission_time_band_s": list(self.mission_time_band_s),
+            "flight_model": {"fitted": self.flight_model_fitted, "note": self.flight_model_note},
             "e_p_w": self.e_p_w,
             "warnings": list(self.warnings),
             "waypoints": [
@@ -212,6 +231,32 @@ def _power_band(
     return min(0.0, bias - BAND_K * r_t), max(0.0, bias + BAND_K * r_t), how
 
 
+def _time_band(vehicle: VehicleProfile) -> tuple[float, float, str]:
+    """Relative mission-time band (shorter, longer), both >= 0, and the note that says why."""
+    fm = vehicle.flight_model
+    if fm is None:
+        lo, hi = DEFAULT_TIME_BAND_REL
+        return (
+            lo,
+            hi,
+            (
+                "no flight model in the vehicle profile: mission time from the PX4-like "
+                f"velocity profile, band -{lo:.0%} / +{hi:.0%} of the time (fit one with "
+                "`flightmargin fit-flight` on this vehicle's logs)"
+            ),
+        )
+    k = BAND_K * fm.time_error_rel
+    n = fm.source.get("n_flights", "?")
+    return (
+        k,
+        k,
+        (
+            f"flight model fitted on {n} flight(s): time error {fm.time_error_rel:.1%} RMS, "
+            f"band +/- {k:.1%} of the time"
+        ),
+    )
+
+
 def return_reserve(
     north_m: FloatArray,
     east_m: FloatArray,
@@ -227,7 +272,8 @@ def return_reserve(
     at the descent speed to ``LAND_SLOW_ALT_M`` and at the land speed below it; each part
     starts and ends at rest. Positions on the ground (alt <= 0) need no return.
     """
-    nav: NavigationLimits = vehicle.navigation
+    # The vehicle's fitted speeds and accelerations, when it has a flight model.
+    nav: NavigationLimits = apply_flight_model((), vehicle.navigation, vehicle.flight_model)[1]
     n = np.asarray(north_m, dtype=float)
     dist = np.hypot(n, np.asarray(east_m, dtype=float))
     alt = np.asarray(alt_m, dtype=float)
@@ -308,7 +354,7 @@ def evaluate_mission(
         legs = plan_legs(mission, nav)
     if not legs:
         raise MissionError("the mission never leaves the ground", source=mission.source)
-    prof = velocity_profile(legs, nav)
+    prof = velocity_profile(legs, nav, vehicle.flight_model)
     if prof.duration_s.size == 0:
         raise MissionError("the mission has no flight segment", source=mission.source)
 
@@ -321,7 +367,12 @@ def evaluate_mission(
     e_t = battery.energy_total_j
 
     lo_w, hi_w, how = _power_band(vehicle, p_m, t_total)
-    e_band = (e_r + lo_w * t_total, e_r + hi_w * t_total)
+    t_lo, t_hi, time_note = _time_band(vehicle)
+    # Power and time errors add (conservative: they are not assumed independent).
+    e_band = (
+        e_r + lo_w * t_total - p_m * t_lo * t_total,
+        e_r + hi_w * t_total + p_m * t_hi * t_total,
+    )
     p_band = np.array([max(e_band[1] / t_total, 1e-6), p_m, max(e_band[0] / t_total, 1e-6)])
     alpha = vehicle.thrust_voltage_alpha
     res = flight_time_margin(
@@ -440,7 +491,10 @@ def evaluate_mission(
         reason=reason,
         point_of_no_return_index=pnr_item,
         point_of_no_return_leg=pnr_leg,
-        band_method=how,
+        band_method=f"{how}; time: {time_note}",
+        mission_time_band_s=(t_total * (1 - t_lo), t_total * (1 + t_hi)),
+        flight_model_fitted=vehicle.flight_model is not None,
+        flight_model_note=time_note,
         e_p_w=float(e_p_w),
         margin=res,
         warnings=tuple(warnings),

@@ -22,6 +22,13 @@ Model (PX4-like, documented so that it can be checked by hand):
   without stopping and a 90-degree corner with a stop, as PX4's trajectory generator
   roughly does.
 * A hold is a segment at ``v_v = v_h = 0`` (hover) of the hold time.
+
+With a vehicle's fitted :class:`app.core.mission.flight_model.FlightModel` (``flight=``)
+the same model runs on the speeds and accelerations that vehicle reaches
+(:func:`app.core.mission.flight_model.apply_flight_model`), the junction speed is
+``min(r(theta) min(v_max,in, v_max,out), cap(theta))`` with the fitted corner ratio
+and cap instead of ``cos theta``, and every stop before the last leg adds the fitted
+waypoint overhead as hover (to the hold segment).
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from app.core.mission.flight_model import FlightModel, apply_flight_model
 from app.core.mission.legs import Leg
 from app.core.vehicle import NavigationLimits
 
@@ -160,8 +168,11 @@ def trapezoid(
     return v_p, np.column_stack([t_acc, t_cru, t_dec]), np.column_stack([l_acc, l_cru, l_dec])
 
 
-def leg_kinematics(legs: Sequence[Leg], nav: NavigationLimits) -> LegKinematics:
+def leg_kinematics(
+    legs: Sequence[Leg], nav: NavigationLimits, flight: FlightModel | None = None
+) -> LegKinematics:
     """Entry/peak/exit speeds and phase durations of every leg (see the module notes)."""
+    legs, nav = apply_flight_model(legs, nav, flight)
     n = len(legs)
     h = np.fromiter((lg.horizontal_m for lg in legs), float, n)
     v = np.fromiter((lg.vertical_m for lg in legs), float, n)
@@ -187,7 +198,13 @@ def leg_kinematics(legs: Sequence[Leg], nav: NavigationLimits) -> LegKinematics:
         cos_turn = np.sum(d[:-1] * d[1:], axis=1) / np.maximum(dnorm[:-1] * dnorm[1:], _EPS)
         stop_kinds = (kinds == "takeoff") | (kinds == "land") | (kinds == "hold")
         can_flow = moving[:-1] & moving[1:] & (hold[:-1] <= 0) & ~stop_kinds[:-1] & ~stop_kinds[1:]
-        v_j = np.minimum(v_max[:-1], v_max[1:]) * np.maximum(cos_turn, 0.0)
+        v_in_out = np.minimum(v_max[:-1], v_max[1:])
+        fitted = (
+            None
+            if flight is None
+            else flight.corner_speed(np.arccos(np.clip(cos_turn, -1.0, 1.0)), v_in_out)
+        )
+        v_j = v_in_out * np.maximum(cos_turn, 0.0) if fitted is None else fitted
         v_j = np.minimum(v_j, np.sqrt(np.minimum(acc[:-1] * length[:-1], acc[1:] * length[1:])))
         v_exit[:-1] = np.where(can_flow, v_j, 0.0)
     v_entry = np.concatenate([[0.0], v_exit[:-1]])
@@ -199,7 +216,9 @@ def leg_kinematics(legs: Sequence[Leg], nav: NavigationLimits) -> LegKinematics:
     return LegKinematics(v_entry, v_p, v_exit, cos_phi, sin_s, t, ln)
 
 
-def velocity_profile(legs: Sequence[Leg], nav: NavigationLimits) -> VelocityProfile:
+def velocity_profile(
+    legs: Sequence[Leg], nav: NavigationLimits, flight: FlightModel | None = None
+) -> VelocityProfile:
     """Segments ``(v_v, v_h, T_i)`` the vehicle flies for the given legs.
 
     Parameters
@@ -208,6 +227,8 @@ def velocity_profile(legs: Sequence[Leg], nav: NavigationLimits) -> VelocityProf
         From :func:`app.core.mission.legs.plan_legs`.
     nav : NavigationLimits
         Acceleration limits (speed limits come with each leg).
+    flight : FlightModel, optional
+        The vehicle's fitted flight behaviour (module notes); None: the PX4-like model.
 
     Returns
     -------
@@ -220,8 +241,12 @@ def velocity_profile(legs: Sequence[Leg], nav: NavigationLimits) -> VelocityProf
         z = np.zeros(0)
         zi = np.zeros(0, dtype=np.int64)
         return VelocityProfile(z, z, z, z, z, zi, zi, np.zeros(0, dtype="<U6"), 0)
-    k = leg_kinematics(legs, nav)
+    k = leg_kinematics(legs, nav, flight)
     hold = np.fromiter((lg.hold_s for lg in legs), float, n)
+    if flight is not None and flight.waypoint_overhead_s > 0 and n > 1:
+        stops = np.zeros(n, dtype=bool)
+        stops[:-1] = (k.v_exit_mps[:-1] <= 1e-9) & (k.duration_s[:-1].sum(axis=1) > 0)
+        hold = hold + np.where(stops, flight.waypoint_overhead_s, 0.0)
     items = np.fromiter((lg.item_index for lg in legs), np.int64, n)
     speed = np.column_stack(
         [

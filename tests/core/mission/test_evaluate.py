@@ -9,7 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.core.mission.evaluate import DEFAULT_RELATIVE_POWER_ERROR, evaluate_mission
+from app.core.mission.evaluate import (
+    DEFAULT_RELATIVE_POWER_ERROR,
+    DEFAULT_TIME_BAND_REL,
+    evaluate_mission,
+)
 from app.core.mission.legs import plan_legs
 from app.core.mission.model import HomePosition, MissionItem
 from app.core.mission.parse import (
@@ -110,9 +114,18 @@ def test_box_mission_feasible_with_plausible_margin() -> None:
     assert 400 < r.flight_time_margin_s < 600
     lo, hi = r.energy_required_band_j
     assert lo < r.energy_required_j < hi
+    # No validation data (power +/- 5 %) and no flight model (time -5 % / +25 %): the
+    # offsets add, each a share of E_R = P_m T.
     assert hi - r.energy_required_j == pytest.approx(
-        DEFAULT_RELATIVE_POWER_ERROR * r.energy_required_j, rel=1e-9
+        (DEFAULT_RELATIVE_POWER_ERROR + DEFAULT_TIME_BAND_REL[1]) * r.energy_required_j, rel=1e-9
     )
+    assert r.energy_required_j - lo == pytest.approx(
+        (DEFAULT_RELATIVE_POWER_ERROR + DEFAULT_TIME_BAND_REL[0]) * r.energy_required_j, rel=1e-9
+    )
+    assert r.mission_time_band_s == pytest.approx(
+        (0.95 * r.mission_time_s, 1.25 * r.mission_time_s)
+    )
+    assert not r.flight_model_fitted and "no flight model" in r.flight_model_note
     tlo, thi = r.flight_time_margin_band_s
     assert tlo < r.flight_time_margin_s < thi
     assert r.point_of_no_return_index == 6 and bool(np.all(r.waypoints.can_return))
@@ -177,8 +190,9 @@ def test_band_from_validation_residuals() -> None:
     )
     lo, hi = r.energy_required_band_j
     t = r.mission_time_s
-    assert lo == pytest.approx(r.energy_required_j + (4.0 - 1.96 * 10.0) * t)
-    assert hi == pytest.approx(r.energy_required_j + (4.0 + 1.96 * 10.0) * t)
+    e_lo, e_hi = (f * r.energy_required_j for f in DEFAULT_TIME_BAND_REL)  # no flight model
+    assert lo == pytest.approx(r.energy_required_j + (4.0 - 1.96 * 10.0) * t - e_lo)
+    assert hi == pytest.approx(r.energy_required_j + (4.0 + 1.96 * 10.0) * t + e_hi)
     assert "n=5000" in r.band_method
 
 
@@ -201,8 +215,9 @@ def test_band_uses_the_windowed_mean_error_at_the_mission_time() -> None:
     t = r.mission_time_s  # 35 s: between the 30 s and 60 s windows
     r_t = 4.0 + (t - 30.0) / 30.0 * (3.0 - 4.0)
     lo, hi = r.energy_required_band_j
-    assert lo == pytest.approx(r.energy_required_j + (1.0 - 1.96 * r_t) * t)
-    assert hi == pytest.approx(r.energy_required_j + (1.0 + 1.96 * r_t) * t)
+    e_lo, e_hi = (f * r.energy_required_j for f in DEFAULT_TIME_BAND_REL)  # no flight model
+    assert lo == pytest.approx(r.energy_required_j + (1.0 - 1.96 * r_t) * t - e_lo)
+    assert hi == pytest.approx(r.energy_required_j + (1.0 + 1.96 * r_t) * t + e_hi)
     assert "RMS of the mean error over 35 s" in r.band_method
 
 
