@@ -1,6 +1,7 @@
 """``flightmargin evaluate MISSION_FILE``: is there enough battery for this mission?
 
-Exit status 0 feasible, 1 infeasible, 2 bad input (error on stderr).
+Exit status 0 feasible (GO), 1 infeasible (NO-GO), 2 bad input (error on stderr), 3 an
+internal error.
 """
 
 from __future__ import annotations

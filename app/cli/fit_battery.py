@@ -12,7 +12,12 @@ if TYPE_CHECKING:
     from app.core.battery.identify import BatteryIdentification, BatteryValidation
     from app.core.battery.model import BatteryModel
 
-FLAGS = {"n_rules": "--rules", "cells_series": "--series", "cells_parallel": "--parallel"}
+FLAGS = {
+    "n_rules": "--rules",
+    "cells_series": "--series",
+    "cells_parallel": "--parallel",
+    "test_cells_series": "--test-series",
+}
 
 
 def register(subparsers: Any) -> None:
@@ -39,16 +44,23 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--series",
         type=int,
-        default=1,
+        default=None,
         metavar="S",
-        help="cells in series of the pack to output (default 1)",
+        help="cells in series of the pack to output (default: as tested)",
     )
     parser.add_argument(
         "--parallel",
         type=int,
-        default=1,
+        default=None,
         metavar="P",
-        help="cells in parallel of the pack to output (default 1)",
+        help="cells in parallel of the pack to output (default: as tested)",
+    )
+    parser.add_argument(
+        "--test-series",
+        type=int,
+        default=1,
+        metavar="S",
+        help="cells in series in the tested unit, when the test was of a pack (default 1)",
     )
     parser.add_argument(
         "--validate",
@@ -74,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
         cells_series=args.series,
         cells_parallel=args.parallel,
         name=args.name,
+        test_cells_series=args.test_series,
     )
     if args.plot:
         _plot(fit.identification, fit.validation, args.plot)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import os
 import tempfile
 from collections.abc import Iterator
@@ -29,9 +30,9 @@ from app.core.battery.identify import (
     validate_battery,
 )
 from app.core.battery.model import BatteryModel
-from app.core.battery.pack import scale_to_pack
+from app.core.battery.pack import rescale_pack, scale_to_pack
 from app.logs.battery_test_csv import BatteryTest, BatteryTestCsvError, read_battery_test_csv
-from app.services.documents import check_battery, dump_battery, json_safe
+from app.services.documents import CELL_OCV_RANGE_V, check_battery, dump_battery, json_safe
 from app.services.errors import InvalidInput, PayloadTooLarge, located
 
 MAX_TEST_CSV_BYTES = 256_000_000
@@ -144,9 +145,10 @@ def fit_battery(
     validation: bytes | Path | None = None,
     validation_source: str | None = None,
     n_rules: int = 8,
-    cells_series: int = 1,
-    cells_parallel: int = 1,
+    cells_series: int | None = None,
+    cells_parallel: int | None = None,
     name: str | None = None,
+    test_cells_series: int = 1,
 ) -> BatteryFit:
     """Identify the 1-RC model and the fuzzy OCV curves from a pulse-discharge test.
 
@@ -162,10 +164,14 @@ def fit_battery(
         model and compared (``fit_stats["validation"]``: RMSE, max error, SoC_0).
     n_rules : int
         Rules of each fuzzy OCV model, 2-20.
-    cells_series, cells_parallel : int
-        The pack to output (the fit is of one cell).
+    cells_series, cells_parallel : int, optional
+        The pack to output; default the arrangement tested (one cell, or
+        ``test_cells_series`` in series).
     name : str, optional
         Default ``fitted-<file stem>`` (and ``-<S>s<P>p`` for a pack).
+    test_cells_series : int
+        Cells in series in the tested unit (1: a cell). A pack's OCV per cell is checked
+        against a lithium cell's, so a pack test must say how many cells it had.
 
     Raises
     ------
@@ -182,7 +188,13 @@ def fit_battery(
             f"must be an integer from {MIN_RULES} to {MAX_RULES}, got {n_rules!r}",
             location=("n_rules",),
         )
-    for key, value in (("cells_series", cells_series), ("cells_parallel", cells_parallel)):
+    for key, value in (
+        ("cells_series", cells_series),
+        ("cells_parallel", cells_parallel),
+        ("test_cells_series", test_cells_series),
+    ):
+        if value is None and key != "test_cells_series":
+            continue
         if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 1000:
             raise InvalidInput(f"must be an integer >= 1, got {value!r}", location=(key,))
     test = read_test(hppc, source=source)
@@ -203,11 +215,20 @@ def fit_battery(
     except ValueError as exc:
         raise InvalidInput(f"cannot identify a battery model: {exc}", location=(source,)) from None
     cell = ident.battery
+    if test_cells_series > 1:
+        cell = dataclasses.replace(cell, cells_series=test_cells_series)
     try:
         check_battery(cell, source=source)
     except InvalidInput as exc:
+        hint = ""
+        per_cell = float(cell.ocv_of_soc(1.0)) / cell.cells_series
+        if per_cell > CELL_OCV_RANGE_V[1]:
+            hint = (
+                f" (a full OCV of {per_cell:.2f} V per cell: was the test of a pack? say how "
+                "many cells it had in series)"
+            )
         raise InvalidInput(
-            f"the fitted cell is not physical, so the test cannot be used: {exc.message}",
+            f"the fitted model is not physical, so the test cannot be used: {exc.message}{hint}",
             location=exc.location,
         ) from None
 
@@ -246,17 +267,19 @@ def fit_battery(
             fit_stats=stats,
         )
     battery = cell
-    if cells_series != 1 or cells_parallel != 1:
-        battery = scale_to_pack(
-            cell,
-            cells_series,
-            cells_parallel,
-            name=name or f"{cell_name}-{cells_series}s{cells_parallel}p",
-        )
+    s_out = cell.cells_series if cells_series is None else cells_series
+    p_out = cell.cells_parallel if cells_parallel is None else cells_parallel
+    if (s_out, p_out) != (cell.cells_series, cell.cells_parallel):
+        pack_name = name or f"{cell_name}-{s_out}s{p_out}p"
+        if cell.cells_series == 1 and cell.cells_parallel == 1:
+            battery = scale_to_pack(cell, s_out, p_out, name=pack_name)
+        else:
+            battery = dataclasses.replace(rescale_pack(cell, s_out, p_out), name=pack_name)
         if val is not None:
             # Voltages of identical cells in series add, as in scale_to_pack.
+            ratio = s_out / cell.cells_series
             battery.fit_stats["validation"] = {
-                k: (v * cells_series if k.endswith("_v") else v)
+                k: (v * ratio if k.endswith("_v") else v)
                 for k, v in cell.fit_stats["validation"].items()
             }
     if warnings:

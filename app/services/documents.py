@@ -290,6 +290,28 @@ class NavigationDoc(_Doc):
     rtl_return_alt_m: float = _speed(60.0, 10_000.0)
 
 
+class FlightModelDoc(BaseModel):
+    """The optional fitted flight model (:mod:`app.core.mission.flight_model`): types here,
+    bounds in ``FlightModel`` itself (its ``BOUNDS``). Fields it adds later pass through."""
+
+    model_config = ConfigDict(strict=True, extra="allow", frozen=True)
+    kind: str | None = None
+    speed_ratio: Finite = 1.0
+    takeoff_speed_mps: Finite | None = None
+    climb_speed_mps: Finite | None = None
+    descent_speed_mps: Finite | None = None
+    land_speed_mps: Finite | None = None
+    horizontal_accel_mps2: Finite | None = None
+    vertical_accel_mps2: Finite | None = None
+    corner_angle_deg: Annotated[list[Finite], Field(max_length=360)] | None = None
+    corner_speed_ratio: Annotated[list[Finite], Field(max_length=360)] | None = None
+    corner_speed_cap_mps: Annotated[list[Finite], Field(max_length=360)] | None = None
+    waypoint_overhead_s: Finite = 0.0
+    time_error_rel: Finite = 0.1
+    residuals: dict[str, Any] = Field(default_factory=dict)
+    source: dict[str, Any] = Field(default_factory=dict)
+
+
 class VehicleDoc(_Doc):
     kind: str
     version: int | None = None
@@ -303,6 +325,7 @@ class VehicleDoc(_Doc):
     navigation: NavigationDoc = Field(default_factory=NavigationDoc)
     thrust_voltage_alpha: Annotated[list[Finite], Field(min_length=2, max_length=2)] | None = None
     # Optional sections of other parts go here, each defaulting to None.
+    flight_model: FlightModelDoc | None = None
 
 
 # --------------------------------------------------------------------------- errors
@@ -687,7 +710,19 @@ def parse_vehicle(data: object, *, source: str) -> VehicleProfile:
     battery = _battery_from_doc(doc.battery)
     check_battery(battery, source=source, prefix="battery.")
     power = _power_model_from_doc(doc.power_model, source=source, prefix="power_model.")
+    flight = None
+    if doc.flight_model is not None:
+        from app.core.mission.flight_model import FlightModel
+
+        raw = {k: v for k, v in d["flight_model"].items()}
+        try:
+            flight = FlightModel.from_dict(raw)
+        except (ValueError, TypeError) as exc:
+            raise InvalidInput(
+                str(exc).removeprefix("flight model: "), location=(source, "field flight_model")
+            ) from None
     vehicle = VehicleProfile(
+        flight_model=flight,
         name=doc.name,
         description=doc.description,
         mass_kg=doc.mass_kg,

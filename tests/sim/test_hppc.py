@@ -94,8 +94,13 @@ def test_csv_round_trip_and_identification(test_run: HppcTest, tmp_path: Path) -
 
 def test_fit_battery_cli_reads_it(test_run: HppcTest, tmp_path: Path, capsys) -> None:
     path = write_hppc_csv(tmp_path / "hppc.csv", test_run)
-    assert main(["fit-battery", str(path), "--json"]) == 0
+    # The simulated test is of the 3S pack: fitted as one "cell" its OCV (9.8-12.6 V) is
+    # no lithium cell's, so it is refused unless the test's arrangement is given.
+    assert main(["fit-battery", str(path), "--json"]) == 2
+    assert "was the test of a pack?" in capsys.readouterr().err
+    assert main(["fit-battery", str(path), "--json", "--test-series", "3"]) == 0
     profile = json.loads(capsys.readouterr().out)
+    assert profile["cells_series"] == 3
     assert profile["capacity_ah"] == pytest.approx(4.0, rel=0.005)
     assert 0.033 <= profile["ecm"]["r_i_ohm"] <= 0.042
 
