@@ -11,7 +11,7 @@ import hmac
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Query, Request
+from fastapi import Depends, HTTPException, Path, Query, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
@@ -76,3 +76,7 @@ def page(
 
 
 PageDep = Annotated[tuple[int, int], Depends(page)]
+
+
+MAX_ID = 2**31 - 1  # ids are 32-bit on every engine; a larger one cannot exist
+PathId = Annotated[int, Path(ge=1, le=MAX_ID, description="the object's id")]

@@ -15,6 +15,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from app.core.vehicle import NavigationLimits
 
+MAX_ID = 2**31 - 1
+
 
 class Request(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
@@ -63,14 +65,14 @@ class PowerModelDetail(PowerModelOut):
 class MarginIn(Request):
     """The operator's limits of Section 3.4."""
 
-    delta_t_max: float = Field(gt=0, le=1, description="delta_T,max, 0-1 (paper 0.78)")
-    v_b_s_v: float = Field(gt=0, le=1500, description="V_b,s, V (paper 9.6 V for 3S)")
+    delta_t_max: float = Field(ge=0.01, le=1, description="delta_T,max, 0-1 (paper 0.78)")
+    v_b_s_v: float = Field(ge=0.5, le=1500, description="V_b,s, V (paper 9.6 V for 3S)")
     soc_s: float = Field(ge=0, lt=1, description="SoC_s, 0-1 (paper 0.10)")
 
 
 class MarginPatch(Request):
-    delta_t_max: float | None = Field(default=None, gt=0, le=1)
-    v_b_s_v: float | None = Field(default=None, gt=0, le=1500)
+    delta_t_max: float | None = Field(default=None, ge=0.01, le=1)
+    v_b_s_v: float | None = Field(default=None, ge=0.5, le=1500)
     soc_s: float | None = Field(default=None, ge=0, lt=1)
 
 
@@ -80,18 +82,18 @@ _NAV_DOC = "m, m/s, m/s^2 (PX4 parameter defaults when left out)"
 class NavigationIn(Request):
     """How the autopilot flies a mission; fields left out keep PX4's defaults."""
 
-    cruise_speed_mps: float | None = Field(default=None, gt=0, le=100)
-    max_horizontal_speed_mps: float | None = Field(default=None, gt=0, le=100)
-    climb_speed_mps: float | None = Field(default=None, gt=0, le=100)
-    descent_speed_mps: float | None = Field(default=None, gt=0, le=100)
-    takeoff_speed_mps: float | None = Field(default=None, gt=0, le=100)
-    land_speed_mps: float | None = Field(default=None, gt=0, le=100)
-    horizontal_accel_mps2: float | None = Field(default=None, gt=0, le=100)
-    up_accel_mps2: float | None = Field(default=None, gt=0, le=100)
-    down_accel_mps2: float | None = Field(default=None, gt=0, le=100)
-    acceptance_radius_m: float | None = Field(default=None, gt=0, le=10_000)
-    takeoff_alt_m: float | None = Field(default=None, gt=0, le=10_000)
-    rtl_return_alt_m: float | None = Field(default=None, gt=0, le=10_000)
+    cruise_speed_mps: float | None = Field(default=None, ge=0.01, le=100)
+    max_horizontal_speed_mps: float | None = Field(default=None, ge=0.01, le=100)
+    climb_speed_mps: float | None = Field(default=None, ge=0.01, le=100)
+    descent_speed_mps: float | None = Field(default=None, ge=0.01, le=100)
+    takeoff_speed_mps: float | None = Field(default=None, ge=0.01, le=100)
+    land_speed_mps: float | None = Field(default=None, ge=0.01, le=100)
+    horizontal_accel_mps2: float | None = Field(default=None, ge=0.01, le=100)
+    up_accel_mps2: float | None = Field(default=None, ge=0.01, le=100)
+    down_accel_mps2: float | None = Field(default=None, ge=0.01, le=100)
+    acceptance_radius_m: float | None = Field(default=None, ge=0.01, le=10_000)
+    takeoff_alt_m: float | None = Field(default=None, ge=0.01, le=10_000)
+    rtl_return_alt_m: float | None = Field(default=None, ge=0.01, le=10_000)
 
     def values(self) -> dict[str, float]:
         return {k: v for k, v in self.model_dump().items() if v is not None}
@@ -110,32 +112,38 @@ NAME = Field(min_length=1, max_length=200, pattern=r"^\S(.*\S)?$")
 
 class VehicleCreate(Request):
     name: str = NAME
-    battery_id: int = Field(ge=1)
-    power_model_id: int = Field(ge=1)
+    battery_id: int = Field(ge=1, le=MAX_ID)
+    power_model_id: int = Field(ge=1, le=MAX_ID)
     margin: MarginIn
     navigation: NavigationIn = Field(default_factory=NavigationIn)
-    mass_kg: float | None = Field(default=None, gt=0, le=1000, description="take-off mass, kg")
+    mass_kg: float | None = Field(default=None, ge=0.01, le=1000, description="take-off mass, kg")
     rotors: int | None = Field(default=None, ge=1, le=64)
     mavlink_url: str | None = MAVLINK_URL
     thrust_voltage_alpha: tuple[float, float] | None = Field(
         default=None, description="Eq. (33) prior [alpha_1, alpha_2] from earlier flights"
     )
     description: str = Field(default="", max_length=10_000)
+    flight_model: dict[str, Any] | None = Field(
+        default=None, description="how it flies its legs (flightmargin fit-flight), optional"
+    )
 
 
 class VehicleUpdate(Request):
     """Fields to change; ``margin`` and ``navigation`` merge into the stored ones."""
 
     name: str | None = Field(default=None, min_length=1, max_length=200, pattern=r"^\S(.*\S)?$")
-    battery_id: int | None = Field(default=None, ge=1)
-    power_model_id: int | None = Field(default=None, ge=1)
+    battery_id: int | None = Field(default=None, ge=1, le=MAX_ID)
+    power_model_id: int | None = Field(default=None, ge=1, le=MAX_ID)
     margin: MarginPatch | None = None
     navigation: NavigationIn | None = None
-    mass_kg: float | None = Field(default=None, gt=0, le=1000)
+    mass_kg: float | None = Field(default=None, ge=0.01, le=1000)
     rotors: int | None = Field(default=None, ge=1, le=64)
     mavlink_url: str | None = MAVLINK_URL
     thrust_voltage_alpha: tuple[float, float] | None = None
     description: str | None = Field(default=None, max_length=10_000)
+    flight_model: dict[str, Any] | None = Field(
+        default=None, description="how it flies its legs (flightmargin fit-flight), optional"
+    )
 
     def changes(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -155,17 +163,17 @@ class VehicleCompose(Request):
     """As ``flightmargin make-vehicle``: start from a stored vehicle and replace parts."""
 
     name: str = NAME
-    base_vehicle_id: int = Field(ge=1, description="the vehicle to start from (--from)")
-    battery_id: int | None = Field(default=None, ge=1, description="--battery")
-    power_model_id: int | None = Field(default=None, ge=1, description="--power-model")
+    base_vehicle_id: int = Field(ge=1, le=MAX_ID, description="the vehicle to start from (--from)")
+    battery_id: int | None = Field(default=None, ge=1, le=MAX_ID, description="--battery")
+    power_model_id: int | None = Field(default=None, ge=1, le=MAX_ID, description="--power-model")
     cells_series: int | None = Field(default=None, ge=1, le=400, description="--cells-series")
     cells_parallel: int | None = Field(default=None, ge=1, le=1000, description="--cells-parallel")
-    capacity_ah: float | None = Field(default=None, gt=0, le=2000, description="--capacity-ah")
-    delta_t_max: float | None = Field(default=None, gt=0, le=1, description="--delta-t-max")
-    v_b_s_v: float | None = Field(default=None, gt=0, le=1500, description="--v-b-s, V")
+    capacity_ah: float | None = Field(default=None, ge=0.001, le=2000, description="--capacity-ah")
+    delta_t_max: float | None = Field(default=None, ge=0.01, le=1, description="--delta-t-max")
+    v_b_s_v: float | None = Field(default=None, ge=0.5, le=1500, description="--v-b-s, V")
     soc_s: float | None = Field(default=None, ge=0, lt=1, description="--soc-s")
-    cruise_speed_mps: float | None = Field(default=None, gt=0, le=100)
-    mass_kg: float | None = Field(default=None, gt=0, le=1000)
+    cruise_speed_mps: float | None = Field(default=None, ge=0.01, le=100)
+    mass_kg: float | None = Field(default=None, ge=0.01, le=1000)
     mavlink_url: str | None = MAVLINK_URL
 
 
@@ -181,6 +189,7 @@ class VehicleOut(Response):
     margin: dict[str, float] = Field(description="delta_t_max (0-1), v_b_s_v (V), soc_s (0-1)")
     navigation: dict[str, float] = Field(description=_NAV_DOC)
     thrust_voltage_alpha: list[float] | None
+    flight_model: dict[str, Any] | None
     builtin: bool
     created_at: datetime
     updated_at: datetime
@@ -219,7 +228,7 @@ class MissionDetail(MissionOut):
 class EvaluationCreate(Request):
     """Take-off charge: ``soc0`` (0-1], or the pack's rested voltage (V), not both."""
 
-    vehicle_id: int = Field(ge=1)
+    vehicle_id: int = Field(ge=1, le=MAX_ID)
     soc0: float | None = Field(default=None, description="state of charge at take-off, (0, 1]")
     rested_voltage_v: float | None = Field(
         default=None, description="rested pack voltage (V), turned into SoC by SoC(OCV)"

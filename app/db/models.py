@@ -106,7 +106,8 @@ class VehicleRow(TimestampMixin, Base):
     """A vehicle: references its battery and power model, holds its own limits.
 
     ``margin`` and ``navigation`` are the JSON forms of ``MarginSettings`` and
-    ``NavigationLimits``; the full profile is assembled by the repository.
+    ``NavigationLimits``, ``flight_model`` that of the optional fitted ``FlightModel``;
+    the full profile is assembled by the repository.
     """
 
     __tablename__ = "vehicles"
@@ -126,6 +127,7 @@ class VehicleRow(TimestampMixin, Base):
     margin: Mapped[dict[str, Any]]
     navigation: Mapped[dict[str, Any]]
     thrust_voltage_alpha: Mapped[list[Any] | None]
+    flight_model: Mapped[dict[str, Any] | None]
     builtin: Mapped[bool] = mapped_column(Boolean, default=False)
 
     battery: Mapped[BatteryRow] = relationship(lazy="joined")

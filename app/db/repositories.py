@@ -217,6 +217,7 @@ class VehicleFields:
     mavlink_url: str | None = None
     thrust_voltage_alpha: tuple[float, float] | None = None
     description: str = ""
+    flight_model: dict[str, Any] | None = None
 
     @classmethod
     def from_profile(cls, profile: VehicleProfile, *, mavlink_url: str | None) -> VehicleFields:
@@ -229,6 +230,7 @@ class VehicleFields:
             mavlink_url=mavlink_url,
             thrust_voltage_alpha=profile.thrust_voltage_alpha,
             description=profile.description,
+            flight_model=None if profile.flight_model is None else profile.flight_model.to_dict(),
         )
 
 
@@ -241,6 +243,11 @@ def _profile_document(
     """The vehicle as the services' vehicle document, validated by ``parse_vehicle``."""
     where = f"vehicle {row_id}" if row_id is not None else "vehicle"
     try:
+        flight_model = None
+        if fields.flight_model is not None:
+            from app.core.mission.flight_model import FlightModel
+
+            flight_model = FlightModel.from_dict(dict(fields.flight_model))
         profile = VehicleProfile(
             name=fields.name,
             description=fields.description,
@@ -251,8 +258,9 @@ def _profile_document(
             mass_kg=fields.mass_kg,
             rotors=fields.rotors,
             thrust_voltage_alpha=fields.thrust_voltage_alpha,
+            flight_model=flight_model,
         )
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
         raise InvalidInput(str(exc), location=[where]) from None
     document = dump_vehicle(profile)
     parse_vehicle(document, source=where)  # the same bounds as a profile file
@@ -280,6 +288,7 @@ def _fields_of(row: VehicleRow) -> VehicleFields:
         mavlink_url=row.mavlink_url,
         thrust_voltage_alpha=None if alpha is None else (float(alpha[0]), float(alpha[1])),
         description=row.description,
+        flight_model=None if row.flight_model is None else dict(row.flight_model),
     )
 
 
@@ -320,6 +329,7 @@ def create_vehicle(
         thrust_voltage_alpha=(
             None if fields.thrust_voltage_alpha is None else list(fields.thrust_voltage_alpha)
         ),
+        flight_model=document.get("flight_model"),
         builtin=builtin,
     )
     session.add(row)
@@ -380,6 +390,7 @@ def update_vehicle(
     row.navigation = fields.navigation
     alpha = fields.thrust_voltage_alpha
     row.thrust_voltage_alpha = None if alpha is None else list(alpha)
+    row.flight_model = fields.flight_model
     row.battery = battery
     row.power_model = power_model
     session.flush()

@@ -67,6 +67,7 @@ def upgrade() -> None:
         sa.Column("margin", JSON, nullable=False),
         sa.Column("navigation", JSON, nullable=False),
         sa.Column("thrust_voltage_alpha", JSON, nullable=True),
+        sa.Column("flight_model", JSON, nullable=True),
         sa.Column("builtin", sa.Boolean(), nullable=False),
         *_timestamps(),
         sa.ForeignKeyConstraint(

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, Request, Response, UploadFile, status
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import PageDep, RunnerDep, SessionDep, SettingsDep
+from app.api.deps import PageDep, PathId, RunnerDep, SessionDep, SettingsDep
 from app.api.errors import CONFLICT, NOT_FOUND
 from app.api.routes.common import document_body
 from app.api.schemas import BatteryDetail, BatteryOut, JobOut
@@ -99,7 +99,7 @@ async def fit_battery(
 
 
 @router.get("/{battery_id}", response_model=BatteryDetail, responses=NOT_FOUND)
-def get_battery(battery_id: int, session: SessionDep) -> BatteryDetail:
+def get_battery(battery_id: PathId, session: SessionDep) -> BatteryDetail:
     return BatteryDetail.model_validate(repo.get_battery(session, battery_id=battery_id))
 
 
@@ -110,7 +110,7 @@ def get_battery(battery_id: int, session: SessionDep) -> BatteryDetail:
     openapi_extra=BATTERY_DOCUMENT,
 )
 async def replace_battery(
-    battery_id: int, request: Request, session: SessionDep, settings: SettingsDep
+    battery_id: PathId, request: Request, session: SessionDep, settings: SettingsDep
 ) -> BatteryDetail:
     data = await read_json_body(request, limit=settings.upload_limit_bytes, source="body")
     battery = parse_battery(data, source="body")
@@ -124,7 +124,7 @@ async def replace_battery(
     status_code=status.HTTP_204_NO_CONTENT,
     responses={**NOT_FOUND, **CONFLICT},
 )
-def delete_battery(battery_id: int, session: SessionDep) -> Response:
+def delete_battery(battery_id: PathId, session: SessionDep) -> Response:
     repo.delete_battery(session, battery_id=battery_id)
     session.commit()
     return Response(status_code=status.HTTP_204_NO_CONTENT)

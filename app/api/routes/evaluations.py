@@ -10,7 +10,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Response, status
 
-from app.api.deps import PageDep, SessionDep
+from app.api.deps import MAX_ID, PageDep, PathId, SessionDep
 from app.api.errors import NOT_FOUND
 from app.api.schemas import EvaluationOut
 from app.db import repositories as repo
@@ -36,8 +36,8 @@ def evaluation_out(row: EvaluationRow) -> EvaluationOut:
 def list_evaluations(
     session: SessionDep,
     page: PageDep,
-    mission_id: Annotated[int | None, Query(ge=1)] = None,
-    vehicle_id: Annotated[int | None, Query(ge=1)] = None,
+    mission_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
+    vehicle_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
 ) -> list[EvaluationOut]:
     limit, offset = page
     rows = repo.list_evaluations(
@@ -47,12 +47,12 @@ def list_evaluations(
 
 
 @router.get("/{evaluation_id}", response_model=EvaluationOut, responses=NOT_FOUND)
-def get_evaluation(evaluation_id: int, session: SessionDep) -> EvaluationOut:
+def get_evaluation(evaluation_id: PathId, session: SessionDep) -> EvaluationOut:
     return evaluation_out(repo.get_evaluation(session, evaluation_id=evaluation_id))
 
 
 @router.delete("/{evaluation_id}", status_code=status.HTTP_204_NO_CONTENT, responses=NOT_FOUND)
-def delete_evaluation(evaluation_id: int, session: SessionDep) -> Response:
+def delete_evaluation(evaluation_id: PathId, session: SessionDep) -> Response:
     repo.delete_evaluation(session, evaluation_id=evaluation_id)
     session.commit()
     return Response(status_code=status.HTTP_204_NO_CONTENT)

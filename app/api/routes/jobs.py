@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Path, Query
 
 from app.api.deps import PageDep, RunnerDep, SessionDep
 from app.api.errors import CONFLICT, NOT_FOUND
@@ -13,6 +13,7 @@ from app.db import repositories as repo
 
 router = APIRouter(prefix="/api/jobs", tags=["jobs"])
 
+JobId = Annotated[str, Path(min_length=1, max_length=64)]
 State = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
 
@@ -28,7 +29,7 @@ def list_jobs(
 
 
 @router.get("/{job_id}", response_model=JobOut, responses=NOT_FOUND)
-def get_job(job_id: str, session: SessionDep, runner: RunnerDep) -> JobOut:
+def get_job(job_id: JobId, session: SessionDep, runner: RunnerDep) -> JobOut:
     job = repo.get_job(session, job_id=job_id)
     runner.reconcile(session, job)
     session.commit()
@@ -36,7 +37,7 @@ def get_job(job_id: str, session: SessionDep, runner: RunnerDep) -> JobOut:
 
 
 @router.post("/{job_id}/cancel", response_model=JobOut, responses={**NOT_FOUND, **CONFLICT})
-def cancel_job(job_id: str, session: SessionDep, runner: RunnerDep) -> JobOut:
+def cancel_job(job_id: JobId, session: SessionDep, runner: RunnerDep) -> JobOut:
     """A queued job is cancelled at once; a running one stops at its next progress step."""
     job = repo.request_cancel(session, job_id=job_id)
     session.commit()

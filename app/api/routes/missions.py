@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, Response, UploadFile, status
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import PageDep, SessionDep, SettingsDep
+from app.api.deps import PageDep, PathId, SessionDep, SettingsDep
 from app.api.errors import CONFLICT, NOT_FOUND
 from app.api.routes.evaluations import evaluation_out
 from app.api.schemas import EvaluationCreate, EvaluationOut, MissionDetail, MissionOut
@@ -50,7 +50,7 @@ async def upload_mission(
 
 
 @router.get("/{mission_id}", response_model=MissionDetail, responses=NOT_FOUND)
-def get_mission(mission_id: int, session: SessionDep) -> MissionDetail:
+def get_mission(mission_id: PathId, session: SessionDep) -> MissionDetail:
     return MissionDetail.model_validate(repo.get_mission(session, mission_id=mission_id))
 
 
@@ -62,7 +62,7 @@ def get_mission(mission_id: int, session: SessionDep) -> MissionDetail:
     },
     response_class=Response,
 )
-def download_mission(mission_id: int, session: SessionDep) -> Response:
+def download_mission(mission_id: PathId, session: SessionDep) -> Response:
     row = repo.get_mission(session, mission_id=mission_id)
     safe = row.filename.replace('"', "")
     return Response(
@@ -75,7 +75,7 @@ def download_mission(mission_id: int, session: SessionDep) -> Response:
 @router.delete(
     "/{mission_id}", status_code=status.HTTP_204_NO_CONTENT, responses={**NOT_FOUND, **CONFLICT}
 )
-def delete_mission(mission_id: int, session: SessionDep) -> Response:
+def delete_mission(mission_id: PathId, session: SessionDep) -> Response:
     repo.delete_mission(session, mission_id=mission_id)
     session.commit()
     return Response(status_code=status.HTTP_204_NO_CONTENT)
@@ -89,7 +89,7 @@ def delete_mission(mission_id: int, session: SessionDep) -> Response:
     summary="Go/no-go: is there enough battery for this mission on this vehicle?",
 )
 def create_evaluation(
-    mission_id: int, body: EvaluationCreate, session: SessionDep
+    mission_id: PathId, body: EvaluationCreate, session: SessionDep
 ) -> EvaluationOut:
     mission_row = repo.get_mission(session, mission_id=mission_id)
     vehicle_row = repo.referenced(
@@ -122,7 +122,7 @@ def create_evaluation(
 
 @router.get("/{mission_id}/evaluations", response_model=list[EvaluationOut], responses=NOT_FOUND)
 def list_mission_evaluations(
-    mission_id: int, session: SessionDep, page: PageDep
+    mission_id: PathId, session: SessionDep, page: PageDep
 ) -> list[EvaluationOut]:
     repo.get_mission(session, mission_id=mission_id)
     limit, offset = page

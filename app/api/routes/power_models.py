@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, Query, Request, Response, UploadFile, status
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import PageDep, RunnerDep, SessionDep, SettingsDep
+from app.api.deps import PageDep, PathId, RunnerDep, SessionDep, SettingsDep
 from app.api.errors import CONFLICT, NOT_FOUND
 from app.api.routes.common import document_body
 from app.api.schemas import JobOut, PowerModelDetail, PowerModelOut
@@ -113,7 +113,7 @@ async def train_power_model(
 
 
 @router.get("/{power_model_id}", response_model=PowerModelDetail, responses=NOT_FOUND)
-def get_power_model(power_model_id: int, session: SessionDep) -> PowerModelDetail:
+def get_power_model(power_model_id: PathId, session: SessionDep) -> PowerModelDetail:
     row = repo.get_power_model(session, power_model_id=power_model_id)
     return PowerModelDetail.model_validate(row)
 
@@ -125,7 +125,7 @@ def get_power_model(power_model_id: int, session: SessionDep) -> PowerModelDetai
     openapi_extra=MODEL_DOCUMENT,
 )
 async def replace_power_model(
-    power_model_id: int,
+    power_model_id: PathId,
     request: Request,
     session: SessionDep,
     settings: SettingsDep,
@@ -143,7 +143,7 @@ async def replace_power_model(
     status_code=status.HTTP_204_NO_CONTENT,
     responses={**NOT_FOUND, **CONFLICT},
 )
-def delete_power_model(power_model_id: int, session: SessionDep) -> Response:
+def delete_power_model(power_model_id: PathId, session: SessionDep) -> Response:
     repo.delete_power_model(session, power_model_id=power_model_id)
     session.commit()
     return Response(status_code=status.HTTP_204_NO_CONTENT)

@@ -7,7 +7,7 @@ from typing import Any
 
 from fastapi import APIRouter, Request, Response, status
 
-from app.api.deps import PageDep, SessionDep, SettingsDep
+from app.api.deps import PageDep, PathId, SessionDep, SettingsDep
 from app.api.errors import CONFLICT, NOT_FOUND
 from app.api.routes.common import document_body
 from app.api.routes.evaluations import evaluation_out
@@ -24,6 +24,7 @@ from app.api.uploads import read_json_body
 from app.db import repositories as repo
 from app.db.models import VehicleRow
 from app.services.documents import dump_battery, parse_vehicle
+from app.services.errors import InvalidInput
 from app.services.vehicles import compose_vehicle
 
 router = APIRouter(prefix="/api/vehicles", tags=["vehicles"])
@@ -59,6 +60,7 @@ def create_vehicle(body: VehicleCreate, session: SessionDep) -> VehicleDetail:
         mavlink_url=body.mavlink_url,
         thrust_voltage_alpha=body.thrust_voltage_alpha,
         description=body.description,
+        flight_model=body.flight_model,
     )
     row = repo.create_vehicle(
         session, fields=fields, battery_id=body.battery_id, power_model_id=body.power_model_id
@@ -122,22 +124,27 @@ def compose(body: VehicleCompose, session: SessionDep) -> ComposedOut:
             lambda: repo.get_power_model(session, power_model_id=model_id),
             field="power_model_id",
         )
-    composed = compose_vehicle(
-        base=repo.vehicle_profile(base_row),
-        battery=None if battery_row is None else repo.battery_from_row(battery_row),
-        power_model=None if model_row is None else repo.power_model_from_row(model_row),
-        cells_series=body.cells_series,
-        cells_parallel=body.cells_parallel,
-        capacity_ah=body.capacity_ah,
-        delta_t_max=body.delta_t_max,
-        v_b_s_v=body.v_b_s_v,
-        soc_s=body.soc_s,
-        cruise_speed_mps=body.cruise_speed_mps,
-        mass_kg=body.mass_kg,
-        name=body.name,
-        battery_label=f"battery {body.battery_id}",
-        power_model_label=f"power model {body.power_model_id}",
-    )
+    try:
+        composed = compose_vehicle(
+            base=repo.vehicle_profile(base_row),
+            battery=None if battery_row is None else repo.battery_from_row(battery_row),
+            power_model=None if model_row is None else repo.power_model_from_row(model_row),
+            cells_series=body.cells_series,
+            cells_parallel=body.cells_parallel,
+            capacity_ah=body.capacity_ah,
+            delta_t_max=body.delta_t_max,
+            v_b_s_v=body.v_b_s_v,
+            soc_s=body.soc_s,
+            cruise_speed_mps=body.cruise_speed_mps,
+            mass_kg=body.mass_kg,
+            name=body.name,
+            battery_label=f"battery {body.battery_id}",
+            power_model_label=f"power model {body.power_model_id}",
+        )
+    except ValueError as exc:
+        # the core's own checks of the rescaled pack (e.g. a capacity so small that C_T
+        # underflows): bad input, not a server error
+        raise InvalidInput(str(exc), location=["body"]) from None
     profile = composed.vehicle
     source_battery = battery_row or base_row.battery
     created = dump_battery(profile.battery) != source_battery.document
@@ -167,12 +174,12 @@ def compose(body: VehicleCompose, session: SessionDep) -> ComposedOut:
 
 
 @router.get("/{vehicle_id}", response_model=VehicleDetail, responses=NOT_FOUND)
-def get_vehicle(vehicle_id: int, session: SessionDep) -> VehicleDetail:
+def get_vehicle(vehicle_id: PathId, session: SessionDep) -> VehicleDetail:
     return detail(repo.get_vehicle(session, vehicle_id=vehicle_id))
 
 
 @router.patch("/{vehicle_id}", response_model=VehicleDetail, responses={**NOT_FOUND, **CONFLICT})
-def update_vehicle(vehicle_id: int, body: VehicleUpdate, session: SessionDep) -> VehicleDetail:
+def update_vehicle(vehicle_id: PathId, body: VehicleUpdate, session: SessionDep) -> VehicleDetail:
     row = repo.update_vehicle(session, vehicle_id=vehicle_id, changes=body.changes())
     session.commit()
     return detail(row)
@@ -181,7 +188,7 @@ def update_vehicle(vehicle_id: int, body: VehicleUpdate, session: SessionDep) ->
 @router.delete(
     "/{vehicle_id}", status_code=status.HTTP_204_NO_CONTENT, responses={**NOT_FOUND, **CONFLICT}
 )
-def delete_vehicle(vehicle_id: int, session: SessionDep) -> Response:
+def delete_vehicle(vehicle_id: PathId, session: SessionDep) -> Response:
     repo.delete_vehicle(session, vehicle_id=vehicle_id)
     session.commit()
     return Response(status_code=status.HTTP_204_NO_CONTENT)
@@ -189,7 +196,7 @@ def delete_vehicle(vehicle_id: int, session: SessionDep) -> Response:
 
 @router.get("/{vehicle_id}/evaluations", response_model=list[EvaluationOut], responses=NOT_FOUND)
 def list_vehicle_evaluations(
-    vehicle_id: int, session: SessionDep, page: PageDep
+    vehicle_id: PathId, session: SessionDep, page: PageDep
 ) -> list[EvaluationOut]:
     repo.get_vehicle(session, vehicle_id=vehicle_id)
     limit, offset = page
