@@ -13,6 +13,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import pydantic_core
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
@@ -31,10 +32,16 @@ def is_sqlite(url: str) -> bool:
     return make_url(url).get_backend_name() == "sqlite"
 
 
+def json_serializer(obj: Any) -> str:
+    """JSON columns: pydantic-core's encoder (reports are ~150 kB; several times faster
+    than ``json.dumps``); NaN and infinity become null, the one rule everywhere."""
+    return pydantic_core.to_json(obj, inf_nan_mode="null").decode()
+
+
 def make_engine(url: str, *, pool: bool = True) -> Engine:
     """An engine for ``url``; ``pool=False`` for short-lived worker processes."""
     url = normalise_database_url(url)
-    kwargs: dict[str, Any] = {}
+    kwargs: dict[str, Any] = {"json_serializer": json_serializer}
     if not pool:
         kwargs["poolclass"] = NullPool
     if is_sqlite(url):
@@ -56,6 +63,9 @@ def _sqlite_pragmas(engine: Engine) -> None:
         dbapi_connection.isolation_level = None
         cursor = dbapi_connection.cursor()
         cursor.execute("PRAGMA journal_mode=WAL")
+        # WAL with NORMAL: no fsync per commit, never corrupt; a power cut may lose the
+        # last transactions (SQLite's documented trade-off, the usual choice for WAL)
+        cursor.execute("PRAGMA synchronous=NORMAL")
         cursor.execute("PRAGMA foreign_keys=ON")
         cursor.execute("PRAGMA busy_timeout=30000")
         cursor.close()

@@ -9,6 +9,7 @@ else by keyword; errors are the services' domain errors (:class:`NotFound`,
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import uuid
@@ -267,14 +268,40 @@ def _profile_document(
     return document
 
 
+def _version(row: VehicleRow) -> tuple[Any, ...]:
+    # every update moves updated_at (onupdate), so this names one content of each row
+    return (
+        row.id, row.updated_at, row.battery.id, row.battery.updated_at,
+        row.power_model.id, row.power_model.updated_at,
+    )  # fmt: skip
+
+
+_PROFILES: dict[tuple[Any, ...], tuple[dict[str, Any], VehicleProfile]] = {}
+_PROFILE_CACHE_SIZE = 64
+
+
+def _cached(row: VehicleRow) -> tuple[dict[str, Any], VehicleProfile]:
+    """The validated document and profile of a stored vehicle, reused while its rows are
+    unchanged (validating three documents costs more than evaluating a mission)."""
+    key = _version(row)
+    hit = _PROFILES.get(key)
+    if hit is None:
+        document = _profile_document(row.id, _fields_of(row), row.battery, row.power_model)
+        hit = (document, parse_vehicle(document, source=f"vehicle {row.id}"))
+        if len(_PROFILES) >= _PROFILE_CACHE_SIZE:
+            _PROFILES.pop(next(iter(_PROFILES)))
+        _PROFILES[key] = hit
+    return copy.deepcopy(hit[0]), hit[1]
+
+
 def vehicle_document(row: VehicleRow) -> dict[str, Any]:
     """The full profile document of a stored vehicle (what ``make-vehicle`` writes)."""
-    fields = _fields_of(row)
-    return _profile_document(row.id, fields, row.battery, row.power_model)
+    return _cached(row)[0]
 
 
 def vehicle_profile(row: VehicleRow) -> VehicleProfile:
-    return parse_vehicle(vehicle_document(row), source=f"vehicle {row.id}")
+    """The stored vehicle as the core's frozen :class:`VehicleProfile`."""
+    return _cached(row)[1]
 
 
 def _fields_of(row: VehicleRow) -> VehicleFields:

@@ -95,10 +95,14 @@ def create_evaluation(
     vehicle_row = repo.referenced(
         lambda: repo.get_vehicle(session, vehicle_id=body.vehicle_id), field="vehicle_id"
     )
-    # the stored file is parsed again exactly as the CLI parses a file
-    mission = parse_mission(mission_row.content, filename=mission_row.filename)
-    document = repo.vehicle_document(vehicle_row)
+    content, filename = mission_row.content, mission_row.filename
+    mission_key, vehicle_key = mission_row.id, vehicle_row.id
+    # end the read transaction before the computation: on SQLite it holds the lock
+    session.commit()
+    document = repo.vehicle_document(vehicle_row)  # loaded rows: no query
     vehicle = repo.vehicle_profile(vehicle_row)
+    # the stored file is parsed again exactly as the CLI parses a file
+    mission = parse_mission(content, filename=filename)
     report = evaluate(
         mission,
         vehicle,
@@ -108,8 +112,8 @@ def create_evaluation(
     )
     row = repo.create_evaluation(
         session,
-        mission_id=mission_row.id,
-        vehicle_id=vehicle_row.id,
+        mission_id=mission_key,
+        vehicle_id=vehicle_key,
         soc0=report.soc0,
         rested_voltage_v=body.rested_voltage_v,
         extra_hover_s=body.extra_hover_s,
