@@ -290,6 +290,27 @@ class NavigationDoc(_Doc):
     rtl_return_alt_m: float = _speed(60.0, 10_000.0)
 
 
+class FlightModelDoc(_Doc):
+    """How this vehicle flies its legs (:class:`app.core.mission.flight_model.FlightModel`);
+    the ranges are the core's ``BOUNDS``, checked again when the model is built."""
+
+    kind: str | None = None
+    speed_ratio: Finite = 1.0
+    takeoff_speed_mps: Finite | None = None
+    climb_speed_mps: Finite | None = None
+    descent_speed_mps: Finite | None = None
+    land_speed_mps: Finite | None = None
+    horizontal_accel_mps2: Finite | None = None
+    vertical_accel_mps2: Finite | None = None
+    corner_angle_deg: list[Finite] | None = Field(default=None, min_length=2, max_length=64)
+    corner_speed_ratio: list[Finite] | None = Field(default=None, min_length=2, max_length=64)
+    corner_speed_cap_mps: list[Finite] | None = Field(default=None, min_length=2, max_length=64)
+    waypoint_overhead_s: Finite = 0.0
+    time_error_rel: Finite = 0.1
+    residuals: dict[str, Any] = Field(default_factory=dict)
+    source: dict[str, Any] = Field(default_factory=dict)
+
+
 class VehicleDoc(_Doc):
     kind: str
     version: int | None = None
@@ -302,6 +323,7 @@ class VehicleDoc(_Doc):
     margin: MarginDoc  # required: a silently defaulted margin gave GO (issue 8)
     navigation: NavigationDoc = Field(default_factory=NavigationDoc)
     thrust_voltage_alpha: Annotated[list[Finite], Field(min_length=2, max_length=2)] | None = None
+    flight_model: FlightModelDoc | None = None
     # Optional sections of other parts go here, each defaulting to None.
 
 
@@ -687,6 +709,14 @@ def parse_vehicle(data: object, *, source: str) -> VehicleProfile:
     battery = _battery_from_doc(doc.battery)
     check_battery(battery, source=source, prefix="battery.")
     power = _power_model_from_doc(doc.power_model, source=source, prefix="power_model.")
+    flight_model = None
+    if doc.flight_model is not None:
+        from app.core.mission.flight_model import FlightModel
+
+        try:
+            flight_model = FlightModel.from_dict(doc.flight_model.model_dump(exclude_none=True))
+        except ValueError as exc:
+            raise InvalidInput(str(exc), location=(source, "field flight_model")) from None
     vehicle = VehicleProfile(
         name=doc.name,
         description=doc.description,
@@ -701,6 +731,7 @@ def parse_vehicle(data: object, *, source: str) -> VehicleProfile:
             if doc.thrust_voltage_alpha is None
             else (doc.thrust_voltage_alpha[0], doc.thrust_voltage_alpha[1])
         ),
+        flight_model=flight_model,
     )
     check_vehicle(vehicle, source=source)
     return vehicle
