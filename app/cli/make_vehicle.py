@@ -80,6 +80,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--soc-s", type=float, metavar="SOC", help="SoC_s, 0-1 (paper 0.10)")
     p.add_argument("--cruise-speed-mps", type=float, metavar="V", help="mission cruise speed")
     p.add_argument("--mass-kg", type=float, metavar="M", help="take-off mass")
+    p.add_argument(
+        "--flight-model", metavar="FLIGHT.json", help="flight-time model from fit-flight"
+    )
     p.set_defaults(func=run)
 
 
@@ -348,6 +351,17 @@ def compose(args: argparse.Namespace) -> _Composed:
         mass_kg = args.mass_kg
         changes.append(f"mass {args.mass_kg:g} kg")
 
+    flight_model = base.flight_model
+    if getattr(args, "flight_model", None):
+        from app.core.mission.flight_model import FlightModel
+
+        data = _read_json(args.flight_model, "--flight-model")
+        try:
+            flight_model = FlightModel.from_dict(data)
+        except (TypeError, ValueError) as exc:
+            raise UserError(f"--flight-model {args.flight_model}: {exc}") from None
+        changes.append(f"flight model from {args.flight_model}")
+
     name = (args.name if args.name is not None else Path(args.out).stem).strip()
     if not name:
         raise UserError("--name must not be empty")
@@ -366,6 +380,7 @@ def compose(args: argparse.Namespace) -> _Composed:
             # Eq. (33)'s prior was fitted to the base battery's voltages.
             thrust_voltage_alpha=base.thrust_voltage_alpha if s1 == s0 else None,
             description=description,
+            flight_model=flight_model,
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None
@@ -472,6 +487,13 @@ def format_summary(c: _Composed, out: str) -> str:
         f"climb {v.navigation.climb_speed_mps:g} m/s; mass "
         + ("unknown" if v.mass_kg is None else f"{v.mass_kg:g} kg"),
     ]
+    fm = v.flight_model
+    lines.append(
+        "flight model: none (evaluate uses the PX4-like profile and a wider time band)"
+        if fm is None
+        else f"flight model: fitted on {fm.source.get('n_flights', '?')} flight(s), "
+        f"time error {100 * fm.time_error_rel:.1f} % RMS"
+    )
     if v.thrust_voltage_alpha is None and c.base.thrust_voltage_alpha is not None:
         lines.append("  the base profile's Eq. (33) prior was dropped: it belongs to its battery")
     return "\n".join(lines)

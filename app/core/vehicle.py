@@ -65,7 +65,7 @@ class VehicleProfile:
     flight_model: FlightModel | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "kind": "flightmargin.vehicle/1",
             "name": self.name,
             "description": self.description,
@@ -78,8 +78,10 @@ class VehicleProfile:
             "thrust_voltage_alpha": (
                 None if self.thrust_voltage_alpha is None else list(self.thrust_voltage_alpha)
             ),
-            "flight_model": None if self.flight_model is None else self.flight_model.to_dict(),
         }
+        if self.flight_model is not None:  # optional section: absent, not null, when unset
+            out["flight_model"] = self.flight_model.to_dict()
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> VehicleProfile:

@@ -10,18 +10,21 @@ This module fits, from flight records with mission progress (``mission_seq``: PX
 * **Legs.** The record is cut where ``mission_seq`` changes (in the air); each piece is one
   observed leg, from the position where the autopilot switched to that item to the
   position where it switched away. Pieces under 0.5 s (DO commands) join the next one.
-* **Speed reached against commanded** (``speed_ratio``): on level legs longer than 20 m,
-  the peak of the 1-s smoothed horizontal speed over the commanded speed (from the
-  mission's planned legs when given; without a mission the ratio is not fitted and is 1).
-* **Climb, descent, takeoff and landing rates** (m/s): the median vertical speed over the
-  middle half (by altitude) of vertical legs (horizontal < 2 m + 0.2 x vertical): takeoff
-  legs (the first leg, from the ground), other climbs, descents above 6 m, and the
-  final descent below 4 m (``land_speed_mps``).
+* **Speed reached against commanded** (``speed_ratio``): on level legs longer than 20 m
+  that hold their peak (within 5 %) for 3 s or more, the peak of the 1-s smoothed speed
+  over the commanded speed (from the mission's planned legs when given; without a
+  mission the ratio is not fitted and is 1).
+* **Climb, descent, takeoff and landing rates** (m/s): the median vertical speed of
+  steady, nearly vertical flight (horizontal < 0.5 m/s, 2 s or more): climbing in the
+  first leg from the ground (takeoff), other climbs, descents above 6 m, and the final
+  descent below 4.5 m (``land_speed_mps``); where there is none, the median peak speed
+  of vertical legs (horizontal < 2 m + 0.2 x vertical) of that kind.
 * **Corners** (``corner_speed_ratio`` at ``corner_angle_deg``): at each junction between
   two level legs that flow (no hold), the minimum speed within 6 m of the switch point
   over the smaller of the two legs' peak speeds, against the turn angle between the legs'
-  chords; the median per 15-degree knot, non-increasing in the angle (a sharper corner is
-  never faster), 1 at 0 degrees and 0 at 180 where no flight says otherwise.
+  chords. Per 15-degree knot either a ratio of the legs' speed or an absolute cap
+  (``corner_speed_cap_mps``), whichever fits; knots no flight turned by are
+  interpolated; both non-increasing in the angle.
 * **Acceleration and waypoint overhead.** Each leg flown as the trapezoid of
   :mod:`app.core.mission.profile` from entry speed ``v_a`` to peak ``v_p`` to exit ``v_b``
   takes ``L / v_p + x / a`` with ``x = ((v_p - v_a)^2 + (v_p - v_b)^2) / (2 v_p)``. A
@@ -59,6 +62,7 @@ KIND = "flightmargin.flight_model/1"
 CORNER_KNOTS_DEG = tuple(float(x) for x in range(0, 181, 15))
 MIN_PIECE_S = 0.5
 LEVEL_MIN_M = 20.0
+PLATEAU_MIN_S = 3.0
 CORNER_WINDOW_M = 6.0
 STOP_SPEED_MPS = 0.3
 HOLD_DETECT_S = 1.0
@@ -288,6 +292,7 @@ class ObservedLegs:
     start_ned_m: FloatArray  # (L, 3)
     end_ned_m: FloatArray  # (L, 3)
     peak_speed_mps: FloatArray  # 3-D path speed, 1-s smoothed
+    plateau_s: FloatArray  # time within 5 % of the peak speed
     entry_speed_mps: FloatArray
     exit_speed_mps: FloatArray
     hold_s: FloatArray
@@ -378,7 +383,9 @@ def observe_legs(flight: FlightLog) -> ObservedLegs | None:
         out["t1_s"].append(t[b])
         out["start_ned_m"].append(pos[a])
         out["end_ned_m"].append(end)
-        out["peak_speed_mps"].append(float(np.max(speed[sl])))
+        peak = float(np.max(speed[sl]))
+        out["peak_speed_mps"].append(peak)
+        out["plateau_s"].append(float(np.count_nonzero(speed[sl] >= 0.95 * peak) * dt))
         # Speed at the junctions: the slowest within CORNER_WINDOW_M of the switch point.
         near_end = np.linalg.norm(pos[sl] - end, axis=1) < CORNER_WINDOW_M
         after = slice(b, min(t.size, b + round(10.0 / dt)))
@@ -410,6 +417,7 @@ def observe_legs(flight: FlightLog) -> ObservedLegs | None:
         start_ned_m=np.asarray(out["start_ned_m"], dtype=float).reshape(n, 3),
         end_ned_m=np.asarray(out["end_ned_m"], dtype=float).reshape(n, 3),
         peak_speed_mps=np.asarray(out["peak_speed_mps"], dtype=float),
+        plateau_s=np.asarray(out["plateau_s"], dtype=float),
         entry_speed_mps=entry,
         exit_speed_mps=exit_v,
         hold_s=np.asarray(out["hold_s"], dtype=float),
@@ -418,11 +426,26 @@ def observe_legs(flight: FlightLog) -> ObservedLegs | None:
     )
 
 
+def _long_runs(mask: NDArray[np.bool_], min_len: int) -> NDArray[np.bool_]:
+    """``mask`` keeping only runs of at least ``min_len`` consecutive True samples."""
+    m = np.asarray(mask, dtype=bool)
+    if not m.any():
+        return m
+    edges = np.diff(np.concatenate([[0], m.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    out = np.zeros_like(m)
+    for a, b in zip(starts, ends, strict=True):
+        if b - a >= min_len:
+            out[a:b] = True
+    return out
+
+
 def _vertical_rates(rec: FlightRecord, ob: ObservedLegs) -> dict[str, FloatArray]:
     """Steady vertical speeds (m/s, > 0) by kind, sample by sample.
 
     Steady: nearly vertical flight (horizontal < 0.5 m/s), vertical speed above 0.2 m/s
-    and changing by less than 0.15 m/s^2 (1-s smoothed). ``takeoff``: climbing in the
+    and changing by less than 0.15 m/s^2 (1-s smoothed), for at least 2 s in a row (a
+    slanted leg's slow corner is not a climb). ``takeoff``: climbing in the
     first leg from the ground; ``climb``: climbing elsewhere; ``descent``: descending
     above LAND_SLOW_ALT_M + 1 m; ``land``: descending between 0.5 m and
     LAND_SLOW_ALT_M - 0.5 m.
@@ -437,7 +460,7 @@ def _vertical_rates(rec: FlightRecord, ob: ObservedLegs) -> dict[str, FloatArray
     vs = _smooth(v_v, n)
     dv = np.gradient(vs, t) if t.size > 2 else np.zeros_like(vs)
     ok = air & np.isfinite(alt) & np.isfinite(v_h) & np.isfinite(v_v)
-    steady = ok & (v_h < 0.5) & (np.abs(vs) > 0.2) & (np.abs(dv) < 0.15)
+    steady = _long_runs(ok & (v_h < 0.5) & (np.abs(vs) > 0.2) & (np.abs(dv) < 0.15), 2 * n)
     first = np.zeros(t.size, dtype=bool)
     if ob.takeoff[0]:
         first = (t >= ob.t0_s[0]) & (t <= ob.t1_s[0])
@@ -452,48 +475,53 @@ def _vertical_rates(rec: FlightRecord, ob: ObservedLegs) -> dict[str, FloatArray
 
 def _fit_corners(
     corners: Sequence[tuple[float, float, float]],
-) -> tuple[tuple[float, ...] | None, tuple[float, ...] | None]:
-    """Corner ratio and cap per knot from (turn angle deg, junction speed, reference speed).
+) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]] | None:
+    """Corner table from (turn angle deg, junction speed, reference speed) observations.
 
     Two rules explain a corner: a ratio of the legs' speed (PX4: ``cos theta``) or an
-    absolute cap (ArduPilot: lateral acceleration over the waypoint radius). Per knot
-    (observations within 7.5 degrees) the rule with the smaller squared speed error is
-    kept, with its median; the other is made non-binding. Knots without data are
-    interpolated (1 / no cap at 0 degrees, 0 at 180 unless seen), then both are made
-    non-increasing in the angle.
+    absolute cap (ArduPilot: lateral acceleration over the waypoint radius). Observations
+    are grouped in 15-degree bins; per bin the rule with the smaller squared speed error
+    is kept, with its median, at the bin's mean angle (the other is made non-binding).
+    Angles between bins interpolate; 0 degrees (no slowing) and 180 (a stop) are added
+    where no flight turned by them (fit on missions that turn by many angles); both
+    columns are non-increasing in the angle (a sharper corner is never faster).
+
+    Returns
+    -------
+    (angles_deg, ratio, cap_mps) or None with fewer than 3 corners.
     """
     if len(corners) < 3:
-        return None, None
+        return None
     ang = np.array([c[0] for c in corners])
     vj = np.array([c[1] for c in corners])
     ref = np.array([c[2] for c in corners])
     knots = np.asarray(CORNER_KNOTS_DEG)
     half = (knots[1] - knots[0]) / 2
-    ratio = np.full(knots.size, np.nan)
-    cap = np.full(knots.size, np.nan)
     no_cap = 100.0
-    for i, k in enumerate(knots):
-        sel = np.abs(ang - k) <= half
+    rows: list[tuple[float, float, float]] = []
+    for k in knots:
+        sel = (ang >= k - half) & (ang < k + half) if k < 180 else ang >= k - half
         if not sel.any():
             continue
         r = float(np.median(vj[sel] / ref[sel]))
         c = float(np.median(vj[sel]))
         err_r = float(np.sum((r * ref[sel] - vj[sel]) ** 2))
         err_c = float(np.sum((np.minimum(c, ref[sel]) - vj[sel]) ** 2))
-        if err_c < err_r:
-            ratio[i], cap[i] = 1.0, c
-        else:
-            ratio[i], cap[i] = r, no_cap
-    if np.isnan(ratio[0]):
-        ratio[0], cap[0] = 1.0, no_cap
-    if np.isnan(ratio[-1]):
-        ratio[-1], cap[-1] = 0.0, 0.0
-    have = np.isfinite(ratio)
-    ratio = np.interp(knots, knots[have], ratio[have])
-    cap = np.interp(knots, knots[have], cap[have])
-    ratio = np.minimum.accumulate(np.clip(ratio, 0.0, 1.0))
-    cap = np.minimum.accumulate(np.clip(cap, 0.0, no_cap))
-    return tuple(float(x) for x in ratio), tuple(float(x) for x in cap)
+        at = float(np.mean(ang[sel]))
+        rows.append((at, 1.0, c) if err_c < err_r else (at, r, no_cap))
+    if rows[0][0] > 0.5:
+        rows.insert(0, (0.0, 1.0, no_cap))
+    if rows[-1][0] < 179.5:
+        rows.append((180.0, 0.0, 0.0))
+    rows = [r for i, r in enumerate(rows) if i == 0 or r[0] > rows[i - 1][0]]  # bins are disjoint
+    angles = np.array([r[0] for r in rows])
+    ratio = np.minimum.accumulate(np.clip([r[1] for r in rows], 0.0, 1.0))
+    cap = np.minimum.accumulate(np.clip([r[2] for r in rows], 0.0, no_cap))
+    return (
+        tuple(float(x) for x in angles),
+        tuple(float(x) for x in ratio),
+        tuple(float(x) for x in cap),
+    )
 
 
 ACCEL_GRID = np.geomspace(0.2, 10.0, 60)
@@ -634,7 +662,8 @@ def fit_flight_model(
     for _, ob in observed:
         h, v = ob.horizontal_m, ob.vertical_m
         level = (h > LEVEL_MIN_M) & (np.abs(v) < 0.3 * h)
-        ok = level & np.isfinite(ob.commanded_speed_mps)
+        # Only legs that held their speed for a while reached what was commanded.
+        ok = level & np.isfinite(ob.commanded_speed_mps) & (ob.plateau_s >= PLATEAU_MIN_S)
         ratios += list(ob.peak_speed_mps[ok] / ob.commanded_speed_mps[ok])
         chord = ob.end_ned_m - ob.start_ned_m
         for j in range(ob.seq.size - 1):
@@ -651,17 +680,31 @@ def fit_flight_model(
             corners.append((angle, min(float(ob.exit_speed_mps[j]), ref), ref))
     speed_ratio = float(np.clip(np.median(ratios), *BOUNDS["speed_ratio"])) if ratios else 1.0
 
-    corner_ratio, corner_cap = _fit_corners(corners)
+    table = _fit_corners(corners)
 
     rates: dict[str, list[FloatArray]] = {"takeoff": [], "climb": [], "descent": [], "land": []}
     for f, ob in observed:
         for which, values in _vertical_rates(f.record, ob).items():
             rates[which].append(values)
 
+    # Peak vertical speeds of vertical legs: the fallback where no steady climb or
+    # descent was long enough (a 10 m takeoff at 1 m/s^2 never settles).
+    peaks: dict[str, list[float]] = {"takeoff": [], "climb": [], "descent": [], "land": []}
+    for _, ob in observed:
+        h, v = ob.horizontal_m, ob.vertical_m
+        for j in range(ob.seq.size):
+            if abs(v[j]) < 3.0 or h[j] > 2.0 + 0.2 * abs(v[j]) or ob.peak_speed_mps[j] < 0.2:
+                continue
+            kind = ("takeoff" if ob.takeoff[j] else "climb") if v[j] < 0 else "descent"
+            peaks[kind].append(float(ob.peak_speed_mps[j]))
+
     def rate(which: str) -> float | None:
         vals = np.concatenate(rates[which]) if rates[which] else np.zeros(0)
-        # at least 2 s of steady flight at 10 Hz
-        return float(np.clip(np.median(vals), 0.05, 20.0)) if vals.size >= 20 else None
+        if vals.size >= 20:  # at least 2 s of steady flight at 10 Hz
+            return float(np.clip(np.median(vals), 0.05, 20.0))
+        if peaks[which]:
+            return float(np.clip(np.median(peaks[which]), 0.05, 20.0))
+        return None
 
     # --- accelerations and overhead: the profile's trapezoid fitted to the leg times
     a_h, a_v, overhead, n_accel_legs = _fit_accelerations(
@@ -676,8 +719,9 @@ def fit_flight_model(
         land_speed_mps=rate("land"),
         horizontal_accel_mps2=a_h,
         vertical_accel_mps2=a_v,
-        corner_speed_ratio=corner_ratio,
-        corner_speed_cap_mps=corner_cap,
+        corner_angle_deg=CORNER_KNOTS_DEG if table is None else table[0],
+        corner_speed_ratio=None if table is None else table[1],
+        corner_speed_cap_mps=None if table is None else table[2],
         waypoint_overhead_s=overhead,
     )
     res = _residuals(model, observed, nav)

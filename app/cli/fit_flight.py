@@ -1,0 +1,173 @@
+"""``flightmargin fit-flight LOG [LOG...] --out FLIGHT.json``: how this vehicle flies its legs.
+
+Fits :class:`app.core.mission.flight_model.FlightModel` (speed reached against commanded,
+climb/descent/takeoff/land rates, effective accelerations, slowing at corners by turn
+angle, waypoint overhead) from flight logs with mission progress (PX4 ``mission_result``,
+ArduPilot ``MISE``/``CMD``), and writes it as JSON for ``make-vehicle --flight-model``.
+``--mission`` gives the missions flown (one for all logs, or one per log in order): it
+supplies the commanded speeds (without it the speed ratio is not fitted) and the holds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from app.cli import UserError
+from app.core.mission.flight_model import FlightLog, FlightModel, fit_flight_model
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "fit-flight",
+        help="fit how a vehicle flies its legs (speeds, accelerations, corners) from its logs",
+        description=(
+            "Fit a vehicle's flight-time model from logs with mission progress and write it "
+            "as JSON (use it with make-vehicle --flight-model). Logs: PX4 .ulg, ArduPilot "
+            ".bin/.log, FlightMargin CSV; LOG@START:END for a window."
+        ),
+    )
+    p.add_argument("logs", nargs="+", metavar="LOG", help="flight logs with mission progress")
+    p.add_argument("--out", metavar="FLIGHT.json", help="write the flight model here")
+    p.add_argument(
+        "--mission",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="mission flown: once for all logs, or once per log in order (repeatable)",
+    )
+    p.add_argument(
+        "--vehicle",
+        default="paper-hexarotor",
+        help="profile whose navigation limits plan the missions (default paper-hexarotor)",
+    )
+    p.add_argument("--json", action="store_true", help="print the model as JSON")
+    p.set_defaults(func=run)
+
+
+def _missions(args: argparse.Namespace, nav: Any) -> list[Any]:
+    from app.core.mission.legs import plan_legs
+    from app.core.mission.parse import MissionError, read_mission_file
+
+    if not args.mission:
+        return [None] * len(args.logs)
+    if len(args.mission) not in (1, len(args.logs)):
+        raise UserError(
+            f"--mission given {len(args.mission)} times for {len(args.logs)} logs: give one "
+            "mission for all logs or one per log"
+        )
+    legs = []
+    for path in args.mission:
+        try:
+            legs.append(plan_legs(read_mission_file(path), nav))
+        except MissionError as exc:
+            raise UserError(str(exc)) from None
+    return legs * len(args.logs) if len(legs) == 1 else legs
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    if path.is_dir():
+        raise UserError(f"--out {path}: is a directory")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise UserError(f"--out {path}: cannot write: {exc.strerror or exc}") from None
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise UserError(f"--out {path}: cannot write: {exc.strerror or exc}") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.core.estimator import mission_seq_offset
+    from app.logs import LogError
+    from app.logs.selection import load_log_argument
+    from app.profiles import ProfileError, load_vehicle
+
+    try:
+        nav = load_vehicle(args.vehicle).navigation
+    except ProfileError as exc:
+        raise UserError(str(exc)) from None
+    legs = _missions(args, nav)
+    flights: list[FlightLog] = []
+    notes: list[str] = []
+    for path, lg in zip(args.logs, legs, strict=True):
+        try:
+            record = load_log_argument(path)
+        except LogError as exc:
+            raise UserError(str(exc)) from None
+        offset, note = mission_seq_offset(record)
+        if note:
+            notes.append(f"{path}: {note}")
+        flights.append(FlightLog(record=record, legs=lg, seq_offset=offset))
+    try:
+        model = fit_flight_model(flights, nav)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    text = json.dumps(model.to_dict(), indent=1) + "\n"
+    if args.out:
+        _write_atomic(Path(args.out), text)
+    if args.json:
+        print(text, end="")
+        return 0
+    print(format_model(model, args.out))
+    for n in notes:
+        print(f"note: {n}")
+    return 0
+
+
+def format_model(m: FlightModel, out: str | None) -> str:
+    def rate(v: float | None, unit: str) -> str:
+        return "not seen (profile's)" if v is None else f"{v:.2f} {unit}"
+
+    src, res = m.source, m.residuals
+    lines = [
+        f"flight model from {src.get('n_flights')} flight(s)"
+        + (f" ({src.get('with_mission')} with their mission)" if src.get("with_mission") else "")
+        + (
+            f"; skipped (no mission progress): {', '.join(src['skipped'])}"
+            if src.get("skipped")
+            else ""
+        ),
+        f"  speed reached / commanded  {m.speed_ratio:.3f}"
+        + ("" if src.get("n_level_legs_for_speed") else "  (no commanded speeds: not fitted)"),
+        f"  takeoff climb              {rate(m.takeoff_speed_mps, 'm/s')}",
+        f"  climb                      {rate(m.climb_speed_mps, 'm/s')}",
+        f"  descent                    {rate(m.descent_speed_mps, 'm/s')}",
+        f"  landing (below 4.5 m)      {rate(m.land_speed_mps, 'm/s')}",
+        f"  horizontal acceleration    {rate(m.horizontal_accel_mps2, 'm/s^2')} (effective)",
+        f"  vertical acceleration      {rate(m.vertical_accel_mps2, 'm/s^2')} (effective)",
+        f"  waypoint overhead          {m.waypoint_overhead_s:.2f} s per stop",
+    ]
+    if m.corner_speed_ratio is None:
+        lines.append(f"  corners                    not fitted ({src.get('n_corners', 0)} seen)")
+    else:
+        cap = m.corner_speed_cap_mps or tuple(100.0 for _ in m.corner_angle_deg)
+        lines.append(f"  corners ({src.get('n_corners')} seen): turn angle -> speed")
+        for a, r, c in zip(m.corner_angle_deg, m.corner_speed_ratio, cap, strict=True):
+            lines.append(
+                f"    {a:5.0f} deg  {r:.2f} x leg speed"
+                + (f", at most {c:.2f} m/s" if c < 100 else "")
+            )
+    errs = res.get("flight_time_rel_errors") or []
+    lines += [
+        f"  residuals: {res.get('n_legs')} legs, leg time error mean "
+        f"{100 * (res.get('leg_time_rel_mean') or 0):+.1f} %, std "
+        f"{100 * (res.get('leg_time_rel_std') or 0):.1f} %",
+        "  flight time errors (flown - predicted) / flown: "
+        + (", ".join(f"{100 * e:+.1f} %" for e in errs) or "none"),
+        f"  time error claimed for evaluate: {100 * m.time_error_rel:.1f} % RMS",
+    ]
+    if out:
+        lines.append(f"wrote {out}")
+    return "\n".join(lines)

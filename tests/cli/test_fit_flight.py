@@ -1,0 +1,88 @@
+"""``flightmargin fit-flight`` and ``make-vehicle --flight-model``: from logs to evaluate."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+from pathlib import Path
+
+import pytest
+
+from app.cli import main
+from app.sim.training import VALIDATION_MISSION_FILE
+
+REPO = Path(__file__).resolve().parents[2]
+PLAN = REPO / "app" / "sim" / "missions" / VALIDATION_MISSION_FILE
+REAL_ULOG = REPO / "tests" / "data" / "logs" / "px4-real-esc_status_log.ulg"
+
+
+def _run(argv: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = main(argv)
+    return status, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def ardupilot_logs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    d = tmp_path_factory.mktemp("flights")
+    logs = []
+    for seed in (1, 2):
+        path = d / f"ardu-{seed}.csv"
+        status, out, _ = _run(
+            ["sim", "validation", "--navigator", "ardupilot", "--offline", "--log", str(path),
+             "--seed", str(seed)]
+        )  # fmt: skip
+        assert status == 0 and "mission_complete" in out
+        logs.append(path)
+    return logs
+
+
+def test_fit_make_vehicle_evaluate(ardupilot_logs: list[Path], tmp_path: Path) -> None:
+    model = tmp_path / "flight.json"
+    status, out, _ = _run(
+        ["fit-flight", *map(str, ardupilot_logs), "--mission", str(PLAN), "--out", str(model)]
+    )
+    assert status == 0, out
+    assert "flight model from 2 flight(s) (2 with their mission)" in out
+    d = json.loads(model.read_text())
+    assert d["kind"] == "flightmargin.flight_model/1"
+    assert d["land_speed_mps"] == pytest.approx(0.5, rel=0.05)  # ArduCopter LAND_SPEED
+    vehicle = tmp_path / "ardu.json"
+    status, out, _ = _run(["make-vehicle", "--out", str(vehicle), "--flight-model", str(model)])
+    assert status == 0 and "flight model: fitted on 2 flight(s)" in out
+    assert "flight_model" in json.loads(vehicle.read_text())
+    _, with_model, _ = _run(["evaluate", str(PLAN), "--vehicle", str(vehicle), "--json"])
+    _, without, _ = _run(["evaluate", str(PLAN), "--json"])
+    a, b = json.loads(with_model), json.loads(without)
+    assert a["flight_model"]["fitted"] and not b["flight_model"]["fitted"]
+    # The ArduPilot-like navigator flies this mission in ~463 s; the PX4-like default says 375.
+    assert 440 < a["mission_time_s"] < 510
+    assert b["mission_time_s"] < 400
+    assert a["mission_time_band_s"][0] < 463 < a["mission_time_band_s"][1]
+
+
+def test_log_without_mission_progress_is_refused(tmp_path: Path) -> None:
+    status, _, err = _run(["fit-flight", str(REAL_ULOG), "--out", str(tmp_path / "f.json")])
+    assert status == 2
+    assert "no flight with mission progress" in err
+    assert not (tmp_path / "f.json").exists()
+
+
+def test_mission_count_must_match(ardupilot_logs: list[Path]) -> None:
+    status, _, err = _run(
+        ["fit-flight", *map(str, ardupilot_logs), "--mission", str(PLAN), "--mission", str(PLAN),
+         "--mission", str(PLAN)]
+    )  # fmt: skip
+    assert status == 2 and "one mission for all logs or one per log" in err
+
+
+def test_make_vehicle_refuses_a_bad_flight_model(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"kind": "flightmargin.flight_model/1", "speed_ratio": 9.0}))
+    status, _, err = _run(
+        ["make-vehicle", "--out", str(tmp_path / "v.json"), "--flight-model", str(bad)]
+    )
+    assert status == 2 and "speed_ratio" in err
+    assert not (tmp_path / "v.json").exists()

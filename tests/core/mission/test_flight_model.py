@@ -1,0 +1,156 @@
+"""The flight model recovers each simulated navigator's behaviour and predicts its time."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from app.core.mission.evaluate import BAND_K, evaluate_mission
+from app.core.mission.flight_model import FlightLog, FlightModel, fit_flight_model
+from app.core.mission.legs import plan_legs
+from app.core.mission.profile import velocity_profile
+from app.core.vehicle import NavigationLimits, VehicleProfile
+from app.profiles import load_vehicle
+from app.sim.navigator_ardupilot import ArduPilotParams, corner_speed_mps
+from app.sim.simulator import SimConfig, Simulator
+from app.sim.survey import corner_mission
+from app.sim.vehicle import TruthVehicle
+from app.sim.wind import WindSettings
+
+NAV = NavigationLimits()
+
+
+def _flights(navigator: str, seeds: range) -> list[tuple[FlightLog, object, float]]:
+    out = []
+    for seed in seeds:
+        mission = corner_mission(np.random.default_rng(100 + seed))
+        sim = Simulator(
+            mission,
+            vehicle=TruthVehicle(),
+            nav=NAV,
+            wind=WindSettings(mean_kmh=5.0, gust_kmh=10.0),
+            rng=np.random.default_rng(seed),
+            config=SimConfig(compute_margin=False),
+            navigator=navigator,
+        )
+        res = sim.run()
+        assert res.end_reason == "mission_complete"
+        air = res.record["time_s"][res.record["in_air"] == 1]
+        out.append((FlightLog(res.record, plan_legs(mission, NAV), 1), mission, air[-1] - air[0]))
+    return out
+
+
+@pytest.fixture(scope="module")
+def ardupilot() -> tuple[FlightModel, list[tuple[FlightLog, object, float]]]:
+    flights = _flights("ardupilot", range(8))
+    return fit_flight_model([f[0] for f in flights[:5]], NAV), flights[5:]
+
+
+@pytest.fixture(scope="module")
+def px4() -> tuple[FlightModel, list[tuple[FlightLog, object, float]]]:
+    flights = _flights("px4", range(8))
+    return fit_flight_model([f[0] for f in flights[:5]], NAV), flights[5:]
+
+
+def test_recovers_the_ardupilot_navigators_parameters(ardupilot) -> None:
+    model, _ = ardupilot
+    par = ArduPilotParams()
+    # Rates within 5 % (wind and sensor noise move them a little); speed within 3 %.
+    assert model.speed_ratio == pytest.approx(1.0, abs=0.03)
+    assert model.takeoff_speed_mps == pytest.approx(par.speed_up_mps, rel=0.05)
+    assert model.climb_speed_mps == pytest.approx(par.speed_up_mps, rel=0.05)
+    assert model.descent_speed_mps == pytest.approx(par.speed_dn_mps, rel=0.05)
+    assert model.land_speed_mps == pytest.approx(par.land_speed_mps, rel=0.05)
+    # Corners: the fitted speed at 8 m/s within 20 % of the navigator's own law.
+    for deg in (45.0, 60.0, 90.0, 120.0, 150.0):
+        fitted = float(model.corner_speed(np.radians([deg]), np.array([8.0]))[0])
+        truth = corner_speed_mps(math.radians(deg), 8.0, 8.0, 2.0, par.accel_mps2)
+        assert fitted == pytest.approx(truth, rel=0.2), deg
+    # S-curves with a 1 m/s^3 jerk: well below WPNAV_ACCEL as an equivalent constant
+    assert model.horizontal_accel_mps2 is not None and model.horizontal_accel_mps2 < par.accel_mps2
+
+
+def test_recovers_the_px4_navigators_rates(px4) -> None:
+    model, _ = px4
+    assert model.takeoff_speed_mps == pytest.approx(NAV.takeoff_speed_mps, rel=0.05)
+    assert model.climb_speed_mps == pytest.approx(NAV.climb_speed_mps, rel=0.05)
+    assert model.descent_speed_mps == pytest.approx(NAV.descent_speed_mps, rel=0.05)
+    assert model.land_speed_mps == pytest.approx(NAV.land_speed_mps, rel=0.05)
+    assert model.speed_ratio == pytest.approx(1.0, abs=0.03)
+
+
+@pytest.mark.parametrize("which", ["ardupilot", "px4"])
+def test_fitted_model_predicts_held_out_mission_times(which, request) -> None:
+    model, held_out = request.getfixturevalue(which)
+    err_default, err_fitted = [], []
+    for log, _mission, flown in held_out:
+        assert log.legs is not None
+        err_default.append((velocity_profile(log.legs, NAV).total_time_s - flown) / flown)
+        err_fitted.append((velocity_profile(log.legs, NAV, model).total_time_s - flown) / flown)
+    d, f = np.abs(err_default), np.abs(err_fitted)
+    assert np.max(f) < 0.10  # every held-out flight within 10 % with the fitted model
+    if which == "ardupilot":
+        # The PX4-like default is 3-18 % short on this navigator; the fit removes most of it.
+        assert np.mean(f) < 0.5 * np.mean(d)
+        assert np.mean(err_default) < -0.02
+    # its claimed time error is its own residuals' RMS, at least the floor
+    assert 0.02 <= model.time_error_rel < 0.1
+
+
+def test_round_trip_and_profile_section(ardupilot) -> None:
+    model, _ = ardupilot
+    back = FlightModel.from_dict(model.to_dict())
+    assert back.to_dict() == model.to_dict()
+    base = load_vehicle("paper-hexarotor")
+    assert "flight_model" not in base.to_dict()  # optional: absent when unset
+    v = replace(base, flight_model=model)
+    again = VehicleProfile.from_dict(v.to_dict())
+    assert again.flight_model is not None
+    assert again.flight_model.to_dict() == model.to_dict()
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("speed_ratio", 5.0), ("climb_speed_mps", -1.0), ("waypoint_overhead_s", float("nan"))],
+)
+def test_bounds_are_enforced(field: str, value: float) -> None:
+    d = FlightModel().to_dict()
+    d[field] = value
+    with pytest.raises(ValueError, match=field):
+        FlightModel.from_dict(d)
+
+
+def test_corner_table_must_be_consistent() -> None:
+    with pytest.raises(ValueError, match="corner_speed_ratio"):
+        FlightModel(corner_angle_deg=(0.0, 90.0), corner_speed_ratio=(1.0, 0.5, 0.0))
+    with pytest.raises(ValueError, match="corner_speed_ratio"):
+        FlightModel(corner_angle_deg=(0.0, 90.0), corner_speed_ratio=(1.0, 1.5))
+
+
+def test_no_mission_progress_is_refused(ardupilot) -> None:
+    _, held_out = ardupilot
+    rec = held_out[0][0].record
+    data = dict(rec.data)
+    data["mission_seq"] = np.full(len(rec), -1.0)
+    blank = replace(rec, data=data)
+    with pytest.raises(ValueError, match="no flight with mission progress"):
+        fit_flight_model([FlightLog(blank)], NAV)
+
+
+def test_evaluate_uses_the_model_and_its_band(ardupilot) -> None:
+    model, held_out = ardupilot
+    _, mission, flown = held_out[1]
+    base = load_vehicle("paper-hexarotor")
+    plain = evaluate_mission(mission, base, 1.0)
+    fitted = evaluate_mission(mission, replace(base, flight_model=model), 1.0)
+    assert abs(fitted.mission_time_s - flown) < abs(plain.mission_time_s - flown)
+    k = BAND_K * model.time_error_rel
+    lo, hi = fitted.mission_time_band_s
+    assert lo == pytest.approx(fitted.mission_time_s * (1 - k))
+    assert hi == pytest.approx(fitted.mission_time_s * (1 + k))
+    assert lo <= flown <= hi
+    assert fitted.flight_model_fitted and not plain.flight_model_fitted
+    assert fitted.to_dict(segments=False)["flight_model"]["fitted"] is True
