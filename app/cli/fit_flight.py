@@ -11,14 +11,10 @@ supplies the commanded speeds (without it the speed ratio is not fitted) and the
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import os
-import tempfile
-from pathlib import Path
 from typing import Any
 
-from app.cli import UserError
+from app.cli import UserError, emit, emit_json
 from app.core.mission.flight_model import FlightLog, FlightModel, fit_flight_model
 
 
@@ -51,8 +47,8 @@ def register(subparsers: Any) -> None:
 
 
 def _missions(args: argparse.Namespace, nav: Any) -> list[Any]:
+    from app.cli._common import load_mission_arg
     from app.core.mission.legs import plan_legs
-    from app.core.mission.parse import MissionError, read_mission_file
 
     if not args.mission:
         return [None] * len(args.logs)
@@ -61,43 +57,20 @@ def _missions(args: argparse.Namespace, nav: Any) -> list[Any]:
             f"--mission given {len(args.mission)} times for {len(args.logs)} logs: give one "
             "mission for all logs or one per log"
         )
-    legs = []
-    for path in args.mission:
-        try:
-            legs.append(plan_legs(read_mission_file(path), nav))
-        except MissionError as exc:
-            raise UserError(str(exc)) from None
+    legs = [plan_legs(load_mission_arg(path), nav) for path in args.mission]
     return legs * len(args.logs) if len(legs) == 1 else legs
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    if path.is_dir():
-        raise UserError(f"--out {path}: is a directory")
-    try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise UserError(f"--out {path}: cannot write: {exc.strerror or exc}") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise UserError(f"--out {path}: cannot write: {exc.strerror or exc}") from None
-
-
 def run(args: argparse.Namespace) -> int:
+    from app.cli._common import load_vehicle_arg
     from app.core.estimator import mission_seq_offset
     from app.logs import LogError
     from app.logs.selection import load_log_argument
-    from app.profiles import ProfileError, load_vehicle
+    from app.services.files import resolve_output, write_atomic
 
-    try:
-        nav = load_vehicle(args.vehicle).navigation
-    except ProfileError as exc:
-        raise UserError(str(exc)) from None
+    if args.out:
+        resolve_output(args.out, label=f"--out {args.out}")  # before any work
+    nav = load_vehicle_arg(args.vehicle).navigation
     legs = _missions(args, nav)
     flights: list[FlightLog] = []
     notes: list[str] = []
@@ -114,15 +87,14 @@ def run(args: argparse.Namespace) -> int:
         model = fit_flight_model(flights, nav)
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    text = json.dumps(model.to_dict(), indent=1) + "\n"
     if args.out:
-        _write_atomic(Path(args.out), text)
+        write_atomic(
+            args.out, json.dumps(model.to_dict(), indent=1) + "\n", label=f"--out {args.out}"
+        )
     if args.json:
-        print(text, end="")
+        emit_json(model.to_dict())
         return 0
-    print(format_model(model, args.out))
-    for n in notes:
-        print(f"note: {n}")
+    emit("\n".join([format_model(model, args.out), *(f"note: {n}" for n in notes)]))
     return 0
 
 

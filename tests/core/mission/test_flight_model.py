@@ -105,7 +105,7 @@ def test_round_trip_and_profile_section(ardupilot) -> None:
     back = FlightModel.from_dict(model.to_dict())
     assert back.to_dict() == model.to_dict()
     base = load_vehicle("paper-hexarotor")
-    assert "flight_model" not in base.to_dict()  # optional: absent when unset
+    assert base.to_dict()["flight_model"] is None  # optional section, null when unset
     v = replace(base, flight_model=model)
     again = VehicleProfile.from_dict(v.to_dict())
     assert again.flight_model is not None
