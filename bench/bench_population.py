@@ -1,6 +1,6 @@
 """Benchmark: FlightMargin on a population of simulated vehicles it has never seen (issue 9).
 
-Run: ``python bench/bench_population.py`` (about 10 minutes on 2 shared cores;
+Run: ``python bench/bench_population.py`` (6-10 minutes on 2 shared cores;
 ``--quick`` for a smoke run of about a minute; ``--help``).
 
 For every vehicle drawn by :func:`app.sim.population.draw_population` (mass, payload, drag,
@@ -17,8 +17,9 @@ temporary directory), so it measures whatever those commands do on the branch it
 3. ``flightmargin make-vehicle --battery --power-model --cruise-speed-mps --mass-kg``
    (what an operator knows: the cruise speed set in the autopilot and the take-off mass);
 4. held-out validation flights on missions that training never saw - the 42-waypoint
-   validation mission moved to the vehicle's site (full pack) and random waypoint missions
-   (speeds, altitudes, holds; RTL or land) from a state of charge drawn in [0.4, 1] -
+   validation mission moved to the vehicle's site (full pack), one random survey planned
+   to 45-95 % of the pack's nominal hover endurance (the go/no-go cases) and random waypoint
+   missions (speeds, altitudes, holds; RTL or land), from a state of charge drawn in [0.4, 1] -
    each judged by ``flightmargin evaluate MISSION --soc0 S0 --json`` (the operator is told
    the true start charge) and ``flightmargin replay FLIGHT --mission MISSION --json``
    (the estimator is *not* told it: the EKF starts from the first voltage).
@@ -97,11 +98,11 @@ METHODS = ("flightmargin", "constant", "linear")
 class BenchSettings:
     """What one run does (the command-line options)."""
 
-    vehicles: int = 10
-    flights: int = 6
-    validation: int = 4
-    particles: int = 10
-    iterations: int = 12
+    vehicles: int = 6
+    flights: int = 5
+    validation: int = 5
+    particles: int = 8
+    iterations: int = 6
     seed: int = 2026
     jobs: int = 1
     train_duration_s: float = 300.0
@@ -283,6 +284,8 @@ def run_vehicle(vehicle: PopulationVehicle, settings: BenchSettings) -> dict[str
             mission = training_mission(
                 rng, PATTERNS[k % len(PATTERNS)], duration_s=duration, home=vehicle.home
             )
+            # The mission file too: what a flight-time model learns from beside the log.
+            mission = _write_mission(work / f"train-{k}-mission.json", mission_to_native(mission))
             res = make_simulator(vehicle, mission, rng, compute_margin=False).run()
             path = work / f"train-{k}.csv"
             write_record_csv(res.record, path, with_metadata=True)
@@ -339,10 +342,22 @@ def run_vehicle(vehicle: PopulationVehicle, settings: BenchSettings) -> dict[str
                 mission = _write_mission(mission_path, validation_plan(vehicle.home))
                 soc0, kind = 1.0, "validation-42wp"
             else:
-                mission_path = work / f"val-{j}-random.json"
-                drawn = random_waypoint_mission(rng, vehicle.home, source=mission_path.name)
+                # Flight 1 is a survey planned to the pack (nominal time 45-95 % of the
+                # usable hover endurance): near the limit is where a go/no-go matters.
+                long = j == 1
+                mission_path = work / f"val-{j}-random{'-long' if long else ''}.json"
+                soc0 = float(rng.uniform(0.4, 1.0))
+                usable_s = vehicle.plausibility.hover_endurance_s * max(soc0 - 0.1, 0.0)
+                drawn = random_waypoint_mission(
+                    rng,
+                    vehicle.home,
+                    leg_m=(50.0, 180.0) if long else (20.0, 130.0),
+                    duration_s=float(rng.uniform(0.45, 0.95)) * usable_s if long else None,
+                    cruise_speed_mps=vehicle.nav.cruise_speed_mps,
+                    source=mission_path.name,
+                )
                 mission = _write_mission(mission_path, mission_to_native(drawn))
-                soc0, kind = float(rng.uniform(0.4, 1.0)), "random-waypoints"
+                kind = "random-long" if long else "random-waypoints"
             sim = make_simulator(vehicle, mission, rng, soc0=soc0)
             res = sim.run()
             flight_path = work / f"val-{j}.csv"
@@ -406,6 +421,7 @@ def run_vehicle(vehicle: PopulationVehicle, settings: BenchSettings) -> dict[str
                 "flight_time_s": res.end_time_s,
                 "truth": {
                     "energy_j": true_e,
+                    "energy_measured_j": _measured_airborne_energy_j(res.record),
                     "t_m_s": hover.margin_s,
                     "t_m_limit": hover.limit,
                     "sim_margin_to_cutoff_s": res.true_margin_s,
@@ -472,6 +488,14 @@ def run_vehicle(vehicle: PopulationVehicle, settings: BenchSettings) -> dict[str
     }
 
 
+def _measured_airborne_energy_j(record: FlightRecord) -> float:
+    """The power module's energy (``power_w``) from take-off to landing, for reference."""
+    air = np.flatnonzero(record["in_air"] == 1)
+    sl = slice(int(air[0]), int(air[-1]) + 1)
+    t, p = record["time_s"][sl], record["power_w"][sl]
+    return float(np.sum(0.5 * (p[1:] + p[:-1]) * np.diff(t)))
+
+
 def _seq_offset(record: FlightRecord) -> int:
     """``item_index - mission_seq`` as replay reads it (the module may move; PX4 otherwise)."""
     try:
@@ -535,7 +559,8 @@ def _signed_stats(x: Sequence[float]) -> dict[str, float]:
 
 def summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
     """Population figures per method (see the module docstring)."""
-    done = [c for c in cases if c["completed"] and np.isfinite(c["truth"]["t_m_s"])]
+    # Error and coverage need a true margin: the mission completed within the limits.
+    done = [c for c in cases if c["truth"]["feasible"]]
     # % of the true margin only where there is a margin worth a percentage (>= 30 s).
     pct_cases = [c for c in done if c["truth"]["t_m_s"] >= 30.0]
     out: dict[str, Any] = {
@@ -623,8 +648,9 @@ def format_table(summary: dict[str, Any]) -> str:
         return f"{d['median']:.1f}/{d['p90']:.1f}/{d['max']:.1f} {unit}"
 
     lines = [
-        f"held-out cases: {summary['cases']} ({summary['completed']} missions completed, "
-        f"{summary['not_completed']} ended by the battery first)",
+        f"held-out cases: {summary['cases']} ({summary['completed']} missions completed within "
+        f"the profile's limits, {summary['not_completed']} not: the battery ended them first or "
+        "the pack was below a limit at the end; those count only in go/no-go)",
         f"  {'':<46}" + "".join(f"{m:>22}" for m in METHODS),
         row("pre-flight |t_m error| med/p90/max", lambda d: f3(d["t_m_error_s"], "s")),
         row("pre-flight |t_m error| % (true t_m >= 30 s)", lambda d: f3(d["t_m_error_pct"], "%")),

@@ -110,7 +110,7 @@ class PopulationRanges:
     up_accel_mps2: tuple[float, float] = (2.0, 4.0)
     down_accel_mps2: tuple[float, float] = (1.5, 3.0)
     acceptance_radius_m: tuple[float, float] = (1.0, 3.0)
-    navigators: tuple[str, ...] = ("px4",)
+    navigators: tuple[str, ...] | None = None  # None: every navigator the simulator has
 
 
 @dataclass(frozen=True)
@@ -326,10 +326,11 @@ def _draw_once(
         current_gain=_u(rng, r.current_gain),
         current_offset_a=_u(rng, r.current_offset_a),
     )
+    navs = r.navigators or available_navigators()
     extra = {
         "payload_kg": payload,
         "aged": aged,
-        "navigator": str(r.navigators[int(rng.integers(len(r.navigators)))]),
+        "navigator": str(navs[int(rng.integers(len(navs)))]),
         "wind_mean_kmh": _u(rng, r.wind_mean_kmh),
         "gust_excess_kmh": _u(rng, r.gust_excess_kmh),
     }
@@ -411,6 +412,8 @@ def random_waypoint_mission(
     speed_mps: tuple[float, float] = (2.0, 10.0),
     loiter_probability: float = 0.15,
     speed_change_probability: float = 0.4,
+    duration_s: float | None = None,
+    cruise_speed_mps: float = 5.0,
     source: str = "random-waypoints",
 ) -> Mission:
     """A survey-like mission: takeoff, waypoints at random altitudes and speeds, RTL or land.
@@ -418,6 +421,9 @@ def random_waypoint_mission(
     Unlike the training patterns of :mod:`app.sim.training` (one kind of motion per
     flight), legs here mix climbs, descents and level flight, speeds change mid-mission
     and some waypoints hold; some missions fly at the vehicle's cruise speed (no speed item).
+    With ``duration_s`` the number of waypoints is not drawn: they are added until the
+    nominal time (distance over commanded speed, holds; ``cruise_speed_mps`` where no speed
+    is set) reaches it, as a planner fills a mission to the pack.
     """
     items: list[MissionItem] = []
 
@@ -439,19 +445,29 @@ def random_waypoint_mission(
 
     alt = _u(rng, alt_m)
     add(cmd.NAV_TAKEOFF, alt=alt)
+    speed = cruise_speed_mps
     if rng.random() < 0.8:
-        add(cmd.DO_CHANGE_SPEED, params=(1.0, _u(rng, speed_mps), -1.0, 0.0))
+        speed = _u(rng, speed_mps)
+        add(cmd.DO_CHANGE_SPEED, params=(1.0, speed, -1.0, 0.0))
     n = e = 0.0
     heading = float(rng.uniform(0.0, 2.0 * math.pi))
-    for _ in range(int(rng.integers(n_waypoints[0], n_waypoints[1] + 1))):
+    count = int(rng.integers(n_waypoints[0], n_waypoints[1] + 1))
+    nominal_s = 0.0
+    k = 0
+    while (k < count) if duration_s is None else (nominal_s < duration_s and k < 200):
+        k += 1
         if rng.random() < speed_change_probability:
-            add(cmd.DO_CHANGE_SPEED, params=(1.0, _u(rng, speed_mps), -1.0, 0.0))
+            speed = _u(rng, speed_mps)
+            add(cmd.DO_CHANGE_SPEED, params=(1.0, speed, -1.0, 0.0))
         heading += float(rng.uniform(-2.4, 2.4))
         d = _u(rng, leg_m)
         n, e = n + d * math.cos(heading), e + d * math.sin(heading)
         alt = float(np.clip(alt + rng.uniform(-15.0, 15.0), alt_m[0], alt_m[1]))
+        nominal_s += d / speed
         if rng.random() < loiter_probability:
-            add(cmd.NAV_LOITER_TIME, n, e, alt, params=(_u(rng, (5.0, 30.0)), 0.0, 0.0, 0.0))
+            hold = _u(rng, (5.0, 30.0))
+            nominal_s += hold
+            add(cmd.NAV_LOITER_TIME, n, e, alt, params=(hold, 0.0, 0.0, 0.0))
         else:
             add(cmd.NAV_WAYPOINT, n, e, alt)
     if rng.random() < 0.5:
@@ -463,6 +479,16 @@ def random_waypoint_mission(
 
 
 # --------------------------------------------------------------------------- simulation
+
+
+def available_navigators() -> tuple[str, ...]:
+    """The simulator's navigators (``app.sim.simulator.NAVIGATORS``), or PX4's alone."""
+    from app.sim import simulator
+
+    names = getattr(simulator, "NAVIGATORS", None)
+    if names and simulator_supports_navigator():
+        return tuple(str(n) for n in names)
+    return ("px4",)
 
 
 def simulator_supports_navigator() -> bool:
