@@ -127,6 +127,20 @@ def cli_ok(argv: Sequence[str], *, ok: Sequence[int] = (0,)) -> str:
     return out
 
 
+def cli_has(command: str, flag: str | None = None) -> bool:
+    """Whether ``flightmargin COMMAND`` exists (and takes ``flag``) on this branch."""
+    from app import cli as cli_package
+
+    parser = cli_package.build_parser([command])
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            sub = action.choices.get(command)
+            if sub is None:
+                return False
+            return flag is None or any(flag in a.option_strings for a in sub._actions)
+    return False
+
+
 # --------------------------------------------------------------------------- baselines
 
 
@@ -330,6 +344,19 @@ def run_vehicle(vehicle: PopulationVehicle, settings: BenchSettings) -> dict[str
                 f"{truth.mass_kg:.3f}",
             ]
         )
+        # 3b. the vehicle's flight-time model from its training logs, when the CLI has one
+        flight_model = cli_has("fit-flight") and cli_has("make-vehicle", "--flight-model")
+        if flight_model:
+            t0 = time.perf_counter()
+            missions = [a for k in range(settings.flights)
+                        for a in ("--mission", str(work / f"train-{k}-mission.json"))]  # fmt: skip
+            cli_ok(["fit-flight", *train_paths, *missions, "--vehicle", str(profile_path),
+                    "--out", str(work / "flight.json")])  # fmt: skip
+            with_flight = work / "vehicle-flight.json"
+            cli_ok(["make-vehicle", "--from", str(profile_path), "--flight-model",
+                    str(work / "flight.json"), "--out", str(with_flight)])  # fmt: skip
+            profile_path = with_flight
+            timings["fit_flight_s"] = time.perf_counter() - t0
         profile = load_vehicle(profile_path)
         limits = profile.margin
 
@@ -473,6 +500,7 @@ def run_vehicle(vehicle: PopulationVehicle, settings: BenchSettings) -> dict[str
     return {
         "vehicle": vehicle.summary(),
         "profile": {
+            "flight_model": flight_model,
             "battery_capacity_ah": profile.battery.capacity_ah,
             "r_i_ohm": profile.battery.ecm.r_i_ohm,
             "hover_power_w": float(profile.power_model.power_ahead_w(0.0, 0.0, 0.0)[0]),
