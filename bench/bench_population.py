@@ -131,7 +131,10 @@ def cli_has(command: str, flag: str | None = None) -> bool:
     """Whether ``flightmargin COMMAND`` exists (and takes ``flag``) on this branch."""
     from app import cli as cli_package
 
-    parser = cli_package.build_parser([command])
+    try:
+        parser = cli_package.build_parser([command])
+    except TypeError:  # a CLI that builds every command's parser at once
+        parser = cli_package.build_parser()  # type: ignore[call-arg]
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
             sub = action.choices.get(command)
