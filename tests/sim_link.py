@@ -22,11 +22,20 @@ def free_port() -> int:
 
 
 def validation_vehicle(
-    port: int, *, sysid: int = 1, seed: int | None = None, speedup: float = 5.0
+    port: int,
+    *,
+    sysid: int = 1,
+    seed: int | None = None,
+    speedup: float = 5.0,
+    faults: tuple = (),
 ) -> MavlinkVehicle:
-    """The simulated hexarotor flying the 42-waypoint validation mission, sending to ``port``."""
+    """The simulated hexarotor flying the 42-waypoint validation mission, sending to ``port``.
+
+    ``faults`` are :class:`app.sim.faults.Fault` objects injected into the flight.
+    """
     sim = Simulator(
         validation_mission(),
+        faults=list(faults),
         vehicle=TruthVehicle(),
         nav=NavigationLimits(),
         wind=WindSettings(),

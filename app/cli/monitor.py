@@ -1,16 +1,21 @@
 """``flightmargin monitor``: the margin live, from a vehicle on a MAVLink link (MAVSDK).
 
-Connects (loopback only), downloads the mission, then prints one line per prediction:
-time, current item, EKF SoC, e~_p, E^_R, t_m and GO / NO-GO, or JSON lines.
-Ctrl-C stops cleanly (exit 0).
+A :class:`app.vehicles.session.VehicleSession` listens on the URL (loopback only),
+downloads the mission (again when it changes) and prints one line per estimate (2 per
+second by default): time, current item, EKF SoC, e~_p, E^_R, t_m and the verdict, with
+the link state. On a dead link the line says ``STALE`` within 3 s and the verdict turns
+``UNKNOWN``; when the vehicle comes back the estimate resumes. ``--json-lines`` prints
+the estimate objects of :mod:`app.vehicles.estimate`. Ctrl-C stops cleanly (exit 0).
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
 import math
 import sys
+import time
 from typing import Any
 
 from app.cli import UserError
@@ -28,50 +33,107 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument(
         "--url",
-        default="udpin://0.0.0.0:14540",
-        help="MAVSDK connection URL, udpin:// on 0.0.0.0 or a loopback address "
-        "(default udpin://0.0.0.0:14540)",
+        default="udpin://127.0.0.1:14540",
+        help="MAVSDK connection URL, udpin:// on a loopback address "
+        "(default udpin://127.0.0.1:14540)",
+    )
+    p.add_argument(
+        "--allow-all-interfaces",
+        action="store_true",
+        help="accept udpin://0.0.0.0:PORT, which listens on every network interface",
     )
     p.add_argument(
         "--vehicle",
         default="paper-hexarotor",
         help="vehicle profile JSON or built-in name (default paper-hexarotor)",
     )
-    p.add_argument("--rate-hz", type=float, default=10.0, help="telemetry polling rate (10)")
+    p.add_argument("--rate-hz", type=float, default=10.0, help="telemetry rate asked (10)")
+    p.add_argument("--estimate-rate-hz", type=float, default=2.0, help="estimates per second (2)")
     p.add_argument("--duration-s", type=float, default=None, help="stop after S wall seconds")
     p.add_argument(
-        "--time-scale",
+        "--connect-timeout-s",
         type=float,
-        default=1.0,
-        help="vehicle seconds per wall second (a simulator's speedup; default 1)",
+        default=10.0,
+        help="give up when no vehicle telemetry arrives within this (10 s)",
     )
-    p.add_argument(
-        "--connect-timeout-s", type=float, default=10.0, help="wait for a heartbeat (10 s)"
-    )
-    p.add_argument("--json-lines", action="store_true", help="one JSON object per update")
+    p.add_argument("--json-lines", action="store_true", help="one JSON object per estimate")
     p.set_defaults(func=run)
 
 
-def format_update(u: Any) -> str:
+def _fmt(x: float | None, spec: str, scale: float = 1.0) -> str:
+    if x is None or not math.isfinite(x):
+        return "n/a".rjust(len(format(0.0, spec)))
+    return format(x * scale, spec)
+
+
+def format_estimate(m: dict[str, Any]) -> str:
     """One readable line with units."""
-    tm = f"{u.flight_time_margin_s:7.0f}" if math.isfinite(u.flight_time_margin_s) else "    n/a"
+    link = "live " if m["link"] == "live" else "STALE"
+    e_r = m.get("energy_required_j")
+    deg = f"  [{m['degraded']}]" if m.get("degraded") else ""
     return (
-        f"t {u.time_s:7.1f} s  item {u.mission_seq:3d}  SoC {100 * u.soc:5.1f} %  "
-        f"e~_p {u.e_p_smoothed_w:6.1f} W  E_R {u.energy_required_j / 1000:6.1f} kJ  "
-        f"t_m {tm} s  {'GO' if u.feasible else 'NO-GO'}"
+        f"t {_fmt(m.get('time_s'), '7.1f')} s  item {m['mission_seq']:3d}  "
+        f"SoC {_fmt(m.get('soc_ekf'), '5.1f', 100)} %  "
+        f"e~_p {_fmt(m.get('e_p_smoothed_w'), '6.1f')} W  "
+        f"E_R {_fmt(e_r, '6.1f', 1e-3)} kJ  t_m {_fmt(m.get('flight_time_margin_s'), '6.0f')} s  "
+        f"{link}  {m['verdict']}{deg}"
     )
 
 
+async def _monitor(args: argparse.Namespace, vehicle: Any, settings: Any) -> int:
+    from app.vehicles.session import VehicleSession
+
+    queue: asyncio.Queue[dict[str, Any]] = asyncio.Queue(maxsize=100)
+
+    def on_estimate(msg: dict[str, Any]) -> None:
+        if queue.full():
+            queue.get_nowait()
+        queue.put_nowait(msg)
+
+    session = VehicleSession(
+        "cli", vehicle, url=args.url, settings=settings, on_estimate=on_estimate
+    )
+    loop = asyncio.get_running_loop()
+    end = None if args.duration_s is None else loop.time() + args.duration_s
+    await session.start()
+    announced = False
+    try:
+        while end is None or loop.time() < end:
+            timeout = 0.5 if end is None else max(0.0, min(0.5, end - loop.time()))
+            try:
+                msg = await asyncio.wait_for(queue.get(), timeout)
+            except TimeoutError:
+                msg = None
+            if session.estimator.n_samples == 0:
+                if time.monotonic() - session.started_at > args.connect_timeout_s:
+                    raise UserError(
+                        f"no vehicle telemetry on {args.url} within {args.connect_timeout_s:g} s"
+                    )
+                continue
+            if msg is None:
+                continue
+            if not announced and not args.json_lines and session.estimator.mission_items:
+                print(
+                    f"connected on {args.url}: mission of {session.estimator.mission_items} "
+                    f"items, vehicle {vehicle.name!r}",
+                    flush=True,
+                )
+                announced = True
+            print(json.dumps(msg) if args.json_lines else format_estimate(msg), flush=True)
+    finally:
+        await session.stop()
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
-    from app.core.mission.commands import POSITIONAL
     from app.profiles import ProfileError, load_vehicle
-    from app.vehicles.mavsdk_monitor import MavsdkMonitor, VehicleLinkError, check_monitor_url
+    from app.vehicles.session import SessionSettings, check_vehicle_url
 
     try:
-        check_monitor_url(args.url)
+        check_vehicle_url(args.url, allow_all_interfaces=args.allow_all_interfaces)
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    for name in ("rate_hz", "time_scale", "connect_timeout_s"):
+    for name in ("rate_hz", "estimate_rate_hz", "connect_timeout_s"):
         value = getattr(args, name)
         if not (math.isfinite(value) and value > 0):
             raise UserError(f"--{name.replace('_', '-')} must be positive, got {value:g}")
@@ -81,35 +143,13 @@ def run(args: argparse.Namespace) -> int:
         vehicle = load_vehicle(args.vehicle)
     except ProfileError as exc:
         raise UserError(str(exc)) from None
-    monitor = MavsdkMonitor(
-        vehicle,
-        url=args.url,
-        rate_hz=args.rate_hz,
-        time_scale=args.time_scale,
-        connect_timeout_s=args.connect_timeout_s,
+    settings = SessionSettings(
+        telemetry_rate_hz=args.rate_hz,
+        estimate_rate_hz=args.estimate_rate_hz,
+        allow_all_interfaces=args.allow_all_interfaces,
     )
     try:
-        try:
-            monitor.connect()
-        except VehicleLinkError as exc:
-            raise UserError(str(exc)) from None
-        mission = monitor.mission
-        assert mission is not None
-        n_pos = sum(1 for it in mission.items if it.command in POSITIONAL)
-        if not args.json_lines:
-            print(
-                f"connected on {args.url}: mission of {monitor.n_raw_items} items "
-                f"({n_pos} positional), vehicle {vehicle.name!r}",
-                flush=True,
-            )
-        try:
-            for u in monitor.updates(duration_s=args.duration_s):
-                line = json.dumps(u.to_dict()) if args.json_lines else format_update(u)
-                print(line, flush=True)
-        except VehicleLinkError as exc:
-            raise UserError(str(exc)) from None
+        return asyncio.run(_monitor(args, vehicle, settings))
     except KeyboardInterrupt:
         print("monitor: stopped", file=sys.stderr)
-    finally:
-        monitor.close()
-    return 0
+        return 0

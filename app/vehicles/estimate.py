@@ -1,0 +1,325 @@
+"""The live estimate of one vehicle: what ``/ws/vehicles/{id}`` sends and ``/live`` returns.
+
+:class:`LiveEstimator` wraps :class:`app.core.online.OnlineEstimator` (EKF SoC, e~_p of
+Eqs. (13)-(15), the RLS of Eq. (33)) and adds what a dashboard needs around it: coulomb
+counting (Eq. (21)) beside the EKF, the mission's remaining segments, the uncertainty band
+of E^_R and t_m (as :mod:`app.core.mission.evaluate` derives it from the power model's
+validation), and a verdict with its reason. It is fed :class:`~app.vehicles.telemetry.Sample`
+objects in order and asked for an :class:`Estimate` whenever one is due; the same
+sequence of samples always gives the same estimates, so a recorded flight replays exactly.
+
+Message format (JSON text frame, one object per estimate; ``null`` for unknown numbers)
+--------------------------------------------------------------------------------------
+``type``                 ``"estimate"``
+``vehicle_id``           the vehicle's id (string)
+``flight_id``            the recorded flight (``GET /api/flights/{id}``), or ``null``
+``seq``                  estimate counter within the flight (0, 1, ...)
+``time_s``               vehicle seconds since the session's first sample
+``wall_time``            server UNIX time of the estimate (s)
+``sample_index``         index of the last sample fed (recorded sample ``k``), -1 none yet
+``mission_seq``          ``MISSION_CURRENT.seq`` (PX4: item index - 1), -1 unknown
+``mission_items``        number of mission items on the vehicle
+``soc_ekf``, ``soc_cc``  SoC by the EKF (Algorithm 1) and by coulomb counting (Eq. (21)), 0..1
+``soc0``                 initial SoC, SoC(V + R_i I) of the first battery sample
+``e_p_smoothed_w``       e~_p, Eq. (15) (W)
+``power_w``, ``power_now_w``   measured power and subsystem 1's, Eq. (13) (W)
+``energy_required_j``    E^_R over the remaining segments, Eq. (17) (J)
+``energy_required_band_j``     ``[low, high]`` (J)
+``mean_power_ahead_w``   P_m = E^_R / T_rest (W)
+``time_ahead_s``         T_rest, mission time still ahead (s)
+``soc_final``, ``soc_min``, ``soc_s``   Eqs. (37), (36) and the operator's SoC_s
+``flight_time_margin_s``       t_m, Eq. (39) (s; negative = time missing)
+``flight_time_margin_band_s``  ``[pessimistic, optimistic]`` (s)
+``hover_after_s``        hover time left after the mission on the battery circuit (s)
+``feasible``             SoC_f >= SoC_min for the central estimate (bool)
+``verdict``              ``"GO"`` (feasible over the whole band), ``"CAUTION"`` (feasible,
+                         but not at the band's pessimistic end), ``"NO-GO"`` or
+                         ``"UNKNOWN"`` (warming up, or the link is stale)
+``reason``               one sentence saying why
+``link``                 ``"live"`` or ``"stale"`` (no heartbeat for ``stale_after_s``)
+``heartbeat_age_s``      wall seconds since the last heartbeat, ``null`` before the first
+``degraded``             ``""`` or why values are held / predicted through (gap, NaN, drops)
+``voltage_v``, ``current_a``, ``thrust``   last sample (V, A, 0..1)
+``position``             ``{"lat_deg", "lon_deg", "alt_m"}`` (alt above home, m)
+``in_air``               bool
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from app.core.estimator import MissionAhead
+from app.core.margin import flight_time_margin
+from app.core.mission.evaluate import _power_band
+from app.core.mission.legs import plan_legs
+from app.core.mission.model import Mission
+from app.core.mission.profile import velocity_profile
+from app.core.online import OnlineEstimator, OnlineSettings
+from app.core.vehicle import VehicleProfile
+from app.vehicles.telemetry import Sample
+
+PX4_SEQ_OFFSET = 1
+"""``item_index - MISSION_CURRENT.seq`` for PX4 (and the simulator): PX4 stores no home item."""
+
+
+def initial_soc(vehicle: VehicleProfile, voltage_v: float, current_a: float) -> float:
+    """SoC(V + R_i I) of one battery sample, clipped to [0, 1] (as replay does)."""
+    b = vehicle.battery
+    return float(np.clip(b.soc_of_ocv(voltage_v + b.ecm.r_i_ohm * current_a), 0.0, 1.0))
+
+
+def mission_ahead(mission: Mission, vehicle: VehicleProfile) -> MissionAhead:
+    """The mission's velocity profile as segments to predict the rest with (PX4 numbering)."""
+    nav = vehicle.navigation
+    prof = velocity_profile(plan_legs(mission, nav), nav)
+    return MissionAhead(
+        v_v_mps=prof.v_v_mps, v_h_mps=prof.v_h_mps, duration_s=prof.duration_s,
+        item_index=np.asarray(prof.item_index, dtype=np.int64), seq_offset=PX4_SEQ_OFFSET,
+    )  # fmt: skip
+
+
+def _num(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+@dataclass(frozen=True)
+class LinkState:
+    """What the link adds to an estimate."""
+
+    link: str = "live"
+    heartbeat_age_s: float | None = None
+    degraded: str = ""
+
+
+class LiveEstimator:
+    """Samples in, estimates out, for one vehicle (see the module docstring).
+
+    Parameters
+    ----------
+    vehicle : VehicleProfile
+    warmup_samples : int
+        Samples buffered before the estimator starts, to measure the sample period (the
+        moving-average windows depend on it) and take SoC_0 from a battery sample.
+    soc0 : float, optional
+        Initial SoC instead of SoC(V + R_i I).
+    settings : OnlineSettings, optional
+    """
+
+    def __init__(
+        self,
+        vehicle: VehicleProfile,
+        *,
+        warmup_samples: int = 5,
+        soc0: float | None = None,
+        settings: OnlineSettings | None = None,
+    ) -> None:
+        self.vehicle = vehicle
+        self.warmup_samples = max(2, warmup_samples)
+        self.soc0_given = soc0
+        self.settings = settings
+        self.online: OnlineEstimator | None = None
+        self.sample_period_s: float | None = None
+        self.soc0: float | None = None
+        self.soc_cc = math.nan
+        self.mission: Mission | None = None
+        self.ahead: MissionAhead | None = None
+        self.mission_items = 0
+        self.n_samples = 0
+        self.n_estimates = 0
+        self.last: Sample | None = None
+        self._pending: list[Sample] = []
+        self._cc_last: tuple[float, float] | None = None
+        self._power_now_w = math.nan
+
+    # ------------------------------------------------------------------ inputs
+
+    def set_mission(self, mission: Mission | None, n_items: int = 0) -> None:
+        """The mission the vehicle flies (``None``: predict hover at the current state)."""
+        self.mission = mission
+        self.mission_items = n_items
+        self.ahead = None if mission is None else mission_ahead(mission, self.vehicle)
+
+    def feed(self, sample: Sample) -> None:
+        """One sample, in order (buffered until the warm-up is complete)."""
+        self.n_samples += 1
+        self.last = sample
+        if self.online is None:
+            self._pending.append(sample)
+            if len(self._pending) < self.warmup_samples:
+                return
+            self._start()
+            pending, self._pending = self._pending, []
+            for s in pending:
+                self._update(s)
+            return
+        self._update(sample)
+
+    def _start(self) -> None:
+        times = np.array([s.time_s for s in self._pending])
+        steps = np.diff(times)
+        steps = steps[steps > 0]
+        self.sample_period_s = float(np.median(steps)) if steps.size else 0.1
+        first = next((s for s in self._pending if s.battery_valid), None)
+        if self.soc0_given is not None:
+            self.soc0 = float(self.soc0_given)
+        elif first is not None:
+            self.soc0 = initial_soc(self.vehicle, first.voltage_v, first.current_a)
+        else:
+            self.soc0 = 1.0
+        self.soc_cc = self.soc0
+        self.online = OnlineEstimator(
+            self.vehicle,
+            sample_period_s=self.sample_period_s,
+            soc0=self.soc0,
+            settings=self.settings,
+        )
+
+    def _update(self, s: Sample) -> None:
+        assert self.online is not None
+        state = self.online.update(
+            time_s=s.time_s, v_v_mps=s.v_v_mps, v_h_mps=s.v_h_mps, power_w=s.power_w,
+            voltage_v=s.voltage_v, current_a=s.current_a, thrust=s.thrust,
+            battery_valid=s.battery_valid,
+        )  # fmt: skip
+        self._power_now_w = state.power_now_w
+        if s.battery_valid:
+            # Eq. (21) with the same held input as the EKF (u[k-1] over the interval).
+            if self._cc_last is not None:
+                t_prev, i_prev = self._cc_last
+                self.soc_cc -= i_prev * (s.time_s - t_prev) / self.vehicle.battery.ecm.c_t_f
+            self._cc_last = (s.time_s, s.current_a)
+
+    # ------------------------------------------------------------------ outputs
+
+    def estimate(
+        self, link: LinkState | None = None, *, vehicle_id: str = "", flight_id: int | None = None
+    ) -> dict[str, Any]:
+        """The current estimate as the JSON-ready message of the module docstring."""
+        link = link or LinkState()
+        s = self.last
+        msg: dict[str, Any] = {
+            "type": "estimate",
+            "vehicle_id": vehicle_id,
+            "flight_id": flight_id,
+            "seq": self.n_estimates,
+            "time_s": None if s is None else s.time_s,
+            "wall_time": time.time(),
+            "sample_index": self.n_samples - 1,
+            "mission_seq": -1 if s is None else s.mission_seq,
+            "mission_items": self.mission_items,
+            "link": link.link,
+            "heartbeat_age_s": link.heartbeat_age_s,
+            "degraded": link.degraded or ("" if s is None else s.degraded),
+            "soc_s": self.vehicle.margin.soc_s,
+            "soc0": self.soc0,
+        }
+        self.n_estimates += 1
+        if s is not None:
+            msg.update(
+                voltage_v=_num(s.voltage_v), current_a=_num(s.current_a), thrust=_num(s.thrust),
+                power_w=_num(s.power_w), in_air=s.in_air,
+                position={"lat_deg": _num(s.lat_deg), "lon_deg": _num(s.lon_deg),
+                          "alt_m": _num(s.alt_m)},
+            )  # fmt: skip
+        if self.online is None or s is None:
+            msg.update(_EMPTY)
+            msg["reason"] = "waiting for telemetry" if s is None else "estimator warming up"
+            return msg
+        msg.update(self._predict(s))
+        if link.link == "stale":
+            age = "?" if link.heartbeat_age_s is None else f"{link.heartbeat_age_s:.1f}"
+            msg["verdict"] = "UNKNOWN"
+            msg["reason"] = f"link stale: no heartbeat for {age} s; last estimate shown"
+        return msg
+
+    def _predict(self, s: Sample) -> dict[str, Any]:
+        est = self.online
+        assert est is not None
+        v = self.vehicle
+        if self.ahead is not None and s.mission_seq >= 0:
+            a = self.ahead
+            offset = PX4_SEQ_OFFSET if a.seq_offset is None else a.seq_offset
+            sel = a.item_index >= s.mission_seq + offset
+            vv, vh, dur = a.v_v_mps[sel], a.v_h_mps[sel], a.duration_s[sel]
+        else:
+            vv = vh = dur = np.zeros(0)
+        p = est.predict(vv, vh, dur)
+        t_rest = float(np.sum(dur))
+        e_r, p_m = p.energy_required_j, p.mean_power_ahead_w
+        if t_rest > 0:
+            lo_w, hi_w, _ = _power_band(v, p_m, t_rest)
+        else:
+            lo_w = hi_w = 0.0
+        e_band = (e_r + lo_w * t_rest, e_r + hi_w * t_rest)
+        alpha = est.alpha if np.all(np.isfinite(est.alpha)) else None
+        if t_rest > 0:
+            p_hi, p_lo = max(e_band[1] / t_rest, 1e-6), max(e_band[0] / t_rest, 1e-6)
+            band = flight_time_margin(
+                battery=v.battery, settings=v.margin, soc0=est.soc,
+                energy_required_j=np.array([e_band[1], e_band[0]]),
+                mean_power_w=np.array([p_hi, p_lo]), alpha=alpha,
+            )  # fmt: skip
+            tm_band = [float(band.flight_time_margin_s[0]), float(band.flight_time_margin_s[1])]
+            pessimistic_ok = bool(band.feasible[0])
+        else:
+            tm_band = [p.flight_time_margin_s, p.flight_time_margin_s]
+            pessimistic_ok = p.feasible
+        if not p.feasible:
+            verdict = "NO-GO"
+            reason = (
+                f"SoC at mission end {100 * p.soc_final:.1f} % is below SoC_min "
+                f"{100 * p.soc_min:.1f} %: {-p.flight_time_margin_s:.0f} s of flight missing"
+            )
+        elif not pessimistic_ok:
+            verdict = "CAUTION"
+            reason = (
+                f"margin {p.flight_time_margin_s:.0f} s, but the pessimistic end of the band "
+                f"is {tm_band[0]:.0f} s"
+            )
+        else:
+            verdict = "GO"
+            reason = (
+                f"margin {p.flight_time_margin_s:.0f} s "
+                f"(band {tm_band[0]:.0f} s to {tm_band[1]:.0f} s)"
+            )
+        if t_rest <= 0:
+            reason += "; no mission segments ahead: hover assumed"
+        return {
+            "soc_ekf": _num(est.soc),
+            "soc_cc": _num(self.soc_cc),
+            "e_p_smoothed_w": _num(est.e_p_smoothed_w),
+            "power_now_w": _num(self._power_now_w),
+            "energy_required_j": _num(e_r),
+            "energy_required_band_j": [_num(e_band[0]), _num(e_band[1])],
+            "mean_power_ahead_w": _num(p_m),
+            "time_ahead_s": t_rest,
+            "soc_final": _num(p.soc_final),
+            "soc_min": _num(p.soc_min),
+            "flight_time_margin_s": _num(p.flight_time_margin_s),
+            "flight_time_margin_band_s": [_num(tm_band[0]), _num(tm_band[1])],
+            "hover_after_s": _num(p.hover_after_s),
+            "feasible": bool(p.feasible),
+            "verdict": verdict,
+            "reason": reason,
+        }
+
+
+_EMPTY: dict[str, Any] = {
+    k: None
+    for k in (
+        "soc_ekf", "soc_cc", "e_p_smoothed_w", "power_now_w", "energy_required_j",
+        "mean_power_ahead_w", "time_ahead_s", "soc_final", "soc_min",
+        "flight_time_margin_s", "hover_after_s",
+    )
+}  # fmt: skip
+_EMPTY.update(
+    energy_required_band_j=[None, None],
+    flight_time_margin_band_s=[None, None],
+    feasible=False,
+    verdict="UNKNOWN",
+)

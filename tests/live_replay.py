@@ -1,0 +1,71 @@
+"""Independent replay of recorded live samples through the core's OnlineEstimator.
+
+The live pipeline (MAVSDK threads, the bridge, the session loop, the recorder) must give
+exactly what the core estimator gives for the samples it recorded: this module replays
+them with nothing but :class:`app.core.online.OnlineEstimator` and the mission's velocity
+profile, and returns the expected values at given sample indices.
+"""
+
+import numpy as np
+
+from app.core.mission.legs import plan_legs
+from app.core.mission.profile import velocity_profile
+from app.core.online import OnlineEstimator
+
+KEYS = ("soc_ekf", "e_p_smoothed_w", "energy_required_j", "soc_final", "soc_min",
+        "flight_time_margin_s", "hover_after_s")  # fmt: skip
+
+
+def replay_samples(samples, vehicle, *, soc0, sample_period_s, mission, at):
+    """``{k: {key: value}}`` for each sample index in ``at``.
+
+    ``samples`` are dicts with the estimator's inputs (``time_s``, ``v_v_mps``, ...,
+    ``battery_valid``, ``mission_seq``), in order from index 0.
+    """
+    est = OnlineEstimator(vehicle, sample_period_s=sample_period_s, soc0=soc0)
+    prof = None
+    if mission is not None:
+        prof = velocity_profile(plan_legs(mission, vehicle.navigation), vehicle.navigation)
+        item = np.asarray(prof.item_index)
+    want = set(at)
+    out = {}
+    for k, s in enumerate(samples):
+        est.update(
+            time_s=s["time_s"], v_v_mps=s["v_v_mps"], v_h_mps=s["v_h_mps"],
+            power_w=s["power_w"], voltage_v=_f(s["voltage_v"]), current_a=_f(s["current_a"]),
+            thrust=_f(s["thrust"]), battery_valid=bool(s["battery_valid"]),
+        )  # fmt: skip
+        if k in want:
+            if prof is not None and s["mission_seq"] >= 0:
+                sel = item >= s["mission_seq"] + 1  # PX4: seq = item index - 1
+                p = est.predict(prof.v_v_mps[sel], prof.v_h_mps[sel], prof.duration_s[sel])
+            else:
+                p = est.predict([], [], [])
+            out[k] = {
+                "soc_ekf": est.soc, "e_p_smoothed_w": est.e_p_smoothed_w,
+                "energy_required_j": p.energy_required_j, "soc_final": p.soc_final,
+                "soc_min": p.soc_min, "flight_time_margin_s": p.flight_time_margin_s,
+                "hover_after_s": p.hover_after_s,
+            }  # fmt: skip
+    return out
+
+
+def _f(x):
+    return float("nan") if x is None else float(x)
+
+
+def assert_matches_replay(estimates, expected, *, rel=1e-9, abs_=1e-9):
+    """Every estimate with a replayed counterpart equals it, key by key."""
+    checked = 0
+    for m in estimates:
+        k = m["sample_index"]
+        if k not in expected or m["soc_ekf"] is None:
+            continue
+        for key in KEYS:
+            a, b = m[key], expected[k][key]
+            assert a is not None, f"estimate at sample {k}: {key} is null"
+            assert abs(a - b) <= abs_ + rel * abs(b), (
+                f"estimate at sample {k}: {key} live {a!r} != replay {b!r}"
+            )
+        checked += 1
+    return checked
