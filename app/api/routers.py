@@ -19,6 +19,8 @@ from contextlib import AbstractAsyncContextManager
 from fastapi import APIRouter, FastAPI
 
 from app.api.routes import batteries, evaluations, health, jobs, missions, power_models, vehicles
+from app.live import routes as live
+from app.live.manager import live_lifespan
 
 API_ROUTERS: list[APIRouter] = [
     health.router,
@@ -28,9 +30,10 @@ API_ROUTERS: list[APIRouter] = [
     missions.router,
     evaluations.router,
     jobs.router,
+    live.router,
 ]
 
-WS_ROUTERS: list[APIRouter] = []
+WS_ROUTERS: list[APIRouter] = [live.ws_router]
 
 LifespanHook = Callable[[FastAPI], AbstractAsyncContextManager[None]]
-LIFESPAN_HOOKS: list[LifespanHook] = []
+LIFESPAN_HOOKS: list[LifespanHook] = [live_lifespan]

@@ -14,6 +14,8 @@ variable                           meaning
 ``FLIGHTMARGIN_CORS_ORIGINS``      comma-separated origins allowed by CORS (default none)
 ``FLIGHTMARGIN_JOB_WORKERS``       embedded job pool size (default 2: two jobs at once)
 ``REDIS_URL``                      when set, jobs go through RQ to ``flightmargin worker``
+                                   and live estimates are shared over Redis pub/sub
+``FLIGHTMARGIN_LIVE_ALLOW_ALL_INTERFACES`` accept ``udpin://0.0.0.0`` vehicle URLs (default no)
 =================================  =====================================================
 """
 
@@ -45,6 +47,7 @@ class Settings(BaseSettings):
         default=None, validation_alias=AliasChoices("REDIS_URL", "FLIGHTMARGIN_REDIS_URL")
     )
     rq_queue: str = "flightmargin"
+    live_allow_all_interfaces: bool = False
     migrate_on_start: bool = True
     seed_on_start: bool = True
 

@@ -27,6 +27,7 @@ from sqlalchemy import (
     MetaData,
     String,
     Text,
+    UniqueConstraint,
 )
 from sqlalchemy.dialects.postgresql import JSONB
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
@@ -204,3 +205,71 @@ class JobFileRow(Base):
     content: Mapped[bytes] = mapped_column(LargeBinary)
 
     job: Mapped[JobRow] = relationship(back_populates="files")
+
+
+class FlightRow(Base):
+    """A live (or replayed) flight of a vehicle session: what the estimator saw, and said.
+
+    Samples and estimates are written in batches (:mod:`app.live.recorder`), so a server
+    restart loses at most the last batch. ``soc0``, ``sample_period_s`` and the mission
+    are what the estimator started from: with them the flight replays exactly.
+    """
+
+    __tablename__ = "flights"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    vehicle_id: Mapped[int | None] = mapped_column(
+        ForeignKey("vehicles.id", ondelete="SET NULL"), index=True
+    )
+    vehicle_name: Mapped[str] = mapped_column(String(200))
+    source: Mapped[str] = mapped_column(String(500))
+    state: Mapped[str] = mapped_column(String(16), default="recording")
+    started_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    ended_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+    soc0: Mapped[float | None] = mapped_column(Float)
+    sample_period_s: Mapped[float | None] = mapped_column(Float)
+    mission: Mapped[dict[str, Any] | None]
+    n_samples: Mapped[int] = mapped_column(Integer, default=0)
+    n_estimates: Mapped[int] = mapped_column(Integer, default=0)
+    last_estimate: Mapped[dict[str, Any] | None]
+
+
+class FlightSampleRow(Base):
+    """One telemetry sample fed to the estimator (``k`` counts from 0 within the flight)."""
+
+    __tablename__ = "flight_samples"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    flight_id: Mapped[int] = mapped_column(ForeignKey("flights.id", ondelete="CASCADE"))
+    k: Mapped[int] = mapped_column(Integer)
+    time_s: Mapped[float] = mapped_column(Float)
+    v_v_mps: Mapped[float] = mapped_column(Float)
+    v_h_mps: Mapped[float] = mapped_column(Float)
+    voltage_v: Mapped[float | None] = mapped_column(Float)
+    current_a: Mapped[float | None] = mapped_column(Float)
+    power_w: Mapped[float] = mapped_column(Float)
+    thrust: Mapped[float | None] = mapped_column(Float)
+    battery_valid: Mapped[bool] = mapped_column(Boolean)
+    mission_seq: Mapped[int] = mapped_column(Integer)
+    lat_deg: Mapped[float | None] = mapped_column(Float)
+    lon_deg: Mapped[float | None] = mapped_column(Float)
+    alt_m: Mapped[float | None] = mapped_column(Float)
+    in_air: Mapped[bool] = mapped_column(Boolean)
+    degraded: Mapped[str] = mapped_column(String(500), default="")
+
+    __table_args__ = (UniqueConstraint("flight_id", "k"),)
+
+
+class FlightEstimateRow(Base):
+    """One estimate as it was streamed (the JSON message of :mod:`app.vehicles.estimate`)."""
+
+    __tablename__ = "flight_estimates"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    flight_id: Mapped[int] = mapped_column(ForeignKey("flights.id", ondelete="CASCADE"))
+    seq: Mapped[int] = mapped_column(Integer)
+    sample_index: Mapped[int] = mapped_column(Integer)
+    time_s: Mapped[float | None] = mapped_column(Float)
+    data: Mapped[dict[str, Any]]
+
+    __table_args__ = (UniqueConstraint("flight_id", "seq"),)

@@ -10,7 +10,10 @@ from app.db import migrate
 from app.db.engine import make_engine
 from app.db.models import Base
 
-TABLES = {"batteries", "power_models", "vehicles", "missions", "evaluations", "jobs", "job_files"}
+TABLES = {
+    "batteries", "power_models", "vehicles", "missions", "evaluations", "jobs", "job_files",
+    "flights", "flight_samples", "flight_estimates",
+}  # fmt: skip
 
 
 def test_upgrade_to_head_matches_the_models_and_downgrade_empties(empty_database_url: str) -> None:
@@ -40,4 +43,4 @@ def test_upgrade_to_head_matches_the_models_and_downgrade_empties(empty_database
 def test_upgrade_is_idempotent(empty_database_url: str) -> None:
     migrate.upgrade(empty_database_url)
     migrate.upgrade(empty_database_url)
-    assert migrate.current_revision(empty_database_url) == "0001_initial"
+    assert migrate.current_revision(empty_database_url) == migrate.head_revision()

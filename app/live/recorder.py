@@ -1,0 +1,232 @@
+"""Flights into the database: samples and estimates in batches, never on the event loop.
+
+A :class:`FlightRecorder` buffers what a session fed and said and writes it every
+``flush_interval_s`` in one short transaction on a worker thread (``asyncio.to_thread``):
+no database session is ever held while streaming, and a server restart loses at most
+the last batch. The flight row also keeps what the estimator started from (SoC_0, the
+sample period, the mission in its native form) so that ``GET /api/flights/{id}`` gives
+everything a replay needs.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import func, insert, select
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.db.engine import session_scope
+from app.db.models import FlightEstimateRow, FlightRow, FlightSampleRow
+from app.vehicles.telemetry import Sample
+
+log = logging.getLogger(__name__)
+
+
+def _num(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def sample_row(flight_id: int, k: int, s: Sample) -> dict[str, Any]:
+    return {
+        "flight_id": flight_id, "k": k, "time_s": s.time_s, "v_v_mps": s.v_v_mps,
+        "v_h_mps": s.v_h_mps, "voltage_v": _num(s.voltage_v), "current_a": _num(s.current_a),
+        "power_w": s.power_w, "thrust": _num(s.thrust), "battery_valid": s.battery_valid,
+        "mission_seq": s.mission_seq, "lat_deg": _num(s.lat_deg), "lon_deg": _num(s.lon_deg),
+        "alt_m": _num(s.alt_m), "in_air": s.in_air, "degraded": s.degraded[:500],
+    }  # fmt: skip
+
+
+SAMPLE_FIELDS = (
+    "k", "time_s", "v_v_mps", "v_h_mps", "voltage_v", "current_a", "power_w", "thrust",
+    "battery_valid", "mission_seq", "lat_deg", "lon_deg", "alt_m", "in_air", "degraded",
+)  # fmt: skip
+
+
+class FlightStore:
+    """Short transactions on the flight tables (blocking; call from a worker thread)."""
+
+    def __init__(self, sessions: sessionmaker[Session]) -> None:
+        self.sessions = sessions
+
+    def create(self, *, vehicle_id: int | None, vehicle_name: str, source: str) -> int:
+        with session_scope(self.sessions) as s:
+            row = FlightRow(
+                vehicle_id=vehicle_id, vehicle_name=vehicle_name, source=source[:500],
+                state="recording", n_samples=0, n_estimates=0,
+            )  # fmt: skip
+            s.add(row)
+            s.flush()
+            return int(row.id)
+
+    def write(
+        self,
+        flight_id: int,
+        samples: list[dict[str, Any]],
+        estimates: list[dict[str, Any]],
+        meta: dict[str, Any],
+    ) -> None:
+        with session_scope(self.sessions) as s:
+            if samples:
+                s.execute(insert(FlightSampleRow), samples)
+            if estimates:
+                s.execute(insert(FlightEstimateRow), estimates)
+            row = s.get(FlightRow, flight_id)
+            if row is not None:
+                for key, value in meta.items():
+                    setattr(row, key, value)
+
+    def recover(self) -> int:
+        """Flights a previous run left recording: marked ``interrupted`` (on start-up)."""
+        with session_scope(self.sessions) as s:
+            rows = s.scalars(select(FlightRow).where(FlightRow.state == "recording")).all()
+            for row in rows:
+                row.state = "interrupted"
+                row.ended_at = row.ended_at or datetime.now(UTC)
+            return len(rows)
+
+
+class FlightRecorder:
+    """Buffers one session's samples and estimates and flushes them in batches."""
+
+    def __init__(self, store: FlightStore, flight_id: int, *, flush_interval_s: float = 1.0):
+        self.store = store
+        self.flight_id = flight_id
+        self.flush_interval_s = flush_interval_s
+        self._samples: list[dict[str, Any]] = []
+        self._estimates: list[dict[str, Any]] = []
+        self._meta: dict[str, Any] = {}
+        self._task: asyncio.Task[None] | None = None
+        self._lock = asyncio.Lock()
+        self.batches = 0
+        self.n_samples = 0
+        self.n_estimates = 0
+
+    def add_sample(self, k: int, s: Sample) -> None:
+        self._samples.append(sample_row(self.flight_id, k, s))
+        self.n_samples += 1
+
+    def add_estimate(self, msg: dict[str, Any]) -> None:
+        self._estimates.append(
+            {
+                "flight_id": self.flight_id, "seq": int(msg["seq"]),
+                "sample_index": int(msg["sample_index"]), "time_s": msg["time_s"], "data": msg,
+            }
+        )  # fmt: skip
+        self.n_estimates += 1
+        self._meta["last_estimate"] = msg
+
+    def set_meta(self, **meta: Any) -> None:
+        self._meta.update(meta)
+
+    def start(self) -> None:
+        self._task = asyncio.create_task(self._loop(), name=f"flight-recorder-{self.flight_id}")
+
+    async def _loop(self) -> None:
+        while True:
+            await asyncio.sleep(self.flush_interval_s)
+            try:
+                await self.flush()
+            except Exception as exc:  # the database may be briefly away: keep the batch
+                log.warning("flight %d: writing a batch failed: %s", self.flight_id, exc)
+
+    async def flush(self) -> None:
+        async with self._lock:
+            samples, estimates, meta = self._samples, self._estimates, self._meta
+            if not (samples or estimates or meta):
+                return
+            self._samples, self._estimates, self._meta = [], [], {}
+            meta = {**meta, "n_samples": self.n_samples, "n_estimates": self.n_estimates}
+            try:
+                await asyncio.to_thread(self.store.write, self.flight_id, samples, estimates, meta)
+            except BaseException:
+                # put the batch back in front, to be retried with the next one
+                self._samples = samples + self._samples
+                self._estimates = estimates + self._estimates
+                self._meta = {**meta, **self._meta}
+                raise
+            self.batches += 1
+
+    async def close(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+        self.set_meta(state="ended", ended_at=datetime.now(UTC))
+        await self.flush()
+
+
+def flight_summary(row: FlightRow) -> dict[str, Any]:
+    return {
+        "id": row.id,
+        "vehicle_id": row.vehicle_id,
+        "vehicle_name": row.vehicle_name,
+        "source": row.source,
+        "state": row.state,
+        "started_at": row.started_at.isoformat() if row.started_at else None,
+        "ended_at": row.ended_at.isoformat() if row.ended_at else None,
+        "soc0": row.soc0,
+        "sample_period_s": row.sample_period_s,
+        "n_samples": row.n_samples,
+        "n_estimates": row.n_estimates,
+    }
+
+
+def list_flights(
+    session: Session, *, vehicle_id: int | None, limit: int, offset: int
+) -> list[dict[str, Any]]:
+    stmt = select(FlightRow).order_by(FlightRow.id.desc()).limit(limit).offset(offset)
+    if vehicle_id is not None:
+        stmt = stmt.where(FlightRow.vehicle_id == vehicle_id)
+    return [flight_summary(r) for r in session.scalars(stmt)]
+
+
+def flight_detail(
+    session: Session, row: FlightRow, *, offset: int, limit: int, max_points: int | None
+) -> dict[str, Any]:
+    """The flight with a page of its samples and estimates (``k`` from ``offset``).
+
+    ``max_points`` downsamples the page to at most that many samples (every n-th).
+    """
+    out = flight_summary(row)
+    out["mission"] = row.mission
+    out["last_estimate"] = row.last_estimate
+    stride = 1
+    n_page = max(0, min(limit, row.n_samples - offset))
+    if max_points is not None and n_page > max_points:
+        stride = math.ceil(n_page / max_points)
+    cols = [getattr(FlightSampleRow, f) for f in SAMPLE_FIELDS]
+    where = [
+        FlightSampleRow.flight_id == row.id,
+        FlightSampleRow.k >= offset,
+        FlightSampleRow.k < offset + limit,
+    ]
+    if stride > 1:
+        where.append((FlightSampleRow.k - offset) % stride == 0)
+    rows = session.execute(select(*cols).where(*where).order_by(FlightSampleRow.k)).all()
+    out["samples"] = [dict(zip(SAMPLE_FIELDS, r, strict=True)) for r in rows]
+    est_where = [
+        FlightEstimateRow.flight_id == row.id,
+        # estimates made before the first sample (index -1) belong to the first page
+        FlightEstimateRow.sample_index >= (offset if offset > 0 else -1),
+        FlightEstimateRow.sample_index < offset + limit,
+    ]
+    n_est = session.scalar(select(func.count()).select_from(FlightEstimateRow).where(*est_where))
+    est_stride = 1
+    if max_points is not None and n_est and n_est > max_points:
+        est_stride = math.ceil(n_est / max_points)
+    ests = session.scalars(
+        select(FlightEstimateRow.data).where(*est_where).order_by(FlightEstimateRow.seq)
+    ).all()
+    out["estimates"] = list(ests)[::est_stride]
+    out["page"] = {
+        "offset": offset,
+        "limit": limit,
+        "stride": stride,
+        "estimate_stride": est_stride,
+    }
+    return out

@@ -1,0 +1,210 @@
+"""REST and WebSocket routes of live monitoring (message format: :mod:`app.vehicles.estimate`).
+
+* ``POST /api/vehicles/{id}/connect`` with an optional JSON ``{"url": "udpin://127.0.0.1:14550"}``
+  (default: the vehicle's stored ``mavlink_url``) starts a session in this process and a
+  recorded flight; ``POST /api/vehicles/{id}/disconnect`` ends both.
+* ``GET /api/vehicles/{id}/live``: the last estimate (from any server process when
+  ``REDIS_URL`` is set); ``GET /api/live``: every vehicle's.
+* ``GET /api/flights[?vehicle_id=]`` and ``GET /api/flights/{id}?offset=&limit=&max_points=``:
+  recorded flights, with a page of samples and estimates (``max_points`` downsamples).
+* ``/ws/vehicles/{id}`` and ``/ws/fleet``: the last estimate on connect, then every update,
+  as JSON text frames. The routes hold no database session while streaming.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query, Request, WebSocket, WebSocketDisconnect
+from pydantic import BaseModel, ConfigDict, Field
+from starlette.concurrency import run_in_threadpool
+
+from app.api.deps import PageDep, SessionDep
+from app.api.errors import NOT_FOUND
+from app.db import repositories as repo
+from app.db.models import FlightRow
+from app.live.hub import Hub
+from app.live.manager import LiveManager
+from app.live.recorder import flight_detail, list_flights
+from app.services.errors import InvalidInput, NotFound
+from app.vehicles.session import VehicleLinkError, check_vehicle_url
+
+router = APIRouter(tags=["live"])
+ws_router = APIRouter()
+
+
+class ConnectBody(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    url: str | None = Field(
+        default=None,
+        description="MAVLink URL overriding the vehicle's stored one, e.g. udpin://127.0.0.1:14550",
+        max_length=200,
+    )
+
+
+def _manager(request: Request) -> LiveManager:
+    manager: LiveManager | None = getattr(request.app.state, "live", None)
+    if manager is None:
+        raise RuntimeError("live monitoring is not running")
+    return manager
+
+
+def _status(manager: LiveManager, vid: str) -> dict[str, Any]:
+    s = manager.sessions.get(vid)
+    if s is None:
+        return {"vehicle_id": vid, "connected": False}
+    return {
+        "vehicle_id": vid,
+        "connected": True,
+        "url": s.url,
+        "flight_id": s.flight_id,
+        "link": s.link,
+        "samples": s.estimator.n_samples,
+        "mission_items": s.estimator.mission_items,
+    }
+
+
+@router.post("/api/vehicles/{vehicle_id}/connect", responses=NOT_FOUND)
+async def connect_vehicle(
+    vehicle_id: int, request: Request, body: ConnectBody | None = None
+) -> dict[str, Any]:
+    """Start monitoring the vehicle over MAVLink (loopback only) and record the flight."""
+    manager = _manager(request)
+
+    def load() -> tuple[Any, str | None]:
+        with request.app.state.sessions() as session:
+            row = repo.get_vehicle(session, vehicle_id=vehicle_id)
+            return repo.vehicle_profile(row), row.mavlink_url
+
+    profile, stored_url = await run_in_threadpool(load)
+    url = body.url if body is not None and body.url else stored_url
+    if not url:
+        raise InvalidInput(
+            f'vehicle {vehicle_id} has no MAVLink URL: give one as {{"url": ...}}',
+            location=["body", "url"],
+        )
+    try:
+        check_vehicle_url(url, allow_all_interfaces=manager.settings.allow_all_interfaces)
+    except ValueError as exc:
+        raise InvalidInput(str(exc), location=["body", "url"]) from None
+    try:
+        await manager.connect(vehicle_id, profile, url, db_vehicle_id=vehicle_id)
+    except VehicleLinkError as exc:
+        raise InvalidInput(str(exc), location=["body", "url"]) from None
+    return _status(manager, str(vehicle_id))
+
+
+@router.post("/api/vehicles/{vehicle_id}/disconnect", responses=NOT_FOUND)
+async def disconnect_vehicle(vehicle_id: int, request: Request) -> dict[str, Any]:
+    """Stop monitoring the vehicle in this process and close its recorded flight."""
+    manager = _manager(request)
+    session = await manager.disconnect(vehicle_id)
+    if session is None:
+        raise NotFound(f"vehicle {vehicle_id} is not connected to this server process")
+    return {"vehicle_id": str(vehicle_id), "connected": False, "flight_id": session.flight_id}
+
+
+@router.get("/api/vehicles/{vehicle_id}/live", responses=NOT_FOUND)
+async def live_estimate(vehicle_id: int, request: Request) -> dict[str, Any]:
+    """The vehicle's last estimate (keys of the live message format)."""
+    hub: Hub = _manager(request).hub
+    msg = await hub.get_latest(str(vehicle_id))
+    if msg is None:
+        raise NotFound(f"no live estimate for vehicle {vehicle_id}: connect it first")
+    return msg
+
+
+@router.get("/api/live")
+async def live_fleet(request: Request) -> dict[str, Any]:
+    """Every vehicle's last estimate, and which sessions this process holds."""
+    manager = _manager(request)
+    return {
+        "vehicles": await manager.hub.all_latest(),
+        "sessions": [_status(manager, vid) for vid in manager.sessions],
+    }
+
+
+@router.get("/api/flights")
+def get_flights(
+    session: SessionDep, page: PageDep, vehicle_id: int | None = None
+) -> list[dict[str, Any]]:
+    """Recorded flights, newest first."""
+    limit, offset = page
+    return list_flights(session, vehicle_id=vehicle_id, limit=limit, offset=offset)
+
+
+@router.get("/api/flights/{flight_id}", responses=NOT_FOUND)
+def get_flight(
+    flight_id: int,
+    session: SessionDep,
+    offset: Annotated[int, Query(ge=0, le=100_000_000, description="first sample k")] = 0,
+    limit: Annotated[int, Query(ge=1, le=1_000_000, description="samples in the page")] = 100_000,
+    max_points: Annotated[
+        int | None, Query(ge=2, le=100_000, description="downsample the page to this many")
+    ] = None,
+) -> dict[str, Any]:
+    """A flight with its samples and estimates (a page, optionally downsampled)."""
+    row = session.get(FlightRow, flight_id)
+    if row is None:
+        raise NotFound(f"no flight with id {flight_id}", location=[f"flight {flight_id}"])
+    return flight_detail(session, row, offset=offset, limit=limit, max_points=max_points)
+
+
+async def _stream(websocket: WebSocket, vehicle_id: str | None) -> None:
+    await websocket.accept()
+    manager: LiveManager | None = getattr(websocket.app.state, "live", None)
+    if manager is None:
+        await websocket.close(code=1011, reason="live monitoring is not running")
+        return
+    hub = manager.hub
+    sub = hub.subscribe(vehicle_id)
+    try:
+        if vehicle_id is None:
+            for msg in (await hub.all_latest()).values():
+                sub.push(_dumps(msg))
+        else:
+            text = hub.latest_text(vehicle_id)
+            if text is not None:
+                sub.push(text)
+        # A reader notices the client closing while the writer waits for updates.
+        reader = asyncio.create_task(_drain(websocket))
+        try:
+            while not reader.done():
+                getter = asyncio.ensure_future(sub.get())
+                done, _ = await asyncio.wait({getter, reader}, return_when=asyncio.FIRST_COMPLETED)
+                if getter not in done:
+                    getter.cancel()
+                    break
+                await websocket.send_text(getter.result())
+        finally:
+            reader.cancel()
+            with contextlib.suppress(BaseException):
+                await reader
+    except (WebSocketDisconnect, RuntimeError, OSError):
+        pass
+    finally:
+        hub.unsubscribe(sub)
+
+
+def _dumps(msg: dict[str, Any]) -> str:
+    import json
+
+    return json.dumps(msg, allow_nan=False)
+
+
+async def _drain(websocket: WebSocket) -> None:
+    with contextlib.suppress(WebSocketDisconnect, RuntimeError):
+        while True:
+            await websocket.receive_text()
+
+
+@ws_router.websocket("/ws/vehicles/{vehicle_id}")
+async def ws_vehicle(websocket: WebSocket, vehicle_id: int) -> None:
+    await _stream(websocket, str(vehicle_id))
+
+
+@ws_router.websocket("/ws/fleet")
+async def ws_fleet(websocket: WebSocket) -> None:
+    await _stream(websocket, None)
