@@ -15,7 +15,9 @@ Message format (JSON text frame, one object per estimate; ``null`` for unknown n
 ``flight_id``            the recorded flight (``GET /api/flights/{id}``), or ``null``
 ``seq``                  estimate counter within the flight (0, 1, ...)
 ``time_s``               vehicle seconds since the session's first sample
+``vehicle_time_s``       the vehicle's own clock (``time_boot_ms``; record time in a replay)
 ``wall_time``            server UNIX time of the estimate (s)
+``received_at``          server UNIX time the last sample arrived (s; telemetry-in)
 ``sample_index``         index of the last sample fed (recorded sample ``k``), -1 none yet
 ``mission_seq``          ``MISSION_CURRENT.seq`` (PX4: item index - 1), -1 unknown
 ``mission_items``        number of mission items on the vehicle
@@ -222,7 +224,8 @@ class LiveEstimator:
         if s is not None:
             msg.update(
                 voltage_v=_num(s.voltage_v), current_a=_num(s.current_a), thrust=_num(s.thrust),
-                power_w=_num(s.power_w), in_air=s.in_air,
+                power_w=_num(s.power_w), in_air=s.in_air, vehicle_time_s=_num(s.vehicle_time_s),
+                received_at=_num(s.received_at),
                 position={"lat_deg": _num(s.lat_deg), "lon_deg": _num(s.lon_deg),
                           "alt_m": _num(s.alt_m)},
             )  # fmt: skip

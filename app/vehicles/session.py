@@ -34,6 +34,7 @@ recorder can store exactly what the estimator saw.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import ipaddress
 import json
 import logging
@@ -353,6 +354,46 @@ class MavsdkLink:
         self._mav = None
 
 
+def record_samples(r: FlightRecord) -> list[Sample]:
+    """A recorded flight as the samples a live link would have given (gaps held)."""
+    t = r["time_s"]
+    volt, cur = r["voltage_v"], r["current_a"]
+    vmask, cmask = r.valid.get("voltage_v"), r.valid.get("current_a")
+    out = []
+    last_v = (0.0, 0.0)
+    last_p = math.nan
+    for k in range(len(r)):
+        why = []
+        vv, vh = float(r["v_v_mps"][k]), float(r["v_h_mps"][k])
+        if math.isfinite(vv) and math.isfinite(vh):
+            last_v = (vv, vh)
+        else:
+            vv, vh = last_v
+            why.append("velocity unknown, held")
+        valid = math.isfinite(volt[k]) and math.isfinite(cur[k]) and volt[k] > 0
+        if vmask is not None and cmask is not None:
+            valid = valid and bool(vmask[k]) and bool(cmask[k])
+        p = float(volt[k] * cur[k]) if valid else last_p
+        if valid:
+            last_p = p
+        if not math.isfinite(p):
+            p = 0.0
+            why.append("no power measured yet")
+        out.append(
+            Sample(
+                time_s=float(t[k] - t[0]), v_v_mps=vv, v_h_mps=vh,
+                voltage_v=float(volt[k]), current_a=float(cur[k]), power_w=p,
+                thrust=float(r["thrust"][k]), battery_valid=bool(valid),
+                mission_seq=int(r["mission_seq"][k]) if math.isfinite(r["mission_seq"][k])
+                else -1,
+                lat_deg=float(r["lat_deg"][k]), lon_deg=float(r["lon_deg"][k]),
+                alt_m=float(r["alt_m"][k]), in_air=bool(r["in_air"][k] == 1),
+                degraded="; ".join(why), vehicle_time_s=float(t[k]),
+            )
+        )  # fmt: skip
+    return out
+
+
 class RecordPlayer:
     """Feeds a recorded flight through the session path at ``speed`` times real time.
 
@@ -374,47 +415,8 @@ class RecordPlayer:
         self.last_heartbeat: float | None = None
         self.finished = False
 
-    def samples(self) -> list[Sample]:
-        r = self.record
-        t = r["time_s"]
-        volt, cur = r["voltage_v"], r["current_a"]
-        vmask, cmask = r.valid.get("voltage_v"), r.valid.get("current_a")
-        out = []
-        last_v = (0.0, 0.0)
-        last_p = math.nan
-        for k in range(len(r)):
-            why = []
-            vv, vh = float(r["v_v_mps"][k]), float(r["v_h_mps"][k])
-            if math.isfinite(vv) and math.isfinite(vh):
-                last_v = (vv, vh)
-            else:
-                vv, vh = last_v
-                why.append("velocity unknown, held")
-            valid = math.isfinite(volt[k]) and math.isfinite(cur[k]) and volt[k] > 0
-            if vmask is not None and cmask is not None:
-                valid = valid and bool(vmask[k]) and bool(cmask[k])
-            p = float(volt[k] * cur[k]) if valid else last_p
-            if valid:
-                last_p = p
-            if not math.isfinite(p):
-                p = 0.0
-                why.append("no power measured yet")
-            out.append(
-                Sample(
-                    time_s=float(t[k] - t[0]), v_v_mps=vv, v_h_mps=vh,
-                    voltage_v=float(volt[k]), current_a=float(cur[k]), power_w=p,
-                    thrust=float(r["thrust"][k]), battery_valid=bool(valid),
-                    mission_seq=int(r["mission_seq"][k]) if math.isfinite(r["mission_seq"][k])
-                    else -1,
-                    lat_deg=float(r["lat_deg"][k]), lon_deg=float(r["lon_deg"][k]),
-                    alt_m=float(r["alt_m"][k]), in_air=bool(r["in_air"][k] == 1),
-                    degraded="; ".join(why),
-                )
-            )  # fmt: skip
-        return out
-
     async def run(self) -> None:
-        samples = self.samples()
+        samples = record_samples(self.record)
         wall0 = time.monotonic()
         for k, s in enumerate(samples):
             if math.isfinite(self.speed):
@@ -427,7 +429,7 @@ class RecordPlayer:
             while len(self.bridge) >= self.bridge.maxsize // 2:
                 await asyncio.sleep(0.002)
             self.last_heartbeat = time.monotonic()
-            self.bridge.put(s)
+            self.bridge.put(dataclasses.replace(s, received_at=time.time()))
         self.finished = True
 
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -57,6 +58,10 @@ class Sample:
     in_air : bool
     degraded : str
         Empty, or why this sample holds values it did not measure.
+    vehicle_time_s : float
+        The vehicle's own clock (``time_boot_ms`` / 1000), NaN for a replayed record.
+    received_at : float
+        Server UNIX time at which the sample arrived (latency measurements).
     """
 
     time_s: float
@@ -73,6 +78,8 @@ class Sample:
     alt_m: float = math.nan
     in_air: bool = True
     degraded: str = ""
+    vehicle_time_s: float = math.nan
+    received_at: float = math.nan
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -191,5 +198,6 @@ class TelemetryAssembler:
             time_s=t, v_v_mps=float(v_v), v_h_mps=float(v_h), voltage_v=volt, current_a=cur,
             power_w=float(power), thrust=self._thrust, battery_valid=bool(valid),
             mission_seq=self._seq, lat_deg=self._lat, lon_deg=self._lon, alt_m=self._alt,
-            in_air=self._in_air, degraded="; ".join(why),
+            in_air=self._in_air, degraded="; ".join(why), vehicle_time_s=boot_s,
+            received_at=time.time(),
         )  # fmt: skip

@@ -12,33 +12,18 @@ from __future__ import annotations
 import asyncio
 import json
 import time
-from pathlib import Path
 
-import pytest
 import websockets
 
 from app.core.mission.parse import mission_from_native
 from app.profiles import load_vehicle
-from tests.live.procs import ServerProcess, SimProcess, builtin_vehicle_id
+from tests.live.procs import SimProcess, builtin_vehicle_id
 from tests.live_replay import assert_matches_replay, replay_samples
 from tests.sim_link import free_port as free_udp_port
 
 SPEEDUP = 10.0
 CONTRACT_KEYS = {"soc_ekf", "flight_time_margin_s", "energy_required_j", "feasible", "link",
                  "mission_seq", "time_s"}  # fmt: skip
-
-
-@pytest.fixture
-def server(tmp_path: Path):
-    srv = ServerProcess(
-        {"DATABASE_URL": f"sqlite:///{tmp_path / 'live.db'}", "REDIS_URL": "",
-         "FLIGHTMARGIN_API_TOKEN": ""},
-        tmp_path / "server.log",
-    ).wait_ready()  # fmt: skip
-    try:
-        yield srv
-    finally:
-        srv.stop()
 
 
 async def _collect(url: str, until, timeout_s: float, what: str) -> list[dict]:
