@@ -600,7 +600,10 @@ class VehicleSession:
         next_due = time.monotonic() + period
         last_seq: int | None = None
         while not self._stopping.is_set():
-            timeout = max(0.0, min(0.1, next_due - time.monotonic()))
+            wait = min(0.15, self.settings.gap_after_s)
+            t = time.monotonic()
+            target = next_due if t < next_due else next_due + wait
+            timeout = max(0.0, min(0.1, target - t))
             batch = await self._bridge.get_batch(timeout)
             now = time.monotonic()
             for s in batch:
@@ -618,7 +621,10 @@ class VehicleSession:
             changed = link != self.link
             self.link = link
             seq = None if self.estimator.last is None else self.estimator.last.mission_seq
-            if changed or now >= next_due or (batch and seq != last_seq):
+            # When due, wait up to one sample for fresh telemetry (so an estimate is as
+            # new as the link allows), but never past the sample gap limit.
+            due = now >= next_due and (bool(batch) or now >= next_due + wait)
+            if changed or due or (batch and seq != last_seq):
                 self._publish(now)
                 last_seq = seq
                 next_due = max(next_due + period, now + 0.2 * period)
