@@ -81,6 +81,7 @@ def format_estimate(m: dict[str, Any]) -> str:
 
 
 async def _monitor(args: argparse.Namespace, vehicle: Any, settings: Any) -> int:
+    from app.core.serial import json_safe
     from app.vehicles.session import VehicleSession
 
     queue: asyncio.Queue[dict[str, Any]] = asyncio.Queue(maxsize=100)
@@ -119,7 +120,12 @@ async def _monitor(args: argparse.Namespace, vehicle: Any, settings: Any) -> int
                     flush=True,
                 )
                 announced = True
-            print(json.dumps(msg) if args.json_lines else format_estimate(msg), flush=True)
+            line = (
+                json.dumps(json_safe(msg), allow_nan=False)
+                if args.json_lines
+                else format_estimate(msg)
+            )
+            print(line, flush=True)
     finally:
         await session.stop()
     return 0
