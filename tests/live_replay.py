@@ -16,8 +16,17 @@ KEYS = ("soc_ekf", "e_p_smoothed_w", "energy_required_j", "soc_final", "soc_min"
         "flight_time_margin_s", "hover_after_s")  # fmt: skip
 
 
+def estimate_keys(estimates):
+    """What identifies an estimate's inputs: its last sample, and whether it had the mission.
+
+    A session predicts without a mission until the download completes, so two estimates
+    of one sample may differ only in that.
+    """
+    return [(m["sample_index"], m["mission_items"] > 0) for m in estimates]
+
+
 def replay_samples(samples, vehicle, *, soc0, sample_period_s, mission, at):
-    """``{k: {key: value}}`` for each sample index in ``at``.
+    """``{(k, with_mission): {key: value}}`` for each pair in ``at``.
 
     ``samples`` are dicts with the estimator's inputs (``time_s``, ``v_v_mps``, ...,
     ``battery_valid``, ``mission_seq``), in order from index 0.
@@ -27,7 +36,9 @@ def replay_samples(samples, vehicle, *, soc0, sample_period_s, mission, at):
     if mission is not None:
         prof = velocity_profile(plan_legs(mission, vehicle.navigation), vehicle.navigation)
         item = np.asarray(prof.item_index)
-    want = set(at)
+    want: dict[int, set[bool]] = {}
+    for k, with_mission in at:
+        want.setdefault(k, set()).add(with_mission)
     out = {}
     for k, s in enumerate(samples):
         est.update(
@@ -35,13 +46,13 @@ def replay_samples(samples, vehicle, *, soc0, sample_period_s, mission, at):
             power_w=s["power_w"], voltage_v=_f(s["voltage_v"]), current_a=_f(s["current_a"]),
             thrust=_f(s["thrust"]), battery_valid=bool(s["battery_valid"]),
         )  # fmt: skip
-        if k in want:
-            if prof is not None and s["mission_seq"] >= 0:
+        for with_mission in want.get(k, ()):
+            if with_mission and prof is not None and s["mission_seq"] >= 0:
                 sel = item >= s["mission_seq"] + 1  # PX4: seq = item index - 1
                 p = est.predict(prof.v_v_mps[sel], prof.v_h_mps[sel], prof.duration_s[sel])
             else:
                 p = est.predict([], [], [])
-            out[k] = {
+            out[k, with_mission] = {
                 "soc_ekf": est.soc, "e_p_smoothed_w": est.e_p_smoothed_w,
                 "energy_required_j": p.energy_required_j, "soc_final": p.soc_final,
                 "soc_min": p.soc_min, "flight_time_margin_s": p.flight_time_margin_s,
@@ -57,8 +68,7 @@ def _f(x):
 def assert_matches_replay(estimates, expected, *, rel=1e-9, abs_=1e-9):
     """Every estimate with a replayed counterpart equals it, key by key."""
     checked = 0
-    for m in estimates:
-        k = m["sample_index"]
+    for m, k in zip(estimates, estimate_keys(estimates), strict=True):
         if k not in expected or m["soc_ekf"] is None:
             continue
         for key in KEYS:

@@ -18,7 +18,7 @@ import websockets
 from app.core.mission.parse import mission_from_native
 from app.profiles import load_vehicle
 from tests.live.procs import SimProcess, builtin_vehicle_id
-from tests.live_replay import assert_matches_replay, replay_samples
+from tests.live_replay import assert_matches_replay, estimate_keys, replay_samples
 from tests.sim_link import free_port as free_udp_port
 
 SPEEDUP = 10.0
@@ -91,7 +91,7 @@ def test_simulator_to_websocket_equals_a_replay_of_what_the_server_recorded(serv
     expected = replay_samples(
         flight["samples"], vehicle, soc0=flight["soc0"],
         sample_period_s=flight["sample_period_s"], mission=mission,
-        at=[m["sample_index"] for m in est],
+        at=estimate_keys(est),
     )  # fmt: skip
     assert assert_matches_replay(est, expected) == len(est)
     # what was streamed is what was stored

@@ -14,7 +14,7 @@ import pytest
 
 from app.profiles import load_vehicle
 from app.vehicles.session import SessionSettings, VehicleSession, check_vehicle_url
-from tests.live_replay import assert_matches_replay, replay_samples
+from tests.live_replay import assert_matches_replay, estimate_keys, replay_samples
 from tests.sim_link import VehicleRunner, free_port, validation_vehicle
 
 SPEEDUP = 10.0
@@ -78,7 +78,7 @@ def test_live_estimates_equal_a_replay_of_the_samples_fed():
     expected = replay_samples(
         rows, VEHICLE, soc0=session.estimator.soc0,
         sample_period_s=session.estimator.sample_period_s, mission=mission,
-        at=[m["sample_index"] for m in live],
+        at=estimate_keys(live),
     )  # fmt: skip
     assert assert_matches_replay(live, expected) == len(live)
 
@@ -190,7 +190,7 @@ def test_replaying_a_recorded_flight_at_accelerated_time():
     expected = replay_samples(
         [s.to_dict() for s in samples], VEHICLE, soc0=session.estimator.soc0,
         sample_period_s=session.estimator.sample_period_s, mission=session.estimator.mission,
-        at=[m["sample_index"] for m in live],
+        at=estimate_keys(live),
     )  # fmt: skip
     assert assert_matches_replay(live, expected) == len(live)
     assert math.isfinite(live[-1]["flight_time_margin_s"])
