@@ -1,0 +1,178 @@
+// One vehicle in flight: go/no-go banner, key figures, the map (mission, flown track,
+// position, point of no return) and three live charts: SoC with SoC_min and SoC_s; t_m with
+// its band; measured against predicted power. Fed by /ws/vehicles/{id} (the estimate objects
+// of app/vehicles/estimate.py), seeded from GET /api/vehicles/{id}/live.
+
+import * as api from "../api.js";
+import { showError } from "../errors.js";
+import { DASH, ago, esc, isNum, kJ, kJBand, mmss, mmssBand, pct, watts } from "../format.js";
+import { MissionMap, legendHtml } from "../map.js";
+import { TimeChart, pctFormat, wattFormat } from "../charts.js";
+import { classify, THRESHOLDS_TEXT } from "../verdict.js";
+import { LiveSocket } from "../ws.js";
+import { mapPoints } from "./preflight.js";
+
+const STALE_AFTER_S = 3;
+
+export async function mount(el, [rawId]) {
+  const id = decodeURIComponent(rawId);
+  const vehicle = await api.get(`/api/vehicles/${encodeURIComponent(id)}`).catch((err) => {
+    showError(err, `vehicle ${id}`);
+    return { id, name: `vehicle ${id}` };
+  });
+  el.innerHTML = `
+    <div class="form-row" style="justify-content:space-between;margin-bottom:0.6rem">
+      <h1 style="margin:0">${esc(vehicle.name)} <span class="muted small">#${esc(vehicle.id)}</span></h1>
+      <form class="form-row" id="vh-connect">
+        <div class="field"><label for="vh-url">MAVLink URL</label>
+          <input id="vh-url" size="28" placeholder="udpin://127.0.0.1:14550" value="${esc(vehicle.mavlink_url ?? "")}"></div>
+        <button type="submit" class="primary">Connect</button>
+        <button type="button" id="vh-disconnect">Disconnect</button>
+      </form>
+    </div>
+    <div class="banner none" id="vh-banner"><div class="word">NO DATA</div><div class="why">waiting for the first estimate</div><div class="why small muted"></div></div>
+    <div class="figures" id="vh-figures" style="margin:0.7rem 0"></div>
+    <div class="split">
+      <div class="card"><div class="map" id="vh-map"></div>${legendHtml({ live: true })}
+        <div class="small muted" id="vh-map-note"></div></div>
+      <div class="grid">
+        <div class="card chart"><div class="title">SoC (%): EKF, coulomb counting, SoC_min, SoC_s</div><div id="vh-soc"></div></div>
+        <div class="card chart"><div class="title">Flight-time margin t_m with its band (mm:ss)</div><div id="vh-tm"></div></div>
+      </div>
+    </div>
+    <div class="card chart" style="margin-top:0.8rem"><div class="title">Power (W): measured, predicted (subsystem 1, Eq. 13), mean ahead P_m</div><div id="vh-power"></div></div>
+    <p class="muted small">Banner colours: ${esc(THRESHOLDS_TEXT)}. No estimate for ${STALE_AFTER_S} s counts as a stale link.</p>`;
+  const $ = (s) => el.querySelector(s);
+
+  const map = new MissionMap($("#vh-map"));
+  const socChart = new TimeChart($("#vh-soc"), {
+    yLabel: "SoC (%)", yFormat: pctFormat, height: 180, yRange: [0, 1],
+    series: [
+      { label: "SoC EKF", stroke: "#2457c5" },
+      { label: "SoC CC", stroke: "#7a8aa8", dash: [2, 3], width: 1.5 },
+      { label: "SoC_min", stroke: "#c0262d", dash: [6, 4] },
+      { label: "SoC_s", stroke: "#b86e00", dash: [2, 4] },
+    ],
+  });
+  const tmChart = new TimeChart($("#vh-tm"), {
+    yLabel: "t_m (mm:ss)", yFormat: mmss, height: 180,
+    series: [
+      { label: "t_m", stroke: "#2457c5" },
+      { label: "optimistic", stroke: "rgba(36,87,197,0.35)", width: 1 },
+      { label: "pessimistic", stroke: "rgba(36,87,197,0.35)", width: 1 },
+    ],
+    bands: [[2, 3]],
+  });
+  const powerChart = new TimeChart($("#vh-power"), {
+    yLabel: "power (W)", yFormat: wattFormat, height: 200,
+    series: [
+      { label: "measured", stroke: "#d2337d", width: 1.5 },
+      { label: "predicted (Eq. 13)", stroke: "#2457c5" },
+      { label: "mean ahead P_m", stroke: "#1e8a4c", dash: [6, 4] },
+    ],
+  });
+
+  let last = null;
+  let lastAt = null;
+  let lastSampleSeen = null;
+  let missionKey = null;
+
+  async function loadMission() {
+    // The flown mission as the server downloaded it from the vehicle, if it publishes it.
+    const note = $("#vh-map-note");
+    try {
+      const m = await api.get(`/api/vehicles/${encodeURIComponent(id)}/mission`);
+      if (m && Array.isArray(m.legs)) {
+        const { pts, pnr } = mapPoints(m);
+        await map.ready;
+        map.setMission(pts, pnr);
+        note.textContent = isNum(m.point_of_no_return_leg) ? "" : "no point of no return in the server's mission report";
+        return;
+      }
+    } catch (err) {
+      if (!(err instanceof api.ApiError && err.status === 404)) showError(err, "vehicle mission");
+    }
+    note.textContent = "The server does not publish this vehicle's mission (GET /api/vehicles/{id}/mission): track and position only.";
+  }
+
+  function onEstimate(e) {
+    if (!e || (e.type && e.type !== "estimate")) return;
+    if (String(e.vehicle_id ?? id) !== String(id)) return;
+    last = e;
+    lastAt = performance.now();
+    const key = `${e.flight_id}:${e.mission_items}`;
+    if (key !== missionKey && isNum(e.mission_items) && e.mission_items > 0) {
+      missionKey = key;
+      loadMission();
+    }
+    const p = e.position ?? {};
+    if (isNum(p.lat_deg) && isNum(p.lon_deg)) {
+      map.setPosition(p.lat_deg, p.lon_deg, vehicle.name);
+      if (e.sample_index !== lastSampleSeen) map.addTrackPoint(p.lat_deg, p.lon_deg);
+    }
+    lastSampleSeen = e.sample_index;
+    if (isNum(e.time_s)) {
+      const band = e.flight_time_margin_band_s ?? [null, null];
+      socChart.push(e.time_s, [e.soc_ekf, e.soc_cc, e.soc_min, e.soc_s]);
+      tmChart.push(e.time_s, [e.flight_time_margin_s, band[1], band[0]]);
+      powerChart.push(e.time_s, [e.power_w, e.power_now_w, e.mean_power_ahead_w]);
+    }
+    render();
+  }
+
+  function render() {
+    const ageS = lastAt === null ? null : (performance.now() - lastAt) / 1000;
+    let e = last;
+    if (e && ageS > STALE_AFTER_S && e.link === "live") e = { ...e, link: "stale" };
+    const v = classify(e, { live: true });
+    const banner = $("#vh-banner");
+    banner.className = `banner ${v.level}`;
+    banner.dataset.level = v.level;
+    banner.innerHTML = `<div class="word">${v.word}</div><div class="why">${esc(v.reasons.join("; "))}</div>
+      <div class="why small">${e ? `server verdict ${esc(e.verdict ?? DASH)} · link <b>${esc(e.link ?? DASH)}</b>${isNum(e.heartbeat_age_s) ? ` (heartbeat ${e.heartbeat_age_s.toFixed(1)} s ago)` : ""} · updated ${ageS === null ? "never" : ago(ageS)}` : "no estimate yet"}</div>`;
+    if (!e) return;
+    const f = (k, val, b = "", role = "") => `<div class="figure"${role ? ` data-role="${role}"` : ""}><div class="k">${k}</div><div class="v">${val}</div><div class="b">${b}</div></div>`;
+    $("#vh-figures").innerHTML = [
+      f("SoC (EKF)", pct(e.soc_ekf), `coulomb counting ${pct(e.soc_cc)}`, "soc"),
+      f("Flight-time margin t_m", mmss(e.flight_time_margin_s), `band ${mmssBand(e.flight_time_margin_band_s)}`, "margin"),
+      f("Energy required Ê_R", kJ(e.energy_required_j), `band ${kJBand(e.energy_required_band_j)}`),
+      f("SoC_f / SoC_min", pct(e.soc_final), `SoC_min ${pct(e.soc_min)} · SoC_s ${pct(e.soc_s)}`),
+      f("Hover time left", mmss(e.hover_after_s), "after the mission"),
+      f("Mission ahead", mmss(e.time_ahead_s), `item ${isNum(e.mission_seq) && e.mission_seq >= 0 ? e.mission_seq : DASH}${isNum(e.mission_items) ? ` of ${e.mission_items}` : ""}`),
+      f("Power", watts(e.power_w), `predicted ${watts(e.power_now_w)} · e~_p ${watts(e.e_p_smoothed_w, 1)}`),
+      f("Battery", isNum(e.voltage_v) ? `${e.voltage_v.toFixed(2)} V` : DASH, isNum(e.current_a) ? `${e.current_a.toFixed(1)} A` : ""),
+      f("Flight time", mmss(e.time_s), e.degraded ? `degraded: ${esc(e.degraded)}` : e.in_air ? "in the air" : "on the ground"),
+    ].join("");
+  }
+
+  $("#vh-connect").addEventListener("submit", async (ev) => {
+    ev.preventDefault();
+    const url = $("#vh-url").value.trim();
+    try {
+      await api.post(`/api/vehicles/${encodeURIComponent(id)}/connect`, { json: url ? { url } : {} });
+    } catch (err) {
+      showError(err, `connecting ${vehicle.name}`);
+    }
+  });
+  $("#vh-disconnect").addEventListener("click", async () => {
+    try {
+      await api.post(`/api/vehicles/${encodeURIComponent(id)}/disconnect`);
+    } catch (err) {
+      showError(err, `disconnecting ${vehicle.name}`);
+    }
+  });
+
+  try {
+    const seed = await api.get(`/api/vehicles/${encodeURIComponent(id)}/live`);
+    if (seed && seed.time_s !== undefined) onEstimate(seed);
+  } catch (err) {
+    if (!(err instanceof api.ApiError && err.status === 404)) showError(err, "last estimate");
+  }
+  const socket = new LiveSocket(`/ws/vehicles/${encodeURIComponent(id)}`, { onMessage: onEstimate });
+  const timer = setInterval(render, 1000);
+  render();
+  return () => {
+    socket.close();
+    clearInterval(timer);
+  };
+}
