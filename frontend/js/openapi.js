@@ -75,3 +75,10 @@ export async function bodyFields(path, method) {
   });
   return { fields, multipart: Boolean(content["multipart/form-data"]) };
 }
+
+/** Names of the query parameters an operation declares. */
+export async function queryParams(path, method) {
+  const doc = await spec();
+  const op = doc?.paths?.[path]?.[method.toLowerCase()];
+  return (op?.parameters ?? []).filter((p) => p.in === "query").map((p) => p.name);
+}

@@ -77,17 +77,35 @@ export async function mount(el) {
       const method = await oas.firstMethod(`${r.path}/{id}`, ["patch", "put"]) ??
         (await oas.firstMethod(`${r.path}/{${singular(state.tab)}_id}`, ["patch", "put"]));
       const template = method ? await templatePath(r.path) : null;
-      const { fields } = template ? await oas.bodyFields(template, method) : { fields: [] };
+      let { fields } = template ? await oas.bodyFields(template, method) : { fields: [] };
+      // A PUT whose body is the whole stored document (batteries, power models): edit that
+      // document as JSON; the server validates it as it validates an upload.
+      const wholeDocument = method === "PUT" && !fields.length && item.document !== undefined;
+      const nameInQuery = wholeDocument && (await oas.queryParams(template, "put")).includes("name");
+      if (wholeDocument) {
+        fields = [
+          ...(nameInQuery ? [{ name: "name", kind: "string", required: false, title: "name" }] : []),
+          { name: "document", kind: "json", required: true, title: "document (JSON, validated by the server)" },
+        ];
+      }
       box.innerHTML = `<h2>${esc(r.title.replace(/s$/, ""))} #${esc(item.id)} ${esc(item.name ?? "")}</h2>
-        <form id="pr-edit-form">${fields.map((f) => fieldHtml(f, item[f.name])).join("") || `<p class="muted">This resource has no edit operation in the API.</p>`}
-          <div class="form-row">${fields.length ? `<button class="primary" type="submit">Save (${method})</button>` : ""}
-          <button type="button" id="pr-delete">Delete</button></div></form>
-        <h3>Stored document</h3><textarea rows="12" readonly>${esc(JSON.stringify(item, null, 1))}</textarea>`;
+        <form id="pr-edit-form">${fields.map((f) => fieldHtml(f, item[f.name], f.kind === "json" && wholeDocument ? 16 : 5)).join("") || `<p class="muted">This resource has no edit operation in the API.</p>`}
+          ${item.builtin ? `<p class="muted small">Built in: the server keeps it as shipped. Use “New…” to start a copy from it.</p>` : ""}
+          <div class="form-row">${fields.length ? `<button class="primary" type="submit"${item.builtin ? " disabled" : ""}>Save (${method})</button>` : ""}
+          <button type="button" id="pr-delete"${item.builtin ? " disabled" : ""}>Delete</button></div></form>
+        ${wholeDocument ? "" : `<h3>As stored</h3><textarea rows="12" readonly>${esc(JSON.stringify(item, null, 1))}</textarea>`}`;
       box.querySelector("#pr-edit-form").addEventListener("submit", async (ev) => {
         ev.preventDefault();
         try {
-          const body = readForm(ev.target, fields, method === "PATCH" ? item : null);
-          await api.request(method, `${r.path}/${encodeURIComponent(id)}`, { json: body });
+          const path = `${r.path}/${encodeURIComponent(id)}`;
+          if (wholeDocument) {
+            const body = readForm(ev.target, fields, null);
+            const q = nameInQuery && body.name && body.name !== item.name ? `?name=${encodeURIComponent(body.name)}` : "";
+            await api.put(path + q, { json: body.document });
+          } else {
+            const body = readForm(ev.target, fields, method === "PATCH" ? item : null);
+            await api.request(method, path, { json: body });
+          }
           await refreshList();
           await edit(id);
           flash(box, "saved");
@@ -113,19 +131,28 @@ export async function mount(el) {
   async function create() {
     const r = RESOURCES[state.tab];
     const box = $("#pr-editor");
-    const { fields, multipart } = await oas.bodyFields(r.path, "post");
-    if (!fields.length) {
+    let { fields, multipart } = await oas.bodyFields(r.path, "post");
+    const wholeDocument = !fields.length && (await oas.has(r.path, "post"));
+    if (wholeDocument) {
+      // The body is the document itself (as fit-battery --json / train-power --out write it).
+      fields = [{ name: "document", kind: "json", required: true, title: "document (JSON, as the CLI writes it)" }];
+    } else if (!fields.length) {
       box.innerHTML = `<p class="muted">The API offers no create operation for ${esc(r.title.toLowerCase())}.</p>`;
       return;
     }
+    // Start from the first stored one (e.g. the built-in vehicle's margins), never from nothing.
+    const template = api.items(await api.get(r.path))[0] ?? {};
+    const start = (f) => (f.default !== undefined ? f.default : f.name === "name" || f.kind === "file" ? undefined : template[f.name]);
     box.innerHTML = `<h2>New ${esc(r.title.replace(/s$/, "").toLowerCase())}</h2><form id="pr-new-form">
-      ${fields.map((f) => fieldHtml(f, f.default)).join("")}<button class="primary" type="submit">Create</button></form>`;
+      ${fields.map((f) => fieldHtml(f, start(f), 5, "new")).join("")}<button class="primary" type="submit">Create</button></form>`;
     box.querySelector("#pr-new-form").addEventListener("submit", async (ev) => {
       ev.preventDefault();
       try {
-        const created = multipart
-          ? await api.post(r.path, { form: readMultipart(ev.target, fields) })
-          : await api.post(r.path, { json: readForm(ev.target, fields, null) });
+        const created = wholeDocument
+          ? await api.post(r.path, { json: readForm(ev.target, fields, null).document })
+          : multipart
+            ? await api.post(r.path, { form: readMultipart(ev.target, fields) })
+            : await api.post(r.path, { json: readForm(ev.target, fields, null) });
         await refreshList();
         if (created?.id !== undefined) await edit(created.id);
       } catch (err) {
@@ -145,7 +172,7 @@ export async function mount(el) {
     const { fields } = await oas.bodyFields(r.job.path, "post");
     box.innerHTML = `<h2>${esc(r.job.title)}</h2>
       ${fields.length ? "" : `<p class="muted">The server does not publish <code>POST ${esc(r.job.path)}</code>.</p>`}
-      <form id="pr-job-form"><div class="form-row">${fields.map((f) => fieldHtml(f, f.default)).join("")}
+      <form id="pr-job-form"><div class="form-row">${fields.map((f) => fieldHtml(f, f.default, 5, "job")).join("")}
         <button class="primary" type="submit" ${fields.length ? "" : "disabled"}>Start</button></div></form>
       <div id="pr-job-status" style="margin-top:0.7rem"></div>`;
     box.querySelector("#pr-job-form").addEventListener("submit", async (ev) => {
@@ -256,8 +283,8 @@ function cell(name, value) {
   return isNum(value) ? withUnit(name, value) : String(value);
 }
 
-function fieldHtml(f, value) {
-  const id = `f-${f.name}`;
+function fieldHtml(f, value, rows = 5, prefix = "f") {
+  const id = `${prefix}-${f.name}`;
   const unit = unitOf(f.name);
   const help = f.description ? ` title="${esc(f.description)}"` : "";
   const req = f.required ? " required" : "";
@@ -265,14 +292,16 @@ function fieldHtml(f, value) {
   if (f.kind === "file") input = `<input type="file" id="${id}" name="${esc(f.name)}"${req}>`;
   else if (f.kind === "files") input = `<input type="file" id="${id}" name="${esc(f.name)}" multiple${req}>`;
   else if (f.kind === "boolean") input = `<input type="checkbox" id="${id}" name="${esc(f.name)}"${value ? " checked" : ""}>`;
-  else if (f.kind === "json") input = `<textarea id="${id}" name="${esc(f.name)}" rows="5">${value === undefined || value === null ? "" : esc(JSON.stringify(value, null, 1))}</textarea>`;
+  else if (f.kind === "json") input = `<textarea id="${id}" name="${esc(f.name)}" rows="${rows}">${value === undefined || value === null ? "" : esc(JSON.stringify(value, null, 1))}</textarea>`;
   else if (f.enum) input = `<select id="${id}" name="${esc(f.name)}">${f.enum.map((o) => `<option${o === value ? " selected" : ""}>${esc(o)}</option>`).join("")}</select>`;
   else {
     const type = f.kind === "number" || f.kind === "integer" ? "number" : "text";
     const step = f.kind === "integer" ? "1" : "any";
     input = `<input type="${type}" ${type === "number" ? `step="${step}"` : ""} id="${id}" name="${esc(f.name)}" value="${value === undefined || value === null ? "" : esc(value)}"${req}>`;
   }
-  return `<div class="field"${help}><label for="${id}">${esc(f.title || f.name)}${f.required ? " *" : ""}</label>${input}${unit && unit !== "fraction 0-1" && !["file", "files", "json"].includes(f.kind) ? `<span class="unit">${esc(unit)}</span>` : ""}</div>`;
+  // The field's own name (units in names); pydantic's titles ("Maf Window", "MarginPatch") hide them.
+  const title = f.name === "document" ? f.title : f.name;
+  return `<div class="field"${help}><label for="${id}">${esc(title)}${f.required ? " *" : ""}${f.description ? ` <span class="muted">(${esc(f.description)})</span>` : ""}</label>${input}${unit && unit !== "fraction 0-1" && !["file", "files", "json"].includes(f.kind) ? `<span class="unit">${esc(unit)}</span>` : ""}</div>`;
 }
 
 /** A JSON body from a form; with `original`, only the fields that changed (PATCH). */
@@ -293,7 +322,9 @@ function readForm(form, fields, original) {
       }
     } else v = input.value;
     if (v === null && !f.required && original === null) continue;
-    if (original && JSON.stringify(original[f.name]) === JSON.stringify(v)) continue;
+    // Unchanged (an empty box is unchanged for a field stored as "" or null).
+    const was = original ? original[f.name] : undefined;
+    if (original && (JSON.stringify(was) === JSON.stringify(v) || (v === null && (was === "" || was === null)))) continue;
     body[f.name] = v;
   }
   return body;

@@ -1,0 +1,102 @@
+"""Pre-flight page in real Chromium against the real server: upload, verdict, map, table.
+
+The page's numbers are checked against an evaluation computed here in-process by the core
+(``evaluate_mission``) on the same file and vehicle, not only against what the server sent,
+so a page that showed a stale or a wrong report would fail.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from app.core.mission.evaluate import evaluate_mission
+from app.core.mission.parse import read_mission_file
+from app.profiles import load_vehicle
+from tests.frontend.conftest import REPO, screenshot
+from tests.frontend.fmt import kj, mmss, pct
+
+MISSIONS = REPO / "tests" / "data" / "missions"
+PYRAMIDS = MISSIONS / "ardupilot__mission_pyramids.plan"
+
+
+def _evaluate_in_page(page, mission: Path, *, soc_pct: float | None = None) -> dict:
+    page.goto("/#/preflight")
+    page.wait_for_selector("#pf-vehicle option", state="attached")
+    page.select_option("#pf-vehicle", label="paper-hexarotor")
+    page.set_input_files("#pf-file", str(mission))
+    if soc_pct is not None:
+        page.fill("#pf-soc0", str(soc_pct))
+    with page.expect_response(
+        lambda r: r.request.method == "POST" and r.url.endswith("/evaluations")
+    ) as answer:
+        page.click("#pf-submit")
+    assert answer.value.status == 201, answer.value.text()
+    page.wait_for_selector("#pf-banner")
+    return answer.value.json()
+
+
+@pytest.mark.slow
+def test_upload_gives_the_verdict_margin_and_point_of_no_return(page, server):
+    report = _evaluate_in_page(page, PYRAMIDS)
+    truth = evaluate_mission(read_mission_file(str(PYRAMIDS)), load_vehicle("paper-hexarotor"), 1.0)
+
+    assert report["feasible"] is truth.feasible is True
+    assert page.inner_text("#pf-verdict").startswith("GO")
+    assert page.get_attribute("#pf-banner", "data-level") in ("go", "amber")
+    assert page.inner_text("#pf-margin .v") == mmss(truth.flight_time_margin_s)
+    lo, hi = truth.flight_time_margin_band_s
+    assert page.inner_text("#pf-margin .b") == f"band [{mmss(lo)}, {mmss(hi)}]"
+
+    # one table row per waypoint, with the core's energy and SoC, and the point of no return
+    rows = page.locator("#pf-table tbody tr")
+    wp = truth.waypoints
+    assert rows.count() == wp.leg_index.size
+    for k in (0, wp.leg_index.size - 1):
+        cells = rows.nth(k).locator("td")
+        assert cells.nth(5).inner_text() == kj(float(wp.energy_j[k]))
+        assert cells.nth(6).inner_text() == pct(float(wp.soc[k]))
+    pnr_leg = truth.point_of_no_return_leg
+    assert pnr_leg is not None
+    assert page.locator("#pf-table tr.pnr").count() == 1
+    assert "point of no return" in rows.nth(pnr_leg).inner_text()
+
+    # the map draws the mission with the point of no return, with no tiles (no internet)
+    page.wait_for_selector("#pf-map.blank")
+    page.wait_for_selector("#pf-map .pnr-icon")
+    assert page.locator("#pf-map .pnr-icon").count() == 1
+    assert page.locator("#pf-map path.leaflet-interactive").count() >= 1
+    assert page.locator("#pf-soc-chart canvas").count() == 1
+    assert page.locator("#pf-energy-chart canvas").count() == 1
+    page.wait_for_timeout(300)  # let the map fit and the charts draw
+    screenshot(page, "preflight", doc=True, full_page=False)
+    page.set_viewport_size({"width": 768, "height": 1024})
+    page.wait_for_timeout(300)
+    screenshot(page, "preflight-tablet")
+
+
+@pytest.mark.slow
+def test_a_low_pack_gives_no_go_in_red(page, server):
+    report = _evaluate_in_page(page, PYRAMIDS, soc_pct=20)
+    truth = evaluate_mission(read_mission_file(str(PYRAMIDS)), load_vehicle("paper-hexarotor"), 0.2)
+    assert report["feasible"] is truth.feasible is False
+    assert page.inner_text("#pf-verdict") == "NO-GO"
+    assert page.get_attribute("#pf-banner", "data-level") == "red"
+    assert page.inner_text("#pf-margin .v") == mmss(truth.flight_time_margin_s)
+    assert page.inner_text("#pf-margin .v").startswith("-")
+
+
+@pytest.mark.slow
+def test_a_bad_file_shows_the_servers_error_with_its_location(page, server, tmp_path):
+    bad = tmp_path / "broken.plan"
+    bad.write_text('{"fileType": "Plan", "mission": {"items": [')
+    page.goto("/#/preflight")
+    page.wait_for_selector("#pf-vehicle option", state="attached")
+    page.set_input_files("#pf-file", str(bad))
+    page.click("#pf-submit")
+    err = page.wait_for_selector(".error[data-status='422']")
+    text = err.inner_text()
+    assert "POST /api/missions failed with 422" in text
+    assert "broken.plan" in text  # where: the server names the file
+    assert page.inner_text("#pf-result") == ""  # no verdict shown for a refused file

@@ -1,0 +1,94 @@
+"""Profiles page in real Chromium against the real server: edit a vehicle, train a model."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from tests.frontend.conftest import REPO, screenshot
+
+LOG = REPO / "tests" / "data" / "logs" / "ardupilot-octo-power-module.log"
+
+
+@pytest.mark.slow
+def test_editing_a_vehicle_in_the_form_stores_it(page, server):
+    builtin = server.vehicle_id()
+    page.goto("/#/profiles")
+    page.click("[data-tab='vehicles']")
+    # the built-in vehicle is read-only: the form says so and cannot save
+    page.click(f"[data-edit='{builtin}']")
+    page.wait_for_selector("#pr-edit-form button[type=submit][disabled]")
+    # "New..." starts from the first stored vehicle (its battery, model, margins)
+    page.click("#pr-new")
+    page.wait_for_selector("#pr-new-form #new-name")
+    page.fill("#new-name", "browser-copter")
+    with page.expect_response(lambda r: r.request.method == "POST") as created:
+        page.click("#pr-new-form button[type=submit]")
+    assert created.value.status == 201, created.value.text()
+    vid = created.value.json()["id"]
+    base = server.api.get(f"/api/vehicles/{builtin}").json()
+    new = server.api.get(f"/api/vehicles/{vid}").json()
+    assert new["margin"] == base["margin"] and new["battery_id"] == base["battery_id"]
+    page.wait_for_selector("#pr-edit-form #f-mavlink_url")
+    page.fill("#f-mavlink_url", "udpin://127.0.0.1:14999")
+    page.fill("#f-mass_kg", "1.9")
+    with page.expect_response(lambda r: r.request.method == "PATCH") as answer:
+        page.click("#pr-edit-form button[type=submit]")
+    assert answer.value.status == 200, answer.value.text()
+    assert answer.value.request.post_data_json == {
+        "mavlink_url": "udpin://127.0.0.1:14999",
+        "mass_kg": 1.9,
+    }
+    stored = server.api.get(f"/api/vehicles/{vid}").json()
+    assert stored["mavlink_url"] == "udpin://127.0.0.1:14999"
+    assert stored["mass_kg"] == 1.9
+    page.wait_for_selector(f"#pr-list tr[data-id='{vid}'] >> text=1.9 kg")
+    # a value the server refuses comes back as an error on the page, and nothing is stored
+    page.fill("#f-mass_kg", "-3")
+    page.click("#pr-edit-form button[type=submit]")
+    err = page.wait_for_selector(".error[data-status='422']")
+    assert "mass_kg" in err.inner_text()
+    assert server.api.get(f"/api/vehicles/{vid}").json()["mass_kg"] == 1.9
+    server.api.delete(f"/api/vehicles/{vid}").raise_for_status()
+
+
+@pytest.mark.slow
+def test_a_training_jobs_progress_bar_moves_to_done(page, server):
+    n_models = len(server.api.get("/api/power-models").json())
+    page.goto("/#/profiles")
+    page.click("[data-tab='power-models']")
+    page.wait_for_selector("#pr-job-form #job-file", state="attached")
+    page.set_input_files("#job-file", str(LOG))
+    page.fill("#job-name", "browser-trained")
+    page.fill("#job-particles", "8")
+    page.fill("#job-iterations", "30")
+    page.click("#pr-job-form button[type=submit]")
+    page.wait_for_selector("#job-progress")
+    fractions: list[float] = []
+    state = ""
+    shot_taken = False
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline:
+        fractions.append(float(page.get_attribute("#job-progress", "data-fraction") or "nan"))
+        state = page.get_attribute("#job-text", "data-state") or ""
+        if 0 < fractions[-1] < 1 and not shot_taken:
+            screenshot(page, "profiles-training")
+            shot_taken = True
+        if state in ("succeeded", "failed", "cancelled"):
+            break
+        page.wait_for_timeout(100)
+    assert state == "succeeded", page.inner_text("#job-text")
+    moving = [f for f in fractions if 0 < f < 1]
+    assert moving, f"the bar never showed a fraction between 0 and 1: {fractions}"
+    assert fractions == sorted(fractions), "the bar went backwards"
+    assert fractions[-1] == 1.0
+    width = page.eval_on_selector("#job-progress .bar", "e => e.style.width")
+    assert width == "100%"
+    # the text names the stored model, and the list shows it
+    models = server.api.get("/api/power-models").json()
+    assert len(models) == n_models + 1
+    new = max(models, key=lambda m: m["id"])
+    assert new["name"] == "browser-trained"
+    assert f"stored as #{new['id']}" in page.inner_text("#job-text")
+    page.wait_for_selector(f"#pr-list tr[data-id='{new['id']}']")
