@@ -27,7 +27,7 @@ export class TimeChart {
       width: Math.max(200, el.clientWidth),
       height: o.height ?? 200,
       scales: { x: { time: false }, y: o.yRange ? { range: o.yRange } : {} },
-      legend: { live: true },
+      legend: { live: false },
       cursor: { drag: { x: true, y: false } },
       series: [
         { label: o.xLabel ?? "time (mm:ss)", value: (u, v) => (v == null ? "—" : xFmt(v)) },
@@ -63,6 +63,7 @@ export class TimeChart {
   set(xs, columns) {
     this.data = [xs.slice(), ...columns.map((c) => c.map((v) => (Number.isFinite(v) ? v : null)))];
     this.plot.setData(this.data);
+    this.el.dataset.points = String(this.data[0].length);
   }
 
   clear() {
@@ -80,6 +81,7 @@ export class TimeChart {
     requestAnimationFrame(() => {
       this.pending = false;
       this.plot.setData(this.data);
+      this.el.dataset.points = String(this.data[0].length);
     });
   }
 }

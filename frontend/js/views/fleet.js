@@ -43,7 +43,8 @@ export async function mount(el) {
 
   const socket = new LiveSocket("/ws/fleet", {
     onState: (s) => {
-      el.querySelector("#fleet-stream").textContent = `live stream /ws/fleet: ${s}`;
+      const note = el.querySelector("#fleet-stream");
+      if (note) note.textContent = `live stream /ws/fleet: ${s}`;
     },
     onMessage: (msg) => {
       for (const m of Array.isArray(msg) ? msg : msg.estimates ?? [msg]) {
@@ -71,6 +72,9 @@ function render(c) {
   const link = e ? e.link ?? DASH : "not connected";
   c.el.className = `card vcard ${v.level}`;
   c.el.dataset.level = v.level;
+  // which estimate is on screen (its vehicle time and counter), so it can be checked against the stream
+  c.el.dataset.timeS = e && isNum(e.time_s) ? String(e.time_s) : "";
+  c.el.dataset.seq = e && isNum(e.seq) ? String(e.seq) : "";
   const soc = e?.soc_ekf;
   const socMin = e?.soc_min;
   c.el.innerHTML = `

@@ -11,6 +11,7 @@ import { TimeChart, pctFormat, wattFormat } from "../charts.js";
 import { classify, THRESHOLDS_TEXT } from "../verdict.js";
 import { LiveSocket } from "../ws.js";
 import { mapPoints } from "./preflight.js";
+import * as oas from "../openapi.js";
 
 const STALE_AFTER_S = 3;
 
@@ -78,21 +79,35 @@ export async function mount(el, [rawId]) {
   let missionKey = null;
 
   async function loadMission() {
-    // The flown mission as the server downloaded it from the vehicle, if it publishes it.
+    // The mission to draw: the one the server downloaded from the vehicle when it publishes
+    // it, otherwise this vehicle's latest pre-flight evaluation (its legs and point of no
+    // return), labelled as such so nobody takes the plan for what the vehicle holds.
     const note = $("#vh-map-note");
     try {
-      const m = await api.get(`/api/vehicles/${encodeURIComponent(id)}/mission`);
-      if (m && Array.isArray(m.legs)) {
-        const { pts, pnr } = mapPoints(m);
+      if (await oas.has("/api/vehicles/{vehicle_id}/mission", "get")) {
+        const m = await api.get(`/api/vehicles/${encodeURIComponent(id)}/mission`);
+        if (m && Array.isArray(m.legs)) {
+          const { pts, pnr } = mapPoints(m);
+          await map.ready;
+          map.setMission(pts, pnr);
+          note.textContent = "mission as downloaded from the vehicle";
+          return;
+        }
+      }
+      const evals = api.items(await api.get(`/api/vehicles/${encodeURIComponent(id)}/evaluations?limit=1000`));
+      const latest = evals.reduce((a, b) => (a === null || b.id > a.id ? b : a), null);
+      if (latest && Array.isArray(latest.legs)) {
+        const { pts, pnr } = mapPoints(latest);
         await map.ready;
         map.setMission(pts, pnr);
-        note.textContent = isNum(m.point_of_no_return_leg) ? "" : "no point of no return in the server's mission report";
+        note.textContent = `Mission and point of no return from pre-flight evaluation #${latest.id} (mission #${latest.mission_id} ${latest.mission ?? ""}, ${latest.feasible ? "GO" : "NO-GO"}); the server does not publish the mission downloaded from the vehicle.`;
+        note.dataset.evaluationId = String(latest.id);
         return;
       }
+      note.textContent = "No mission to draw: the server publishes none for this vehicle and it has no pre-flight evaluation. Track and position only.";
     } catch (err) {
-      if (!(err instanceof api.ApiError && err.status === 404)) showError(err, "vehicle mission");
+      showError(err, "vehicle mission");
     }
-    note.textContent = "The server does not publish this vehicle's mission (GET /api/vehicles/{id}/mission): track and position only.";
   }
 
   function onEstimate(e) {
@@ -101,10 +116,8 @@ export async function mount(el, [rawId]) {
     last = e;
     lastAt = performance.now();
     const key = `${e.flight_id}:${e.mission_items}`;
-    if (key !== missionKey && isNum(e.mission_items) && e.mission_items > 0) {
-      missionKey = key;
-      loadMission();
-    }
+    if (missionKey !== null && key !== missionKey) loadMission(); // a new flight or mission
+    missionKey = key;
     const p = e.position ?? {};
     if (isNum(p.lat_deg) && isNum(p.lon_deg)) {
       map.setPosition(p.lat_deg, p.lon_deg, vehicle.name);
@@ -128,6 +141,8 @@ export async function mount(el, [rawId]) {
     const banner = $("#vh-banner");
     banner.className = `banner ${v.level}`;
     banner.dataset.level = v.level;
+    banner.dataset.timeS = e && isNum(e.time_s) ? String(e.time_s) : "";
+    banner.dataset.seq = e && isNum(e.seq) ? String(e.seq) : "";
     banner.innerHTML = `<div class="word">${v.word}</div><div class="why">${esc(v.reasons.join("; "))}</div>
       <div class="why small">${e ? `server verdict ${esc(e.verdict ?? DASH)} · link <b>${esc(e.link ?? DASH)}</b>${isNum(e.heartbeat_age_s) ? ` (heartbeat ${e.heartbeat_age_s.toFixed(1)} s ago)` : ""} · updated ${ageS === null ? "never" : ago(ageS)}` : "no estimate yet"}</div>`;
     if (!e) return;
@@ -168,6 +183,7 @@ export async function mount(el, [rawId]) {
   } catch (err) {
     if (!(err instanceof api.ApiError && err.status === 404)) showError(err, "last estimate");
   }
+  loadMission();
   const socket = new LiveSocket(`/ws/vehicles/${encodeURIComponent(id)}`, { onMessage: onEstimate });
   const timer = setInterval(render, 1000);
   render();
