@@ -45,8 +45,11 @@ def test_editing_a_vehicle_in_the_form_stores_it(page, server):
     assert stored["mass_kg"] == 1.9
     page.wait_for_selector(f"#pr-list tr[data-id='{vid}'] >> text=1.9 kg")
     # a value the server refuses comes back as an error on the page, and nothing is stored
+    page.wait_for_selector("#pr-editor .badge.go >> text=saved")  # the form is rebuilt by now
     page.fill("#f-mass_kg", "-3")
-    page.click("#pr-edit-form button[type=submit]")
+    with page.expect_response(lambda r: r.request.method == "PATCH") as refused:
+        page.click("#pr-edit-form button[type=submit]")
+    assert refused.value.status == 422, (refused.value.request.post_data, refused.value.text())
     err = page.wait_for_selector(".error[data-status='422']")
     assert "mass_kg" in err.inner_text()
     assert server.api.get(f"/api/vehicles/{vid}").json()["mass_kg"] == 1.9

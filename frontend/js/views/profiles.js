@@ -232,6 +232,7 @@ export async function mount(el) {
 }
 
 export function jobFraction(job) {
+  if (job.state === "succeeded") return 1; // finished, whatever the last progress write said
   const p = job.progress ?? {};
   if (isNum(p.fraction)) return Math.max(0, Math.min(1, p.fraction));
   if (isNum(p.iteration) && isNum(p.n_iterations) && p.n_iterations > 0) return Math.min(1, p.iteration / p.n_iterations);
