@@ -3,6 +3,7 @@
 // `mount(el, params) -> unmount()`; the router calls unmount before the next mount, which is
 // where views close their WebSockets and timers.
 
+import { getToken, setToken } from "./api.js";
 import { showError } from "./errors.js";
 import * as fleet from "./views/fleet.js";
 import * as vehicle from "./views/vehicle.js";
@@ -56,7 +57,19 @@ async function health() {
   }
 }
 
+function tokenButton() {
+  const b = document.getElementById("token-button");
+  const label = () => (b.textContent = getToken() ? "API token ✓" : "API token");
+  label();
+  b.addEventListener("click", () => {
+    const t = prompt("API token for writes (empty to clear):", getToken());
+    if (t !== null) setToken(t.trim());
+    label();
+  });
+}
+
 window.addEventListener("hashchange", route);
+tokenButton();
 window.addEventListener("unhandledrejection", (ev) => showError(ev.reason, "unexpected"));
 route();
 health();

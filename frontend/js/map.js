@@ -53,7 +53,9 @@ export class MissionMap {
     this.map.setView([0, 0], 2);
     L.control.scale({ imperial: false }).addTo(this.map);
     this.layers = L.layerGroup().addTo(this.map);
-    this.trackLine = L.polyline([], { color: COLOURS.track, weight: 3 }).addTo(this.map);
+    // The flown track is wide and translucent, under the thin dashed mission line, so both
+    // show where the vehicle flies the plan exactly.
+    this.trackLine = L.polyline([], { color: COLOURS.track, weight: 7, opacity: 0.55 }).addTo(this.map);
     this.position = null;
     this.fitted = false;
     this.ready = tileConfig().then((tiles) => {
@@ -91,7 +93,7 @@ export class MissionMap {
     if (pnrIndex !== null && pnrIndex !== undefined && points[pnrIndex]) {
       const p = points[pnrIndex];
       L.marker([p.lat, p.lon], { icon: dotIcon("pnr-icon", 18), title: "point of no return", zIndexOffset: 500 })
-        .bindTooltip(`point of no return: ${p.label ?? `#${pnrIndex}`}`, { permanent: true, direction: "top", offset: [0, -8] })
+        .bindTooltip(`point of no return: ${p.label ?? `#${pnrIndex}`}`, { permanent: true, direction: "right", offset: [10, 0] })
         .addTo(this.layers);
     }
     this.fit(latlngs);

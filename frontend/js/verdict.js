@@ -38,7 +38,7 @@ export function classify(e, { live = false } = {}) {
   else if (e.verdict === "UNKNOWN" && !isNum(tm)) return { level: "none", word: "NO DATA", reasons: [e.reason || "no estimate yet"] };
   else if (e.verdict === "UNKNOWN") amber.push(e.reason || "the server cannot give a verdict now");
   if (e.feasible === false && e.verdict !== "NO-GO") red.push(e.reason || "the mission ahead does not fit the battery");
-  else if (e.feasible !== true) amber.push("no verdict in the estimate");
+  else if (typeof e.feasible !== "boolean") amber.push("no verdict in the estimate");
   if (isNum(tm) && tm < 0) red.push(`flight-time margin ${mmss(tm)} is negative`);
   if (isNum(e.soc_ekf) && isNum(e.soc_min) && e.soc_ekf <= e.soc_min) {
     red.push(`SoC ${pct(e.soc_ekf)} is at or below SoC_min ${pct(e.soc_min)}`);

@@ -115,6 +115,9 @@ def test_fleet_and_vehicle_views_show_live_soc_and_margin(page, server):
             s = _shown(page, cards[vid])
             assert s["soc"] == pct(_frame(frames, vid, s["seq"])["soc_ekf"])
         screenshot(page, "fleet", doc=True)
+        page.set_viewport_size({"width": 1024, "height": 768})  # a tablet, landscape
+        screenshot(page, "fleet-tablet")
+        page.set_viewport_size({"width": 1280, "height": 800})
 
         # ---- vehicle view: banner, figures, map and charts over /ws/vehicles/{id} ----------
         page.click(cards[ids[0]])
@@ -136,6 +139,9 @@ def test_fleet_and_vehicle_views_show_live_soc_and_margin(page, server):
         page.wait_for_selector("#vh-map .pnr-icon", state="attached")
         page.wait_for_timeout(1500)  # a little flown track
         screenshot(page, "vehicle", doc=True, full_page=True)
+        page.set_viewport_size({"width": 768, "height": 1024})  # a tablet, upright
+        page.wait_for_timeout(300)
+        screenshot(page, "vehicle-tablet", full_page=True)
 
         # ---- link loss: no GO on a dead link -------------------------------------------
         sims[0].kill()
