@@ -2,7 +2,7 @@
 .PHONY: demo test
 
 demo:
-	bash scripts/run.sh
+	bash scripts/demo.sh
 
 test:
 	bash scripts/test.sh

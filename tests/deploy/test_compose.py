@@ -7,6 +7,7 @@ docker-compose ships), then for the wiring the schema cannot see.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -57,3 +58,12 @@ def test_services_are_wired(compose: dict[str, Any]) -> None:
     # the simulated vehicle keeps MAVLink on loopback by sharing the app's network namespace
     assert services["vehicle"]["network_mode"] == "service:app"
     assert "udpout:127.0.0.1:14550" in services["vehicle"]["command"]
+
+
+def test_dockerfile_copies_paths_that_exist() -> None:
+    text = (ROOT / "Dockerfile").read_text()
+    copied = re.findall(r"^COPY\s+(.+?)\s+\S+$", text, flags=re.MULTILINE)
+    assert copied, "the Dockerfile copies nothing"
+    for sources in copied:
+        for src in sources.split():
+            assert (ROOT / src).exists(), f"Dockerfile copies {src}, which is not in the repo"
