@@ -240,12 +240,11 @@ def train_power(
             "window_s": [x.start_s, x.end_s],
         }
 
-    by_source = {s.source: dataclasses.asdict(s) for s in selections}
     described = [describe(x, "training") for x in items] + [
         describe(x, "validation") for x in vitems
     ]
-    for d in described:
-        d["selection"] = by_source.get(d["name"])
+    for d, sel in zip(described, selections, strict=True):  # one selection per record
+        d["selection"] = dataclasses.asdict(sel)
     provenance = {
         "logs": described,
         "seed": seed,

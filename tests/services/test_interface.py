@@ -68,3 +68,20 @@ def test_compose_rescales_v_b_s() -> None:
     c = compose_vehicle(base=builtin_vehicle("paper-hexarotor"), cells_series=4, name="q")
     assert c.vehicle.margin.v_b_s_v == pytest.approx(12.8)
     assert c.to_json()["vehicle"]["name"] == "q"
+
+
+def test_vehicle_with_a_flight_model_round_trips_and_bounds_hold() -> None:
+    import dataclasses
+
+    from app.core.mission.flight_model import FlightModel
+
+    v = dataclasses.replace(builtin_vehicle("paper-hexarotor"), flight_model=FlightModel())
+    doc = json.loads(json.dumps(dump_vehicle(v)))
+    assert parse_vehicle(doc, source="f.json").flight_model is not None
+    doc["flight_model"]["speed_ratio"] = 50.0
+    with pytest.raises(InvalidInput, match="speed_ratio must be in") as info:
+        parse_vehicle(doc, source="f.json")
+    assert info.value.location == ("f.json", "field flight_model")
+    doc["flight_model"]["speed_ratio"] = "1"
+    with pytest.raises(InvalidInput, match="must be a number"):
+        parse_vehicle(doc, source="f.json")
