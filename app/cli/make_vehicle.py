@@ -28,6 +28,7 @@ FLAGS = {
     "cruise_speed_mps": "--cruise-speed-mps",
     "mass_kg": "--mass-kg",
     "name": "--name",
+    "flight_model": "--flight-model",
 }
 
 
@@ -77,6 +78,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--cruise-speed-mps", type=float, metavar="V", help="mission cruise speed")
     p.add_argument("--mass-kg", type=float, metavar="M", help="take-off mass")
     p.add_argument(
+        "--flight-model", metavar="FLIGHT.json", help="flight-time model from fit-flight"
+    )
+    p.add_argument(
         "--json", action="store_true", help="print the result as JSON instead of the summary"
     )
     p.set_defaults(func=run, flags=FLAGS)
@@ -104,6 +108,15 @@ def compose(args: argparse.Namespace) -> ComposedVehicle:
         raise UserError(f"--from {exc}") from None
     battery = load_battery_arg(args.battery) if args.battery else None
     power_model = load_power_model_arg(args.power_model) if args.power_model else None
+    flight_model = None
+    if args.flight_model:
+        from app.core.mission.flight_model import FlightModel
+
+        label = f"--flight-model {args.flight_model}"
+        try:
+            flight_model = FlightModel.from_dict(read_json(args.flight_model, label=label))
+        except (TypeError, ValueError) as exc:
+            raise UserError(f"{label}: {exc}") from None
     return compose_vehicle(
         base=base,
         battery=battery,
@@ -119,6 +132,8 @@ def compose(args: argparse.Namespace) -> ComposedVehicle:
         name=args.name if args.name is not None else Path(args.out).stem,
         battery_label=str(args.battery),
         power_model_label=str(args.power_model),
+        flight_model=flight_model,
+        flight_model_label=str(args.flight_model),
     )
 
 
@@ -190,6 +205,13 @@ def format_summary(c: ComposedVehicle, out: str) -> str:
         f"climb {v.navigation.climb_speed_mps:g} m/s; mass "
         + ("unknown" if v.mass_kg is None else f"{v.mass_kg:g} kg"),
     ]
+    fm = v.flight_model
+    lines.append(
+        "flight model: none (evaluate uses the PX4-like profile and a wider time band)"
+        if fm is None
+        else f"flight model: fitted on {fm.source.get('n_flights', '?')} flight(s), "
+        f"time error {100 * fm.time_error_rel:.1f} % RMS"
+    )
     if v.thrust_voltage_alpha is None and c.base.thrust_voltage_alpha is not None:
         lines.append("  the base profile's Eq. (33) prior was dropped: it belongs to its battery")
     return "\n".join(lines)

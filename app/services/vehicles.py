@@ -25,6 +25,7 @@ from typing import Any
 from app.core.battery.model import BatteryModel, EcmParameters
 from app.core.battery.pack import rescale_pack
 from app.core.margin import MarginSettings
+from app.core.mission.flight_model import FlightModel
 from app.core.power import PowerModel
 from app.core.vehicle import VehicleProfile
 from app.services.documents import (
@@ -164,6 +165,8 @@ def compose_vehicle(
     name: str | None = None,
     battery_label: str = "the given battery",
     power_model_label: str = "the given power model",
+    flight_model: FlightModel | None = None,
+    flight_model_label: str = "the given flight model",
 ) -> ComposedVehicle:
     """Compose a vehicle profile from ``base`` and the parts given.
 
@@ -182,8 +185,10 @@ def compose_vehicle(
     cruise_speed_mps, mass_kg : float, optional
     name : str, optional
         Default: the base's name.
-    battery_label, power_model_label : str
+    battery_label, power_model_label, flight_model_label : str
         How the parts are named in the profile's description (a file name, an id).
+    flight_model : FlightModel, optional
+        How the vehicle flies its legs (``fit-flight``); default: the base's, if any.
 
     Raises
     ------
@@ -293,6 +298,9 @@ def compose_vehicle(
         new_mass = float(mass_kg)
         changes.append(f"mass {mass_kg:g} kg")
 
+    if flight_model is not None:
+        changes.append(f"flight model from {flight_model_label}")
+
     new_name = (base.name if name is None else name).strip()
     if not new_name:
         raise InvalidInput("must not be empty", location=("name",))
@@ -312,6 +320,7 @@ def compose_vehicle(
         # Eq. (33)'s prior was fitted to the base battery's voltages.
         thrust_voltage_alpha=base.thrust_voltage_alpha if s1 == s0 else None,
         description=description,
+        flight_model=base.flight_model if flight_model is None else flight_model,
     )
     # What evaluate/replay/the API will do with the document, before it exists.
     document = json.loads(json.dumps(dump_vehicle(vehicle), allow_nan=False))
