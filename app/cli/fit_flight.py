@@ -12,10 +12,12 @@ from __future__ import annotations
 
 import argparse
 import json
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.cli import UserError, emit, emit_json
-from app.core.mission.flight_model import FlightLog, FlightModel, fit_flight_model
+
+if TYPE_CHECKING:
+    from app.core.mission.flight_model import FlightModel
 
 
 def register(subparsers: Any) -> None:
@@ -64,6 +66,7 @@ def _missions(args: argparse.Namespace, nav: Any) -> list[Any]:
 def run(args: argparse.Namespace) -> int:
     from app.cli._common import load_vehicle_arg
     from app.core.estimator import mission_seq_offset
+    from app.core.mission.flight_model import FlightLog, fit_flight_model
     from app.logs import LogError
     from app.logs.selection import load_log_argument
     from app.services.files import resolve_output, write_atomic

@@ -7,8 +7,6 @@ import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from app.cli import UserError
 
 VALIDATION_NAME = "validation"
@@ -152,6 +150,8 @@ def run(args: argparse.Namespace) -> int:
     if args.log is not None:
         resolve_output(args.log, label=f"--log {args.log}")
     profile, truth, faults, wind, mission = _build(args)
+    import numpy as np
+
     rng = np.random.default_rng(args.seed)
     if args.training:
         if args.out_dir is None:
