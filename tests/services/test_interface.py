@@ -85,3 +85,17 @@ def test_vehicle_with_a_flight_model_round_trips_and_bounds_hold() -> None:
     doc["flight_model"]["speed_ratio"] = "1"
     with pytest.raises(InvalidInput, match="must be a number"):
         parse_vehicle(doc, source="f.json")
+
+
+def test_infinite_condition_number_is_written_as_null() -> None:
+    import dataclasses
+
+    from app.services.documents import dump_power_model, dumps, parse_power_model
+
+    pm = builtin_vehicle("paper-hexarotor").power_model
+    training = {**pm.training, "subsystem1": {"condition_number": float("inf")}}
+    text = dumps(dump_power_model(dataclasses.replace(pm, training=training)))
+    assert "Infinity" not in text and '"condition_number": null' in text
+    assert parse_power_model(json.loads(text), source="m.json").training["subsystem1"] == {
+        "condition_number": None
+    }
