@@ -22,7 +22,7 @@ from fastapi import APIRouter, Query, Request, WebSocket, WebSocketDisconnect
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import PageDep, SessionDep
+from app.api.deps import MAX_ID, PageDep, PathId, SessionDep
 from app.api.errors import NOT_FOUND
 from app.core.serial import json_safe
 from app.db import repositories as repo
@@ -70,7 +70,7 @@ def _status(manager: LiveManager, vid: str) -> dict[str, Any]:
 
 @router.post("/api/vehicles/{vehicle_id}/connect", responses=NOT_FOUND)
 async def connect_vehicle(
-    vehicle_id: int, request: Request, body: ConnectBody | None = None
+    vehicle_id: PathId, request: Request, body: ConnectBody | None = None
 ) -> dict[str, Any]:
     """Start monitoring the vehicle over MAVLink (loopback only) and record the flight."""
     manager = _manager(request)
@@ -99,7 +99,7 @@ async def connect_vehicle(
 
 
 @router.post("/api/vehicles/{vehicle_id}/disconnect", responses=NOT_FOUND)
-async def disconnect_vehicle(vehicle_id: int, request: Request) -> dict[str, Any]:
+async def disconnect_vehicle(vehicle_id: PathId, request: Request) -> dict[str, Any]:
     """Stop monitoring the vehicle in this process and close its recorded flight."""
     manager = _manager(request)
     session = await manager.disconnect(vehicle_id)
@@ -109,7 +109,7 @@ async def disconnect_vehicle(vehicle_id: int, request: Request) -> dict[str, Any
 
 
 @router.get("/api/vehicles/{vehicle_id}/live", responses=NOT_FOUND)
-async def live_estimate(vehicle_id: int, request: Request) -> dict[str, Any]:
+async def live_estimate(vehicle_id: PathId, request: Request) -> dict[str, Any]:
     """The vehicle's last estimate (keys of the live message format)."""
     hub: Hub = _manager(request).hub
     msg = await hub.get_latest(str(vehicle_id))
@@ -130,7 +130,9 @@ async def live_fleet(request: Request) -> dict[str, Any]:
 
 @router.get("/api/flights")
 def get_flights(
-    session: SessionDep, page: PageDep, vehicle_id: int | None = None
+    session: SessionDep,
+    page: PageDep,
+    vehicle_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
 ) -> list[dict[str, Any]]:
     """Recorded flights, newest first."""
     limit, offset = page
@@ -139,7 +141,7 @@ def get_flights(
 
 @router.get("/api/flights/{flight_id}", responses=NOT_FOUND)
 def get_flight(
-    flight_id: int,
+    flight_id: PathId,
     session: SessionDep,
     offset: Annotated[int, Query(ge=0, le=100_000_000, description="first sample k")] = 0,
     limit: Annotated[int, Query(ge=1, le=1_000_000, description="samples in the page")] = 100_000,

@@ -21,8 +21,8 @@ from pathlib import Path
 import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
-from sqlalchemy import Engine
-from sqlalchemy.orm import Session
+from sqlalchemy import Connection, Engine
+from sqlalchemy.orm import Session, sessionmaker
 
 from app.api.app import create_app
 from app.api.deps import get_session
@@ -81,28 +81,47 @@ def app(settings: Settings) -> Iterator[FastAPI]:
 
 
 @pytest.fixture
-def db_session(engine: Engine) -> Iterator[Session]:
+def db_connection(engine: Engine) -> Iterator[Connection]:
     connection = engine.connect()
     outer = connection.begin()
-    session = Session(
-        bind=connection, join_transaction_mode="create_savepoint", expire_on_commit=False
-    )
     try:
-        yield session
+        yield connection
     finally:
-        session.close()
         outer.rollback()
         connection.close()
 
 
 @pytest.fixture
-def client(app: FastAPI, db_session: Session, settings: Settings) -> Iterator[TestClient]:
+def db_sessions(db_connection: Connection) -> sessionmaker[Session]:
+    """Sessions inside the test's transaction: their commits release savepoints only."""
+    return sessionmaker(
+        bind=db_connection, join_transaction_mode="create_savepoint", expire_on_commit=False
+    )
+
+
+@pytest.fixture
+def db_session(db_sessions: sessionmaker[Session]) -> Iterator[Session]:
+    session = db_sessions()
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+@pytest.fixture
+def client(
+    app: FastAPI, db_session: Session, db_sessions: sessionmaker[Session], settings: Settings
+) -> Iterator[TestClient]:
+    # the route dependency, and app.state.sessions for code that opens its own sessions
     app.dependency_overrides[get_session] = lambda: db_session
+    real_sessions = app.state.sessions
+    app.state.sessions = db_sessions
     app.state.settings = settings
     try:
         yield TestClient(app, raise_server_exceptions=False)
     finally:
         app.dependency_overrides.clear()
+        app.state.sessions = real_sessions
         app.state.settings = settings
 
 
