@@ -17,6 +17,7 @@ from pathlib import Path
 
 from fastapi import Depends, FastAPI
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import IntegrityError
 from starlette.concurrency import run_in_threadpool
 
 from app.api import errors
@@ -28,6 +29,7 @@ from app.db import migrate
 from app.db import repositories as repo
 from app.db.engine import make_engine, make_session_factory, session_scope
 from app.jobs.runner import make_runner
+from app.services.errors import Conflict
 
 log = logging.getLogger("app.api")
 
@@ -55,9 +57,15 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     if settings.seed_on_start:
 
         def seed() -> None:
-            with session_scope(sessions) as session:
-                if repo.seed_builtin(session):
-                    log.info("stored the built-in vehicle %s", repo.BUILTIN_VEHICLE)
+            try:
+                with session_scope(sessions) as session:
+                    if repo.seed_builtin(session):
+                        log.info("stored the built-in vehicle %s", repo.BUILTIN_VEHICLE)
+            except (IntegrityError, Conflict):
+                # Another server process on the same database stored it at the same moment.
+                with session_scope(sessions) as session:
+                    if repo.builtin_vehicle(session) is None:
+                        raise
 
         await run_in_threadpool(seed)
     runner = make_runner(

@@ -114,8 +114,10 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
             proc.wait(5)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
+    # Module scope: Playwright's sync API keeps an event loop running in the main thread
+    # while it is open, and the live tests that follow call asyncio.run().
     if not Path(CHROMIUM).exists():
         _missing(f"{CHROMIUM} not found (apt-get install -y chromium)")
     try:
