@@ -39,6 +39,12 @@ def register(subparsers: Any) -> None:
         help="seconds between evaluations when there is no mission (default 10)",
     )
     p.add_argument("--soc0", type=float, default=None, help="initial SoC (default: from voltage)")
+    p.add_argument(
+        "--no-time-correction",
+        action="store_true",
+        help="with --mission: predict the rest at the planned pace (no in-flight correction "
+        "of the mission time by the items flown)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", help="write Fig. 14 / Fig. 17 counterparts to this PNG")
     p.set_defaults(func=run, flags=FLAGS)
@@ -62,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     report = replay(
         record, vehicle, power_model=model, mission=mission, interval_s=args.interval,
-        soc0=args.soc0,
+        soc0=args.soc0, correct_time=not args.no_time_correction,
     )  # fmt: skip
     if args.plot:
         plot_replay(report.result, args.plot, title=record.source)
@@ -110,6 +116,11 @@ def format_replay(r: ReplayResult, source: str, vehicle: str) -> str:
         f"SoC: start {r.soc0:.3f}; EKF vs coulomb counting: max |diff| "
         f"{r.soc_ekf_vs_cc_max_abs:.3f}, at landing {r.soc_ekf_vs_cc_final:.3f}",
     ]
+    if tl.time_ratio.size and r.prediction_source == "mission profile":
+        lines.append(
+            "mission time corrected in flight: flown / predicted moving time "
+            f"{tl.time_ratio[-1]:.3f} at the last waypoint (1: as planned)"
+        )
     lines += [f"warning: {w}" for w in r.warnings]
     return "\n".join(lines)
 

@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.core.battery.ekf import EkfNoise
+from app.core.mission.timing import MissionTiming
 from app.core.online import OnlineEstimator, OnlineSettings, Prediction
 from app.core.record import FlightRecord
 from app.core.serial import json_safe
@@ -58,6 +59,9 @@ class ReplaySettings:
         Noise model of the EKF; ``None`` for the library default.
     histogram_bin_s : float
         Bin width of the Fig. 15 histogram of the error in seconds.
+    correct_time : bool
+        With a mission: correct the time of the rest by the items flown so far
+        (:class:`app.core.mission.timing.MissionTiming`); False predicts as planned.
     """
 
     waypoint_interval_s: float = 10.0
@@ -67,6 +71,7 @@ class ReplaySettings:
     rls_max_std_v: float = 0.2
     ekf_noise: EkfNoise | None = None
     histogram_bin_s: float = 1.0
+    correct_time: bool = True
 
     def __post_init__(self) -> None:
         if not self.waypoint_interval_s > 0:
@@ -128,6 +133,8 @@ class ReplayTimeline:
     margin_s: FloatArray
     mean_power_ahead_w: FloatArray
     alpha: FloatArray  # shape (W, 2), NaN without a fit
+    time_ratio: FloatArray = field(default_factory=lambda: np.ones(0))
+    """Flown / predicted moving time applied to the rest (1: not corrected)."""
 
     def to_rows(self) -> list[dict[str, float | None]]:
         names = [
@@ -141,6 +148,8 @@ class ReplayTimeline:
             row = {n: json_safe(float(cols[n][k])) for n in names}
             row["alpha_1"] = json_safe(float(self.alpha[k, 0]))
             row["alpha_2"] = json_safe(float(self.alpha[k, 1]))
+            if self.time_ratio.size == self.time_s.size:
+                row["time_ratio"] = json_safe(float(self.time_ratio[k]))
             rows.append(row)
         return rows
 
@@ -399,8 +408,16 @@ def replay_flight(
 
     # --- the online estimator, sample by sample as it runs live; a prediction at each
     # waypoint from the state at that sample (so nothing from the future leaks in)
+    timing = None
+    if mission is not None and s.correct_time:
+        fm = vehicle.flight_model
+        timing = MissionTiming.for_profile(
+            mission.item_index, mission.v_v_mps, mission.v_h_mps, mission.duration_s,
+            flight_model_error_rel=None if fm is None else fm.time_error_rel,
+        )  # fmt: skip
     online = OnlineEstimator(
         vehicle,
+        timing=timing,
         sample_period_s=dt,
         soc0=soc0,
         settings=OnlineSettings(
@@ -416,6 +433,7 @@ def replay_flight(
     seg_dt = np.diff(t)
     predictions: list[Prediction] = []
     alpha_wp = np.full((wp.size, 2), np.nan)
+    ratio_wp = np.ones(wp.size)
     is_wp = np.zeros(t.size, dtype=bool)
     is_wp[wp] = True
     for k in range(t.size):
@@ -425,7 +443,10 @@ def replay_flight(
             thrust=float(thrust[k]), battery_valid=bool(measured[k]),
         )  # fmt: skip
         soc_ekf[k], p_hat1[k], e_p[k] = state.soc, state.power_now_w, state.e_p_smoothed_w
+        if mission is not None and seq[k] >= 0:
+            online.observe_mission_item(float(t[k]), int(seq[k]) + seq_offset)
         if is_wp[k]:
+            ratio_wp[len(predictions)] = 1.0 if timing is None else timing.ratio
             alpha_wp[len(predictions)] = state.alpha
             if mission is None:
                 predictions.append(online.predict(v_v[k:-1], v_h[k:-1], seg_dt[k:]))
@@ -484,6 +505,7 @@ def replay_flight(
             margin_s=t_m,
             mean_power_ahead_w=p_ahead,
             alpha=alpha_wp,
+            time_ratio=ratio_wp,
         ),
         traces=ReplayTraces(
             time_s=t,

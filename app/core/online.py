@@ -38,6 +38,7 @@ from app.core.margin import (
     hover_time_to_limit_s,
     rls_prediction_std,
 )
+from app.core.mission.timing import MissionTiming
 from app.core.vehicle import VehicleProfile
 
 FloatArray = NDArray[np.float64]
@@ -155,6 +156,9 @@ class OnlineEstimator:
     soc0 : float
         Initial SoC of the EKF.
     settings : OnlineSettings, optional
+    timing : MissionTiming, optional
+        The mission's predicted item times; fed by :meth:`observe_mission_item`, it scales
+        the moving segments :meth:`predict` is given by the pace flown so far.
     """
 
     def __init__(
@@ -164,6 +168,7 @@ class OnlineEstimator:
         sample_period_s: float,
         soc0: float,
         settings: OnlineSettings | None = None,
+        timing: MissionTiming | None = None,
     ) -> None:
         if not sample_period_s > 0:
             raise ValueError("sample_period_s must be positive")
@@ -186,6 +191,8 @@ class OnlineEstimator:
         self.soc = float(soc0)
         self.e_p_smoothed_w = 0.0
         self.alpha = np.full(2, np.nan)
+        # Mission time corrected in flight (app.core.mission.timing); None: as predicted.
+        self.timing = timing
 
     def update(
         self,
@@ -248,6 +255,11 @@ class OnlineEstimator:
             alpha=self.alpha.copy(),
         )
 
+    def observe_mission_item(self, time_s: float, item_index: int) -> None:
+        """The vehicle is flying to mission item ``item_index`` (``source_index``) now."""
+        if self.timing is not None:
+            self.timing.observe(time_s, item_index)
+
     def predict(
         self,
         v_v_mps: ArrayLike,
@@ -263,6 +275,8 @@ class OnlineEstimator:
         """
         model = self.vehicle.power_model
         t = np.asarray(duration_s, dtype=float).ravel()
+        if self.timing is not None:  # the moving segments ahead at the pace flown so far
+            t = self.timing.scale(np.ravel(v_v_mps), np.ravel(v_h_mps), t)
         e_r = model.energy_required_j(v_v_mps, v_h_mps, t, self.e_p_smoothed_w)
         rest = float(np.sum(t))
         if fallback_power_w is None:

@@ -33,7 +33,8 @@ MAX_INTERVAL_S = 3600.0
 def mission_ahead(mission: Mission, vehicle: VehicleProfile) -> MissionAhead:
     """The mission's velocity profile as the estimator's :class:`MissionAhead`."""
     try:
-        prof = velocity_profile(plan_legs(mission, vehicle.navigation), vehicle.navigation)
+        nav = vehicle.navigation
+        prof = velocity_profile(plan_legs(mission, nav), nav, vehicle.flight_model)
     except MissionError as exc:
         raise located(exc, source=mission.source) from None
     if prof.duration_s.size == 0:
@@ -70,6 +71,7 @@ def replay(
     mission: Mission | None = None,
     interval_s: float = 10.0,
     soc0: float | None = None,
+    correct_time: bool = True,
 ) -> ReplayReport:
     """Replay ``record`` with ``vehicle`` (and ``power_model`` instead of the vehicle's).
 
@@ -93,7 +95,9 @@ def replay(
         vehicle = dataclasses.replace(vehicle, power_model=power_model)
     ahead = mission_ahead(mission, vehicle) if mission is not None else None
     try:
-        settings = ReplaySettings(waypoint_interval_s=float(interval_s), soc0=soc0)
+        settings = ReplaySettings(
+            waypoint_interval_s=float(interval_s), soc0=soc0, correct_time=bool(correct_time)
+        )
         with np.errstate(all="ignore"):
             result = replay_flight(record, vehicle, settings=settings, mission=ahead)
     except ValueError as exc:

@@ -306,7 +306,7 @@ class MavsdkMonitor:
         )
         nav = self.vehicle.navigation
         self.mission = mission
-        self.profile = velocity_profile(plan_legs(mission, nav), nav)
+        self.profile = velocity_profile(plan_legs(mission, nav), nav, self.vehicle.flight_model)
 
     def _home(self) -> HomePosition:
         """HOME_POSITION if the vehicle sent one within 3 s, else unknown (first item)."""

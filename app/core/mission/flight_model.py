@@ -66,8 +66,10 @@ PLATEAU_MIN_S = 3.0
 CORNER_WINDOW_M = 6.0
 STOP_SPEED_MPS = 0.3
 HOLD_DETECT_S = 1.0
-TIME_ERROR_FLOOR_REL = 0.02
-"""Smallest relative time error a fitted model claims (wind and traffic are not in it)."""
+TIME_ERROR_FLOOR_REL = 0.03
+"""Smallest relative time error a fitted model claims. In-sample flight-time errors were
+0.5-2 % RMS, held-out ones up to 5 % (bench/bench_flight_time.py, both navigators): 3 %
+makes the 1.96-sigma band (+/- 5.9 %) cover them."""
 
 # Bounds checked by FlightModel (also the schema a profile validator can use).
 BOUNDS: dict[str, tuple[float, float]] = {

@@ -97,7 +97,7 @@ def test_fitted_model_predicts_held_out_mission_times(which, request) -> None:
         assert np.mean(f) < 0.5 * np.mean(d)
         assert np.mean(err_default) < -0.02
     # its claimed time error is its own residuals' RMS, at least the floor
-    assert 0.02 <= model.time_error_rel < 0.1
+    assert 0.03 <= model.time_error_rel < 0.1
 
 
 def test_round_trip_and_profile_section(ardupilot) -> None:
