@@ -38,6 +38,7 @@ from app.core.mission.legs import plan_legs
 from app.core.mission.model import HomePosition, Mission, MissionItem
 from app.core.mission.parse import mission_from_items
 from app.core.mission.profile import VelocityProfile, velocity_profile
+from app.core.mission.timing import MissionTiming
 from app.core.online import OnlineEstimator
 from app.core.serial import json_safe
 from app.core.vehicle import VehicleProfile
@@ -372,8 +373,13 @@ class MavsdkMonitor:
             ocv0 = float(bat.voltage_v) + b.ecm.r_i_ohm * float(bat.current_battery_a)
             soc0 = float(np.clip(b.soc_of_ocv(ocv0), 0.0, 1.0))
         period_wall = 1.0 / self.rate_hz
+        fm = self.vehicle.flight_model
+        timing = MissionTiming.for_profile(
+            items, prof.v_v_mps, prof.v_h_mps, prof.duration_s,
+            flight_model_error_rel=None if fm is None else fm.time_error_rel,
+        )  # fmt: skip
         est = OnlineEstimator(
-            self.vehicle, sample_period_s=period_wall * self.time_scale, soc0=soc0
+            self.vehicle, sample_period_s=period_wall * self.time_scale, soc0=soc0, timing=timing
         )
         wall0 = time.monotonic()
         last_count = -1
@@ -393,6 +399,8 @@ class MavsdkMonitor:
             vel = self._tel.velocity_ned()
             thrust = float(self._tel.fixedwing_metrics().throttle_percentage)
             seq = int(self._mraw.mission_progress().current)
+            if seq >= 0:  # the mission time of the rest follows the items flown (timing.py)
+                est.observe_mission_item(t, seq + self.seq_offset)
             volt, cur = float(bat.voltage_v), float(bat.current_battery_a)
             fresh = count != last_count and _finite(volt, cur)
             last_count = count
