@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     notes: list[str] = []
     for path, lg in zip(args.logs, legs, strict=True):
         try:
-            record = load_log_argument(path)
+            record = load_log_argument(path, require_current=False)  # time needs no battery
         except LogError as exc:
             raise UserError(str(exc)) from None
         offset, note = mission_seq_offset(record)

@@ -444,6 +444,8 @@ def replay_flight(
         )  # fmt: skip
         soc_ekf[k], p_hat1[k], e_p[k] = state.soc, state.power_now_w, state.e_p_smoothed_w
         if mission is not None and seq[k] >= 0:
+            if k == 0 and timing is not None:  # the record starts at take-off
+                timing.begin(float(t[0]), int(seq[0]) + seq_offset)
             online.observe_mission_item(float(t[k]), int(seq[k]) + seq_offset)
         if is_wp[k]:
             ratio_wp[len(predictions)] = 1.0 if timing is None else timing.ratio

@@ -33,8 +33,10 @@ ratio never rests on less than ``tau_0`` of pseudo-evidence plus ~``memory_s`` o
 
 Item sequence: ``observe(time_s, item_index)`` with the item the autopilot is flying to
 (``MissionItem.source_index``: ``mission_seq + seq_offset``). Moving forward from item a
-to b completes items a..b-1 in the time since a became current; moving backward (a
-repeated DO_JUMP pass, a restarted mission) starts timing again without evidence.
+to b completes items a..b-1 in the time since a became current. The first item seen
+started at an unknown time (a monitor that connects mid-flight) and is not evidence,
+unless :meth:`MissionTiming.begin` says it starts now (a replay from take-off); moving
+backward (a repeated DO_JUMP pass, a restarted mission) starts timing again likewise.
 """
 
 from __future__ import annotations
@@ -127,6 +129,7 @@ class MissionTiming:
         self.predicted_s = 0.0
         self._current: int | None = None
         self._since_s = 0.0
+        self._since_known = False
 
     @classmethod
     def for_profile(
@@ -150,13 +153,24 @@ class MissionTiming:
             prior_sigma=sigma,
         )
 
+    def begin(self, time_s: float, item_index: int) -> None:
+        """``item_index`` starts now (take-off): its whole time will count as evidence."""
+        self._current, self._since_s, self._since_known = int(item_index), float(time_s), True
+
     def observe(self, time_s: float, item_index: int) -> None:
-        """The autopilot is flying to ``item_index`` at ``time_s`` (module notes)."""
+        """The autopilot is flying to ``item_index`` at ``time_s`` (module notes).
+
+        The first item seen (unless :meth:`begin` declared its start) and the item after a
+        backward jump started at an unknown time: they are not evidence.
+        """
         item = int(item_index)
         if self._current is None or item < self._current:
-            self._current, self._since_s = item, float(time_s)
+            self._current, self._since_s, self._since_known = item, float(time_s), False
             return
         if item == self._current:
+            return
+        if not self._since_known:
+            self._current, self._since_s, self._since_known = item, float(time_s), True
             return
         done = (self._items >= self._current) & (self._items < item)
         predicted = float(np.sum(self._moving_s[done]))

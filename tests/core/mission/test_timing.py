@@ -41,7 +41,7 @@ def test_no_evidence_no_correction() -> None:
 
 def test_ratio_is_the_shrunk_estimate() -> None:
     t = _timing(tau=20.0)
-    t.observe(0.0, 1)
+    t.begin(0.0, 1)
     t.observe(15.0, 2)  # item 1: 15 s flown for 10 s predicted
     assert t.ratio == pytest.approx((20 + 15) / (20 + 10))
     t.observe(30.0, 3)
@@ -59,7 +59,7 @@ def test_ratio_is_the_shrunk_estimate() -> None:
 def test_more_evidence_moves_it_further() -> None:
     weak, strong = _timing(tau=10.0), _timing(tau=300.0)
     for t in (weak, strong):
-        t.observe(0.0, 1)
+        t.begin(0.0, 1)
         t.observe(13.0, 2)
         t.observe(26.0, 3)
     assert strong.ratio < weak.ratio < 1.3
@@ -68,18 +68,28 @@ def test_more_evidence_moves_it_further() -> None:
 
 def test_skipped_items_and_restarts() -> None:
     t = _timing(tau=20.0)
-    t.observe(0.0, 1)
+    t.begin(0.0, 1)
     t.observe(24.0, 3)  # items 1 and 2 together: 24 s for 20 s
     assert t.ratio == pytest.approx(44 / 40)
-    t.observe(30.0, 1)  # backwards (a DO_JUMP pass): restart the clock, no evidence
-    assert t.ratio == pytest.approx(44 / 40)
+    t.observe(30.0, 1)  # backwards (a DO_JUMP pass): its start is unknown, no evidence
     t.observe(40.0, 2)
+    assert t.ratio == pytest.approx(44 / 40)
+    t.observe(50.0, 3)  # item 2 was seen from its start: 10 s for 10 s
     assert t.ratio == pytest.approx((20 + 24 + 10) / (20 + 20 + 10))
+
+
+def test_the_first_item_seen_mid_flight_is_not_evidence() -> None:
+    t = _timing(tau=20.0)
+    t.observe(100.0, 2)  # a monitor connecting while item 2 is flown
+    t.observe(101.0, 3)  # 1 s "for" 10 s would say the vehicle is ten times too fast
+    assert t.ratio == 1.0
+    t.observe(121.0, 4)  # item 3 from its start: 20 s flown, 5 s of it the hold
+    assert t.ratio == pytest.approx((20 + 15) / (20 + 10))
 
 
 def test_memory_fades_old_evidence() -> None:
     t = _timing(tau=10.0, memory=10.0)
-    t.observe(0.0, 1)
+    t.begin(0.0, 1)
     t.observe(30.0, 2)  # slow item (ratio 3) ...
     t.observe(40.0, 3)  # ... then one on plan
     keep = np.exp(-1.0)
@@ -98,7 +108,8 @@ def test_online_estimator_predicts_the_rest_at_the_pace_flown() -> None:
     vehicle = load_vehicle("paper-hexarotor")
     plain = OnlineEstimator(vehicle, sample_period_s=0.1, soc0=1.0)
     timed = OnlineEstimator(vehicle, sample_period_s=0.1, soc0=1.0, timing=_timing(tau=20.0))
-    timed.observe_mission_item(0.0, 1)
+    assert timed.timing is not None
+    timed.timing.begin(0.0, 1)
     timed.observe_mission_item(20.0, 2)  # twice as slow as planned
     v_v, v_h, dur = [0.0, 0.0], [5.0, 0.0], [10.0, 5.0]
     a, b = plain.predict(v_v, v_h, dur), timed.predict(v_v, v_h, dur)
