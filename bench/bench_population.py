@@ -75,12 +75,13 @@ from app.logs.training import power_samples
 from app.profiles import load_vehicle
 from app.sim.hppc import HppcSettings, simulate_hppc, write_hppc_csv
 from app.sim.population import (
+    PopulationRanges,
     PopulationVehicle,
     airborne_energy_j,
+    available_navigators,
     draw_population,
     make_simulator,
     random_waypoint_mission,
-    simulator_supports_navigator,
     true_hover_margin,
 )
 from app.sim.training import PATTERNS, training_mission, validation_plan
@@ -107,6 +108,7 @@ class BenchSettings:
     jobs: int = 1
     train_duration_s: float = 300.0
     keep_dir: str | None = None
+    navigators: tuple[str, ...] | None = None  # None: every navigator the simulator has
 
 
 # --------------------------------------------------------------------------- the CLI
@@ -744,7 +746,8 @@ def format_table(summary: dict[str, Any]) -> str:
 def run(settings: BenchSettings, *, progress: bool = True) -> dict[str, Any]:
     """Draw the population, run every vehicle, summarise."""
     started = time.perf_counter()
-    population = draw_population(settings.vehicles, np.random.default_rng(settings.seed))
+    ranges = PopulationRanges(navigators=settings.navigators)
+    population = draw_population(settings.vehicles, np.random.default_rng(settings.seed), ranges)
     results: list[dict[str, Any]] = []
     if settings.jobs > 1:
         with ProcessPoolExecutor(max_workers=settings.jobs) as pool:
@@ -759,7 +762,7 @@ def run(settings: BenchSettings, *, progress: bool = True) -> dict[str, Any]:
     cases = [c for r in results for c in r["cases"]]
     return {
         "settings": dataclasses.asdict(settings),
-        "navigator_varied": simulator_supports_navigator(),
+        "navigators": list(settings.navigators or available_navigators()),
         "summary": summarise(cases),
         "vehicles": results,
         "run_time_s": time.perf_counter() - started,
@@ -838,6 +841,11 @@ def main(argv: list[str] | None = None) -> int:
         help="smoke run: 3 vehicles, 4 training and 2 validation flights, PSO 6 x 5",
     )
     ap.add_argument("--keep-dir", help="keep every vehicle's files (CSV, profiles) here")
+    ap.add_argument(
+        "--navigators",
+        help="comma-separated simulated navigators to fly, in turn (default: all the "
+        f"simulator has: {', '.join(available_navigators())})",
+    )
     ap.add_argument("--out", help="write the results JSON here")
     args = ap.parse_args(argv)
     s = BenchSettings(
@@ -849,6 +857,9 @@ def main(argv: list[str] | None = None) -> int:
         seed=args.seed,
         jobs=args.jobs,
         keep_dir=args.keep_dir,
+        navigators=tuple(n.strip() for n in args.navigators.split(","))
+        if args.navigators
+        else None,
     )
     if args.quick:
         s = dataclasses.replace(s, vehicles=3, flights=4, validation=2, particles=6, iterations=5)

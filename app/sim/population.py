@@ -330,7 +330,9 @@ def _draw_once(
     extra = {
         "payload_kg": payload,
         "aged": aged,
-        "navigator": str(navs[int(rng.integers(len(navs)))]),
+        # In turn, not drawn: balanced in a small population, and a branch with more
+        # navigators draws the same vehicles otherwise (figures compare across branches).
+        "navigator": str(navs[index % len(navs)]),
         "wind_mean_kmh": _u(rng, r.wind_mean_kmh),
         "gust_excess_kmh": _u(rng, r.gust_excess_kmh),
     }

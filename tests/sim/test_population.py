@@ -46,6 +46,10 @@ def test_draws_are_reproducible_and_differ_between_seeds() -> None:
     assert [v.summary() for v in a] == [v.summary() for v in b]
     assert [v.summary() for v in a] != [v.summary() for v in c]
     assert len({v.truth.mass_kg for v in a}) == 5
+    # Navigators are flown in turn, and do not change the rest of the draw.
+    two = draw_population(4, np.random.default_rng(11), PopulationRanges(navigators=("x", "y")))
+    assert [v.navigator for v in two] == ["x", "y", "x", "y"]
+    assert [v.truth for v in two] == [v.truth for v in a[:4]]
 
 
 def test_draws_stay_inside_the_ranges_and_are_plausible() -> None:
