@@ -351,16 +351,21 @@ def run_vehicle(vehicle: PopulationVehicle, settings: BenchSettings) -> dict[str
         )
         # 3b. the vehicle's flight-time model from its training logs, when the CLI has one
         flight_model = cli_has("fit-flight") and cli_has("make-vehicle", "--flight-model")
+        flight_model_error = None
         if flight_model:
             t0 = time.perf_counter()
             missions = [a for k in range(settings.flights)
                         for a in ("--mission", str(work / f"train-{k}-mission.json"))]  # fmt: skip
-            cli_ok(["fit-flight", *train_paths, *missions, "--vehicle", str(profile_path),
-                    "--out", str(work / "flight.json")])  # fmt: skip
             with_flight = work / "vehicle-flight.json"
-            cli_ok(["make-vehicle", "--from", str(profile_path), "--flight-model",
-                    str(work / "flight.json"), "--out", str(with_flight)])  # fmt: skip
-            profile_path = with_flight
+            try:
+                cli_ok(["fit-flight", *train_paths, *missions, "--vehicle", str(profile_path),
+                        "--out", str(work / "flight.json")])  # fmt: skip
+                cli_ok(["make-vehicle", "--from", str(profile_path), "--flight-model",
+                        str(work / "flight.json"), "--out", str(with_flight)])  # fmt: skip
+                profile_path = with_flight
+            except RuntimeError as exc:
+                # A user would fly on without one: measured, and reported.
+                flight_model, flight_model_error = False, str(exc)
             timings["fit_flight_s"] = time.perf_counter() - t0
         profile = load_vehicle(profile_path)
         limits = profile.margin
@@ -445,6 +450,7 @@ def run_vehicle(vehicle: PopulationVehicle, settings: BenchSettings) -> dict[str
             seg = ev["segments"]
             case: dict[str, Any] = {
                 "vehicle": vehicle.index,
+                "navigator": vehicle.navigator,
                 "flight": j,
                 "mission": kind,
                 "soc0": soc0,
@@ -506,6 +512,7 @@ def run_vehicle(vehicle: PopulationVehicle, settings: BenchSettings) -> dict[str
         "vehicle": vehicle.summary(),
         "profile": {
             "flight_model": flight_model,
+            "flight_model_error": flight_model_error,
             "battery_capacity_ah": profile.battery.capacity_ah,
             "r_i_ohm": profile.battery.ecm.r_i_ohm,
             "hover_power_w": float(profile.power_model.power_ahead_w(0.0, 0.0, 0.0)[0]),
@@ -681,6 +688,7 @@ def format_table(summary: dict[str, Any]) -> str:
         return f"{d['median']:.1f}/{d['p90']:.1f}/{d['max']:.1f} {unit}"
 
     lines = [
+        f"workflow failures (vehicles a command refused): {summary.get('workflow_failures', 0)}",
         f"held-out cases: {summary['cases']} ({summary['completed']} missions completed within "
         f"the profile's limits, {summary['not_completed']} not: the battery ended them first or "
         "the pack was below a limit at the end; those count only in go/no-go)",
@@ -723,6 +731,19 @@ def format_table(summary: dict[str, Any]) -> str:
         ),
         row("false NO-GO", lambda d: f"{d['false_nogo']}"),
     ]
+    for nav, d in summary.get("by_navigator", {}).items():
+        lines.append(
+            f"  FlightMargin, {nav} navigator: |t_m error| med/p90 "
+            f"{d['t_m_error_s']['median']:.0f}/{d['t_m_error_s']['p90']:.0f} s (median signed "
+            f"{d['t_m_error_s']['median_signed']:+.0f} s), in flight med/p90 "
+            f"{d['inflight_max_s']['median']:.1f}/{d['inflight_max_s']['p90']:.1f} s, t_m band "
+            f"coverage {100 * d['coverage_t_m']:.0f} % ({d['t_m_error_s']['n']} cases)"
+        )
+    if "flight_model_vehicles" in summary:
+        lines.append(
+            f"  vehicles with a flight model fitted from their training logs: "
+            f"{summary['flight_model_vehicles']} of {summary['vehicles']}"
+        )
     s = summary["soc"]
 
     def soc3(d: dict[str, float]) -> str:
@@ -749,21 +770,44 @@ def run(settings: BenchSettings, *, progress: bool = True) -> dict[str, Any]:
     ranges = PopulationRanges(navigators=settings.navigators)
     population = draw_population(settings.vehicles, np.random.default_rng(settings.seed), ranges)
     results: list[dict[str, Any]] = []
+    failures: list[dict[str, Any]] = []
+
+    def collect(v: PopulationVehicle, get: Any) -> None:
+        try:
+            results.append(get())
+        except RuntimeError as exc:  # a command of the workflow refused this vehicle
+            failures.append({"vehicle": v.summary(), "error": str(exc)})
+            if progress:
+                print(f"vehicle {v.index}: workflow failed: {exc}", file=sys.stderr, flush=True)
+            return
+        _progress(progress, results[-1], len(results) + len(failures), len(population))
+
     if settings.jobs > 1:
         with ProcessPoolExecutor(max_workers=settings.jobs) as pool:
             futures = [pool.submit(run_vehicle, v, settings) for v in population]
-            for fut in futures:
-                results.append(fut.result())
-                _progress(progress, results[-1], len(results), len(population))
+            for v, fut in zip(population, futures, strict=True):
+                collect(v, fut.result)
     else:
         for v in population:
-            results.append(run_vehicle(v, settings))
-            _progress(progress, results[-1], len(results), len(population))
+            collect(v, lambda v=v: run_vehicle(v, settings))
     cases = [c for r in results for c in r["cases"]]
+    summary = summarise(cases)
+    summary["workflow_failures"] = len(failures)
+    summary["flight_model_vehicles"] = sum(1 for r in results if r["profile"]["flight_model"])
+    summary["vehicles"] = len(results)
+    summary["by_navigator"] = {}
+    for nav in sorted({c["navigator"] for c in cases}):
+        fm = summarise([c for c in cases if c["navigator"] == nav])["methods"]["flightmargin"]
+        summary["by_navigator"][nav] = {
+            "t_m_error_s": fm["t_m_error_s"],
+            "inflight_max_s": fm["inflight_max_s"],
+            "coverage_t_m": fm["coverage_t_m"],
+        }
     return {
         "settings": dataclasses.asdict(settings),
         "navigators": list(settings.navigators or available_navigators()),
-        "summary": summarise(cases),
+        "summary": summary,
+        "failures": failures,
         "vehicles": results,
         "run_time_s": time.perf_counter() - started,
     }
