@@ -6,6 +6,9 @@ second by default): time, current item, EKF SoC, e~_p, E^_R, t_m and the verdict
 the link state. On a dead link the line says ``STALE`` within 3 s and the verdict turns
 ``UNKNOWN``; when the vehicle comes back the estimate resumes. ``--json-lines`` prints
 the estimate objects of :mod:`app.vehicles.estimate`. Ctrl-C stops cleanly (exit 0).
+
+``--replay LOG [--mission FILE] [--speed X]`` feeds a recorded flight through the same
+session instead, at X times real time (demos, and checking a log against the live path).
 """
 
 from __future__ import annotations
@@ -57,6 +60,15 @@ def register(subparsers: Any) -> None:
         help="give up when no vehicle telemetry arrives within this (10 s)",
     )
     p.add_argument("--json-lines", action="store_true", help="one JSON object per estimate")
+    p.add_argument(
+        "--replay",
+        metavar="LOG",
+        help="instead of a link, replay a recorded flight log (LOG@START:END for a window)",
+    )
+    p.add_argument("--mission", help="with --replay: the mission file that was flown")
+    p.add_argument(
+        "--speed", type=float, default=1.0, help="with --replay: times real time (default 1)"
+    )
     p.set_defaults(func=run)
 
 
@@ -91,15 +103,23 @@ async def _monitor(args: argparse.Namespace, vehicle: Any, settings: Any) -> int
             queue.get_nowait()
         queue.put_nowait(msg)
 
-    session = VehicleSession(
-        "cli", vehicle, url=args.url, settings=settings, on_estimate=on_estimate
-    )
+    if args.replay is not None:
+        session = VehicleSession(
+            "replay", vehicle, record=args.record, mission=args.mission_obj,
+            replay_speed=args.speed, settings=settings, on_estimate=on_estimate,
+        )  # fmt: skip
+    else:
+        session = VehicleSession(
+            "cli", vehicle, url=args.url, settings=settings, on_estimate=on_estimate
+        )
     loop = asyncio.get_running_loop()
     end = None if args.duration_s is None else loop.time() + args.duration_s
     await session.start()
-    announced = False
+    announced = args.replay is not None
     try:
         while end is None or loop.time() < end:
+            if session.replay_finished and queue.empty():
+                break
             timeout = 0.5 if end is None else max(0.0, min(0.5, end - loop.time()))
             try:
                 msg = await asyncio.wait_for(queue.get(), timeout)
@@ -135,10 +155,25 @@ def run(args: argparse.Namespace) -> int:
     from app.profiles import ProfileError, load_vehicle
     from app.vehicles.session import SessionSettings, check_vehicle_url
 
-    try:
-        check_vehicle_url(args.url, allow_all_interfaces=args.allow_all_interfaces)
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
+    args.record = args.mission_obj = None
+    if args.replay is not None:
+        from app.core.mission.parse import MissionError, read_mission_file
+        from app.logs import LogError
+        from app.logs.selection import load_log_argument
+
+        try:
+            args.record = load_log_argument(args.replay)
+            if args.mission:
+                args.mission_obj = read_mission_file(args.mission)
+        except (LogError, MissionError) as exc:
+            raise UserError(str(exc)) from None
+        if not (math.isfinite(args.speed) and args.speed > 0):
+            raise UserError(f"--speed must be positive, got {args.speed:g}")
+    else:
+        try:
+            check_vehicle_url(args.url, allow_all_interfaces=args.allow_all_interfaces)
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
     for name in ("rate_hz", "estimate_rate_hz", "connect_timeout_s"):
         value = getattr(args, name)
         if not (math.isfinite(value) and value > 0):
