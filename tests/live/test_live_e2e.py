@@ -69,6 +69,9 @@ def test_simulator_to_websocket_equals_a_replay_of_what_the_server_recorded(serv
         assert CONTRACT_KEYS <= set(last)
         assert last["link"] == "live" and isinstance(last["feasible"], bool)
         assert last["seq"] >= msgs[-1]["seq"]
+        mission_map = client.get(f"/api/vehicles/{vid}/mission")
+        assert mission_map.status_code == 200, mission_map.text
+        assert len(mission_map.json()["legs"]) >= 42
     finally:
         sim.kill()
     assert client.post(f"/api/vehicles/{vid}/disconnect").status_code == 200
