@@ -1,7 +1,7 @@
 """Live monitoring capacity and latency: N simulated vehicles at 10 Hz, 100 dashboard clients.
 
 Run: python bench/bench_live.py [--vehicles 10,25,50] [--clients 100] [--duration-s 20]
-                                [--redis]
+                                [--redis | --redis-only]
 
 Everything is real and on 127.0.0.1: a server process (uvicorn, SQLite, flights recorded),
 a simulator process flying N validation-mission vehicles in real time (one MAVLink system
@@ -52,7 +52,7 @@ def fleet_main(ports: list[int], max_wall_s: float) -> None:
             now = time.monotonic()
             for v in vehicles:
                 v.tick(now)
-            time.sleep(0.005)
+            time.sleep(0.02)  # 50 ticks/s: enough for 10 Hz telemetry, cheap for 50 vehicles
     finally:
         for v in vehicles:
             v.close()
@@ -169,10 +169,9 @@ def run_case(n_vehicles: int, n_clients: int, duration_s: float, redis: bool) ->
         latencies, parts, per_vehicle, drops = asyncio.run(
             _clients(servers[-1].ws_base, vids, n_clients, duration_s, warmup_s)
         )
-        cpu = [
-            (_cpu_s(s.proc.pid) - c) / (time.monotonic() - wall0)
-            for s, c in zip(servers, cpu0, strict=True)
-        ]
+        span = time.monotonic() - wall0
+        cpu = [(_cpu_s(s.proc.pid) - c) / span for s, c in zip(servers, cpu0, strict=True)]
+        fleet_cpu = _cpu_s(fleet.pid) / span
     finally:
         if fleet is not None:
             fleet.kill()
@@ -207,6 +206,7 @@ def run_case(n_vehicles: int, n_clients: int, duration_s: float, redis: bool) ->
         "delivery_ms_p50": float(np.median([b for _, b in parts])) * 1000 if parts else 0.0,
         "delivery_ms_p99": float(np.percentile([b for _, b in parts], 99)) * 1000 if parts else 0.0,
         "server_cpu": [round(c, 2) for c in cpu],
+        "fleet_cpu": round(fleet_cpu, 2),
         "sustained": bool(min(est_rates) >= 1.8 and min(sample_rates) >= 9.0 and drops == 0),
     }
 
@@ -217,6 +217,7 @@ def main() -> None:
     p.add_argument("--clients", type=int, default=100)
     p.add_argument("--duration-s", type=float, default=20.0)
     p.add_argument("--redis", action="store_true", help="also two processes over Redis")
+    p.add_argument("--redis-only", action="store_true", help="only two processes over Redis")
     p.add_argument("--_fleet", help=argparse.SUPPRESS)
     p.add_argument("--_max-wall-s", type=float, default=120.0, help=argparse.SUPPRESS)
     args = p.parse_args()
@@ -229,8 +230,8 @@ def main() -> None:
         f"baseline: estimator alone {1000 * cost:.1f} ms CPU per vehicle-second "
         f"(10 samples + 2 estimates) -> at most {1 / cost:.0f} vehicles per core"
     )
-    cases = [(int(n), False) for n in args.vehicles.split(",")]
-    if args.redis:
+    cases = [] if args.redis_only else [(int(n), False) for n in args.vehicles.split(",")]
+    if args.redis or args.redis_only:
         cases += [(int(n), True) for n in args.vehicles.split(",")]
     print(
         f"{'procs':>5} {'veh':>4} {'clients':>7} {'est Hz min/med':>15} "
@@ -250,7 +251,8 @@ def main() -> None:
         )
         print(
             f"      sample-in to estimate p50 {r['estimate_delay_ms_p50']:.0f} ms; estimate to "
-            f"client p50 {r['delivery_ms_p50']:.0f} ms, p99 {r['delivery_ms_p99']:.0f} ms",
+            f"client p50 {r['delivery_ms_p50']:.0f} ms, p99 {r['delivery_ms_p99']:.0f} ms; "
+            f"simulator fleet CPU {r['fleet_cpu']:.0%}",
             flush=True,
         )
     print(f"load average {os.getloadavg()[0]:.1f} at the end")

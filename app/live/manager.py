@@ -15,6 +15,7 @@ from app.core.mission.parse import mission_to_native
 from app.core.vehicle import VehicleProfile
 from app.live.hub import Hub
 from app.live.recorder import FlightRecorder, FlightStore
+from app.vehicles.estimate import LinkState
 from app.vehicles.session import SessionSettings, VehicleSession
 from app.vehicles.telemetry import Sample
 
@@ -66,7 +67,14 @@ class LiveManager:
                 self.recorders[vid] = recorder
             session.on_estimate = self._on_estimate(session, recorder)
             session.on_sample = self._on_sample(session, recorder)
-            await session.start()
+            try:
+                await session.start()
+            except BaseException:
+                self.recorders.pop(vid, None)
+                if recorder is not None:
+                    recorder.set_meta(state="failed")
+                    await recorder.close()
+                raise
             if recorder is not None:
                 recorder.start()
             self.sessions[vid] = session
@@ -108,6 +116,15 @@ class LiveManager:
         if session is None:
             return None
         await session.stop()
+        # A last word, so that nobody reads the previous estimate as current.
+        final = session.estimator.estimate(
+            LinkState(link="stale", degraded="disconnected"),
+            vehicle_id=vid,
+            flight_id=session.flight_id,
+        )
+        final["reason"] = "disconnected from this server: no live estimate"
+        if session.on_estimate is not None:
+            session.on_estimate(final)
         recorder = self.recorders.pop(vid, None)
         if recorder is not None:
             try:

@@ -156,7 +156,8 @@ class FlightRecorder:
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await self._task
-        self.set_meta(state="ended", ended_at=datetime.now(UTC))
+        self._meta.setdefault("state", "ended")
+        self.set_meta(ended_at=datetime.now(UTC))
         await self.flush()
 
 
