@@ -607,10 +607,19 @@ class VehicleSession:
             batch = await self._bridge.get_batch(timeout)
             now = time.monotonic()
             for s in batch:
-                self.estimator.feed(s)
+                try:
+                    self.estimator.feed(s)
+                except ValueError as exc:  # a sample the estimator refuses: skip it, say so
+                    log.warning("vehicle %s: sample refused: %s", self.vehicle_id, exc)
+                    self._degraded_why = f"a sample was refused ({exc})"
+                    self._degraded_until = now + 5.0
+                    continue
                 self._last_sample_wall = now
                 if self.on_sample is not None:
-                    self.on_sample(self.estimator.n_samples - 1, s)
+                    try:
+                        self.on_sample(self.estimator.n_samples - 1, s)
+                    except Exception:  # a consumer's bug must not stop the estimate
+                        log.exception("vehicle %s: on_sample failed", self.vehicle_id)
             age = self._heartbeat_age(now)
             stale_for = now - self.started_at if age is None else age
             link = "stale" if stale_for > self.settings.stale_after_s else "live"
@@ -656,4 +665,7 @@ class VehicleSession:
         msg = self.estimator.estimate(state, vehicle_id=self.vehicle_id, flight_id=self.flight_id)
         self.latest = msg
         if self.on_estimate is not None:
-            self.on_estimate(msg)
+            try:
+                self.on_estimate(msg)
+            except Exception:  # a consumer's bug must not stop the estimate
+                log.exception("vehicle %s: on_estimate failed", self.vehicle_id)
