@@ -96,7 +96,10 @@ export class MissionMap {
         .bindTooltip(`point of no return: ${p.label ?? `#${pnrIndex}`}`, { permanent: true, direction: "right", offset: [10, 0] })
         .addTo(this.layers);
     }
-    this.fit(latlngs);
+    // Re-fit only for a different route, so a redraw keeps the user's zoom.
+    const sig = JSON.stringify(latlngs);
+    if (sig !== this.routeSig) this.fit(latlngs);
+    this.routeSig = sig;
   }
 
   fit(latlngs) {

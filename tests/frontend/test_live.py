@@ -137,7 +137,7 @@ def test_fleet_and_vehicle_views_show_live_soc_and_margin(page, server):
         page.wait_for_selector("#vh-map .pos-icon")
         page.wait_for_selector(f"#vh-map-note[data-evaluation-id='{ev['id']}']", state="attached")
         page.wait_for_selector("#vh-map .pnr-icon", state="attached")
-        page.wait_for_timeout(1500)  # a little flown track
+        page.wait_for_timeout(7000)  # a flown track, and the page's second look at the history
         screenshot(page, "vehicle", doc=True, full_page=True)
         page.set_viewport_size({"width": 768, "height": 1024})  # a tablet, upright
         page.wait_for_timeout(300)

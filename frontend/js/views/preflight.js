@@ -9,7 +9,7 @@ import * as api from "../api.js";
 import { showError } from "../errors.js";
 import { DASH, esc, isNum, kJ, kJBand, metres, mmss, mmssBand, pct, watts } from "../format.js";
 import { MissionMap, legendHtml } from "../map.js";
-import { TimeChart, kJFormat, pctFormat } from "../charts.js";
+import { TimeChart, kJFormat, pctFormat, socRange } from "../charts.js";
 import { classify, THRESHOLDS_TEXT } from "../verdict.js";
 
 export async function mount(el) {
@@ -161,7 +161,7 @@ export function renderReport(out, r) {
 
   const xs = [0, ...wps.map((w) => w.time_s)];
   const soc = new TimeChart(out.querySelector("#pf-soc-chart"), {
-    yLabel: "SoC (%)", yFormat: pctFormat, height: 190, yRange: [0, 1],
+    yLabel: "SoC (%)", yFormat: pctFormat, height: 190, yRange: socRange,
     series: [
       { label: "SoC", stroke: "#2457c5", points: true },
       { label: "SoC_min", stroke: "#c0262d", dash: [6, 4] },

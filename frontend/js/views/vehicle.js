@@ -7,13 +7,13 @@ import * as api from "../api.js";
 import { showError } from "../errors.js";
 import { DASH, ago, esc, isNum, kJ, kJBand, mmss, mmssBand, pct, watts } from "../format.js";
 import { MissionMap, legendHtml } from "../map.js";
-import { TimeChart, pctFormat, wattFormat } from "../charts.js";
+import { TimeChart, pctFormat, socRange, wattFormat } from "../charts.js";
 import { classify, THRESHOLDS_TEXT } from "../verdict.js";
 import { LiveSocket } from "../ws.js";
 import { mapPoints } from "./preflight.js";
-import * as oas from "../openapi.js";
 
 const STALE_AFTER_S = 3;
+const REFILL_AFTER_MS = 6000;
 
 export async function mount(el, [rawId]) {
   const id = decodeURIComponent(rawId);
@@ -47,7 +47,7 @@ export async function mount(el, [rawId]) {
 
   const map = new MissionMap($("#vh-map"));
   const socChart = new TimeChart($("#vh-soc"), {
-    yLabel: "SoC (%)", yFormat: pctFormat, height: 180, yRange: [0, 1],
+    yLabel: "SoC (%)", yFormat: pctFormat, height: 180, yRange: socRange,
     series: [
       { label: "SoC EKF", stroke: "#2457c5" },
       { label: "SoC CC", stroke: "#7a8aa8", dash: [2, 3], width: 1.5 },
@@ -76,38 +76,86 @@ export async function mount(el, [rawId]) {
   let last = null;
   let lastAt = null;
   let lastSampleSeen = null;
+  const received = []; // live estimates of this flight, to join to the recorded history
+  const refilled = new Set();
+  const timers = [];
   let missionKey = null;
 
-  async function loadMission() {
-    // The mission to draw: the one the server downloaded from the vehicle when it publishes
-    // it, otherwise this vehicle's latest pre-flight evaluation (its legs and point of no
-    // return), labelled as such so nobody takes the plan for what the vehicle holds.
+  /**
+   * The flight being monitored (GET /api/flights/{id}): the mission the server downloaded
+   * from the vehicle, and the track and estimates recorded so far, so a page opened
+   * mid-flight shows the whole flight, not only what arrives after it opened.
+   */
+  async function loadFlight(flightId) {
     const note = $("#vh-map-note");
-    try {
-      if (await oas.has("/api/vehicles/{vehicle_id}/mission", "get")) {
-        const m = await api.get(`/api/vehicles/${encodeURIComponent(id)}/mission`);
-        if (m && Array.isArray(m.legs)) {
-          const { pts, pnr } = mapPoints(m);
-          await map.ready;
-          map.setMission(pts, pnr);
-          note.textContent = "mission as downloaded from the vehicle";
-          return;
+    let flight = null;
+    if (isNum(flightId)) {
+      try {
+        flight = await api.get(`/api/flights/${encodeURIComponent(flightId)}?max_points=2000`);
+      } catch (err) {
+        showError(err, `flight ${flightId}`);
+      }
+    }
+    if (flight) {
+      const track = (flight.samples ?? []).filter((r) => isNum(r.lat_deg) && isNum(r.lon_deg)).map((r) => [r.lat_deg, r.lon_deg]);
+      map.setTrack(track);
+      const recorded = (flight.estimates ?? []).filter((x) => isNum(x.time_s));
+      // The recorder writes in batches, so the history stops a little before the live frames
+      // this page already has: keep those, and break the lines where neither has data.
+      const lastT = recorded.length ? recorded[recorded.length - 1].time_s : -Infinity;
+      const newer = received.filter((x) => x.time_s > lastT);
+      const ests = [...recorded];
+      if (recorded.length && newer.length && newer[0].time_s - lastT > 2) {
+        ests.push({ time_s: (lastT + newer[0].time_s) / 2 });
+        // the next batch will be on disk in a few seconds: fetch once more to close the gap
+        if (!refilled.has(flightId)) {
+          refilled.add(flightId);
+          timers.push(setTimeout(() => loadFlight(flightId), REFILL_AFTER_MS));
         }
       }
-      const evals = api.items(await api.get(`/api/vehicles/${encodeURIComponent(id)}/evaluations?limit=1000`));
-      const latest = evals.reduce((a, b) => (a === null || b.id > a.id ? b : a), null);
-      if (latest && Array.isArray(latest.legs)) {
-        const { pts, pnr } = mapPoints(latest);
-        await map.ready;
-        map.setMission(pts, pnr);
-        note.textContent = `Mission and point of no return from pre-flight evaluation #${latest.id} (mission #${latest.mission_id} ${latest.mission ?? ""}, ${latest.feasible ? "GO" : "NO-GO"}); the server does not publish the mission downloaded from the vehicle.`;
-        note.dataset.evaluationId = String(latest.id);
-        return;
+      ests.push(...newer);
+      if (ests.length) {
+        const xs = ests.map((x) => x.time_s);
+        const col = (f) => ests.map(f);
+        socChart.set(xs, [col((x) => x.soc_ekf), col((x) => x.soc_cc), col((x) => x.soc_min), col((x) => x.soc_s)]);
+        tmChart.set(xs, [col((x) => x.flight_time_margin_s), col((x) => x.flight_time_margin_band_s?.[1]), col((x) => x.flight_time_margin_band_s?.[0])]);
+        powerChart.set(xs, [col((x) => x.power_w), col((x) => x.power_now_w), col((x) => x.mean_power_ahead_w)]);
       }
-      note.textContent = "No mission to draw: the server publishes none for this vehicle and it has no pre-flight evaluation. Track and position only.";
-    } catch (err) {
-      showError(err, "vehicle mission");
     }
+    // The point of no return comes from a pre-flight evaluation of this very mission on this
+    // vehicle: the live estimate does not carry one.
+    let evals = [];
+    try {
+      evals = api.items(await api.get(`/api/vehicles/${encodeURIComponent(id)}/evaluations?limit=1000`));
+    } catch (err) {
+      showError(err, "pre-flight evaluations");
+    }
+    evals.sort((a, b) => b.id - a.id);
+    await map.ready;
+    const flown = flight?.mission;
+    if (flown && Array.isArray(flown.items)) {
+      const match = evals.find((ev) => sameRoute(ev.mission_native, flown));
+      if (match) {
+        const { pts, pnr } = mapPoints(match);
+        map.setMission(pts, pnr);
+        note.textContent = `Mission as downloaded from the vehicle; point of no return from pre-flight evaluation #${match.id} of the same mission (${match.feasible ? "GO" : "NO-GO"} before take-off).`;
+        note.dataset.evaluationId = String(match.id);
+      } else {
+        map.setMission(routePoints(flown), null);
+        note.textContent = "Mission as downloaded from the vehicle. No point of no return: this vehicle has no pre-flight evaluation of this mission (run one on the Pre-flight page).";
+        delete note.dataset.evaluationId;
+      }
+      return;
+    }
+    const latest = evals[0];
+    if (latest && Array.isArray(latest.legs)) {
+      const { pts, pnr } = mapPoints(latest);
+      map.setMission(pts, pnr);
+      note.textContent = `No mission downloaded from the vehicle yet: showing the latest pre-flight evaluation #${latest.id} (${latest.mission ?? `mission #${latest.mission_id}`}), which may not be what the vehicle flies.`;
+      note.dataset.evaluationId = String(latest.id);
+      return;
+    }
+    note.textContent = "No mission to draw yet (none downloaded from the vehicle, no pre-flight evaluation): track and position only.";
   }
 
   function onEstimate(e) {
@@ -116,8 +164,12 @@ export async function mount(el, [rawId]) {
     last = e;
     lastAt = performance.now();
     const key = `${e.flight_id}:${e.mission_items}`;
-    if (missionKey !== null && key !== missionKey) loadMission(); // a new flight or mission
-    missionKey = key;
+    if (key !== missionKey) {
+      // a new flight, or the vehicle's mission arrived or changed: reload what the server recorded
+      if (missionKey !== null && !key.startsWith(`${e.flight_id}:`)) received.length = 0; // a new flight
+      missionKey = key;
+      loadFlight(e.flight_id);
+    }
     const p = e.position ?? {};
     if (isNum(p.lat_deg) && isNum(p.lon_deg)) {
       map.setPosition(p.lat_deg, p.lon_deg, vehicle.name);
@@ -125,6 +177,9 @@ export async function mount(el, [rawId]) {
     }
     lastSampleSeen = e.sample_index;
     if (isNum(e.time_s)) {
+      if (received.length && e.time_s < received[received.length - 1].time_s) received.length = 0;
+      received.push(e);
+      if (received.length > 20000) received.shift();
       const band = e.flight_time_margin_band_s ?? [null, null];
       socChart.push(e.time_s, [e.soc_ekf, e.soc_cc, e.soc_min, e.soc_s]);
       tmChart.push(e.time_s, [e.flight_time_margin_s, band[1], band[0]]);
@@ -183,12 +238,37 @@ export async function mount(el, [rawId]) {
   } catch (err) {
     if (!(err instanceof api.ApiError && err.status === 404)) showError(err, "last estimate");
   }
-  loadMission();
+  if (missionKey === null) loadFlight(null);
   const socket = new LiveSocket(`/ws/vehicles/${encodeURIComponent(id)}`, { onMessage: onEstimate });
   const timer = setInterval(render, 1000);
   render();
   return () => {
     socket.close();
     clearInterval(timer);
+    timers.forEach(clearTimeout);
   };
+}
+
+/** MAV_CMD_NAV_* commands that move the vehicle to a position (what a map draws). */
+const NAV_COMMANDS = new Set([16, 17, 18, 19, 21, 22, 31, 82]);
+
+function positional(mission) {
+  return (mission?.items ?? []).filter((it) => NAV_COMMANDS.has(it.command) && isNum(it.lat_deg) && isNum(it.lon_deg) && !(it.lat_deg === 0 && it.lon_deg === 0));
+}
+
+/** Map points of a native mission: home, then every positional item. */
+export function routePoints(mission) {
+  const pts = [];
+  if (mission.home && isNum(mission.home.lat_deg)) pts.push({ lat: mission.home.lat_deg, lon: mission.home.lon_deg, label: "home" });
+  for (const it of positional(mission)) pts.push({ lat: it.lat_deg, lon: it.lon_deg, label: `item ${it.seq ?? ""} (command ${it.command})` });
+  return pts;
+}
+
+/** Do two native missions fly the same positions (to 1e-6°, about 0.1 m)? */
+export function sameRoute(a, b) {
+  if (!a || !b) return false;
+  const pa = positional(a);
+  const pb = positional(b);
+  if (!pa.length || pa.length !== pb.length) return false;
+  return pa.every((p, k) => Math.abs(p.lat_deg - pb[k].lat_deg) < 1e-6 && Math.abs(p.lon_deg - pb[k].lon_deg) < 1e-6);
 }
