@@ -22,6 +22,8 @@ import uuid
 from collections import deque
 from typing import Any
 
+from app.core.serial import json_safe
+
 log = logging.getLogger(__name__)
 
 CHANNEL = "flightmargin:live"
@@ -116,7 +118,7 @@ class Hub:
 
     def publish(self, msg: dict[str, Any]) -> None:
         """Deliver an estimate made in this process (never blocks)."""
-        text = json.dumps(msg, allow_nan=False)
+        text = json.dumps(json_safe(msg), allow_nan=False)
         vid = str(msg["vehicle_id"])
         self._deliver(vid, msg, text)
         if self._redis is not None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request, WebSocket, WebSocketDisconnect
@@ -23,6 +24,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import PageDep, SessionDep
 from app.api.errors import NOT_FOUND
+from app.core.serial import json_safe
 from app.db import repositories as repo
 from app.db.models import FlightRow
 from app.live.hub import Hub
@@ -189,9 +191,7 @@ async def _stream(websocket: WebSocket, vehicle_id: str | None) -> None:
 
 
 def _dumps(msg: dict[str, Any]) -> str:
-    import json
-
-    return json.dumps(msg, allow_nan=False)
+    return json.dumps(json_safe(msg), allow_nan=False)
 
 
 async def _drain(websocket: WebSocket) -> None:

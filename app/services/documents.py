@@ -45,6 +45,7 @@ from app.core.battery.model import BatteryModel, EcmParameters
 from app.core.fuzzy import TrapezoidTS
 from app.core.margin import MarginSettings
 from app.core.power import FuzzySubsystem, PowerModel
+from app.core.serial import json_safe
 from app.core.vehicle import NavigationLimits, VehicleProfile
 from app.services.errors import InvalidInput, PayloadTooLarge
 
@@ -88,30 +89,17 @@ SUBSYSTEM_INPUTS = (("v_v_mps", "v_h_mps"), ("v_v_mps", "v_h_mps", "e_p_w"))
 
 # --------------------------------------------------------------------------- JSON policy
 
-
-def json_safe(obj: Any) -> Any:
-    """The one NaN/infinity policy: a non-finite float becomes ``None`` (JSON ``null``).
-
-    Also turns tuples into lists and numpy scalars/arrays into Python values, so the result
-    always passes ``json.dumps(..., allow_nan=False)``. Iterative on nesting depth only
-    through Python recursion over containers, which :data:`MAX_JSON_DEPTH` bounds for
-    parsed input.
-    """
-    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
-        return obj
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, int):
-        return obj
-    if isinstance(obj, np.generic):
-        return json_safe(obj.item())
-    if isinstance(obj, np.ndarray):
-        return json_safe(obj.tolist())
-    if isinstance(obj, Mapping):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [json_safe(v) for v in obj]
-    raise TypeError(f"not JSON data: {type(obj).__name__}")
+__all__ = [
+    "dump_battery",
+    "dump_power_model",
+    "dump_vehicle",
+    "dumps",
+    "json_safe",
+    "load_json_bytes",
+    "parse_battery",
+    "parse_power_model",
+    "parse_vehicle",
+]
 
 
 def dumps(obj: Any, *, indent: int | None = 1) -> str:
@@ -302,6 +290,27 @@ class NavigationDoc(_Doc):
     rtl_return_alt_m: float = _speed(60.0, 10_000.0)
 
 
+class FlightModelDoc(_Doc):
+    """How this vehicle flies its legs (:class:`app.core.mission.flight_model.FlightModel`);
+    the ranges are the core's ``BOUNDS``, checked again when the model is built."""
+
+    kind: str | None = None
+    speed_ratio: Finite = 1.0
+    takeoff_speed_mps: Finite | None = None
+    climb_speed_mps: Finite | None = None
+    descent_speed_mps: Finite | None = None
+    land_speed_mps: Finite | None = None
+    horizontal_accel_mps2: Finite | None = None
+    vertical_accel_mps2: Finite | None = None
+    corner_angle_deg: list[Finite] | None = Field(default=None, min_length=2, max_length=64)
+    corner_speed_ratio: list[Finite] | None = Field(default=None, min_length=2, max_length=64)
+    corner_speed_cap_mps: list[Finite] | None = Field(default=None, min_length=2, max_length=64)
+    waypoint_overhead_s: Finite = 0.0
+    time_error_rel: Finite = 0.1
+    residuals: dict[str, Any] = Field(default_factory=dict)
+    source: dict[str, Any] = Field(default_factory=dict)
+
+
 class VehicleDoc(_Doc):
     kind: str
     version: int | None = None
@@ -314,6 +323,7 @@ class VehicleDoc(_Doc):
     margin: MarginDoc  # required: a silently defaulted margin gave GO (issue 8)
     navigation: NavigationDoc = Field(default_factory=NavigationDoc)
     thrust_voltage_alpha: Annotated[list[Finite], Field(min_length=2, max_length=2)] | None = None
+    flight_model: FlightModelDoc | None = None
     # Optional sections of other parts go here, each defaulting to None.
 
 
@@ -349,7 +359,22 @@ def _validation_error(exc: ValidationError, *, source: str, prefix: str = "") ->
     for err in exc.errors(include_url=False):
         field = _loc_str(tuple(err["loc"]), prefix)
         typ = err["type"]
+        ctx = err.get("ctx", {})
         msg = _TYPE_WORDS.get(typ)
+        if typ == "greater_than":
+            msg = (
+                "must be positive"
+                if ctx.get("gt") == 0
+                else f"must be greater than {ctx.get('gt')}"
+            )
+        elif typ == "greater_than_equal":
+            msg = f"must be at least {ctx.get('ge')}"
+        elif typ == "less_than_equal":
+            msg = f"must be at most {ctx.get('le')}"
+        elif typ == "less_than":
+            msg = f"must be less than {ctx.get('lt')}"
+        elif typ in ("too_short", "too_long"):
+            msg = f"must have {ctx.get('min_length', 0)}-{ctx.get('max_length', '...')} entries"
         if msg is None:
             msg = str(err["msg"])
             msg = msg.removeprefix("Value error, ").replace("Input should be", "must be")
@@ -684,6 +709,14 @@ def parse_vehicle(data: object, *, source: str) -> VehicleProfile:
     battery = _battery_from_doc(doc.battery)
     check_battery(battery, source=source, prefix="battery.")
     power = _power_model_from_doc(doc.power_model, source=source, prefix="power_model.")
+    flight_model = None
+    if doc.flight_model is not None:
+        from app.core.mission.flight_model import FlightModel
+
+        try:
+            flight_model = FlightModel.from_dict(doc.flight_model.model_dump(exclude_none=True))
+        except ValueError as exc:
+            raise InvalidInput(str(exc), location=(source, "field flight_model")) from None
     vehicle = VehicleProfile(
         name=doc.name,
         description=doc.description,
@@ -698,6 +731,7 @@ def parse_vehicle(data: object, *, source: str) -> VehicleProfile:
             if doc.thrust_voltage_alpha is None
             else (doc.thrust_voltage_alpha[0], doc.thrust_voltage_alpha[1])
         ),
+        flight_model=flight_model,
     )
     check_vehicle(vehicle, source=source)
     return vehicle
