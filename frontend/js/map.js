@@ -93,7 +93,7 @@ export class MissionMap {
     if (pnrIndex !== null && pnrIndex !== undefined && points[pnrIndex]) {
       const p = points[pnrIndex];
       L.marker([p.lat, p.lon], { icon: dotIcon("pnr-icon", 18), title: "point of no return", zIndexOffset: 500 })
-        .bindTooltip(`point of no return: ${p.label ?? `#${pnrIndex}`}`, { permanent: true, direction: "right", offset: [10, 0] })
+        .bindTooltip(`point of no return: ${p.label ?? `#${pnrIndex}`}`, { permanent: true, direction: "auto", offset: [10, 0] })
         .addTo(this.layers);
     }
     // Re-fit only for a different route, so a redraw keeps the user's zoom.

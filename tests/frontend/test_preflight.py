@@ -70,7 +70,7 @@ def test_upload_gives_the_verdict_margin_and_point_of_no_return(page, server):
     assert page.locator("#pf-soc-chart canvas").count() == 1
     assert page.locator("#pf-energy-chart canvas").count() == 1
     page.wait_for_timeout(300)  # let the map fit and the charts draw
-    screenshot(page, "preflight", doc=True, full_page=False)
+    screenshot(page, "preflight", doc=True, full_page=True)
     page.set_viewport_size({"width": 768, "height": 1024})
     page.wait_for_timeout(300)
     screenshot(page, "preflight-tablet")
