@@ -9,6 +9,7 @@ import pytest
 from tests.frontend.conftest import REPO, screenshot
 
 LOG = REPO / "tests" / "data" / "logs" / "ardupilot-octo-power-module.log"
+HPPC = REPO / "tests" / "data" / "battery" / "ornl-cell-hppc-25c.csv"
 
 
 @pytest.mark.slow
@@ -95,3 +96,27 @@ def test_a_training_jobs_progress_bar_moves_to_done(page, server):
     assert new["name"] == "browser-trained"
     assert f"stored as #{new['id']}" in page.inner_text("#job-text")
     page.wait_for_selector(f"#pr-list tr[data-id='{new['id']}']")
+
+
+@pytest.mark.slow
+def test_a_battery_fit_from_the_form_stores_a_battery(page, server):
+    n = len(server.api.get("/api/batteries").json())
+    page.goto("/#/profiles")
+    page.wait_for_selector("#pr-job-form #job-file", state="attached")  # batteries tab first
+    page.set_input_files("#job-file", str(HPPC))
+    page.fill("#job-name", "browser-fitted cell")
+    page.fill("#job-rules", "3")  # fewer fuzzy rules: a quicker fit, the same code path
+    page.click("#pr-job-form button[type=submit]")
+    page.wait_for_selector("#job-text[data-state='succeeded']", timeout=180_000)
+    assert page.get_attribute("#job-progress", "data-fraction") == "1"
+    batteries = server.api.get("/api/batteries").json()
+    assert len(batteries) == n + 1
+    new = max(batteries, key=lambda b: b["id"])
+    assert new["name"] == "browser-fitted cell"
+    assert f"stored as #{new['id']}" in page.inner_text("#job-text")
+    page.wait_for_selector(f"#pr-list tr[data-id='{new['id']}']")
+    # its document opens in the editor, and the capacity column carries its unit
+    page.click(f"[data-edit='{new['id']}']")
+    page.wait_for_selector("#pr-edit-form #f-document")
+    assert '"kind"' in page.input_value("#f-document")
+    assert " Ah" in page.inner_text(f"#pr-list tr[data-id='{new['id']}']")
