@@ -8,6 +8,7 @@ so a page that showed a stale or a wrong report would fail.
 from __future__ import annotations
 
 from pathlib import Path
+from urllib.parse import quote
 
 import pytest
 
@@ -100,3 +101,17 @@ def test_a_bad_file_shows_the_servers_error_with_its_location(page, server, tmp_
     assert "POST /api/missions failed with 422" in text
     assert "broken.plan" in text  # where: the server names the file
     assert page.inner_text("#pf-result") == ""  # no verdict shown for a refused file
+
+
+@pytest.mark.slow
+def test_the_map_takes_a_tile_url_from_the_query_string(page, server):
+    # a "tile server" on loopback: the server's own static files stand in for tiles
+    template = "/vendor/leaflet/images/layers.png?z={z}&x={x}&y={y}"
+    page.goto(f"/?tiles={quote(template, safe='')}#/vehicle/{server.vehicle_id()}")
+    tile = page.wait_for_selector("#vh-map img.leaflet-tile", state="attached")
+    assert tile.get_attribute("src").startswith("/vendor/leaflet/images/layers.png?z=")
+    assert page.locator("#vh-map.blank").count() == 0
+    # and without one, a blank grid: no request leaves for a tile server
+    page.goto(f"/#/vehicle/{server.vehicle_id()}")
+    page.wait_for_selector("#vh-map.blank")
+    assert page.locator("#vh-map img.leaflet-tile").count() == 0
