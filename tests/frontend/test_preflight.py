@@ -115,3 +115,15 @@ def test_the_map_takes_a_tile_url_from_the_query_string(page, server):
     page.goto(f"/#/vehicle/{server.vehicle_id()}")
     page.wait_for_selector("#vh-map.blank")
     assert page.locator("#vh-map img.leaflet-tile").count() == 0
+
+
+@pytest.mark.slow
+def test_stored_evaluations_are_listed_and_shown_again(page, server):
+    report = _evaluate_in_page(page, PYRAMIDS, soc_pct=80)
+    page.wait_for_selector(f"#pf-history [data-show='{report['id']}']")
+    page.goto("/#/fleet")  # leave, come back: the stored report is what the server kept
+    page.goto("/#/preflight")
+    page.click(f"#pf-history [data-show='{report['id']}']")
+    page.wait_for_selector("#pf-banner")
+    assert page.locator("#pf-banner").count() == 1
+    assert page.inner_text("#pf-margin .v") == mmss(report["flight_time_margin_s"])

@@ -33,10 +33,14 @@ export async function mount(el) {
         <button class="primary" type="submit" id="pf-submit">Evaluate</button>
       </div>
     </form>
-    <div id="pf-result"></div>`;
+    <div id="pf-result"></div>
+    <div class="card" style="margin-top:0.8rem"><h2>Stored evaluations</h2>
+      <p class="muted small">Every go/no-go is stored as it was given, so what was predicted before a flight can be shown later.</p>
+      <div class="table-wrap" style="max-height:260px"><table id="pf-history"></table></div></div>`;
 
   const $ = (sel) => el.querySelector(sel);
   const form = $("#pf-form");
+  const vehicleNames = new Map();
   $("#pf-soc-mode").addEventListener("change", (ev) => {
     const byVoltage = ev.target.value === "voltage";
     $("#pf-soc-field").hidden = byVoltage;
@@ -45,6 +49,7 @@ export async function mount(el) {
 
   try {
     const [vehicles, missions] = await Promise.all([api.get("/api/vehicles"), api.get("/api/missions").catch(() => [])]);
+    api.items(vehicles).forEach((v) => vehicleNames.set(String(v.id), v.name));
     $("#pf-vehicle").innerHTML = api.items(vehicles)
       .map((v) => `<option value="${esc(v.id)}">${esc(v.name)}</option>`).join("");
     $("#pf-mission").innerHTML += api.items(missions)
@@ -52,6 +57,31 @@ export async function mount(el) {
   } catch (err) {
     showError(err, "loading vehicles");
   }
+
+  async function history() {
+    const table = $("#pf-history");
+    try {
+      const rows = api.items(await api.get("/api/evaluations?limit=1000")).sort((a, b) => b.id - a.id).slice(0, 50);
+      table.innerHTML = `<thead><tr><th class="r">#</th><th>when</th><th>mission</th><th>vehicle</th><th>verdict</th>
+        <th class="r">t_m (mm:ss)</th><th class="r">Ê_R</th><th class="r">start SoC</th><th></th></tr></thead>
+        <tbody>${rows.map((r) => `<tr><td class="r num">${esc(r.id)}</td><td class="num">${esc(new Date(r.created_at).toLocaleString())}</td>
+          <td>${esc(r.mission ?? `#${r.mission_id}`)}</td><td>${esc(r.vehicle ?? vehicleNames.get(String(r.vehicle_id)) ?? `#${r.vehicle_id}`)}</td>
+          <td><span class="badge ${r.feasible ? "go" : "red"}">${r.feasible ? "GO" : "NO-GO"}</span></td>
+          <td class="r num">${mmss(r.flight_time_margin_s)}</td><td class="r num">${kJ(r.energy_required_j)}</td><td class="r num">${pct(r.soc0)}</td>
+          <td><button type="button" data-show="${esc(r.id)}">Show</button></td></tr>`).join("")}</tbody>`;
+      table.querySelectorAll("[data-show]").forEach((b) => b.addEventListener("click", async () => {
+        try {
+          renderReport($("#pf-result"), await api.get(`/api/evaluations/${encodeURIComponent(b.dataset.show)}`));
+          $("#pf-result").scrollIntoView({ behavior: "smooth" });
+        } catch (err) {
+          showError(err, `evaluation #${b.dataset.show}`);
+        }
+      }));
+    } catch (err) {
+      showError(err, "stored evaluations");
+    }
+  }
+  history();
 
   form.addEventListener("submit", async (ev) => {
     ev.preventDefault();
@@ -69,6 +99,7 @@ export async function mount(el) {
         hoverS: parseFloat($("#pf-hover").value),
       });
       renderReport($("#pf-result"), report);
+      history();
     } catch (err) {
       $("#pf-result").innerHTML = "";
       showError(err, "pre-flight evaluation");
