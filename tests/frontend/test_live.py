@@ -16,8 +16,6 @@ import time
 
 import pytest
 
-from app.core.mission.parse import mission_to_native
-from app.sim.training import validation_mission
 from tests.frontend.conftest import screenshot
 from tests.frontend.fmt import DASH, mmss, pct
 from tests.live.procs import SimProcess
@@ -71,12 +69,6 @@ def test_fleet_and_vehicle_views_show_live_soc_and_margin(page, server):
         r = api.post("/api/vehicles", json={"name": name, **{k: builtin[k] for k in keep}})
         assert r.status_code == 201, r.text
         ids.append(r.json()["id"])
-    # a pre-flight evaluation of the mission the first vehicle flies: the vehicle map draws it
-    native = json.dumps(mission_to_native(validation_mission())).encode()
-    m = api.post("/api/missions", files={"file": ("validation.json", native)}).json()
-    body = {"vehicle_id": ids[0], "soc0": 1.0}
-    ev = api.post(f"/api/missions/{m['id']}/evaluations", json=body).json()
-
     frames: list[dict] = []
 
     def on_socket(ws) -> None:
@@ -135,7 +127,8 @@ def test_fleet_and_vehicle_views_show_live_soc_and_margin(page, server):
         assert shown["margin"] == mmss(f["flight_time_margin_s"])
         assert shown["level"] in ("go", "amber", "red")
         page.wait_for_selector("#vh-map .pos-icon")
-        page.wait_for_selector(f"#vh-map-note[data-evaluation-id='{ev['id']}']", state="attached")
+        # the mission as the server downloaded it from the vehicle, with its point of no return
+        page.wait_for_selector("#vh-map-note[data-source='vehicle']", state="attached")
         page.wait_for_selector("#vh-map .pnr-icon", state="attached")
         page.wait_for_timeout(7000)  # a flown track, and the page's second look at the history
         screenshot(page, "vehicle", doc=True, full_page=True)

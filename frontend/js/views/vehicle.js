@@ -122,8 +122,28 @@ export async function mount(el, [rawId]) {
         powerChart.set(xs, [col((x) => x.power_w), col((x) => x.power_now_w), col((x) => x.mean_power_ahead_w)]);
       }
     }
-    // The point of no return comes from a pre-flight evaluation of this very mission on this
-    // vehicle: the live estimate does not carry one.
+    await map.ready;
+    // First choice: the server's report on the mission it downloaded from the vehicle (legs
+    // and point of no return, evaluated at the flight's initial SoC).
+    let refused = "";
+    try {
+      const m = await api.get(`/api/vehicles/${encodeURIComponent(id)}/mission`);
+      if (m && Array.isArray(m.legs)) {
+        const { pts, pnr } = mapPoints(m);
+        map.setMission(pts, pnr);
+        note.textContent = `Mission as downloaded from the vehicle, with the server's point of no return for it at the flight's start SoC ${pct(m.soc0)}.`;
+        note.dataset.source = "vehicle";
+        delete note.dataset.evaluationId;
+        return;
+      }
+    } catch (err) {
+      // 404: nothing downloaded yet. Anything else: say so, and fall back to the other sources.
+      if (!(err instanceof api.ApiError && err.status === 404)) {
+        refused = ` (GET /api/vehicles/${id}/mission failed: ${err.body?.detail ?? err.message})`;
+      }
+    }
+    // Otherwise the point of no return comes from a pre-flight evaluation of this very
+    // mission on this vehicle: the live estimate does not carry one.
     let evals = [];
     try {
       evals = api.items(await api.get(`/api/vehicles/${encodeURIComponent(id)}/evaluations?limit=1000`));
@@ -131,18 +151,19 @@ export async function mount(el, [rawId]) {
       showError(err, "pre-flight evaluations");
     }
     evals.sort((a, b) => b.id - a.id);
-    await map.ready;
     const flown = flight?.mission;
     if (flown && Array.isArray(flown.items)) {
       const match = evals.find((ev) => sameRoute(ev.mission_native, flown));
       if (match) {
         const { pts, pnr } = mapPoints(match);
         map.setMission(pts, pnr);
-        note.textContent = `Mission as downloaded from the vehicle; point of no return from pre-flight evaluation #${match.id} of the same mission (${match.feasible ? "GO" : "NO-GO"} before take-off).`;
+        note.textContent = `Mission as downloaded from the vehicle; point of no return from pre-flight evaluation #${match.id} of the same mission (${match.feasible ? "GO" : "NO-GO"} before take-off).${refused}`;
+        note.dataset.source = "evaluation";
         note.dataset.evaluationId = String(match.id);
       } else {
         map.setMission(routePoints(flown), null);
-        note.textContent = "Mission as downloaded from the vehicle. No point of no return: this vehicle has no pre-flight evaluation of this mission (run one on the Pre-flight page).";
+        note.textContent = `Mission as downloaded from the vehicle. No point of no return: this vehicle has no pre-flight evaluation of this mission (run one on the Pre-flight page).${refused}`;
+        note.dataset.source = "flight";
         delete note.dataset.evaluationId;
       }
       return;
@@ -151,7 +172,8 @@ export async function mount(el, [rawId]) {
     if (latest && Array.isArray(latest.legs)) {
       const { pts, pnr } = mapPoints(latest);
       map.setMission(pts, pnr);
-      note.textContent = `No mission downloaded from the vehicle yet: showing the latest pre-flight evaluation #${latest.id} (${latest.mission ?? `mission #${latest.mission_id}`}), which may not be what the vehicle flies.`;
+      note.textContent = `No mission downloaded from the vehicle yet: showing the latest pre-flight evaluation #${latest.id} (${latest.mission ?? `mission #${latest.mission_id}`}), which may not be what the vehicle flies.${refused}`;
+      note.dataset.source = "latest-evaluation";
       note.dataset.evaluationId = String(latest.id);
       return;
     }
