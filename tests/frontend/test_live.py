@@ -141,6 +141,7 @@ def test_fleet_and_vehicle_views_show_live_soc_and_margin(page, server):
         killed = time.monotonic()
         _wait(lambda: "stale" in page.inner_text("#vh-banner"), 10, "the banner to say stale")
         stale_after_s = time.monotonic() - killed
+        print(f"banner stale {stale_after_s:.2f} s after the simulator was killed")
         assert stale_after_s <= 3.0 + 2.0, stale_after_s  # the server's 3 s, plus one frame
         assert page.get_attribute("#vh-banner", "data-level") != "go"
         assert page.inner_text("#vh-banner .word") != "GO"

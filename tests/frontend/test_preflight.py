@@ -108,8 +108,10 @@ def test_the_map_takes_a_tile_url_from_the_query_string(page, server):
     # a "tile server" on loopback: the server's own static files stand in for tiles
     template = "/vendor/leaflet/images/layers.png?z={z}&x={x}&y={y}"
     page.goto(f"/?tiles={quote(template, safe='')}#/vehicle/{server.vehicle_id()}")
-    tile = page.wait_for_selector("#vh-map img.leaflet-tile", state="attached")
-    assert tile.get_attribute("src").startswith("/vendor/leaflet/images/layers.png?z=")
+    # (Leaflet blanks tiles it prunes, so look for one that holds the template's URL)
+    page.wait_for_selector(
+        "#vh-map img.leaflet-tile[src^='/vendor/leaflet/images/layers.png?z=']", state="attached"
+    )
     assert page.locator("#vh-map.blank").count() == 0
     # and without one, a blank grid: no request leaves for a tile server
     page.goto(f"/#/vehicle/{server.vehicle_id()}")

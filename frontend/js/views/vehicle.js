@@ -188,7 +188,7 @@ export async function mount(el, [rawId]) {
     const key = `${e.flight_id}:${e.mission_items}`;
     if (key !== missionKey) {
       // a new flight, or the vehicle's mission arrived or changed: reload what the server recorded
-      if (missionKey !== null && !key.startsWith(`${e.flight_id}:`)) received.length = 0; // a new flight
+      if (missionKey !== null && !missionKey.startsWith(`${e.flight_id}:`)) received.length = 0; // a new flight
       missionKey = key;
       loadFlight(e.flight_id);
     }
