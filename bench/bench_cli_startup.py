@@ -32,11 +32,14 @@ def run(tree: Path, argv: list[str], n: int) -> tuple[float, float, int]:
     times = []
     for _ in range(n):
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "app", *argv], cwd=tree, env=env,
-                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)  # fmt: skip
+        quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+        cmd = [sys.executable, "-m", "app", *argv]
+        subprocess.run(cmd, cwd=tree, env=env, check=False, **quiet)
         times.append(time.perf_counter() - t0)
-    proc = subprocess.run([sys.executable, "-X", "importtime", "-m", "app", *argv], cwd=tree,
-                          env=env, capture_output=True, text=True, check=False)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-X", "importtime", "-m", "app", *argv],
+        cwd=tree, env=env, capture_output=True, text=True, check=False,
+    )  # fmt: skip
     n_modules = sum(1 for line in proc.stderr.splitlines() if line.startswith("import time:"))
     return min(times), statistics.median(times), n_modules
 
