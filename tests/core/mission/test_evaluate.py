@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -258,25 +257,20 @@ def _grid(n: int) -> list[MissionItem]:
     return items
 
 
-def test_benchmark_100_grid_and_10000_waypoints() -> None:
+def test_100_grid_and_10000_waypoints_evaluate_whole() -> None:
+    # Speed is measured in bench/bench_evaluate.py; here, that both sizes evaluate to the end.
     grid = read_mission_file(DATA / "qgroundcontrol__100Waypoints.waypoints.txt")
     big = mission_from_items(_grid(10_000), HomePosition(HOME_LAT, HOME_LON, HOME_ALT))
-    for label, m in (("100-waypoint grid", grid), ("10,000 waypoints", big)):
-        legs = plan_legs(m, VEHICLE.navigation)
-        best_eval, best_all = np.inf, np.inf
-        for _ in range(3):
-            t0 = time.perf_counter()
-            r = evaluate_mission(m, VEHICLE, 1.0, legs=legs)
-            t1 = time.perf_counter()
-            evaluate_mission(m, VEHICLE, 1.0)
-            t2 = time.perf_counter()
-            best_eval, best_all = min(best_eval, t1 - t0), min(best_all, t2 - t1)
-        print(
-            f"\n{label}: {len(legs)} legs, {r.profile.duration_s.size} segments: "
-            f"evaluate {best_eval * 1e3:.1f} ms, with leg planning {best_all * 1e3:.1f} ms"
-        )
-        assert best_eval < 0.5  # target well under 0.1 s; loose for slow CI machines
     assert len(big.items) == 10_002
+    for m in (grid, big):
+        legs = plan_legs(m, VEHICLE.navigation)
+        r = evaluate_mission(m, VEHICLE, 1.0, legs=legs)
+        again = evaluate_mission(m, VEHICLE, 1.0)
+        assert r.energy_required_j == pytest.approx(again.energy_required_j, rel=1e-12)
+        assert np.isfinite(r.energy_required_j) and r.energy_required_j > 0
+        assert r.profile.duration_s.size >= len(legs)
+    # 10,000 waypoints 50 m apart on a 200 m grid: far beyond the paper pack
+    assert not evaluate_mission(big, VEHICLE, 1.0).feasible
 
 
 def test_extra_hover_on_the_battery_circuit_is_below_the_linear_energy_estimate() -> None:
