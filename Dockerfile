@@ -14,6 +14,7 @@ COPY frontend ./frontend
 COPY alembic.ini ./
 RUN pip install . && useradd --system --home-dir /var/lib/flightmargin --create-home flightmargin
 COPY tests/data/missions ./missions
+COPY scripts/connect_vehicle.py ./scripts/
 
 USER flightmargin
 EXPOSE 8000

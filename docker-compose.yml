@@ -57,20 +57,22 @@ services:
         condition: service_healthy
 
   # One simulated hexarotor. It shares the app's network namespace, so its MAVLink stays on
-  # 127.0.0.1 (the simulator refuses other addresses); connect it from the dashboard or with
-  # POST /api/vehicles/{id}/connect {"url": "udpin://127.0.0.1:14550"}.
+  # 127.0.0.1 (the simulator refuses other addresses). It first asks the server to listen for
+  # the built-in vehicle on udpin://127.0.0.1:14550 (POST /api/vehicles/{id}/connect), then flies.
   vehicle:
     image: flightmargin:latest
     restart: unless-stopped
     network_mode: "service:app"
+    environment:
+      FLIGHTMARGIN_API_TOKEN: ${FLIGHTMARGIN_API_TOKEN:-}
     command:
-      - flightmargin
-      - sim
-      - missions/PX4-Autopilot__MC_mission_box.plan
-      - --url
-      - udpout:127.0.0.1:14550
-      - --speedup
-      - "1"
+      - sh
+      - -c
+      - >-
+        python scripts/connect_vehicle.py http://127.0.0.1:8000 paper-hexarotor
+        udpin://127.0.0.1:14550 &&
+        exec flightmargin sim missions/MAVSDK__qgroundcontrol_sample.plan
+        --url udpout:127.0.0.1:14550 --speedup 1
     depends_on:
       app:
         condition: service_healthy

@@ -57,7 +57,7 @@ def test_services_are_wired(compose: dict[str, Any]) -> None:
         assert env["REDIS_URL"] == "redis://redis:6379/0"
     # the simulated vehicle keeps MAVLink on loopback by sharing the app's network namespace
     assert services["vehicle"]["network_mode"] == "service:app"
-    assert "udpout:127.0.0.1:14550" in services["vehicle"]["command"]
+    assert "--url udpout:127.0.0.1:14550" in " ".join(services["vehicle"]["command"])
 
 
 def test_dockerfile_copies_paths_that_exist() -> None:
