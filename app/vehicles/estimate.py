@@ -61,6 +61,7 @@ from app.core.mission.evaluate import _power_band
 from app.core.mission.legs import plan_legs
 from app.core.mission.model import Mission
 from app.core.mission.profile import velocity_profile
+from app.core.mission.timing import MissionTiming
 from app.core.online import OnlineEstimator, OnlineSettings
 from app.core.vehicle import VehicleProfile
 from app.vehicles.telemetry import Sample
@@ -78,7 +79,7 @@ def initial_soc(vehicle: VehicleProfile, voltage_v: float, current_a: float) -> 
 def mission_ahead(mission: Mission, vehicle: VehicleProfile) -> MissionAhead:
     """The mission's velocity profile as segments to predict the rest with (PX4 numbering)."""
     nav = vehicle.navigation
-    prof = velocity_profile(plan_legs(mission, nav), nav)
+    prof = velocity_profile(plan_legs(mission, nav), nav, vehicle.flight_model)
     return MissionAhead(
         v_v_mps=prof.v_v_mps, v_h_mps=prof.v_h_mps, duration_s=prof.duration_s,
         item_index=np.asarray(prof.item_index, dtype=np.int64), seq_offset=PX4_SEQ_OFFSET,
@@ -137,6 +138,7 @@ class LiveEstimator:
         self._pending: list[Sample] = []
         self._cc_last: tuple[float, float] | None = None
         self._power_now_w = math.nan
+        self._seq_changes: list[tuple[float, int]] = []  # (time_s, mission_seq) as it changed
 
     # ------------------------------------------------------------------ inputs
 
@@ -145,6 +147,24 @@ class LiveEstimator:
         self.mission = mission
         self.mission_items = n_items
         self.ahead = None if mission is None else mission_ahead(mission, self.vehicle)
+        if self.online is not None:
+            self.online.timing = self._timing()
+
+    def _timing(self) -> MissionTiming | None:
+        """The in-flight mission-time correction for the mission (app.core.mission.timing)."""
+        a = self.ahead
+        if a is None:
+            return None
+        fm = self.vehicle.flight_model
+        timing = MissionTiming.for_profile(
+            a.item_index, a.v_v_mps, a.v_h_mps, a.duration_s,
+            flight_model_error_rel=None if fm is None else fm.time_error_rel,
+        )  # fmt: skip
+        # The items seen before the mission was known count too: replay their changes.
+        offset = PX4_SEQ_OFFSET if a.seq_offset is None else a.seq_offset
+        for t, seq in self._seq_changes:
+            timing.observe(t, seq + offset)
+        return timing
 
     def feed(self, sample: Sample) -> None:
         """One sample, in order (buffered until the warm-up is complete)."""
@@ -179,6 +199,7 @@ class LiveEstimator:
             sample_period_s=self.sample_period_s,
             soc0=self.soc0,
             settings=self.settings,
+            timing=self._timing(),
         )
 
     def _update(self, s: Sample) -> None:
@@ -189,6 +210,12 @@ class LiveEstimator:
             battery_valid=s.battery_valid,
         )  # fmt: skip
         self._power_now_w = state.power_now_w
+        if s.mission_seq >= 0:
+            if not self._seq_changes or self._seq_changes[-1][1] != s.mission_seq:
+                self._seq_changes.append((s.time_s, s.mission_seq))
+            if self.ahead is not None:
+                offset = PX4_SEQ_OFFSET if self.ahead.seq_offset is None else self.ahead.seq_offset
+                self.online.observe_mission_item(s.time_s, s.mission_seq + offset)
         if s.battery_valid:
             # Eq. (21) with the same held input as the EKF (u[k-1] over the interval).
             if self._cc_last is not None:
@@ -252,7 +279,8 @@ class LiveEstimator:
         else:
             vv = vh = dur = np.zeros(0)
         p = est.predict(vv, vh, dur)
-        t_rest = float(np.sum(dur))
+        # T_rest at the pace flown so far, as predict() used it
+        t_rest = float(np.sum(dur if est.timing is None else est.timing.scale(vv, vh, dur)))
         e_r, p_m = p.energy_required_j, p.mean_power_ahead_w
         if t_rest > 0:
             lo_w, hi_w, _ = _power_band(v, p_m, t_rest)
