@@ -1,5 +1,6 @@
 """Shared by the tests that talk MAVLink to the simulator over 127.0.0.1."""
 
+import asyncio
 import socket
 import threading
 import time
@@ -78,3 +79,25 @@ def wait_for(pred, timeout_s: float = 10.0):
             return value
         time.sleep(0.05)
     return pred()
+
+
+def run_async(coro):
+    """``asyncio.run(coro)`` in a thread of its own.
+
+    It works even when the calling thread already runs an event loop (Playwright's sync
+    API, used by the browser tests in the same session, leaves one running).
+    """
+    box: dict = {}
+
+    def target() -> None:
+        try:
+            box["value"] = asyncio.run(coro)
+        except BaseException as exc:  # re-raised in the caller
+            box["error"] = exc
+
+    thread = threading.Thread(target=target, name="run-async")
+    thread.start()
+    thread.join()
+    if "error" in box:
+        raise box["error"]
+    return box["value"]

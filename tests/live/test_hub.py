@@ -6,6 +6,7 @@ import asyncio
 import json
 
 from app.live.hub import Hub
+from tests.sim_link import run_async
 
 
 def _msg(vid: str, seq: int) -> dict:
@@ -32,7 +33,7 @@ def test_a_client_that_never_reads_loses_its_oldest_updates_and_slows_nobody():
         await asyncio.wait_for(reader, 5)
         return hub, stuck, got, other
 
-    hub, stuck, got, other = asyncio.run(main())
+    hub, stuck, got, other = run_async(main())
     assert got == list(range(1000))  # the reading client got every update, in order
     assert stuck.dropped == 1000 - 8 and len(stuck._queue) == 8
     assert [json.loads(t)["seq"] for t in stuck._queue] == list(range(992, 1000))  # the newest
@@ -68,7 +69,7 @@ def test_two_hubs_share_estimates_over_redis(redis_server):
             await a.stop()
             await b.stop()
 
-    got, own, latest_b, latest_c, fleet_c = asyncio.run(main())
+    got, own, latest_b, latest_c, fleet_c = run_async(main())
     assert got["seq"] == own["seq"] == 1
     assert latest_b == latest_c == got
     assert fleet_c["7"]["seq"] == 1

@@ -15,6 +15,7 @@ import websockets
 
 from tests.live.procs import ServerProcess, SimProcess, builtin_vehicle_id
 from tests.sim_link import free_port as free_udp_port
+from tests.sim_link import run_async
 
 
 def test_a_browser_on_process_b_sees_the_vehicle_process_a_holds(
@@ -52,7 +53,7 @@ def test_a_browser_on_process_b_sees_the_vehicle_process_a_holds(
                             pass
                 return got_one, got_fleet
 
-        got_one, got_fleet = asyncio.run(watch())
+        got_one, got_fleet = run_async(watch())
         assert sum(m["soc_ekf"] is not None for m in got_one) >= 5, (
             f"process B delivered {len(got_one)} estimates of the vehicle A holds"
         )

@@ -28,6 +28,7 @@ from app.vehicles.estimate import LiveEstimator
 from app.vehicles.session import record_samples
 from tests.live.procs import SimProcess, builtin_vehicle_id
 from tests.sim_link import free_port as free_udp_port
+from tests.sim_link import run_async
 
 FAULT_S = 150.0
 DELAY_S = 15.0
@@ -74,7 +75,7 @@ def test_rotor_fault_live_margin_falls_as_the_replay_of_the_same_flight(server, 
             sim.kill()
         return out
 
-    msgs = asyncio.run(fly())
+    msgs = run_async(fly())
     live = [m for m in msgs if m["flight_time_margin_s"] is not None and m["link"] == "live"]
     live_drop = _drop(
         [m["vehicle_time_s"] for m in live], [m["flight_time_margin_s"] for m in live]

@@ -15,7 +15,7 @@ import pytest
 from app.profiles import load_vehicle
 from app.vehicles.session import SessionSettings, VehicleSession, check_vehicle_url
 from tests.live_replay import assert_matches_replay, estimate_keys, replay_samples
-from tests.sim_link import VehicleRunner, free_port, validation_vehicle
+from tests.sim_link import VehicleRunner, free_port, run_async, validation_vehicle
 
 SPEEDUP = 10.0
 VEHICLE = load_vehicle("paper-hexarotor")
@@ -31,7 +31,7 @@ async def _wait(pred, timeout_s, what):
 
 
 def _run(coro):
-    return asyncio.run(asyncio.wait_for(coro, 90))
+    return run_async(asyncio.wait_for(coro, 90))
 
 
 def test_live_estimates_equal_a_replay_of_the_samples_fed():
