@@ -10,6 +10,7 @@ import numpy as np
 
 from app.core.mission.legs import plan_legs
 from app.core.mission.profile import velocity_profile
+from app.core.mission.timing import MissionTiming
 from app.core.online import OnlineEstimator
 
 KEYS = ("soc_ekf", "e_p_smoothed_w", "energy_required_j", "soc_final", "soc_min",
@@ -31,11 +32,18 @@ def replay_samples(samples, vehicle, *, soc0, sample_period_s, mission, at):
     ``samples`` are dicts with the estimator's inputs (``time_s``, ``v_v_mps``, ...,
     ``battery_valid``, ``mission_seq``), in order from index 0.
     """
-    est = OnlineEstimator(vehicle, sample_period_s=sample_period_s, soc0=soc0)
-    prof = None
+    prof = timing = None
     if mission is not None:
-        prof = velocity_profile(plan_legs(mission, vehicle.navigation), vehicle.navigation)
+        nav = vehicle.navigation
+        prof = velocity_profile(plan_legs(mission, nav), nav, vehicle.flight_model)
         item = np.asarray(prof.item_index)
+        fm = vehicle.flight_model
+        timing = MissionTiming.for_profile(
+            item, prof.v_v_mps, prof.v_h_mps, prof.duration_s,
+            flight_model_error_rel=None if fm is None else fm.time_error_rel,
+        )  # fmt: skip
+    # The in-flight time correction sees every mission item change (app.core.mission.timing).
+    est = OnlineEstimator(vehicle, sample_period_s=sample_period_s, soc0=soc0, timing=timing)
     want: dict[int, set[bool]] = {}
     for k, with_mission in at:
         want.setdefault(k, set()).add(with_mission)
@@ -46,6 +54,8 @@ def replay_samples(samples, vehicle, *, soc0, sample_period_s, mission, at):
             power_w=s["power_w"], voltage_v=_f(s["voltage_v"]), current_a=_f(s["current_a"]),
             thrust=_f(s["thrust"]), battery_valid=bool(s["battery_valid"]),
         )  # fmt: skip
+        if s["mission_seq"] >= 0:
+            est.observe_mission_item(s["time_s"], s["mission_seq"] + 1)  # PX4 numbering
         for with_mission in want.get(k, ()):
             if with_mission and prof is not None and s["mission_seq"] >= 0:
                 sel = item >= s["mission_seq"] + 1  # PX4: seq = item index - 1

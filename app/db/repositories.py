@@ -9,6 +9,7 @@ else by keyword; errors are the services' domain errors (:class:`NotFound`,
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import uuid
@@ -217,6 +218,7 @@ class VehicleFields:
     mavlink_url: str | None = None
     thrust_voltage_alpha: tuple[float, float] | None = None
     description: str = ""
+    flight_model: dict[str, Any] | None = None
 
     @classmethod
     def from_profile(cls, profile: VehicleProfile, *, mavlink_url: str | None) -> VehicleFields:
@@ -229,6 +231,7 @@ class VehicleFields:
             mavlink_url=mavlink_url,
             thrust_voltage_alpha=profile.thrust_voltage_alpha,
             description=profile.description,
+            flight_model=None if profile.flight_model is None else profile.flight_model.to_dict(),
         )
 
 
@@ -241,6 +244,11 @@ def _profile_document(
     """The vehicle as the services' vehicle document, validated by ``parse_vehicle``."""
     where = f"vehicle {row_id}" if row_id is not None else "vehicle"
     try:
+        flight_model = None
+        if fields.flight_model is not None:
+            from app.core.mission.flight_model import FlightModel
+
+            flight_model = FlightModel.from_dict(dict(fields.flight_model))
         profile = VehicleProfile(
             name=fields.name,
             description=fields.description,
@@ -251,22 +259,49 @@ def _profile_document(
             mass_kg=fields.mass_kg,
             rotors=fields.rotors,
             thrust_voltage_alpha=fields.thrust_voltage_alpha,
+            flight_model=flight_model,
         )
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
         raise InvalidInput(str(exc), location=[where]) from None
     document = dump_vehicle(profile)
     parse_vehicle(document, source=where)  # the same bounds as a profile file
     return document
 
 
+def _version(row: VehicleRow) -> tuple[Any, ...]:
+    # every update moves updated_at (onupdate), so this names one content of each row
+    return (
+        row.id, row.updated_at, row.battery.id, row.battery.updated_at,
+        row.power_model.id, row.power_model.updated_at,
+    )  # fmt: skip
+
+
+_PROFILES: dict[tuple[Any, ...], tuple[dict[str, Any], VehicleProfile]] = {}
+_PROFILE_CACHE_SIZE = 64
+
+
+def _cached(row: VehicleRow) -> tuple[dict[str, Any], VehicleProfile]:
+    """The validated document and profile of a stored vehicle, reused while its rows are
+    unchanged (validating three documents costs more than evaluating a mission)."""
+    key = _version(row)
+    hit = _PROFILES.get(key)
+    if hit is None:
+        document = _profile_document(row.id, _fields_of(row), row.battery, row.power_model)
+        hit = (document, parse_vehicle(document, source=f"vehicle {row.id}"))
+        if len(_PROFILES) >= _PROFILE_CACHE_SIZE:
+            _PROFILES.pop(next(iter(_PROFILES)))
+        _PROFILES[key] = hit
+    return copy.deepcopy(hit[0]), hit[1]
+
+
 def vehicle_document(row: VehicleRow) -> dict[str, Any]:
     """The full profile document of a stored vehicle (what ``make-vehicle`` writes)."""
-    fields = _fields_of(row)
-    return _profile_document(row.id, fields, row.battery, row.power_model)
+    return _cached(row)[0]
 
 
 def vehicle_profile(row: VehicleRow) -> VehicleProfile:
-    return parse_vehicle(vehicle_document(row), source=f"vehicle {row.id}")
+    """The stored vehicle as the core's frozen :class:`VehicleProfile`."""
+    return _cached(row)[1]
 
 
 def _fields_of(row: VehicleRow) -> VehicleFields:
@@ -280,6 +315,7 @@ def _fields_of(row: VehicleRow) -> VehicleFields:
         mavlink_url=row.mavlink_url,
         thrust_voltage_alpha=None if alpha is None else (float(alpha[0]), float(alpha[1])),
         description=row.description,
+        flight_model=None if row.flight_model is None else dict(row.flight_model),
     )
 
 
@@ -320,6 +356,7 @@ def create_vehicle(
         thrust_voltage_alpha=(
             None if fields.thrust_voltage_alpha is None else list(fields.thrust_voltage_alpha)
         ),
+        flight_model=document.get("flight_model"),
         builtin=builtin,
     )
     session.add(row)
@@ -380,6 +417,7 @@ def update_vehicle(
     row.navigation = fields.navigation
     alpha = fields.thrust_voltage_alpha
     row.thrust_voltage_alpha = None if alpha is None else list(alpha)
+    row.flight_model = fields.flight_model
     row.battery = battery
     row.power_model = power_model
     session.flush()

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, Response, UploadFile, status
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import PageDep, SessionDep, SettingsDep
+from app.api.deps import PageDep, PathId, SessionDep, SettingsDep
 from app.api.errors import CONFLICT, NOT_FOUND
 from app.api.routes.evaluations import evaluation_out
 from app.api.schemas import EvaluationCreate, EvaluationOut, MissionDetail, MissionOut
@@ -50,7 +50,7 @@ async def upload_mission(
 
 
 @router.get("/{mission_id}", response_model=MissionDetail, responses=NOT_FOUND)
-def get_mission(mission_id: int, session: SessionDep) -> MissionDetail:
+def get_mission(mission_id: PathId, session: SessionDep) -> MissionDetail:
     return MissionDetail.model_validate(repo.get_mission(session, mission_id=mission_id))
 
 
@@ -62,7 +62,7 @@ def get_mission(mission_id: int, session: SessionDep) -> MissionDetail:
     },
     response_class=Response,
 )
-def download_mission(mission_id: int, session: SessionDep) -> Response:
+def download_mission(mission_id: PathId, session: SessionDep) -> Response:
     row = repo.get_mission(session, mission_id=mission_id)
     safe = row.filename.replace('"', "")
     return Response(
@@ -75,7 +75,7 @@ def download_mission(mission_id: int, session: SessionDep) -> Response:
 @router.delete(
     "/{mission_id}", status_code=status.HTTP_204_NO_CONTENT, responses={**NOT_FOUND, **CONFLICT}
 )
-def delete_mission(mission_id: int, session: SessionDep) -> Response:
+def delete_mission(mission_id: PathId, session: SessionDep) -> Response:
     repo.delete_mission(session, mission_id=mission_id)
     session.commit()
     return Response(status_code=status.HTTP_204_NO_CONTENT)
@@ -89,16 +89,20 @@ def delete_mission(mission_id: int, session: SessionDep) -> Response:
     summary="Go/no-go: is there enough battery for this mission on this vehicle?",
 )
 def create_evaluation(
-    mission_id: int, body: EvaluationCreate, session: SessionDep
+    mission_id: PathId, body: EvaluationCreate, session: SessionDep
 ) -> EvaluationOut:
     mission_row = repo.get_mission(session, mission_id=mission_id)
     vehicle_row = repo.referenced(
         lambda: repo.get_vehicle(session, vehicle_id=body.vehicle_id), field="vehicle_id"
     )
-    # the stored file is parsed again exactly as the CLI parses a file
-    mission = parse_mission(mission_row.content, filename=mission_row.filename)
-    document = repo.vehicle_document(vehicle_row)
+    content, filename = mission_row.content, mission_row.filename
+    mission_key, vehicle_key = mission_row.id, vehicle_row.id
+    # end the read transaction before the computation: on SQLite it holds the lock
+    session.commit()
+    document = repo.vehicle_document(vehicle_row)  # loaded rows: no query
     vehicle = repo.vehicle_profile(vehicle_row)
+    # the stored file is parsed again exactly as the CLI parses a file
+    mission = parse_mission(content, filename=filename)
     report = evaluate(
         mission,
         vehicle,
@@ -108,8 +112,8 @@ def create_evaluation(
     )
     row = repo.create_evaluation(
         session,
-        mission_id=mission_row.id,
-        vehicle_id=vehicle_row.id,
+        mission_id=mission_key,
+        vehicle_id=vehicle_key,
         soc0=report.soc0,
         rested_voltage_v=body.rested_voltage_v,
         extra_hover_s=body.extra_hover_s,
@@ -122,7 +126,7 @@ def create_evaluation(
 
 @router.get("/{mission_id}/evaluations", response_model=list[EvaluationOut], responses=NOT_FOUND)
 def list_mission_evaluations(
-    mission_id: int, session: SessionDep, page: PageDep
+    mission_id: PathId, session: SessionDep, page: PageDep
 ) -> list[EvaluationOut]:
     repo.get_mission(session, mission_id=mission_id)
     limit, offset = page
