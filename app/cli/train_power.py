@@ -32,7 +32,8 @@ def register(subparsers: Any) -> None:
         description=(
             "Train subsystems 1 and 2 of the power model on the in-flight samples of the "
             "given logs (PX4 .ulg, ArduPilot .bin/.log or record CSV; LOG@START:END for a "
-            "window). Without --validation the last 30% of every flight is held out."
+            "window). Model selection holds out whole flights (leave one flight out; one "
+            "log alone is cut into contiguous blocks), or the --validation logs."
         ),
     )
     p.add_argument("logs", nargs="+", metavar="LOG", help="training flight logs")
@@ -59,6 +60,14 @@ def register(subparsers: Any) -> None:
         type=int,
         default=os.cpu_count() or 1,
         help="parallel worker processes (default: one per CPU; the model does not depend on it)",
+    )
+    p.add_argument(
+        "--model",
+        choices=("auto", "fuzzy", "linear"),
+        default="auto",
+        help="which model to write: the fuzzy cascade, the linear cascade (regression on "
+        "v_v, v_h, v_h^2, plus e~_p for subsystem 2), or auto: the one with the lower "
+        "held-out error (default)",
     )
     p.add_argument("--out", required=True, help="model JSON to write")
     p.add_argument("--no-progress", action="store_true", help="do not draw the progress bar")
@@ -124,6 +133,28 @@ def _check_out(path: str) -> None:
         raise UserError(f"--out {path}: the file exists and is not writable")
 
 
+def _print_baselines(b: dict[str, Any]) -> None:
+    """The held-out errors beside the baselines, and which model was written."""
+    print(f"held out: {b['holdout']}")
+    print("held-out mean |e_p|, W     fuzzy  constant  linear(v_v,v_h,v_h^2)  linear+e_p")
+    t1, t2 = b["subsystem1_targets"], b["subsystem2_targets"]
+    print(
+        f"  subsystem 1 targets   {t1['fuzzy_w']:7.2f}  {t1['constant_w']:8.2f}  "
+        f"{t1['linear_w']:21.2f}  {'':>10}  ({t1['n_samples']} samples)"
+    )
+    print(
+        f"  subsystem 2 targets   {t2['fuzzy_w']:7.2f}  {t2['constant_w']:8.2f}  "
+        f"{t2['linear_w']:21.2f}  {t2['linear_cascade_w']:10.2f}  ({t2['n_samples']} samples)"
+    )
+    if not b["fuzzy_beats_linear_cascade"]:
+        print(
+            "warning: the fuzzy model does NOT beat the linear regression on held-out "
+            f"flights ({t2['fuzzy_w']:.2f} W against {t2['linear_cascade_w']:.2f} W)"
+        )
+    how = "chosen by --model auto" if b["model_setting"] == "auto" else "as asked by --model"
+    print(f"model written: {b['model']} ({how})")
+
+
 def run(args: argparse.Namespace) -> int:
     if args.particles < 2 or args.iterations < 1:
         raise UserError("--particles must be >= 2 and --iterations >= 1")
@@ -152,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
         )
     kw: dict[str, Any] = {
         "n_particles": args.particles, "n_iterations": args.iterations,
-        "workers": args.workers,
+        "workers": args.workers, "model": args.model,
     }  # fmt: skip
     if args.maf_window is not None:
         kw["maf_window"] = args.maf_window
@@ -186,8 +217,8 @@ def run(args: argparse.Namespace) -> int:
     t1, t2 = model.training["subsystem1"], model.training["subsystem2"]
     v = model.validation
     print(f"samples: {len(samples)} in flight ({samples.sample_period_s:g} s period)")
-    print(f"subsystem 1: M1 = {t1['clusters']} clusters, m1 = {t1['fcm_exponent_m']:.3f}")
-    print(f"subsystem 2: M2 = {t2['clusters']} clusters, m2 = {t2['fcm_exponent_m']:.3f}")
+    print(f"subsystem 1: M1 = {t1['clusters']} clusters, m1 = {t1['fcm_exponent_m']:.3f} (fuzzy)")
+    print(f"subsystem 2: M2 = {t2['clusters']} clusters, m2 = {t2['fcm_exponent_m']:.3f} (fuzzy)")
     print(
         f"validation |e_p|: mean {v['mean_abs_error_w']:.2f} W, max {v['max_abs_error_w']:.2f} W "
         f"({v['n_samples']} samples)"
@@ -198,5 +229,6 @@ def run(args: argparse.Namespace) -> int:
             f"subsystem 1 validation |e_p|: mean {s1['mean_abs_error_w']:.2f} W, "
             f"max {s1['max_abs_error_w']:.2f} W"
         )
+    _print_baselines(model.training["baselines"])
     print(f"trained in {time.perf_counter() - started:.1f} s; wrote {args.out}")
     return 0

@@ -26,6 +26,23 @@ from app.core.fuzzy import rule_outputs, ts_output
 
 FloatArray = NDArray[np.float64]
 
+INPUT_NAMES = ("v_v_mps", "v_h_mps", "v_h_sq_m2ps2", "e_p_w")
+"""Inputs a subsystem may use: the paper's ``v_v, v_h`` (and ``e_p`` for subsystem 2),
+and ``v_h^2`` for the linear model (``train-power --model linear``)."""
+
+
+def input_matrix(
+    inputs: tuple[str, ...], v_v_mps: ArrayLike, v_h_mps: ArrayLike, e_p_w: ArrayLike = 0.0
+) -> FloatArray:
+    """Columns named by ``inputs`` (see :data:`INPUT_NAMES`), shape (N, len(inputs))."""
+    vv, vh, ep = np.broadcast_arrays(
+        np.asarray(v_v_mps, dtype=float), np.asarray(v_h_mps, dtype=float),
+        np.asarray(e_p_w, dtype=float),
+    )  # fmt: skip
+    vv, vh, ep = vv.ravel(), vh.ravel(), ep.ravel()
+    cols = {"v_v_mps": vv, "v_h_mps": vh, "v_h_sq_m2ps2": vh * vh, "e_p_w": ep}
+    return np.column_stack([cols[name] for name in inputs])
+
 
 @dataclass(frozen=True, eq=False)
 class FuzzySubsystem:
@@ -62,6 +79,9 @@ class FuzzySubsystem:
             )
         if not self.m > 1.0:
             raise ValueError(f"FCM exponent m must be > 1, got {self.m}")
+        unknown = [name for name in self.inputs if name not in INPUT_NAMES]
+        if unknown:
+            raise ValueError(f"unknown subsystem input(s) {unknown}; known: {INPUT_NAMES}")
 
     @property
     def n_clusters(self) -> int:
@@ -154,21 +174,15 @@ class PowerModel:
 
     def power_now_w(self, v_v_mps: ArrayLike, v_h_mps: ArrayLike) -> FloatArray:
         """Subsystem 1, Eq. (13): power for the present velocities, shape (N,)."""
-        vv, vh = np.broadcast_arrays(
-            np.asarray(v_v_mps, dtype=float), np.asarray(v_h_mps, dtype=float)
-        )
-        return self.subsystem1.predict(np.column_stack([vv.ravel(), vh.ravel()]))
+        return self.subsystem1.predict(input_matrix(self.subsystem1.inputs, v_v_mps, v_h_mps))
 
     def power_ahead_w(
         self, v_v_mps: ArrayLike, v_h_mps: ArrayLike, e_p_w: ArrayLike = 0.0
     ) -> FloatArray:
         """Subsystem 2, Eq. (16): power of future segments given the smoothed error."""
-        vv, vh, ep = np.broadcast_arrays(
-            np.asarray(v_v_mps, dtype=float),
-            np.asarray(v_h_mps, dtype=float),
-            np.asarray(e_p_w, dtype=float),
+        return self.subsystem2.predict(
+            input_matrix(self.subsystem2.inputs, v_v_mps, v_h_mps, e_p_w)
         )
-        return self.subsystem2.predict(np.column_stack([vv.ravel(), vh.ravel(), ep.ravel()]))
 
     def energy_required_j(
         self,

@@ -7,6 +7,16 @@ chunks of ``chunk_size`` particles: the particles of a chunk move with the same 
 best and are evaluated together; the global best is updated before the next chunk
 moves. ``chunk_size=1`` is the fully asynchronous PSO; ``chunk_size=n_particles`` the
 synchronous one.
+
+More candidates in flight than ``chunk_size``, without changing the result: before a
+chunk is evaluated, ``prefetch`` receives the positions the next particles of the same
+iteration WOULD take if the global best did not change (up to ``lookahead`` particles,
+the current chunk included). Their random factors are drawn at the start of each
+iteration, in the order the sequential swarm draws them, so the speculative positions
+are bit-for-bit the ones the swarm takes whenever the global best stays put (late
+iterations, mostly); when it does change, the speculative evaluations are merely
+wasted (or reused by a cache). The result therefore depends on ``chunk_size`` but not
+on ``lookahead`` or on how many processes evaluate the costs.
 """
 
 from __future__ import annotations
@@ -21,6 +31,9 @@ FloatArray = NDArray[np.float64]
 
 BatchCost = Callable[[FloatArray], Sequence[float] | FloatArray]
 """Maps positions, shape (K, n), to K costs."""
+
+Prefetch = Callable[[FloatArray], None]
+"""Told positions, shape (K, n), whose costs will probably be asked for soon."""
 
 Progress = Callable[[int, int, float, FloatArray], None]
 """Called after each iteration with (iteration, n_iterations, best_cost, best_position)."""
@@ -67,6 +80,8 @@ def pso_minimize(
     c2: float = 2.05,
     chunk_size: int = 2,
     progress: Progress | None = None,
+    prefetch: Prefetch | None = None,
+    lookahead: int = 0,
 ) -> PsoResult:
     """Minimise ``cost`` over the box [lower, upper] with constriction PSO.
 
@@ -92,6 +107,12 @@ def pso_minimize(
         Particles moved between global-best updates (see the module docstring).
     progress : callable, optional
         Called after every iteration.
+    prefetch : callable, optional
+        Told the speculative positions of the next ``lookahead`` particles before each
+        chunk is evaluated (see the module docstring).
+    lookahead : int
+        Particles whose positions are passed to ``prefetch``; <= ``chunk_size`` (or no
+        ``prefetch``) evaluates chunk by chunk.
     """
     lo = np.asarray(lower, dtype=float).ravel()
     hi = np.asarray(upper, dtype=float).ravel()
@@ -112,20 +133,36 @@ def pso_minimize(
     g_position, g_cost = best_positions[g].copy(), float(best_costs[g])
 
     history = np.empty(n_iterations)
+    starts = list(range(0, n_particles, chunk_size))
+
+    def move(
+        idx: NDArray[np.int64], r1: FloatArray, r2: FloatArray, g: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        v = chi * (
+            velocities[idx]
+            + c1 * r1 * (best_positions[idx] - positions[idx])
+            + c2 * r2 * (g - positions[idx])
+        )  # Eq. (10)
+        p = positions[idx] + v  # Eq. (12)
+        outside = (p < lo) | (p > hi)
+        v[outside] = 0.0
+        return np.clip(p, lo, hi), v
+
     for iteration in range(n_iterations):
-        for start in range(0, n_particles, chunk_size):
-            idx = np.arange(start, min(start + chunk_size, n_particles))
-            r1 = rng.random((idx.size, dim))
-            r2 = rng.random((idx.size, dim))
-            v = chi * (
-                velocities[idx]
-                + c1 * r1 * (best_positions[idx] - positions[idx])
-                + c2 * r2 * (g_position - positions[idx])
-            )  # Eq. (10)
-            p = positions[idx] + v  # Eq. (12)
-            outside = (p < lo) | (p > hi)
-            v[outside] = 0.0
-            positions[idx] = np.clip(p, lo, hi)
+        chunks = [np.arange(a, min(a + chunk_size, n_particles)) for a in starts]
+        # the draws of the sequential swarm, in its order: r1 then r2 for every chunk
+        draws = [(rng.random((c.size, dim)), rng.random((c.size, dim))) for c in chunks]
+        for j, idx in enumerate(chunks):
+            if prefetch is not None and lookahead > idx.size:
+                ahead, count = [], 0
+                for jj in range(j, len(chunks)):
+                    if count >= lookahead:
+                        break
+                    ahead.append(move(chunks[jj], *draws[jj], g_position)[0])
+                    count += chunks[jj].size
+                prefetch(np.vstack(ahead))
+            p, v = move(idx, *draws[j], g_position)
+            positions[idx] = p
             velocities[idx] = v
             chunk_costs = np.asarray(cost(positions[idx]), dtype=float)
             n_evaluations += idx.size

@@ -14,7 +14,8 @@ Rule for a sample to be used (all must hold):
    Eq. (15) keep their meaning; the battery log rate bounds what the model can learn).
 
 Each contiguous run of kept samples is one stretch (``flight_id``) so the moving average
-never bridges a gap.
+never bridges a gap; each record is one flight (``log_id``), the unit that training holds
+out to validate on.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.core.power_training import PowerSamples
+from app.core.power_samples import PowerSamples
 from app.core.record import FlightRecord
 
 SETTLE_S = 3.0
@@ -88,10 +89,10 @@ def power_samples(
     ValueError
         Records on different clocks, or no usable sample at all.
     """
-    vv, vh, pw, fid, sels = [], [], [], [], []
+    vv, vh, pw, fid, lid, sels = [], [], [], [], [], []
     periods = set()
     next_id = first_flight_id
-    for rec in records:
+    for n_rec, rec in enumerate(records):
         keep, sel = in_flight_mask(rec)
         sels.append(sel)
         t = rec["time_s"]
@@ -105,6 +106,7 @@ def power_samples(
             vh.append(rec["v_h_mps"][sl])
             pw.append(rec["power_w"][sl])
             fid.append(np.full(stop - start, next_id))
+            lid.append(np.full(stop - start, first_flight_id + n_rec))
             next_id += 1
     if len(periods) > 1:
         raise ValueError(f"records have different sample periods: {sorted(periods)} s")
@@ -121,6 +123,7 @@ def power_samples(
             power_w=np.concatenate(pw),
             flight_id=np.concatenate(fid),
             sample_period_s=periods.pop(),
+            log_id=np.concatenate(lid),
         ),
         sels,
     )

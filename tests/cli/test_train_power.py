@@ -14,7 +14,7 @@ def test_train_power_prints_choice_and_validation(tmp_path: Path, capsys) -> Non
     out = tmp_path / "m.json"
     args = ["train-power", f"{MECH}@0:70", "--validation", f"{MECH}@70:93"]
     args += ["--particles", "6", "--iterations", "4", "--seed", "1", "--out", str(out)]
-    status = main(args)
+    status = main([*args, "--model", "fuzzy"])
     cap = capsys.readouterr()
     assert status == 0, cap.err
     assert "subsystem 1: M1 = " in cap.out and "m1 = " in cap.out
@@ -30,7 +30,7 @@ def test_train_power_prints_choice_and_validation(tmp_path: Path, capsys) -> Non
     # J2 = 18.788 + 0.5 * 17).
     t, v = data["training"], data["validation"]
     w1, w2 = t["settings"]["w1"], t["settings"]["w2"]
-    assert (w1, w2) == (1.0, 0.5)  # the defaults (ERRATA 6)
+    assert (w1, w2) == (1.0, 0.05)  # the defaults (ERRATA 6)
     maes = {"subsystem1": v["subsystem1"]["mean_abs_error_w"], "subsystem2": v["mean_abs_error_w"]}
     for name, mae in maes.items():
         assert t[name]["cost"] == pytest.approx(w1 * mae + w2 * t[name]["clusters"], rel=1e-12)
@@ -40,6 +40,29 @@ def test_train_power_prints_choice_and_validation(tmp_path: Path, capsys) -> Non
     assert f"validation |e_p|: mean {v['mean_abs_error_w']:.2f} W" in cap.out
     assert data["training"]["seed"] == 1
     assert data["training"]["validation_logs"] == [f"{MECH}@70:93"]
+    # the baselines on the same held-out samples, printed and stored
+    b = data["training"]["baselines"]
+    assert b["holdout"] == "separate validation flights (1)" and b["model"] == "fuzzy"
+    t2 = b["subsystem2_targets"]
+    assert t2["fuzzy_w"] == pytest.approx(v["mean_abs_error_w"], rel=1e-12)
+    assert f"subsystem 2 targets   {t2['fuzzy_w']:7.2f}  {t2['constant_w']:8.2f}" in cap.out
+    assert "model written: fuzzy (as asked by --model)" in cap.out
+    assert ("does NOT beat" in cap.out) == (not b["fuzzy_beats_linear_cascade"])
+
+
+def test_train_power_linear_model_replays(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "lin.json"
+    args = ["train-power", f"{MECH}@0:70", "--particles", "4", "--iterations", "2"]
+    assert main([*args, "--model", "linear", "--out", str(out)]) == 0
+    cap = capsys.readouterr().out
+    assert "model written: linear (as asked by --model)" in cap
+    assert "one flight only: 4 contiguous blocks" in cap
+    data = json.loads(out.read_text())
+    assert data["subsystem1"]["clusters"] == 1
+    assert data["subsystem1"]["inputs"] == ["v_v_mps", "v_h_mps", "v_h_sq_m2ps2"]
+    model = PowerModel.from_dict(data)
+    hover = model.energy_required_j([0.0], [0.0], [60.0])  # one-rule subsystems evaluate
+    assert hover == pytest.approx(60.0 * data["subsystem2"]["consequents"][0][4], rel=1e-9)
 
 
 def test_train_power_errors(tmp_path: Path, capsys) -> None:

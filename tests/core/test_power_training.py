@@ -23,7 +23,12 @@ def synthetic_flights(rng, n=4000, flights=4):
     return PowerSamples(v_v, v_h, power, np.arange(n) // (n // flights), 0.1)
 
 
-SMALL = TrainingSettings(n_particles=8, n_iterations=6, clusters_bounds=(2, 6), maf_window=20)
+# The end-of-flight split, the old w2 and the fuzzy model: the figures below were measured
+# with them before held-out-flight validation (tests/core/test_power_heldout.py).
+SMALL = TrainingSettings(
+    n_particles=8, n_iterations=6, clusters_bounds=(2, 6), maf_window=20, w2=0.5,
+    holdout="end-of-flight", model="fuzzy",
+)  # fmt: skip
 
 
 def test_training_learns_the_power_surface_and_reports_progress():

@@ -64,3 +64,28 @@ def test_chunks_are_evaluated_together():
     pso_minimize(cost, [-1.0], [1.0], np.random.default_rng(0), n_particles=5, n_iterations=2,
                  chunk_size=2)  # fmt: skip
     assert sizes == [5, 2, 2, 1, 2, 2, 1]
+
+
+def test_prefetch_sees_the_positions_the_swarm_then_takes() -> None:
+    """Speculation changes what is evaluated early, never the swarm's path."""
+
+    def sphere(p):  # type: ignore[no-untyped-def]
+        return np.sum((np.asarray(p) - 0.3) ** 2, axis=1)
+
+    plain = pso_minimize(sphere, [-1, -1], [1, 1], np.random.default_rng(5), n_particles=8,
+                         n_iterations=5, chunk_size=2)  # fmt: skip
+    told: list[tuple[float, ...]] = []
+    asked: list[tuple[float, ...]] = []
+
+    def cost(p):  # type: ignore[no-untyped-def]
+        asked.extend(map(tuple, p))
+        return sphere(p)
+
+    spec = pso_minimize(cost, [-1, -1], [1, 1], np.random.default_rng(5), n_particles=8,
+                        n_iterations=5, chunk_size=2,
+                        prefetch=lambda p: told.extend(map(tuple, p)), lookahead=6)  # fmt: skip
+    np.testing.assert_array_equal(plain.history, spec.history)
+    np.testing.assert_array_equal(plain.best_position, spec.best_position)
+    assert len(told) > len(asked) - 8  # up to 6 per chunk told ahead
+    hits = len(set(asked[8:]) & set(told))
+    assert hits == len(asked) - 8  # every moved position was told before it was asked
