@@ -146,13 +146,17 @@ def _print_baselines(b: dict[str, Any]) -> None:
         f"  subsystem 2 targets   {t2['fuzzy_w']:7.2f}  {t2['constant_w']:8.2f}  "
         f"{t2['linear_w']:21.2f}  {t2['linear_cascade_w']:10.2f}  ({t2['n_samples']} samples)"
     )
-    if not b["fuzzy_beats_linear_cascade"]:
+    best_linear = min(t2["linear_w"], t2["linear_cascade_w"])
+    if not b["fuzzy_beats_linear"]:
         print(
             "warning: the fuzzy model does NOT beat the linear regression on held-out "
-            f"flights ({t2['fuzzy_w']:.2f} W against {t2['linear_cascade_w']:.2f} W)"
+            f"data ({t2['fuzzy_w']:.2f} W against {best_linear:.2f} W)"
         )
+    for kind, why in b.get("refused", {}).items():
+        print(f"warning: the {kind} model was refused: {why}")
     how = "chosen by --model auto" if b["model_setting"] == "auto" else "as asked by --model"
-    print(f"model written: {b['model']} ({how})")
+    kind = b["linear_model"] if b["model"] == "linear" else "fuzzy"
+    print(f"model written: {kind} ({how})")
 
 
 def run(args: argparse.Namespace) -> int:

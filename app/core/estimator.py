@@ -31,10 +31,15 @@ from numpy.typing import NDArray
 
 from app.core.battery.ekf import EkfNoise
 from app.core.online import OnlineEstimator, OnlineSettings, Prediction
+from app.core.power import EnergyToEnd, moving_average
 from app.core.record import FlightRecord
 from app.core.vehicle import VehicleProfile
 
 FloatArray = NDArray[np.float64]
+
+DIRECT_ENERGY_LIMIT = 20_000_000
+"""Above this many (waypoint, segment) evaluations, "the rest of the flight" uses
+:class:`app.core.power.EnergyToEnd` (O(N) instead of O(W N)); below it, the direct sum."""
 
 
 @dataclass(frozen=True)
@@ -421,6 +426,15 @@ def replay_flight(
     alpha_wp = np.full((wp.size, 2), np.nan)
     is_wp = np.zeros(t.size, dtype=bool)
     is_wp[wp] = True
+    to_end: EnergyToEnd | None = None
+    if mission is None and wp.size * t.size > DIRECT_ENERGY_LIMIT:
+        # the online e~_p (Eqs. (14)-(15)) vectorised, only to place the grid
+        model = vehicle.power_model
+        window = max(1, round(model.maf_window * model.sample_period_s / dt))
+        e_s = moving_average(power - model.power_now_w(v_v, v_h), window)[wp]
+        to_end = EnergyToEnd.build(
+            model, v_v[:-1], v_h[:-1], seg_dt, wp, (float(e_s.min()), float(e_s.max()))
+        )
     for k in range(t.size):
         state = online.update(
             time_s=float(t[k]), v_v_mps=float(v_v[k]), v_h_mps=float(v_h[k]),
@@ -430,7 +444,13 @@ def replay_flight(
         soc_ekf[k], p_hat1[k], e_p[k] = state.soc, state.power_now_w, state.e_p_smoothed_w
         if is_wp[k]:
             alpha_wp[len(predictions)] = state.alpha
-            if mission is None:
+            e_r = None
+            if to_end is not None:
+                e_r = to_end.energy_j(len(predictions), state.e_p_smoothed_w)
+            if e_r is not None:
+                rest = [float(t[-1] - t[k])]
+                predictions.append(online.predict([0.0], [0.0], rest, energy_required_j=e_r))
+            elif mission is None:
                 predictions.append(online.predict(v_v[k:-1], v_h[k:-1], seg_dt[k:]))
             else:
                 sel = mission.item_index >= seq[k] + seq_offset

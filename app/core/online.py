@@ -255,15 +255,22 @@ class OnlineEstimator:
         duration_s: ArrayLike,
         *,
         fallback_power_w: float | None = None,
+        energy_required_j: float | None = None,
     ) -> Prediction:
         """E^_R and the margin for the segments ahead (Eqs. (16)-(17), (34)-(39)).
 
         ``fallback_power_w`` is P_m when nothing is ahead (a manual flight, E^_R = 0);
-        by default subsystem 2's hover power with the current e~_p.
+        by default subsystem 2's hover power with the current e~_p. ``energy_required_j``
+        is E^_R already computed for these segments (replay's
+        :class:`app.core.power.EnergyToEnd`); the segments then only give the time.
         """
         model = self.vehicle.power_model
         t = np.asarray(duration_s, dtype=float).ravel()
-        e_r = model.energy_required_j(v_v_mps, v_h_mps, t, self.e_p_smoothed_w)
+        e_r = (
+            model.energy_required_j(v_v_mps, v_h_mps, t, self.e_p_smoothed_w)
+            if energy_required_j is None
+            else float(energy_required_j)
+        )
         rest = float(np.sum(t))
         if fallback_power_w is None:
             fallback_power_w = float(model.power_ahead_w([0.0], [0.0], self.e_p_smoothed_w)[0])

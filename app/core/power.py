@@ -221,3 +221,70 @@ class PowerModel:
             validation=dict(data.get("validation", {})),
             training=dict(data.get("training", {})),
         )
+
+
+@dataclass(frozen=True, eq=False)
+class EnergyToEnd:
+    """E^_R of Eq. (17) over "the rest of the flight" from many start samples, in O(N G).
+
+    Replaying a flight with its own velocities asks, at each of W waypoints, for
+    ``sum_{i >= k} P2(v_i, e~_p(k)) dt_i``; evaluated directly that is O(W N), quadratic
+    in the record's length. Subsystem 2 is smooth in its e~_p input, so the suffix sums
+    are computed on a grid of G error values (:meth:`build`: G passes over the N
+    samples) and interpolated in e~_p by a cubic through the 4 nearest grid values
+    (error O(h^4) in the grid step h). Values outside the grid return None (the caller
+    evaluates them directly).
+
+    Attributes
+    ----------
+    start_index : ndarray of int, shape (W,)
+    grid_w : ndarray, shape (G,)
+    suffix_j : ndarray, shape (G, W)
+        Energy from each start to the end for each grid value of e~_p.
+    """
+
+    start_index: NDArray[np.int64]
+    grid_w: FloatArray
+    suffix_j: FloatArray
+
+    @classmethod
+    def build(
+        cls,
+        model: PowerModel,
+        v_v_mps: ArrayLike,
+        v_h_mps: ArrayLike,
+        duration_s: ArrayLike,
+        start_index: ArrayLike,
+        e_p_range_w: tuple[float, float],
+        n_grid: int = 257,
+    ) -> EnergyToEnd:
+        """Suffix sums for segments ``i`` (shape (S,)) from each ``start_index``."""
+        vv = np.asarray(v_v_mps, dtype=float).ravel()
+        vh = np.asarray(v_h_mps, dtype=float).ravel()
+        t = np.asarray(duration_s, dtype=float).ravel()
+        starts = np.asarray(start_index, dtype=np.int64).ravel()
+        lo, hi = e_p_range_w
+        pad = max(1.0, 0.05 * (hi - lo))
+        grid = np.linspace(lo - pad, hi + pad, n_grid)
+        suffix = np.empty((n_grid, starts.size))
+        for g, e in enumerate(grid):  # G passes, each O(S)
+            energy = model.power_ahead_w(vv, vh, e) * t
+            tail = np.concatenate([np.cumsum(energy[::-1])[::-1], [0.0]])
+            suffix[g] = tail[np.minimum(starts, t.size)]
+        return cls(start_index=starts, grid_w=grid, suffix_j=suffix)
+
+    def energy_j(self, which: int, e_p_w: float) -> float | None:
+        """E^_R from start number ``which`` at error ``e_p_w``; None outside the grid."""
+        grid = self.grid_w
+        if not grid[0] <= e_p_w <= grid[-1]:
+            return None
+        j = int(np.clip(np.searchsorted(grid, e_p_w) - 2, 0, grid.size - 4))
+        xs, ys = grid[j : j + 4], self.suffix_j[j : j + 4, which]
+        total = 0.0
+        for a in range(4):  # Lagrange cubic through 4 grid points
+            w = 1.0
+            for b in range(4):
+                if b != a:
+                    w *= (e_p_w - xs[b]) / (xs[a] - xs[b])
+            total += w * ys[a]
+        return float(total)

@@ -31,7 +31,8 @@ The baselines (:mod:`app.core.power_validation`): a constant power and a linear
 regression on ``(v_v, v_h, v_h^2)``, cross-validated on the same held-out samples. The
 linear cascade (the same regression, plus e~_p for subsystem 2) is a model the rest of
 the pipeline can use as it is (one-rule subsystems); ``TrainingSettings.model`` chooses:
-``"fuzzy"``, ``"linear"``, or ``"auto"`` (the lower held-out subsystem-2 error).
+``"fuzzy"``, ``"linear"`` (with e~_p for subsystem 2 only when that lowers its held-out
+error), or ``"auto"`` (the lower held-out subsystem-2 error).
 
 Speed: vectorised FCM warm-started by k-means++; a cache of costs per (M, m rounded to
 ``m_resolution``); candidates evaluated in parallel worker processes, with speculative
@@ -351,6 +352,31 @@ def _linear_subsystem(coef: FloatArray, features: FloatArray, inputs: tuple[str,
     )  # fmt: skip
 
 
+def implausible_power(model: PowerModel, samples: PowerSamples) -> str | None:
+    """Why ``model`` cannot be used, or None: power <= 0 at hover or at the corners of
+    the training flights' velocity envelope (with e~_p = 0).
+
+    A regression on v_h^2 fitted to flights that never hover can extrapolate to negative
+    power at v_h = 0 (measured: -320 W on the 0-70 s of the real failure log), and a
+    negative P_m makes the margin of Eq. (39) meaningless.
+    """
+    vv = np.array([samples.v_v_mps.min(), 0.0, samples.v_v_mps.max()])
+    vh = np.array([0.0, float(np.median(samples.v_h_mps)), samples.v_h_mps.max()])
+    gv, gh = (a.ravel() for a in np.meshgrid(vv, vh))
+    for name, p in (
+        ("subsystem 1", model.power_now_w(gv, gh)),
+        ("subsystem 2", model.power_ahead_w(gv, gh, 0.0)),
+    ):
+        bad = np.flatnonzero(~(p > 0))
+        if bad.size:
+            k = int(bad[0])
+            return (
+                f"{name} predicts {p[k]:.0f} W at v_v = {gv[k]:.1f} m/s, v_h = {gh[k]:.1f} m/s "
+                "(inside the training envelope or at hover): not a usable power model"
+            )
+    return None
+
+
 def train_power_model(
     samples: PowerSamples,
     rng: np.random.Generator,
@@ -455,11 +481,16 @@ def train_power_model(
     lin2 = cross_validated_baselines(f2, y2, fold2, held2, final_folds)
     fuzzy_mae = float(np.mean(np.abs(sub2.best.validation_errors_w)))
     cascade_mae = float(np.mean(np.abs(lin2.linear_w)))
+    plain_mae = float(np.mean(np.abs(base2.linear_w)))
+    # the linear model: the regression with e~_p when that helps on held-out flights,
+    # else without it (subsystem 2 is then subsystem 1's regression refitted on its targets)
+    linear_kind = "linear+e_p" if cascade_mae < plain_mae else "linear"
+    linear_mae = min(cascade_mae, plain_mae)
     if s.model == "auto":
-        chosen = "fuzzy" if fuzzy_mae <= cascade_mae else "linear"
+        chosen = "fuzzy" if fuzzy_mae <= linear_mae else "linear"
     else:
         chosen = s.model
-    beats = fuzzy_mae < cascade_mae
+    beats = fuzzy_mae < linear_mae
 
     def mae(e: FloatArray) -> float:
         return float(np.mean(np.abs(e)))
@@ -479,19 +510,43 @@ def train_power_model(
             "linear_w": mae(base2.linear_w),
             "linear_cascade_w": cascade_mae,
         },
+        "linear_model": linear_kind,
         "metric": "mean |measured - predicted| power on held-out samples, W",
         "linear_features": list(LINEAR_FEATURES),
-        "fuzzy_beats_linear_cascade": bool(beats),
+        "fuzzy_beats_linear": bool(beats),
         "model": chosen,
         "model_setting": s.model,
     }
-    if chosen == "fuzzy":
-        sub1_model, sub2_model = s1, sub2.best.subsystem
-        err1, err2 = sub1.best.validation_errors_w, sub2.best.validation_errors_w
-    else:
-        sub1_model = _linear_subsystem(lin1_coef, f1, LINEAR_FEATURES)
-        sub2_model = _linear_subsystem(lin2.linear_coefficients, f2, (*LINEAR_FEATURES, "e_p_w"))
-        err1, err2 = base1.linear_w, lin2.linear_w
+
+    def build(kind: str) -> tuple[PowerModel, FloatArray, FloatArray]:
+        if kind == "fuzzy":
+            m1, m2 = s1, sub2.best.subsystem
+            e1, e2 = sub1.best.validation_errors_w, sub2.best.validation_errors_w
+        elif linear_kind == "linear+e_p":
+            m1 = _linear_subsystem(lin1_coef, f1, LINEAR_FEATURES)
+            m2 = _linear_subsystem(lin2.linear_coefficients, f2, (*LINEAR_FEATURES, "e_p_w"))
+            e1, e2 = base1.linear_w, lin2.linear_w
+        else:
+            m1 = _linear_subsystem(lin1_coef, f1, LINEAR_FEATURES)
+            m2 = _linear_subsystem(base2.linear_coefficients, f2_plain, LINEAR_FEATURES)
+            e1, e2 = base1.linear_w, base2.linear_w
+        pm = PowerModel(m1, m2, maf_window=s.maf_window, sample_period_s=data.sample_period_s)
+        return pm, e1, e2
+
+    candidate, err1, err2 = build(chosen)
+    problem = implausible_power(candidate, data)
+    other = "linear" if chosen == "fuzzy" else "fuzzy"
+    refused: dict[str, str] = {}
+    if problem is not None:
+        refused[chosen] = problem
+        alt, alt_e1, alt_e2 = build(other)
+        alt_problem = implausible_power(alt, data)
+        if s.model != "auto" or alt_problem is not None:
+            raise ValueError(f"the {chosen} model is refused: {problem}")
+        chosen, candidate, err1, err2 = other, alt, alt_e1, alt_e2
+    baselines["model"] = chosen
+    baselines["refused"] = refused
+    sub1_model, sub2_model = candidate.subsystem1, candidate.subsystem2
 
     fid2 = data.flight_id[later][held2]
     validation_stats: dict[str, Any] = dict(error_statistics(err2))

@@ -89,3 +89,21 @@ def test_replay_subprocess_json() -> None:
     _assert_summary_is_the_timeline(out, record)
     assert out["flight_time_s"] == pytest.approx(161.0, abs=1e-6)  # in the air 3.4-164.4 s
     assert len(out["timeline"]) == 17  # every 10 s over 161 s
+
+
+def test_replay_energy_grid_matches_the_direct_sum(monkeypatch) -> None:
+    """The O(N) "rest of the flight" (EnergyToEnd) against the O(W N) direct sums."""
+    from app.core import estimator
+    from app.logs.selection import load_log_argument
+    from app.profiles import load_vehicle
+
+    record = load_log_argument(str(DATA / "ardupilot-copter-mechanical_fail.log"))
+    vehicle = load_vehicle("paper-hexarotor")
+    settings = estimator.ReplaySettings(waypoint_interval_s=2.0)
+    direct = estimator.replay_flight(record, vehicle, settings=settings)
+    monkeypatch.setattr(estimator, "DIRECT_ENERGY_LIMIT", 0)
+    grid = estimator.replay_flight(record, vehicle, settings=settings)
+    np.testing.assert_allclose(
+        grid.timeline.energy_predicted_j, direct.timeline.energy_predicted_j, rtol=2e-4
+    )  # the grid's interpolation error (tests/core/test_power.py)
+    assert grid.max_abs_error_s == pytest.approx(direct.max_abs_error_s, abs=0.05)

@@ -47,22 +47,25 @@ def test_train_power_prints_choice_and_validation(tmp_path: Path, capsys) -> Non
     assert t2["fuzzy_w"] == pytest.approx(v["mean_abs_error_w"], rel=1e-12)
     assert f"subsystem 2 targets   {t2['fuzzy_w']:7.2f}  {t2['constant_w']:8.2f}" in cap.out
     assert "model written: fuzzy (as asked by --model)" in cap.out
-    assert ("does NOT beat" in cap.out) == (not b["fuzzy_beats_linear_cascade"])
+    assert ("does NOT beat" in cap.out) == (not b["fuzzy_beats_linear"])
 
 
-def test_train_power_linear_model_replays(tmp_path: Path, capsys) -> None:
+def test_train_power_refuses_a_linear_model_with_negative_hover_power(
+    tmp_path: Path, capsys
+) -> None:
+    """0-70 s of the failure log never hovers: the v_h^2 regression goes negative at v_h = 0."""
     out = tmp_path / "lin.json"
     args = ["train-power", f"{MECH}@0:70", "--particles", "4", "--iterations", "2"]
-    assert main([*args, "--model", "linear", "--out", str(out)]) == 0
+    assert main([*args, "--model", "linear", "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "the linear model is refused: subsystem 2 predicts -" in err and "v_h = 0.0" in err
+    assert not out.exists()  # nothing written half-way
+    assert main([*args, "--out", str(out), "--no-progress"]) == 0  # auto: falls back to fuzzy
     cap = capsys.readouterr().out
-    assert "model written: linear (as asked by --model)" in cap
     assert "one flight only: 4 contiguous blocks" in cap
-    data = json.loads(out.read_text())
-    assert data["subsystem1"]["clusters"] == 1
-    assert data["subsystem1"]["inputs"] == ["v_v_mps", "v_h_mps", "v_h_sq_m2ps2"]
-    model = PowerModel.from_dict(data)
-    hover = model.energy_required_j([0.0], [0.0], [60.0])  # one-rule subsystems evaluate
-    assert hover == pytest.approx(60.0 * data["subsystem2"]["consequents"][0][4], rel=1e-9)
+    assert "warning: the linear model was refused" in cap
+    assert "model written: fuzzy (chosen by --model auto)" in cap
+    assert json.loads(out.read_text())["training"]["model"] == "fuzzy"
 
 
 def test_train_power_errors(tmp_path: Path, capsys) -> None:

@@ -61,3 +61,24 @@ def test_power_model_round_trips_through_json_dict():
         model.power_ahead_w(x[:, 0], x[:, 1], x[:, 2]),
     )
     assert again.maf_window == model.maf_window
+
+
+def test_energy_to_end_matches_the_direct_sum_of_eq_17() -> None:
+    from app.core.power import EnergyToEnd
+
+    model = load_vehicle("paper-hexarotor").power_model
+    rng = np.random.default_rng(0)
+    n = 3000
+    vv = np.cumsum(rng.normal(0, 0.05, n)).clip(-3, 3)
+    vh = np.abs(np.cumsum(rng.normal(0, 0.1, n))).clip(0, 10)
+    dt = np.full(n, 0.1)
+    starts = np.arange(0, n, 97)
+    e_at = rng.uniform(-40.0, 60.0, starts.size)
+    grid = EnergyToEnd.build(model, vv, vh, dt, starts, (-40.0, 60.0))
+    for w, (k, e) in enumerate(zip(starts, e_at, strict=True)):
+        direct = model.energy_required_j(vv[k:], vh[k:], dt[k:], e_p_w=float(e))
+        got = grid.energy_j(w, float(e))
+        # 257 grid values: measured worst 1.2e-4 for this nearly crisp subsystem 2 (m2 = 1.03),
+        # 0.06 s of the replay metric on 75 kJ; 1025 values give 1.6e-6
+        assert got == pytest.approx(direct, rel=2e-4)
+    assert grid.energy_j(0, 500.0) is None  # outside the grid: the caller sums directly

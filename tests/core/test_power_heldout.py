@@ -94,9 +94,8 @@ def test_training_reports_baselines_on_the_same_held_out_flights() -> None:
     # the per-flight wind bias (6 W) is what neither explains
     assert t1["linear_w"] < t1["constant_w"] - 5.0
     assert b["model"] in ("fuzzy", "linear")
-    assert b["fuzzy_beats_linear_cascade"] == (
-        b["subsystem2_targets"]["fuzzy_w"] < b["subsystem2_targets"]["linear_cascade_w"]
-    )
+    t2 = b["subsystem2_targets"]
+    assert b["fuzzy_beats_linear"] == (t2["fuzzy_w"] < min(t2["linear_cascade_w"], t2["linear_w"]))
 
 
 def test_linear_model_is_the_regression_and_serves_the_pipeline() -> None:
