@@ -29,14 +29,18 @@ def test_trained_on_first_part_replayed_on_rest(tmp_path: Path, capsys) -> None:
     assert status == 0
     out = json.loads(capsys.readouterr().out)
     assert math.isfinite(out["max_abs_error_s"]) and math.isfinite(out["mean_abs_error_s"])
-    assert 0 < out["mean_abs_error_s"] <= out["max_abs_error_s"] < 15.0
+    assert 0 < out["mean_abs_error_s"] <= out["max_abs_error_s"] < 20.0
     assert abs(out["flight_time_s"] - 40.1) < 0.05
     _assert_summary_is_the_timeline(out, load_log_argument(f"{MECH}@70:"))
-    # Measured max 11.59 s, mean 5.93 s: 29 % of the 40.1 s, far from the paper's 2 %; the
+    # Measured max 17.03 s, mean 9.06 s: 42 % of the 40.1 s, far from the paper's 2 %; the
     # stretch after 70 s is the failure and the landing, outside what 0-70 s trained on.
+    # With the end-of-flight split and w2 = 0.5 (before held-out validation) the same
+    # command gave 11.59 s / 5.93 s; one flight cut in 4 blocks now selects M1 = M2 = 2
+    # (the linear model is refused: -213 W at hover). One 40 s window says little either
+    # way; bench/bench_power_heldout.py judges on simulated flights of two vehicles.
     # Seeded PSO and FCM: the figures are reproducible, so they are pinned.
-    assert out["max_abs_error_s"] == pytest.approx(11.59, abs=0.1)
-    assert out["mean_abs_error_s"] == pytest.approx(5.93, abs=0.1)
+    assert out["max_abs_error_s"] == pytest.approx(17.03, abs=0.1)
+    assert out["mean_abs_error_s"] == pytest.approx(9.06, abs=0.1)
     assert len(out["timeline"]) == 9
     assert sum(out["histogram"]["counts"]) == 9
     assert any("OCV range" in w for w in out["warnings"])  # 4S log, 3S profile battery

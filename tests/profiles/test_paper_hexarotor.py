@@ -49,8 +49,10 @@ def test_published_table4_fails_the_round_trip_and_the_profile_does_not_use_it()
     back = published(ocv(np.array([0.1, 0.2, 0.3])))
     np.testing.assert_allclose(back, [0.34, 0.34, 0.33], atol=0.01)  # ERRATA 2
     assert np.max(np.abs(back - [0.1, 0.2, 0.3])) > 0.2  # the failure, found
-    # Rule 2's consequent inside its own core: 0.1716 * 10.8 - 1.1852 = 0.67.
-    assert 0.1716 * 10.8 - 1.1852 == pytest.approx(0.668, abs=1e-3)
+    # Rule 2's consequent inside its own core: 0.1716 * 10.8 - 1.1852 = 0.67 (ERRATA 2).
+    b, c = published.points[1][1:3]
+    assert min(b, c) <= 10.8 <= max(b, c)  # 10.8 V is in rule 2's core
+    assert published.slopes[1] * 10.8 + published.intercepts[1] == pytest.approx(0.668, abs=1e-3)
     # Above SoC 0.5 the published tables agree: median 0.007, worst 0.025 at SoC 0.63.
     s = np.linspace(0.5, 1.0, 51)
     err = np.abs(published(ocv(s)) - s)

@@ -56,7 +56,22 @@ def test_payload_and_rotor_fault_raise_power_and_motor_voltage():
     assert heavy.electrical_power_w[0] > base.electrical_power_w[0] * 1.3
     assert bad.electrical_power_w[0] > base.electrical_power_w[0] + 5.0
     assert bad.max_motor_voltage_v[0] > base.motor_voltage_v[0]
-    # Eq. (32): duty = V_m / V_b rises as the pack sags.
     vm = base.motor_voltage_v[0]
-    assert vm / 10.0 > vm / 12.0
     assert 0.45 < vm / 12.0 < 0.65
+
+
+def test_simulated_duty_rises_as_the_pack_sags() -> None:
+    """Eq. (32): the logged thrust is delta_T = V_m / V_b, so it rises as V_b falls."""
+    from app.sim.training import training_flights
+
+    r = training_flights(1, np.random.default_rng(0), patterns=("hover",), duration_s=60.0)[0]
+    rec = r.record
+    air = (rec["in_air"] == 1) & np.isfinite(rec["thrust"]) & np.isfinite(rec["voltage_v"])
+    thrust, volt = rec["thrust"][air], rec["voltage_v"][air]
+    assert volt.max() - volt.min() > 0.5  # the pack sags over the flight
+    # measured -0.69; a duty computed from a fixed pack voltage would not correlate
+    assert np.corrcoef(thrust, volt)[0, 1] < -0.4
+    # V_m = delta_T V_b follows the flight state, not the pack: its spread (measured 6.9 %)
+    # is the manoeuvres', smaller than the duty's own
+    vm = thrust * volt
+    assert np.std(vm) / np.mean(vm) < np.std(thrust) / np.mean(thrust)
