@@ -23,6 +23,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import warnings as _warnings
 from pathlib import Path
 from typing import Any
 
@@ -87,7 +88,7 @@ def _column_floats(cells: list[str], name: str, col: int, first_line: int, path:
         raise  # pragma: no cover
 
 
-def read_record_csv(path: str | Path) -> FlightRecord:
+def read_record_csv(path: str | Path, *, fast: bool = True) -> FlightRecord:
     """Read a record CSV written by :func:`write_record_csv` (or by hand, same format).
 
     Returns
@@ -102,9 +103,14 @@ def read_record_csv(path: str | Path) -> FlightRecord:
         masks other than 0/1, or a ``time_s`` that is not finite and increasing.
     """
     p = str(path)
+    quick = _read_fast(path) if fast else None
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            lines = fh.read().splitlines()
+        if quick is not None and quick[1] is not None:
+            lines = quick[0]
+        else:
+            quick = None
+            with open(path, newline="", encoding="utf-8") as fh:
+                lines = fh.read().splitlines()
     except OSError as exc:
         raise LogError(f"{p}: cannot read: {exc.strerror or exc}") from None
     except UnicodeDecodeError:
@@ -144,6 +150,12 @@ def read_record_csv(path: str | Path) -> FlightRecord:
         dup = sorted({h for h in header if header.count(h) > 1})
         raise LogError(f"{p}: line {header_line}: duplicate column(s) {', '.join(dup)}")
 
+    first = header_line + 1
+    if quick is not None:
+        if quick[1].shape[0] == len(header):
+            return _finish(p, header, header_line, first, quick[1], source, warnings, metadata)
+        return read_record_csv(path, fast=False)  # let the line reader name the problem
+
     rows = list(csv.reader(lines[i + 1 :]))
     body: list[list[str]] = []
     for j, row in enumerate(rows):
@@ -156,9 +168,52 @@ def read_record_csv(path: str | Path) -> FlightRecord:
         body.append(row)
     if not body:
         raise LogError(f"{p}: no samples after the header")
-    first = header_line + 1
     cols = list(zip(*body, strict=True))
+    columns = [_column_floats(list(cols[c]), header[c], c, first, p) for c in range(len(header))]
+    return _finish(p, header, header_line, first, columns, source, warnings, metadata)
 
+
+def _read_fast(path: str | Path) -> tuple[list[str], Any] | None:
+    """Header lines and the numeric body parsed in C (``np.loadtxt``), or None.
+
+    The body is streamed from the file into one float array, about the file's size in
+    memory; any irregularity (empty fields, ragged rows, non-numbers) returns the array
+    as None so the line-by-line reader reports it with its line and column.
+    """
+    try:
+        fh = open(path, newline="", encoding="utf-8")
+    except OSError:
+        return None
+    with fh:
+        head: list[str] = []
+        try:
+            for line in fh:
+                head.append(line.rstrip("\r\n"))
+                if not (line.startswith("#") or not line.strip()):
+                    break
+            else:
+                return head, None
+            with _warnings.catch_warnings():
+                _warnings.simplefilter("ignore", UserWarning)  # "no data": handled below
+                arr = np.loadtxt(fh, delimiter=",", dtype=float, ndmin=2, comments=None)
+        except (ValueError, UnicodeDecodeError):
+            return None
+    if arr.shape[0] == 0:
+        return head, None
+    return head, arr.T
+
+
+def _finish(
+    p: str,
+    header: list[str],
+    header_line: int,
+    first: int,
+    columns: Any,
+    source: str,
+    warnings: list[str],
+    metadata: dict[str, Any],
+) -> FlightRecord:
+    """Masks, checks and the record from float columns (one per header name)."""
     data: dict[str, Any] = {}
     valid: dict[str, Any] = {}
     mask_cols: dict[str, int] = {}
@@ -166,19 +221,19 @@ def read_record_csv(path: str | Path) -> FlightRecord:
         if name.startswith(VALID_PREFIX):
             mask_cols[name[len(VALID_PREFIX) :]] = col
         else:
-            data[name] = _column_floats(list(cols[col]), name, col, first, p)
+            data[name] = np.ascontiguousarray(columns[col])
     for target, col in mask_cols.items():
         if target not in data:
             raise LogError(
                 f"{p}: line {header_line}, column {col + 1}: mask {header[col]!r} "
                 f"has no column {target!r}"
             )
-        m = _column_floats(list(cols[col]), header[col], col, first, p)
+        m = np.asarray(columns[col])
         bad = np.flatnonzero((m != 0) & (m != 1))
         if bad.size:
             raise LogError(
                 f"{p}: line {first + int(bad[0])}, column {col + 1} ({header[col]}): "
-                f"mask must be 0 or 1, found {cols[col][bad[0]]!r}"
+                f"mask must be 0 or 1, found {m[bad[0]]:g}"
             )
         valid[target] = m == 1
     for name, values in data.items():

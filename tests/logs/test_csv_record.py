@@ -90,3 +90,16 @@ def test_missing_mask_defaults_to_finite_and_empty_is_nan(tmp_path: Path) -> Non
 def test_missing_file_is_a_log_error(tmp_path: Path) -> None:
     with pytest.raises(LogError, match="cannot read"):
         read_record_csv(tmp_path / "nope.csv")
+
+
+def test_array_reader_and_line_reader_agree(tmp_path: Path) -> None:
+    """The streamed np.loadtxt path gives the line-by-line reader's record."""
+    rec = _record(50)
+    path = tmp_path / "r.csv"
+    write_record_csv(rec, path, with_metadata=True)
+    fast, slow = read_record_csv(path), read_record_csv(path, fast=False)
+    assert fast.source == slow.source and fast.metadata == slow.metadata
+    assert list(fast.data) == list(slow.data) and list(fast.valid) == list(slow.valid)
+    for k in slow.data:
+        np.testing.assert_array_equal(fast.data[k], slow.data[k])
+        np.testing.assert_array_equal(fast.valid[k], slow.valid[k])
