@@ -109,7 +109,7 @@ def read_record_csv(path: str | Path, *, fast: bool = True) -> FlightRecord:
             lines = quick[0]
         else:
             quick = None
-            with open(path, newline="", encoding="utf-8") as fh:
+            with open(path, newline="", encoding="utf-8-sig") as fh:
                 lines = fh.read().splitlines()
     except OSError as exc:
         raise LogError(f"{p}: cannot read: {exc.strerror or exc}") from None
@@ -133,7 +133,10 @@ def read_record_csv(path: str | Path, *, fast: bool = True) -> FlightRecord:
     if i >= len(lines):
         raise LogError(f"{p}: no header line (expected {', '.join(COLUMNS[:3])}, ...)")
     header_line = i + 1
-    header = [h.strip() for h in next(csv.reader([lines[i]]))]
+    try:
+        header = [h.strip() for h in next(csv.reader([lines[i]]))]
+    except csv.Error as exc:
+        raise LogError(f"{p}: line {header_line}: not a CSV header ({exc})") from None
     if tuple(header[: len(COLUMNS)]) != COLUMNS:
         missing = [c for c in COLUMNS if c not in header]
         if missing:
@@ -156,7 +159,10 @@ def read_record_csv(path: str | Path, *, fast: bool = True) -> FlightRecord:
             return _finish(p, header, header_line, first, quick[1], source, warnings, metadata)
         return read_record_csv(path, fast=False)  # let the line reader name the problem
 
-    rows = list(csv.reader(lines[i + 1 :]))
+    try:
+        rows = list(csv.reader(lines[i + 1 :]))
+    except csv.Error as exc:  # a field over the csv module's 128 KiB limit, a NUL byte
+        raise LogError(f"{p}: not a readable record CSV ({exc})") from None
     body: list[list[str]] = []
     for j, row in enumerate(rows):
         if not row or (len(row) == 1 and not row[0].strip()):
@@ -181,7 +187,7 @@ def _read_fast(path: str | Path) -> tuple[list[str], Any] | None:
     as None so the line-by-line reader reports it with its line and column.
     """
     try:
-        fh = open(path, newline="", encoding="utf-8")
+        fh = open(path, newline="", encoding="utf-8-sig")
     except OSError:
         return None
     with fh:
