@@ -18,8 +18,12 @@ paper's hexarotor (``app.sim.training``), tiled to the size, each tile one fligh
   the same per-candidate cost times the candidates).
 * ``replay``: ``replay_flight`` of ONE record of that many samples (waypoints every 10 s,
   the flight's own velocities ahead), the online estimator stepping every sample.
-* ``import``: ``load_flight_log`` of a record CSV of that many rows (written first,
-  not timed); peak memory against the file's size.
+* ``import``: ``load_flight_log`` of a record CSV of that many rows (written first by
+  another process, not timed); peak memory growth against the file's size.
+* ``ahead-direct`` / ``ahead-grid``: only the part of replay that was quadratic: E^_R of
+  "the rest of the flight" (Eq. (17)) at a waypoint every 10 s, by direct sums (O(W N),
+  what replay did) or by :class:`app.core.power.EnergyToEnd` (O(N), what replay does
+  above ``DIRECT_ENERGY_LIMIT``), with the paper's power model.
 
 Ratios are per 10x in size: 10.0 is linear.
 """
@@ -39,6 +43,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+MAX_N = {"replay": 100_000, "import": 1_000_000, "train": 1_000_000, "ahead-direct": 300_000}
+"""Largest size run per stage unless ``--no-cap`` (what the shared 2-CPU machine allows:
+the replay's per-sample online estimator, CSV writing and the direct sums)."""
 
 
 def _flight() -> object:
@@ -115,15 +122,40 @@ def run_one(stage: str, n: int) -> dict[str, float]:
         started = time.perf_counter()
         res = replay_flight(rec, vehicle)
         out["waypoints"] = float(res.timeline.time_s.size)
-    elif stage == "import":
-        from app.logs import load_flight_log
+    elif stage in ("ahead-direct", "ahead-grid"):
+        from app.core.power import EnergyToEnd
+        from app.profiles import load_vehicle
+
+        model = load_vehicle("paper-hexarotor").power_model
+        rng = np.random.default_rng(0)
+        vv = np.clip(np.cumsum(rng.normal(0, 0.05, n)), -3, 3)
+        vh = np.clip(np.abs(np.cumsum(rng.normal(0, 0.1, n))), 0, 10)
+        dt = np.full(n, 0.1)
+        wp = np.arange(0, n, 100)  # a waypoint every 10 s, as replay without a mission
+        e_at = rng.uniform(-30, 30, wp.size)
+        started = time.perf_counter()
+        if stage == "ahead-direct":
+            for k, e in zip(wp, e_at, strict=True):
+                model.energy_required_j(vv[k:], vh[k:], dt[k:], e_p_w=float(e))
+        else:
+            grid = EnergyToEnd.build(model, vv, vh, dt, wp, (-30.0, 30.0))
+            for w, e in enumerate(e_at):
+                grid.energy_j(w, float(e))
+        out["waypoints"] = float(wp.size)
+    elif stage == "write":
         from app.logs.csv_record import write_record_csv
 
-        rec = _tiled_record(n)
+        write_record_csv(_tiled_record(n), os.environ["BENCH_CSV"])
+    elif stage == "import":
+        from app.logs import load_flight_log
+
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "rec.csv"
-            write_record_csv(rec, path)
-            del rec
+            # written by another process, so this one's peak memory is the import's
+            subprocess.run(
+                [sys.executable, __file__, "--one", "write", str(n)],
+                env={**os.environ, "BENCH_CSV": str(path)}, check=True, capture_output=True,
+            )  # fmt: skip
             size = path.stat().st_size
             base_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
             started = time.perf_counter()
@@ -142,6 +174,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", type=int, nargs="+", default=[100_000, 1_000_000])
     ap.add_argument("--stages", nargs="+", default=["train", "replay", "import"])
+    ap.add_argument("--no-cap", action="store_true", help="ignore MAX_N")
     ap.add_argument("--one", nargs=2, metavar=("STAGE", "N"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
@@ -165,6 +198,9 @@ def main() -> None:
     for stage in args.stages:
         prev = None
         for n in args.sizes:
+            if not args.no_cap and n > MAX_N.get(stage, n):
+                print(f"{stage:6s} {n:>10,d}: not run (above MAX_N; --no-cap runs it)")
+                continue
             r = sub(stage, n)
             if "error" in r:
                 print(f"{stage:6s} {n:>10,d}: FAILED {r.get('stderr')}")

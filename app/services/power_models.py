@@ -194,7 +194,8 @@ def train_power(
     progress : callable, optional
         ``progress(subsystem, iteration, n_iterations, best_cost, best_M, best_m)``.
     validation_logs : sequence, optional
-        Held-out flights; without them the last 30 % of every flight is held out.
+        Held-out flights; without them, flights of ``logs`` are held out in turn
+        (:func:`app.core.power_samples.flight_folds`).
     seed : int
         Seed of the ``numpy`` generator: the same seed and logs give the same model.
 

@@ -74,7 +74,7 @@ def test_train_power_help_shows_a_plain_percent() -> None:
         cwd=ROOT, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    assert "30% of every flight" in proc.stdout and "%%" not in proc.stdout
+    assert "leave one flight out" in proc.stdout and "%%" not in proc.stdout
 
 
 # --- fit-battery -----------------------------------------------------------------------------
