@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-MAX_N = {"replay": 100_000, "import": 1_000_000, "train": 1_000_000, "ahead-direct": 300_000}
+MAX_N = {"replay": 100_000, "import": 1_000_000, "train": 1_000_000, "ahead-direct": 100_000}
 """Largest size run per stage unless ``--no-cap`` (what the shared 2-CPU machine allows:
 the replay's per-sample online estimator, CSV writing and the direct sums)."""
 
