@@ -31,7 +31,8 @@ def register(subparsers: Any) -> None:
         description=(
             "Train subsystems 1 and 2 of the power model on the in-flight samples of the "
             "given logs (PX4 .ulg, ArduPilot .bin/.log or record CSV; LOG@START:END for a "
-            "window). Without --validation the last 30% of every flight is held out."
+            "window). Model selection holds out whole flights (leave one flight out; one "
+            "log alone is cut into contiguous blocks), or the --validation logs."
         ),
     )
     p.add_argument("logs", nargs="+", metavar="LOG", help="training flight logs")
@@ -58,6 +59,14 @@ def register(subparsers: Any) -> None:
         type=int,
         default=os.cpu_count() or 1,
         help="parallel worker processes (default: one per CPU; the model does not depend on it)",
+    )
+    p.add_argument(
+        "--model",
+        choices=("auto", "fuzzy", "linear"),
+        default="auto",
+        help="which model to write: the fuzzy cascade, the linear cascade (regression on "
+        "v_v, v_h, v_h^2, plus e~_p for subsystem 2), or auto: the one with the lower "
+        "held-out error (default)",
     )
     p.add_argument("--out", required=True, help="model JSON to write")
     p.add_argument("--no-progress", action="store_true", help="do not show progress")
@@ -140,6 +149,31 @@ def _log_inputs(args_logs: list[str]) -> list[Any]:
     return out
 
 
+def _baseline_lines(b: dict[str, Any]) -> list[str]:
+    """The held-out errors beside the baselines, and which model was written."""
+    t1, t2 = b["subsystem1_targets"], b["subsystem2_targets"]
+    out = [
+        f"held out: {b['holdout']}",
+        "held-out mean |e_p|, W     fuzzy  constant  linear(v_v,v_h,v_h^2)  linear+e_p",
+        f"  subsystem 1 targets   {t1['fuzzy_w']:7.2f}  {t1['constant_w']:8.2f}  "
+        f"{t1['linear_w']:21.2f}  {'':>10}  ({t1['n_samples']} samples)",
+        f"  subsystem 2 targets   {t2['fuzzy_w']:7.2f}  {t2['constant_w']:8.2f}  "
+        f"{t2['linear_w']:21.2f}  {t2['linear_cascade_w']:10.2f}  ({t2['n_samples']} samples)",
+    ]
+    best_linear = min(t2["linear_w"], t2["linear_cascade_w"])
+    if not b["fuzzy_beats_linear"]:
+        out.append(
+            "warning: the fuzzy model does NOT beat the linear regression on held-out "
+            f"data ({t2['fuzzy_w']:.2f} W against {best_linear:.2f} W)"
+        )
+    for kind, why in b.get("refused", {}).items():
+        out.append(f"warning: the {kind} model was refused: {why}")
+    how = "chosen by --model auto" if b["model_setting"] == "auto" else "as asked by --model"
+    kind = b["linear_model"] if b["model"] == "linear" else "fuzzy"
+    out.append(f"model written: {kind} ({how})")
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     import time
 
@@ -159,7 +193,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--workers must be >= 1, got {args.workers}")
     kw: dict[str, Any] = {
         "n_particles": args.particles, "n_iterations": args.iterations,
-        "workers": args.workers,
+        "workers": args.workers, "model": args.model,
     }  # fmt: skip
     if args.maf_window is not None:
         kw["maf_window"] = args.maf_window
@@ -195,8 +229,8 @@ def run(args: argparse.Namespace) -> int:
     v = model.validation
     lines += [
         f"samples: {report.n_samples} in flight ({report.sample_period_s:g} s period)",
-        f"subsystem 1: M1 = {t1['clusters']} clusters, m1 = {t1['fcm_exponent_m']:.3f}",
-        f"subsystem 2: M2 = {t2['clusters']} clusters, m2 = {t2['fcm_exponent_m']:.3f}",
+        f"subsystem 1: M1 = {t1['clusters']} clusters, m1 = {t1['fcm_exponent_m']:.3f} (fuzzy)",
+        f"subsystem 2: M2 = {t2['clusters']} clusters, m2 = {t2['fcm_exponent_m']:.3f} (fuzzy)",
         f"validation |e_p|: mean {v['mean_abs_error_w']:.2f} W, "
         f"max {v['max_abs_error_w']:.2f} W ({v['n_samples']} samples)",
     ]
@@ -206,6 +240,7 @@ def run(args: argparse.Namespace) -> int:
             f"subsystem 1 validation |e_p|: mean {s1['mean_abs_error_w']:.2f} W, "
             f"max {s1['max_abs_error_w']:.2f} W"
         )
+    lines += _baseline_lines(model.training["baselines"])
     lines.append(f"trained in {time.perf_counter() - started:.1f} s; wrote {args.out}")
     emit("\n".join(lines))
     return 0

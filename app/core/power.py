@@ -26,6 +26,23 @@ from app.core.fuzzy import rule_outputs, ts_output
 
 FloatArray = NDArray[np.float64]
 
+INPUT_NAMES = ("v_v_mps", "v_h_mps", "v_h_sq_m2ps2", "e_p_w")
+"""Inputs a subsystem may use: the paper's ``v_v, v_h`` (and ``e_p`` for subsystem 2),
+and ``v_h^2`` for the linear model (``train-power --model linear``)."""
+
+
+def input_matrix(
+    inputs: tuple[str, ...], v_v_mps: ArrayLike, v_h_mps: ArrayLike, e_p_w: ArrayLike = 0.0
+) -> FloatArray:
+    """Columns named by ``inputs`` (see :data:`INPUT_NAMES`), shape (N, len(inputs))."""
+    vv, vh, ep = np.broadcast_arrays(
+        np.asarray(v_v_mps, dtype=float), np.asarray(v_h_mps, dtype=float),
+        np.asarray(e_p_w, dtype=float),
+    )  # fmt: skip
+    vv, vh, ep = vv.ravel(), vh.ravel(), ep.ravel()
+    cols = {"v_v_mps": vv, "v_h_mps": vh, "v_h_sq_m2ps2": vh * vh, "e_p_w": ep}
+    return np.column_stack([cols[name] for name in inputs])
+
 
 @dataclass(frozen=True, eq=False)
 class FuzzySubsystem:
@@ -62,6 +79,9 @@ class FuzzySubsystem:
             )
         if not self.m > 1.0:
             raise ValueError(f"FCM exponent m must be > 1, got {self.m}")
+        unknown = [name for name in self.inputs if name not in INPUT_NAMES]
+        if unknown:
+            raise ValueError(f"unknown subsystem input(s) {unknown}; known: {INPUT_NAMES}")
 
     @property
     def n_clusters(self) -> int:
@@ -154,21 +174,15 @@ class PowerModel:
 
     def power_now_w(self, v_v_mps: ArrayLike, v_h_mps: ArrayLike) -> FloatArray:
         """Subsystem 1, Eq. (13): power for the present velocities, shape (N,)."""
-        vv, vh = np.broadcast_arrays(
-            np.asarray(v_v_mps, dtype=float), np.asarray(v_h_mps, dtype=float)
-        )
-        return self.subsystem1.predict(np.column_stack([vv.ravel(), vh.ravel()]))
+        return self.subsystem1.predict(input_matrix(self.subsystem1.inputs, v_v_mps, v_h_mps))
 
     def power_ahead_w(
         self, v_v_mps: ArrayLike, v_h_mps: ArrayLike, e_p_w: ArrayLike = 0.0
     ) -> FloatArray:
         """Subsystem 2, Eq. (16): power of future segments given the smoothed error."""
-        vv, vh, ep = np.broadcast_arrays(
-            np.asarray(v_v_mps, dtype=float),
-            np.asarray(v_h_mps, dtype=float),
-            np.asarray(e_p_w, dtype=float),
+        return self.subsystem2.predict(
+            input_matrix(self.subsystem2.inputs, v_v_mps, v_h_mps, e_p_w)
         )
-        return self.subsystem2.predict(np.column_stack([vv.ravel(), vh.ravel(), ep.ravel()]))
 
     def energy_required_j(
         self,
@@ -207,3 +221,70 @@ class PowerModel:
             validation=dict(data.get("validation", {})),
             training=dict(data.get("training", {})),
         )
+
+
+@dataclass(frozen=True, eq=False)
+class EnergyToEnd:
+    """E^_R of Eq. (17) over "the rest of the flight" from many start samples, in O(N G).
+
+    Replaying a flight with its own velocities asks, at each of W waypoints, for
+    ``sum_{i >= k} P2(v_i, e~_p(k)) dt_i``; evaluated directly that is O(W N), quadratic
+    in the record's length. Subsystem 2 is smooth in its e~_p input, so the suffix sums
+    are computed on a grid of G error values (:meth:`build`: G passes over the N
+    samples) and interpolated in e~_p by a cubic through the 4 nearest grid values
+    (error O(h^4) in the grid step h). Values outside the grid return None (the caller
+    evaluates them directly).
+
+    Attributes
+    ----------
+    start_index : ndarray of int, shape (W,)
+    grid_w : ndarray, shape (G,)
+    suffix_j : ndarray, shape (G, W)
+        Energy from each start to the end for each grid value of e~_p.
+    """
+
+    start_index: NDArray[np.int64]
+    grid_w: FloatArray
+    suffix_j: FloatArray
+
+    @classmethod
+    def build(
+        cls,
+        model: PowerModel,
+        v_v_mps: ArrayLike,
+        v_h_mps: ArrayLike,
+        duration_s: ArrayLike,
+        start_index: ArrayLike,
+        e_p_range_w: tuple[float, float],
+        n_grid: int = 257,
+    ) -> EnergyToEnd:
+        """Suffix sums for segments ``i`` (shape (S,)) from each ``start_index``."""
+        vv = np.asarray(v_v_mps, dtype=float).ravel()
+        vh = np.asarray(v_h_mps, dtype=float).ravel()
+        t = np.asarray(duration_s, dtype=float).ravel()
+        starts = np.asarray(start_index, dtype=np.int64).ravel()
+        lo, hi = e_p_range_w
+        pad = max(1.0, 0.05 * (hi - lo))
+        grid = np.linspace(lo - pad, hi + pad, n_grid)
+        suffix = np.empty((n_grid, starts.size))
+        for g, e in enumerate(grid):  # G passes, each O(S)
+            energy = model.power_ahead_w(vv, vh, e) * t
+            tail = np.concatenate([np.cumsum(energy[::-1])[::-1], [0.0]])
+            suffix[g] = tail[np.minimum(starts, t.size)]
+        return cls(start_index=starts, grid_w=grid, suffix_j=suffix)
+
+    def energy_j(self, which: int, e_p_w: float) -> float | None:
+        """E^_R from start number ``which`` at error ``e_p_w``; None outside the grid."""
+        grid = self.grid_w
+        if not grid[0] <= e_p_w <= grid[-1]:
+            return None
+        j = int(np.clip(np.searchsorted(grid, e_p_w) - 2, 0, grid.size - 4))
+        xs, ys = grid[j : j + 4], self.suffix_j[j : j + 4, which]
+        total = 0.0
+        for a in range(4):  # Lagrange cubic through 4 grid points
+            w = 1.0
+            for b in range(4):
+                if b != a:
+                    w *= (e_p_w - xs[b]) / (xs[a] - xs[b])
+            total += w * ys[a]
+        return float(total)

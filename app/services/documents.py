@@ -86,6 +86,11 @@ MAX_POWER_W = 1e6
 MAX_RULES = 200
 MAX_CLUSTERS = 200
 SUBSYSTEM_INPUTS = (("v_v_mps", "v_h_mps"), ("v_v_mps", "v_h_mps", "e_p_w"))
+# ``train-power --model linear``: one-rule subsystems on (v_v, v_h, v_h^2) [+ e_p]
+LINEAR_SUBSYSTEM_INPUTS = (
+    (("v_v_mps", "v_h_mps", "v_h_sq_m2ps2"),),
+    (("v_v_mps", "v_h_mps", "v_h_sq_m2ps2", "e_p_w"), ("v_v_mps", "v_h_mps", "v_h_sq_m2ps2")),
+)
 
 # --------------------------------------------------------------------------- JSON policy
 
@@ -567,8 +572,10 @@ def dump_battery(b: BatteryModel) -> dict[str, Any]:
 
 
 def _subsystem(doc: SubsystemDoc, k: int, source: str) -> FuzzySubsystem:
-    expected = SUBSYSTEM_INPUTS[k - 1]
+    expected: tuple[str, ...] = SUBSYSTEM_INPUTS[k - 1]
     where = f"subsystem{k}"
+    if tuple(doc.inputs) in LINEAR_SUBSYSTEM_INPUTS[k - 1]:
+        expected = tuple(doc.inputs)
     if tuple(doc.inputs) != expected:
         raise InvalidInput(
             f"inputs must be {list(expected)}, got {doc.inputs}",

@@ -14,7 +14,7 @@ def test_train_power_prints_choice_and_validation(tmp_path: Path, capsys) -> Non
     out = tmp_path / "m.json"
     args = ["train-power", f"{MECH}@0:70", "--validation", f"{MECH}@70:93"]
     args += ["--particles", "6", "--iterations", "4", "--seed", "1", "--out", str(out)]
-    status = main(args)
+    status = main([*args, "--model", "fuzzy"])
     cap = capsys.readouterr()
     assert status == 0, cap.err
     assert "subsystem 1: M1 = " in cap.out and "m1 = " in cap.out
@@ -32,7 +32,7 @@ def test_train_power_prints_choice_and_validation(tmp_path: Path, capsys) -> Non
     # J2 = 18.788 + 0.5 * 17).
     t, v = data["training"], data["validation"]
     w1, w2 = t["settings"]["w1"], t["settings"]["w2"]
-    assert (w1, w2) == (1.0, 0.5)  # the defaults (ERRATA 6)
+    assert (w1, w2) == (1.0, 0.05)  # the defaults (ERRATA 6)
     maes = {"subsystem1": v["subsystem1"]["mean_abs_error_w"], "subsystem2": v["mean_abs_error_w"]}
     for name, mae in maes.items():
         assert t[name]["cost"] == pytest.approx(w1 * mae + w2 * t[name]["clusters"], rel=1e-12)
@@ -42,6 +42,32 @@ def test_train_power_prints_choice_and_validation(tmp_path: Path, capsys) -> Non
     assert f"validation |e_p|: mean {v['mean_abs_error_w']:.2f} W" in cap.out
     assert data["training"]["seed"] == 1
     assert data["training"]["validation_logs"] == [f"{MECH}@70:93"]
+    # the baselines on the same held-out samples, printed and stored
+    b = data["training"]["baselines"]
+    assert b["holdout"] == "separate validation flights (1)" and b["model"] == "fuzzy"
+    t2 = b["subsystem2_targets"]
+    assert t2["fuzzy_w"] == pytest.approx(v["mean_abs_error_w"], rel=1e-12)
+    assert f"subsystem 2 targets   {t2['fuzzy_w']:7.2f}  {t2['constant_w']:8.2f}" in cap.out
+    assert "model written: fuzzy (as asked by --model)" in cap.out
+    assert ("does NOT beat" in cap.out) == (not b["fuzzy_beats_linear"])
+
+
+def test_train_power_refuses_a_linear_model_with_negative_hover_power(
+    tmp_path: Path, capsys
+) -> None:
+    """0-70 s of the failure log never hovers: the v_h^2 regression goes negative at v_h = 0."""
+    out = tmp_path / "lin.json"
+    args = ["train-power", f"{MECH}@0:70", "--particles", "4", "--iterations", "2"]
+    assert main([*args, "--model", "linear", "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "the linear model is refused: subsystem 2 predicts -" in err and "v_h = 0.0" in err
+    assert not out.exists()  # nothing written half-way
+    assert main([*args, "--out", str(out), "--no-progress"]) == 0  # auto: falls back to fuzzy
+    cap = capsys.readouterr().out
+    assert "one flight only: 4 contiguous blocks" in cap
+    assert "warning: the linear model was refused" in cap
+    assert "model written: fuzzy (chosen by --model auto)" in cap
+    assert json.loads(out.read_text())["training"]["model"] == "fuzzy"
 
 
 def test_train_power_errors(tmp_path: Path, capsys) -> None:
