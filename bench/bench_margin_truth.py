@@ -35,9 +35,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_sim_validation import airborne_slice, mission_ahead, validation_simulator
 
 from app.core.battery.identify import BatteryIdentification, identify_battery
-from app.core.estimator import MissionAhead, ReplayResult, replay_flight
 from app.core.margin import MarginSettings, hover_time_to_limit_s
 from app.core.power_training import TrainingSettings, train_power_model
+from app.core.replay import MissionAhead, ReplayResult, replay_flight
 from app.core.vehicle import VehicleProfile
 from app.logs.training import power_samples
 from app.profiles import load_vehicle

@@ -8,7 +8,7 @@ Run: ``python bench/bench_sim_validation.py`` (about 3 minutes on 2 cores; ``--h
    the paper's PSO (30 particles x 100 iterations per subsystem, Section 4.2).
 3. Simulate the 42-waypoint climb-and-descent validation mission
    (``app/sim/missions/validation-42wp.plan``) with another seed.
-4. Replay it through the online estimator (:func:`app.core.estimator.replay_flight`) from
+4. Replay it through the online estimator (:func:`app.core.replay.replay_flight`) from
    each waypoint, predicting the rest (a) from the flight's own future velocities (power
    model error only) and (b) from the mission's remaining segments (navigation model
    included), and print max/mean ``|E_R - E^_R| / P_m`` in s and as a share of the flight
@@ -32,12 +32,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.core.estimator import MissionAhead, ReplayResult, replay_flight
 from app.core.mission.legs import plan_legs
 from app.core.mission.profile import velocity_profile
 from app.core.power import PowerModel
 from app.core.power_training import TrainingSettings, train_power_model
 from app.core.record import FlightRecord
+from app.core.replay import MissionAhead, ReplayResult, replay_flight
 from app.core.vehicle import VehicleProfile
 from app.logs.training import power_samples
 from app.profiles import load_vehicle

@@ -10,10 +10,9 @@ from typing import Any
 from app.cli import UserError, save_figure
 from app.core.battery.identify import (
     BatteryIdentification,
-    BatteryValidation,
-    discharge_window,
+    DischargeCheck,
     identify_battery,
-    validate_battery,
+    validate_discharges,
 )
 from app.core.battery.model import BatteryModel
 from app.core.battery.pack import scale_to_pack
@@ -86,24 +85,30 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UserError(f"{args.csv}: cannot identify a battery model: {exc}") from None
 
-    validation = None
+    checks: tuple[DischargeCheck, ...] = ()
     if args.validate:
         other = _read(args.validate)
         try:
-            window = discharge_window(other.time_s, other.current_a)
-            validation = validate_battery(
-                ident.battery,
-                other.time_s[window],
-                other.current_a[window],
-                other.voltage_v[window],
+            checks = validate_discharges(
+                ident.battery, other.time_s, other.current_a, other.voltage_v
             )
         except ValueError as exc:
             raise UserError(f"{args.validate}: cannot validate on this file: {exc}") from None
+    done = [c for c in checks if c.validation is not None]
 
     cell = ident.battery
-    if validation is not None:
+    if done:
         stats = dict(cell.fit_stats)
-        stats["validation"] = {"source": other.source, **validation.to_stats()}
+        # The first validated discharge keeps the flat keys older profiles have; every
+        # discharge, validated or skipped with its reason, is listed under "discharges".
+        first = done[0].validation
+        assert first is not None
+        stats["validation"] = {
+            "source": other.source,
+            **first.to_stats(),
+            "worst_rmse_v": max(c.validation.rmse_v for c in done if c.validation),
+            "discharges": [c.to_stats() for c in checks],
+        }
         cell = BatteryModel(
             name=cell.name,
             capacity_ah=cell.capacity_ah,
@@ -121,15 +126,14 @@ def run(args: argparse.Namespace) -> int:
             args.parallel,
             name=args.name or f"{name}-{args.series}s{args.parallel}p",
         )
-        if validation is not None:
+        if done:
             # Voltages of identical cells in series add, as in scale_to_pack.
-            battery.fit_stats["validation"] = {
-                k: (v * args.series if k.endswith("_v") else v)
-                for k, v in cell.fit_stats["validation"].items()
-            }
+            battery.fit_stats["validation"] = _scale_volts(
+                cell.fit_stats["validation"], args.series
+            )
 
     if args.plot:
-        _plot(ident, validation, args.plot)
+        _plot(ident, done, args.plot)
 
     if args.json:
         print(json.dumps(battery.to_dict(), indent=2))
@@ -139,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
                 test.source,
                 ident,
                 battery,
-                validation,
+                checks,
                 validation_source=args.validate or "",
                 pack=battery is not cell,
             )
@@ -147,11 +151,27 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scale_volts(stats: Any, series: int) -> Any:
+    """``stats`` with every number under a key ending in ``_v`` times ``series``."""
+    if isinstance(stats, dict):
+        return {
+            k: (
+                v * series
+                if k.endswith("_v") and isinstance(v, int | float)
+                else _scale_volts(v, series)
+            )
+            for k, v in stats.items()
+        }
+    if isinstance(stats, list):
+        return [_scale_volts(v, series) for v in stats]
+    return stats
+
+
 def _summary(
     source: str,
     ident: BatteryIdentification,
     battery: BatteryModel,
-    validation: BatteryValidation | None,
+    checks: tuple[DischargeCheck, ...],
     *,
     validation_source: str,
     pack: bool,
@@ -159,10 +179,16 @@ def _summary(
     cell = ident.battery
     s = cell.fit_stats
     e = cell.ecm
+    parts = []
+    if s["dropped_before_s"] > 0:
+        parts.append(f"{s['dropped_before_s'] / 3600:.1f} h before it (preconditioning)")
+    if s["dropped_after_s"] > 0:
+        parts.append(f"{s['dropped_after_s'] / 3600:.1f} h after it (recharge)")
+    dropped = f"; left out {' and '.join(parts)}" if parts else ""
     lines = [
         f"battery model fitted to {source}",
         f"  samples used          {s['n_samples']} over {s['duration_s'] / 3600:.1f} h "
-        f"(from the first rest at t = {ident.time_s[0]:.0f} s)",
+        f"(from the rest at full charge at t = {ident.time_s[0]:.0f} s{dropped})",
         f"  rest (OCV) points     {s['n_rest_points']}",
         "cell 1-RC model (Eqs. 20-23):",
         f"  R_i                   {e.r_i_ohm * 1e3:.3f} mOhm",
@@ -177,12 +203,18 @@ def _summary(
         f"terminal voltage error on the fit data: RMSE {s['rmse_v'] * 1e3:.1f} mV, "
         f"max {s['max_abs_error_v'] * 1e3:.1f} mV",
     ]
-    if validation is not None:
-        lines.append(
-            f"validation ({validation_source}, first discharge, "
-            f"{validation.n_samples} samples, start SoC {validation.soc0:.3f}): "
-            f"RMSE {validation.rmse_v * 1e3:.1f} mV, max {validation.max_abs_error_v * 1e3:.1f} mV"
-        )
+    if checks:
+        lines.append(f"validation on {validation_source}, each discharge:")
+    for c in checks:
+        head = f"  discharge {c.number} at t = {c.start_time_s:.0f} s ({c.duration_s:.0f} s):"
+        v = c.validation
+        if v is None:
+            lines.append(f"{head} skipped, {c.skipped_reason}")
+        else:
+            lines.append(
+                f"{head} RMSE {v.rmse_v * 1e3:.1f} mV, max {v.max_abs_error_v * 1e3:.1f} mV "
+                f"({v.n_samples} samples, start SoC {v.soc0:.3f})"
+            )
     if pack:
         lines.append(
             f"pack {battery.cells_series}S{battery.cells_parallel}P: "
@@ -192,14 +224,14 @@ def _summary(
     return "\n".join(lines)
 
 
-def _plot(ident: BatteryIdentification, validation: BatteryValidation | None, path: str) -> None:
+def _plot(ident: BatteryIdentification, checks: list[DischargeCheck], path: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    rows = 3 if validation is not None else 2
+    rows = 3 if checks else 2
     fig, axes = plt.subplots(rows, 1, figsize=(10, 3.2 * rows))
     t_h = (ident.time_s - ident.time_s[0]) / 3600
     ax = axes[0]
@@ -215,15 +247,18 @@ def _plot(ident: BatteryIdentification, validation: BatteryValidation | None, pa
     ax.plot(ident.rest_soc, ident.rest_ocv_v, "o", label="rest points")
     ax.set(xlabel="SoC", ylabel="OCV [V]")
     ax.legend()
-    if validation is not None:
+    if checks:
         ax = axes[2]
-        tv = (validation.time_s - validation.time_s[0]) / 3600
-        ax.plot(tv, validation.voltage_v, lw=0.8, label="measured")
-        ax.plot(tv, validation.model_voltage_v, lw=0.8, label="model")
+        for c in checks:
+            v = c.validation
+            assert v is not None
+            tv = (v.time_s - v.time_s[0]) / 3600
+            ax.plot(tv, v.voltage_v, lw=0.8, label=f"measured, discharge {c.number}")
+            ax.plot(tv, v.model_voltage_v, "--", lw=0.8, label=f"model ({v.rmse_v * 1e3:.1f} mV)")
         ax.set(
-            xlabel="time [h]",
+            xlabel="time from the rest before each discharge [h]",
             ylabel="terminal voltage [V]",
-            title=f"validation: RMSE {validation.rmse_v * 1e3:.1f} mV",
+            title="validation, each discharge from full charge: RMSE per discharge",
         )
-        ax.legend()
+        ax.legend(fontsize=7)
     save_figure(fig, path)

@@ -1,6 +1,6 @@
 """``flightmargin replay LOG --vehicle PROFILE``: the paper's validation (Section 4.3).
 
-Runs the online estimator (:mod:`app.core.estimator`) over a recorded flight and prints
+Runs the online estimator (:mod:`app.core.replay`) over a recorded flight and prints
 the timeline and the error of the energy still needed, in seconds at mean power.
 LOG may be ``LOG@START:END`` to replay only a window of the record.
 """
@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from app.cli import UserError, save_figure
-from app.core.estimator import MissionAhead, ReplayResult, ReplaySettings, replay_flight
 from app.core.power import PowerModel
+from app.core.replay import MissionAhead, ReplayResult, ReplaySettings, replay_flight
 from app.logs import LogError
 from app.logs.selection import load_log_argument
 

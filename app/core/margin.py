@@ -225,27 +225,37 @@ def flight_time_margin(
     if np.any(~(p_m > 0)):
         raise ValueError("mean power P_m must be positive")
     s = settings
+    soc_now = np.asarray(soc0, dtype=float)
+    e_r = np.asarray(energy_required_j, dtype=float)
     if alpha is None:
         v_b_delta = np.full(p_m.shape, np.nan)
     else:
         a = np.asarray(alpha, dtype=float)
+        if a.shape[-1:] != (2,):
+            raise ValueError(f"alpha must have shape (2,) or (N, 2), got {a.shape}")
         v_b_delta = a[..., 0] * s.delta_t_max + a[..., 1]  # Eq. (33) at delta_T,max
+    # Every output has the shape of all inputs broadcast together: one alpha (a profile's
+    # prior, shape (2,)) with a band of three powers gives three V_b,min, not one 0-d value.
+    shape = np.broadcast_shapes(p_m.shape, soc_now.shape, e_r.shape, np.shape(v_b_delta))
+    p_m, soc_now, e_r, v_b_delta = (
+        np.broadcast_to(x, shape) for x in (p_m, soc_now, e_r, np.asarray(v_b_delta))
+    )
     v_b_min = np.fmax(s.v_b_s_v, v_b_delta)  # Eq. (34); fmax ignores a NaN fit
     r = battery.ecm.r_i_ohm + battery.ecm.r_d_ohm
     v_oc_min = v_b_min + p_m / v_b_min * r  # Eq. (35)
     soc_min = np.maximum(s.soc_s, battery.soc_of_ocv(v_oc_min))  # Eq. (36)
     e_t = battery.energy_total_j  # Eq. (38)
-    soc_f = np.asarray(soc0, dtype=float) - np.asarray(energy_required_j, dtype=float) / e_t
+    soc_f = soc_now - e_r / e_t
     t_m = (soc_f - soc_min) * e_t / p_m  # Eq. (39)
     return MarginResult(
-        v_b_delta_v=np.asarray(v_b_delta, dtype=float),
-        v_b_min_v=np.asarray(v_b_min, dtype=float),
-        v_oc_min_v=np.asarray(v_oc_min, dtype=float),
-        soc_min=np.asarray(soc_min, dtype=float),
-        soc_final=np.asarray(soc_f, dtype=float),
+        v_b_delta_v=np.array(v_b_delta, dtype=float),
+        v_b_min_v=np.array(v_b_min, dtype=float),
+        v_oc_min_v=np.array(v_oc_min, dtype=float),
+        soc_min=np.array(soc_min, dtype=float),
+        soc_final=np.array(soc_f, dtype=float),
         energy_total_j=float(e_t),
-        feasible=np.asarray(soc_f >= soc_min),
-        flight_time_margin_s=np.asarray(t_m, dtype=float),
+        feasible=np.array(soc_f >= soc_min),
+        flight_time_margin_s=np.array(t_m, dtype=float),
     )
 
 

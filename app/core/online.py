@@ -1,7 +1,7 @@
 """The online estimator: what runs on every telemetry sample during a flight.
 
 One object holds the state of the paper's three online parts and is fed one sample at
-a time, exactly as a live vehicle link delivers them; :func:`app.core.estimator.replay_flight`
+a time, exactly as a live vehicle link delivers them; :func:`app.core.replay.replay_flight`
 drives the same object over a recorded flight.
 
 * **SoC**: the EKF of Algorithm 1 (:class:`app.core.battery.ekf.SocEkf`), stepped at every

@@ -3,6 +3,11 @@
 Columns used: ``Time(s)``, ``Current(A)``, ``Voltage(V)`` and ``Mode`` (CHRG, DCHG, REST);
 ``Step`` and ``Exclude`` when present. Rows whose ``Exclude`` is ``Yes`` are dropped.
 
+Header row. Cyclers can export without it. A file whose first row names none of the
+required columns is read in the cycler's own column order (:data:`ORNL_COLUMNS`), but
+only if that row is a data row of exactly that layout (15 fields, numeric time, current
+and voltage, a known mode); anything else is refused, naming the columns expected.
+
 Sign: each file has its own current sign. Inside FlightMargin discharge is positive,
 so the sign is taken from the ``Mode`` column: the raw current of the DCHG rows (or,
 without any, of the CHRG rows) decides whether the file's values are flipped, and a
@@ -21,6 +26,11 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 REQUIRED_COLUMNS = ("Time(s)", "Current(A)", "Voltage(V)", "Mode")
+ORNL_COLUMNS = (
+    "Exclude", "Time(s)", "Cycle", "Loop", "Loop", "Loop", "Step", "StepTime(s)", "Current(A)",
+    "Voltage(V)", "Power(W)", "Capacity(Ah)", "Energy(Wh)", "Mode", "Data",
+)  # fmt: skip
+"""The cycler's column order, taken when a file has no header row."""
 MODES = ("CHRG", "DCHG", "REST")
 # Cyclers report a few mA of offset during rests; a mode contradicted by more is an error.
 _SIGN_TOLERANCE_A = 0.05
@@ -79,6 +89,17 @@ def read_battery_test_csv(path: str | Path) -> BatteryTest:
     if not rows:
         raise BatteryTestCsvError(f"{p}: the file is empty")
     header = [h.strip() for h in rows[0]]
+    first_data = 1
+    # A first row of numbers is data: the cycler's own layout is read without a header,
+    # anything else is refused (guessing the columns of an unknown export is not safe).
+    if _is_ornl_data_row(header):
+        header, first_data = list(ORNL_COLUMNS), 0  # exported without its header row
+    elif sum(_is_number(c) for c in header) >= 2:
+        raise BatteryTestCsvError(
+            f"{p}: line 1: no header row with {', '.join(REQUIRED_COLUMNS)}, and the row "
+            f"is not a data row of the cycler's {len(ORNL_COLUMNS)}-column layout "
+            f"({', '.join(ORNL_COLUMNS)})"
+        )
     index: dict[str, int] = {}
     for k, name in enumerate(header):
         index.setdefault(name, k)  # the ORNL header repeats "Loop": keep the first
@@ -98,7 +119,7 @@ def read_battery_test_csv(path: str | Path) -> BatteryTest:
     voltage: list[float] = []
     modes: list[str] = []
     steps: list[int] = []
-    for line_no, row in enumerate(rows[1:], start=2):
+    for line_no, row in enumerate(rows[first_data:], start=first_data + 1):
         if not row or all(not c.strip() for c in row):
             continue
         if len(row) < width:
@@ -161,6 +182,27 @@ def read_battery_test_csv(path: str | Path) -> BatteryTest:
         step=np.array(steps, dtype=np.int64),
         source=str(p),
     )
+
+
+def _is_number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
+
+
+def _is_ornl_data_row(row: list[str]) -> bool:
+    """Whether a first row is data in :data:`ORNL_COLUMNS` order (a trailing empty field ok)."""
+    cells = row[:-1] if len(row) == len(ORNL_COLUMNS) + 1 and not row[-1] else row
+    if len(cells) != len(ORNL_COLUMNS):
+        return False
+    try:
+        for k in (1, 6, 7, 8, 9):  # Time(s), Step, StepTime(s), Current(A), Voltage(V)
+            float(cells[k])
+    except ValueError:
+        return False
+    return cells[13].upper() in MODES and cells[0].lower() in ("yes", "no")
 
 
 def _discharge_sign(raw: FloatArray, mode: NDArray[np.str_]) -> float:

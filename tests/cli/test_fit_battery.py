@@ -70,11 +70,10 @@ def test_bad_inputs_are_user_errors(tmp_path, capsys) -> None:
     notcsv.write_text("a,b\n1,2\n")
     assert main(["fit-battery", str(notcsv)]) == 2
     assert "line 1: missing column" in capsys.readouterr().err
-    # The 1C file is a valid CSV but starts empty and ends full: no capacity from it.
+    # The 1C file is a valid CSV but no pulse test: each rest at full charge is followed
+    # by one discharge, one rest and a recharge.
     assert main(["fit-battery", DISCHARGE]) == 2
-    assert "cannot identify a battery model: the test removes no net charge" in (
-        capsys.readouterr().err
-    )
+    assert "cannot identify a battery model: found 6 rest(s)" in capsys.readouterr().err
     assert main(["fit-battery", HPPC, "--rules", "1"]) == 2
     assert "--rules" in capsys.readouterr().err
     assert main(["fit-battery", HPPC, "--validate", str(notcsv)]) == 2

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from app.core.estimator import replay_flight
 from app.core.power import FuzzySubsystem, PowerModel
+from app.core.replay import replay_flight
 from app.logs.selection import load_log_argument
 from app.profiles import load_vehicle
 

@@ -68,6 +68,55 @@ def test_without_a_thrust_fit_the_operator_voltage_limit_applies_and_soc_s_floor
     assert r.flight_time_margin_s[1] == pytest.approx((0.55 - 20000 / 159840 - 0.5) * 639.36)
 
 
+def test_one_alpha_prior_with_a_band_of_powers_gives_one_v_b_min_per_power():
+    # A profile's thrust_voltage_alpha prior is one (2,) alpha while evaluate passes the
+    # band's three powers: every output must have shape (3,) (it was 0-d for V_b,min and
+    # V_b,delta, and evaluate crashed indexing it). Values by hand as in the test above:
+    # V_b,min = 10.1 V for all three; V_oc,min = 10.1 + P / 10.1 * 0.0512.
+    p_m = np.array([300.0, 250.0, 200.0])
+    r = flight_time_margin(
+        battery=linear_battery(), settings=MarginSettings(), soc0=1.0,
+        energy_required_j=np.array([48000.0, 40000.0, 32000.0]), mean_power_w=p_m,
+        alpha=np.array([-5.0, 14.0]),
+    )  # fmt: skip
+    for name in ("v_b_delta_v", "v_b_min_v", "v_oc_min_v", "soc_min", "soc_final", "feasible",
+                 "flight_time_margin_s"):  # fmt: skip
+        assert getattr(r, name).shape == (3,), name
+    np.testing.assert_allclose(r.v_b_min_v, 10.1)
+    v_oc = 10.1 + p_m / 10.1 * 0.0512
+    np.testing.assert_allclose(r.v_oc_min_v, v_oc)
+    np.testing.assert_allclose(r.soc_min, 0.5 * v_oc - 5.0)
+    assert r.flight_time_margin_s[1] == pytest.approx(42.25299, abs=1e-4)  # the case above
+    with pytest.raises(ValueError, match="alpha must have shape"):
+        flight_time_margin(battery=linear_battery(), settings=MarginSettings(), soc0=1.0,
+                           energy_required_j=0.0, mean_power_w=250.0,
+                           alpha=[1.0, 2.0, 3.0])  # fmt: skip
+
+
+def test_evaluate_with_a_thrust_voltage_alpha_prior_does_not_crash():
+    import dataclasses
+    from pathlib import Path
+
+    from app.core.mission.evaluate import evaluate_mission
+    from app.core.mission.parse import read_mission_file
+    from app.profiles import load_vehicle
+
+    plan = Path(__file__).parents[1] / "data" / "missions" / "PX4-Autopilot__MC_mission_box.plan"
+    base = load_vehicle("paper-hexarotor")
+    mission = read_mission_file(plan)
+    plain = evaluate_mission(mission, base, 1.0)
+    # A prior whose V_b,delta(0.78) = 14.0 - 5 * 0.78 = 10.1 V lies above V_b,s = 9.6 V:
+    # SoC_min can only rise and t_m only fall against the profile without it.
+    with_prior = evaluate_mission(
+        mission, dataclasses.replace(base, thrust_voltage_alpha=(-5.0, 14.0)), 1.0
+    )
+    assert with_prior.energy_required_j == pytest.approx(plain.energy_required_j)
+    assert with_prior.soc_min >= plain.soc_min
+    assert with_prior.flight_time_margin_s <= plain.flight_time_margin_s
+    lo, hi = with_prior.flight_time_margin_band_s
+    assert lo <= with_prior.flight_time_margin_s <= hi
+
+
 def test_margin_rejects_non_positive_mean_power():
     with pytest.raises(ValueError, match="P_m must be positive"):
         flight_time_margin(battery=linear_battery(), settings=MarginSettings(), soc0=1.0,

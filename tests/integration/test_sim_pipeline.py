@@ -14,10 +14,10 @@ import dataclasses
 
 import numpy as np
 
-from app.core.estimator import MissionAhead, replay_flight
 from app.core.mission.legs import plan_legs
 from app.core.mission.profile import velocity_profile
 from app.core.power_training import TrainingSettings, train_power_model
+from app.core.replay import MissionAhead, replay_flight
 from app.logs.training import power_samples
 from app.profiles import load_vehicle
 from app.sim.simulator import SimConfig, Simulator

@@ -16,7 +16,7 @@ import pytest
 
 from app.cli import main
 from app.core.battery.identify import find_rests, identify_battery
-from app.core.estimator import replay_flight
+from app.core.replay import replay_flight
 from app.logs.battery_test_csv import read_battery_test_csv
 from app.profiles import load_vehicle
 from app.sim.hppc import HppcSettings, HppcTest, simulate_hppc, write_hppc_csv

@@ -5,8 +5,10 @@ The paper characterises its battery with constant-current discharges separated b
 for any such test:
 
 1. Rests are runs with ``|I| < rest_current_a`` lasting at least ``min_rest_s``
-   (:func:`find_rests`). The trace starts at the relaxed end of the first rest, taken
-   as ``soc_start`` (1.0: HPPC tests begin fully charged); earlier samples are dropped.
+   (:func:`find_rests`). The trace starts at the relaxed end of the rest at full charge
+   that the pulses follow (:func:`pulse_test_window`), taken as ``soc_start`` (1.0), and
+   ends before the next recharge: cyclers often run a preconditioning discharge and
+   charge before the test, and a recharge after it; those samples are dropped.
 2. The relaxed end of every rest is an OCV point; its SoC comes from Coulomb counting,
    Eq. (21), from the start.
 3. R_i, R_d and C_d are fitted by ``scipy.optimize.least_squares`` on the terminal
@@ -99,6 +101,120 @@ def find_rests(
     )
 
 
+FULL_REST_TOLERANCE = 0.01
+"""A rest is "at full charge" when its relaxed voltage is within this fraction of the
+highest relaxed rest voltage of the file (1 %: 42 mV for a 4.2 V cell; the 1 h rests of
+the ORNL HPPC files are 10 % of charge, 90 mV, apart near full)."""
+
+
+def _charge_runs(current_a: FloatArray, rest_current_a: float) -> tuple[IntArray, IntArray]:
+    """First and one-past-last index of each run of charging samples (``I < -threshold``)."""
+    charging = current_a < -rest_current_a
+    edges = np.diff(np.concatenate([[0], charging.astype(np.int8), [0]]))
+    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+
+
+def _recharge_start(
+    t: FloatArray, i: FloatArray, start: int, rest_current_a: float, *, hold: Hold = "next"
+) -> int:
+    """Index of the first recharge after ``start``, else ``len(t)``.
+
+    A recharge is a charging run that puts back at least half of the net charge removed
+    since ``start``: the short charge pulses of an HPPC test put back far less (a 10 s
+    pulse against the 30 s pulse and 10 % discharge before it).
+    """
+    q = np.concatenate([[0.0], np.cumsum((i[1:] if hold == "next" else i[:-1]) * np.diff(t))])
+    begins, ends = _charge_runs(i, rest_current_a)
+    for b, e in zip(begins, ends, strict=True):
+        if b <= start:
+            continue
+        removed = q[b - 1] - q[start]
+        put_back = q[b - 1] - q[min(e, t.size - 1)]
+        if removed <= 0 or put_back >= 0.5 * removed:
+            return int(b)
+    return int(t.size)
+
+
+@dataclass(frozen=True)
+class PulseTestWindow:
+    """Where the pulse test is in a cycler file (:func:`pulse_test_window`).
+
+    Attributes
+    ----------
+    start_index : int
+        Relaxed end of the rest at full charge.
+    stop_index : int
+        One past the last sample before the next recharge (or the end of the file).
+    n_rests : int
+        Rests of ``min_rest_s`` inside the window, the full-charge one included.
+    dropped_before_s, dropped_after_s : float
+        Duration of the file left out before and after the window.
+    """
+
+    start_index: int
+    stop_index: int
+    n_rests: int
+    dropped_before_s: float
+    dropped_after_s: float
+
+
+def pulse_test_window(
+    time_s: ArrayLike,
+    current_a: ArrayLike,
+    voltage_v: ArrayLike,
+    *,
+    rest_current_a: float = 0.05,
+    min_rest_s: float = 600.0,
+    min_rests: int = 3,
+) -> PulseTestWindow:
+    """The pulse-discharge test inside a cycler file: from the rest at full charge on.
+
+    Candidates are the rests (:func:`find_rests`) whose relaxed voltage is within
+    :data:`FULL_REST_TOLERANCE` of the highest relaxed rest voltage; the first one that
+    is followed by at least ``min_rests - 1`` more rests before the next recharge
+    (:func:`_recharge_start`) starts the test. A preconditioning discharge to the cut-off
+    and the charge before it are thereby skipped (the ORNL 10 degC file), and a test that
+    starts at full charge (the ORNL 25 degC file, the simulated test) starts at its first
+    rest as before.
+
+    Raises
+    ------
+    ValueError
+        No rest at all, or no rest at full charge followed by a pulse sequence; the
+        message gives the rest voltages found.
+    """
+    t, i, v = _check_trace(time_s, current_a, voltage_v)
+    rests = find_rests(t, i, rest_current_a=rest_current_a, min_rest_s=min_rest_s)
+    if rests.count == 0:
+        raise ValueError(
+            f"found no rest of at least {min_rest_s:g} s with |I| < {rest_current_a:g} A; "
+            "the identification needs a pulse-discharge test with relaxations"
+        )
+    v_rest = v[rests.end_index]
+    v_full = float(np.max(v_rest))
+    full = np.flatnonzero(v_rest >= v_full * (1.0 - FULL_REST_TOLERANCE))
+    for k in full:
+        start = int(rests.end_index[k])
+        stop = _recharge_start(t, i, start, rest_current_a)
+        inside = int(np.count_nonzero((rests.end_index >= start) & (rests.end_index < stop)))
+        if inside >= min_rests:
+            return PulseTestWindow(
+                start_index=start,
+                stop_index=stop,
+                n_rests=inside,
+                dropped_before_s=float(t[start] - t[0]),
+                dropped_after_s=float(t[-1] - t[stop - 1]),
+            )
+    shown = ", ".join(f"{x:.3f}" for x in v_rest[:12]) + (" ..." if v_rest.size > 12 else "")
+    raise ValueError(
+        f"found {rests.count} rest(s) of at least {min_rest_s:g} s (relaxed at {shown} V) "
+        f"but none at full charge (within {100 * FULL_REST_TOLERANCE:g} % of {v_full:.3f} V) "
+        f"is followed by {min_rests - 1} more rests before the next recharge; the "
+        "identification needs a pulse-discharge test (discharges with relaxations) that "
+        "starts fully charged"
+    )
+
+
 @dataclass(frozen=True, eq=False)
 class BatteryIdentification:
     """Result of :func:`identify_battery`: the model plus what is needed to plot it.
@@ -110,7 +226,7 @@ class BatteryIdentification:
         trace), ``n_rest_points``, ``n_samples``, the fitted parameters, the
         least-squares cost and status, and the OCV model's own errors.
     time_s, current_a, voltage_v : ndarray, shape (N,)
-        The trace used (from the first rest's relaxed end).
+        The trace used (from the full-charge rest's relaxed end to before any recharge).
     model_voltage_v, soc : ndarray, shape (N,)
         The final model's terminal voltage and SoC along the trace.
     rest_time_s, rest_soc, rest_ocv_v : ndarray, shape (K,)
@@ -220,15 +336,18 @@ def identify_battery(
     """
     started = _time.perf_counter()
     t_all, i_all, v_all = _check_trace(time_s, current_a, voltage_v)
-    rests = find_rests(t_all, i_all, rest_current_a=rest_current_a, min_rest_s=min_rest_s)
-    if rests.count < 3:
-        raise ValueError(
-            f"found {rests.count} rest(s) of at least {min_rest_s:g} s with "
-            f"|I| < {rest_current_a:g} A; the identification needs at least 3 "
-            "(a pulse-discharge test with relaxations)"
-        )
-    k0 = int(rests.end_index[0])
-    t, i, v = t_all[k0:], i_all[k0:], v_all[k0:]
+    window = pulse_test_window(
+        t_all, i_all, v_all, rest_current_a=rest_current_a, min_rest_s=min_rest_s
+    )
+    k0, k1 = window.start_index, window.stop_index
+    t, i, v = t_all[k0:k1], i_all[k0:k1], v_all[k0:k1]
+    rests = find_rests(t, i, rest_current_a=rest_current_a, min_rest_s=min_rest_s)
+    # The window starts at the relaxed end of its first rest: that sample is a rest point.
+    rests = RestPeriods(
+        start_index=np.concatenate([[0], rests.start_index[rests.end_index > 0]]),
+        end_index=np.concatenate([[0], rests.end_index[rests.end_index > 0]]),
+        duration_s=np.concatenate([[0.0], rests.duration_s[rests.end_index > 0]]),
+    )
     removed_ah = -(coulomb_count(t, i, 0.0, 1.0, hold=hold))  # Ah removed since k0
     if capacity_ah is None:
         if not removed_ah[-1] > 0:
@@ -245,7 +364,7 @@ def identify_battery(
     c_t = SECONDS_PER_HOUR * capacity
     soc = soc_start - removed_ah / capacity
 
-    idx = rests.end_index - k0
+    idx = rests.end_index
     r_soc, r_ocv, r_time = soc[idx], v[idx], t[idx]
     order = np.argsort(r_soc, kind="stable")
     k_soc, k_ocv = r_soc[order], r_ocv[order]
@@ -314,6 +433,9 @@ def identify_battery(
         "mean_error_v": float(np.mean(err)),
         "n_samples": int(t.size),
         "duration_s": float(t[-1] - t[0]),
+        "test_start_time_s": float(t[0]),
+        "dropped_before_s": window.dropped_before_s,
+        "dropped_after_s": window.dropped_after_s,
         "n_rest_points": int(k_soc.size),
         "rest_soc": [float(x) for x in k_soc],
         "rest_ocv_v": [float(x) for x in k_ocv],
@@ -490,3 +612,124 @@ def discharge_window(
     busy = np.flatnonzero(~rest[stop:])
     end = t.size if busy.size == 0 else stop + int(busy[0])
     return slice(first - 1, end)
+
+
+@dataclass(frozen=True, eq=False)
+class DischargeCheck:
+    """One discharge of a validation file (:func:`validate_discharges`).
+
+    Attributes
+    ----------
+    number : int
+        1 for the file's first discharge, in file order.
+    start_time_s, duration_s : float
+        Of the discharge itself (current flowing).
+    window : slice or None
+        Samples validated on: the relaxed end of the rest before the discharge to the end
+        of the rest after it; ``None`` when skipped.
+    validation : BatteryValidation or None
+    skipped_reason : str or None
+        Why this discharge was not validated on (it does not start from a relaxed full charge).
+    """
+
+    number: int
+    start_time_s: float
+    duration_s: float
+    window: slice | None
+    validation: BatteryValidation | None
+    skipped_reason: str | None
+
+    def to_stats(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "discharge": self.number,
+            "start_time_s": self.start_time_s,
+            "discharge_duration_s": self.duration_s,
+        }
+        if self.validation is not None:
+            out.update(self.validation.to_stats())
+        else:
+            out["skipped"] = self.skipped_reason
+        return out
+
+
+def validate_discharges(
+    battery: BatteryModel,
+    time_s: ArrayLike,
+    current_a: ArrayLike,
+    voltage_v: ArrayLike,
+    *,
+    rest_current_a: float = 0.05,
+    min_rest_s: float = 300.0,
+    min_discharge_s: float = 60.0,
+    hold: Hold = "next",
+) -> tuple[DischargeCheck, ...]:
+    """Validate ``battery`` on every discharge of a test that starts at full charge.
+
+    A discharge is a run of ``I > rest_current_a`` lasting at least ``min_discharge_s``.
+    It is validated on (:func:`validate_battery`, SoC_0 from the relaxed voltage) when it
+    follows a rest of at least ``min_rest_s`` whose relaxed voltage is within
+    :data:`FULL_REST_TOLERANCE` of the file's highest relaxed rest voltage, over the
+    window from that rest's last sample to the end of the rest after the discharge (the
+    recovery belongs to the test). Every other discharge is reported with the reason it
+    was skipped (the file starts in the middle of it, the rest before it is too short,
+    it does not start from full charge).
+
+    Returns
+    -------
+    tuple of DischargeCheck
+        One per discharge, in file order.
+
+    Raises
+    ------
+    ValueError
+        No discharge at all, or none that starts at full charge (the reasons are listed).
+    """
+    t, i, v = _check_trace(time_s, current_a, voltage_v)
+    rest = np.abs(i) < rest_current_a
+    dis = i > rest_current_a
+    edges = np.diff(np.concatenate([[0], dis.astype(np.int8), [0]]))
+    begins, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    long_enough = t[ends - 1] - t[np.maximum(begins - 1, 0)] >= min_discharge_s
+    begins, ends = begins[long_enough], ends[long_enough]
+    if begins.size == 0:
+        raise ValueError(f"the test has no discharge of at least {min_discharge_s:g} s")
+    rests = find_rests(t, i, rest_current_a=rest_current_a, min_rest_s=min_rest_s)
+    v_full = float(np.max(v[rests.end_index])) if rests.count else float("nan")
+    checks: list[DischargeCheck] = []
+    for n, (b, e) in enumerate(zip(begins, ends, strict=True), start=1):
+        start_time = float(t[b - 1] if b > 0 else t[b])
+        duration = float(t[e - 1] - start_time)
+        reason: str | None = None
+        if b == 0 or not rest[b - 1]:
+            reason = (
+                "no rest before it: the file starts in the middle of this discharge"
+                if b == 0
+                else "it does not follow a rest"
+            )
+        else:
+            r0 = b - 1
+            while r0 > 0 and rest[r0 - 1]:
+                r0 -= 1
+            rest_s = float(t[b - 1] - t[r0])
+            if rest_s < min_rest_s:
+                reason = (
+                    f"the rest before it lasts {rest_s:g} s, less than {min_rest_s:g} s: "
+                    "the start is not relaxed"
+                )
+            elif not v[b - 1] >= v_full * (1.0 - FULL_REST_TOLERANCE):
+                reason = (
+                    f"it starts from a rest at {v[b - 1]:.3f} V, not at full charge "
+                    f"({v_full:.3f} V, the file's highest relaxed voltage)"
+                )
+        if reason is not None:
+            checks.append(DischargeCheck(n, start_time, duration, None, None, reason))
+            continue
+        after = np.flatnonzero(~rest[e:])
+        stop = t.size if after.size == 0 else e + int(after[0])
+        window = slice(b - 1, stop)
+        val = validate_battery(battery, t[window], i[window], v[window], hold=hold)
+        checks.append(DischargeCheck(n, start_time, duration, window, val, None))
+    if not any(c.validation is not None for c in checks):
+        listed = "; ".join(f"discharge {c.number}: {c.skipped_reason}" for c in checks)
+        raise ValueError(f"no discharge starts from a relaxed full charge ({listed})")
+    return tuple(checks)

@@ -117,7 +117,7 @@ def test_identification_recovers_a_simulated_battery(hppc) -> None:
 
 def test_identification_rejects_a_test_without_rests() -> None:
     t = np.arange(0.0, 3600.0)
-    with pytest.raises(ValueError, match="found 0 rest"):
+    with pytest.raises(ValueError, match="found no rest"):
         identify_battery(t, np.full(t.size, 10.0), np.linspace(4.1, 3.5, t.size))
     with pytest.raises(ValueError, match="samples"):
         identify_battery(t, t[:-1], t)

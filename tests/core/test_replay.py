@@ -5,9 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from app.core.estimator import MissionAhead, ReplaySettings, replay_flight
 from app.core.power import FuzzySubsystem, PowerModel
 from app.core.record import COLUMNS, FlightRecord
+from app.core.replay import MissionAhead, ReplaySettings, replay_flight
 from app.profiles import load_vehicle
 from tests.paper_by_hand import C_D_F, C_T_F, E_T_J, R_D_OHM, R_I_OHM
 

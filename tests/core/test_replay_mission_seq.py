@@ -5,9 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from app.core.estimator import MissionAhead, mission_seq_offset, replay_flight
 from app.core.power import FuzzySubsystem, PowerModel
 from app.core.record import COLUMNS, FlightRecord
+from app.core.replay import MissionAhead, mission_seq_offset, replay_flight
 from app.profiles import load_vehicle
 
 A_VH, B = 10.0, 200.0  # P = 200 + 10 v_h, W: 230 W at the mission's 3 m/s
