@@ -12,8 +12,6 @@ import dataclasses
 import json
 from typing import Any
 
-import numpy as np
-
 from app.cli import UserError, save_figure
 from app.core.power import PowerModel
 from app.core.replay import MissionAhead, ReplayResult, ReplaySettings, replay_flight
@@ -67,19 +65,12 @@ def _vehicle(args: argparse.Namespace) -> Any:
 
 
 def _mission(path: str, vehicle: Any) -> MissionAhead:
-    from app.core.mission.legs import plan_legs
     from app.core.mission.parse import MissionError, read_mission_file
-    from app.core.mission.profile import velocity_profile
 
     try:
-        mission = read_mission_file(path)
-        prof = velocity_profile(plan_legs(mission, vehicle.navigation), vehicle.navigation)
+        return MissionAhead.from_mission(read_mission_file(path), vehicle.navigation)
     except MissionError as exc:
         raise UserError(str(exc)) from None
-    return MissionAhead(
-        v_v_mps=prof.v_v_mps, v_h_mps=prof.v_h_mps, duration_s=prof.duration_s,
-        item_index=np.asarray(prof.item_index, dtype=np.int64),
-    )  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:

@@ -5,7 +5,13 @@ a time, exactly as a live vehicle link delivers them; :func:`app.core.replay.rep
 drives the same object over a recorded flight.
 
 * **SoC**: the EKF of Algorithm 1 (:class:`app.core.battery.ekf.SocEkf`), stepped at every
-  measured battery sample with the time since the previous one.
+  measured battery sample with the time since the previous one. It starts from
+  :func:`app.core.battery.initial.initial_soc` (a rested or lightly loaded voltage, with
+  the covariance the OCV slope gives) and uses the model-error-aware noise of
+  :func:`app.core.battery.ekf.robust_noise` unless told otherwise. Coulomb counting from the
+  same start (Eq. (21)) runs beside it; a disagreement that is large against the filter's
+  own uncertainty and still growing is flagged (:attr:`OnlineState.soc_disagreement_growing`):
+  the battery model, its capacity or the current sensor is not this pack's.
 * **Power error**: subsystem 1 (Eq. (13)) for the present velocities, its error against the
   measured power (Eq. (14)) and the trailing moving average of Eq. (15).
 * **Eq. (33)**: recursive least squares of ``V_b = alpha_1 delta_T + alpha_2`` on delta_T and
@@ -20,18 +26,25 @@ drives the same object over a recorded flight.
 
 :meth:`OnlineEstimator.predict` then gives E^_R for the segments ahead (subsystem 2,
 Eqs. (16)-(17), with the current e~_p) and SoC_min, SoC_f and t_m (Eqs. (34)-(39)).
+
+:meth:`OnlineEstimator.state_dict` and :meth:`OnlineEstimator.from_state` save and restore
+everything the estimator carries between samples as a JSON-safe dict, so that a restarted
+server resumes a flight where it stopped.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from app.core.battery.ekf import EkfNoise, SocEkf
+from app.core.battery.ekf import EkfNoise, SocEkf, robust_noise
+from app.core.battery.initial import InitialSoc
 from app.core.margin import (
     RecursiveLeastSquares,
     flight_time_margin,
@@ -42,6 +55,15 @@ from app.core.vehicle import VehicleProfile
 
 FloatArray = NDArray[np.float64]
 MIN_RLS_UPDATES = 10
+STATE_VERSION = 1
+DISAGREEMENT_WINDOW_S = 60.0
+"""EKF - coulomb counting is "growing" when it rose over this window ..."""
+DISAGREEMENT_GROWTH = 0.01
+"""... by at least this much, while it exceeds 3 sigma of the EKF and this floor:"""
+DISAGREEMENT_FLOOR = 0.03
+MODEL_MISMATCH_RATIO = 25.0
+"""Innovations with 5 times the RMS the noise model expects, over the adaptive-R window:
+the battery model does not describe this pack (a 3S model on a 4S pack gives ~1000)."""
 
 
 class TrailingMean:
@@ -66,6 +88,16 @@ class TrailingMean:
         self._sum += value
         return self._sum / len(self._values)
 
+    def state_dict(self) -> dict[str, Any]:
+        return {"window": self.window, "values": list(self._values), "sum": self._sum}
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> TrailingMean:
+        m = cls(int(state["window"]))
+        m._values.extend(float(v) for v in state["values"])
+        m._sum = float(state["sum"])
+        return m
+
 
 @dataclass(frozen=True)
 class OnlineSettings:
@@ -80,7 +112,8 @@ class OnlineSettings:
     rls_max_std_v : float
         Largest standard error of V_b,delta(delta_T,max) at which Eq. (33) is used.
     ekf_noise : EkfNoise or None
-        Noise model of the EKF; ``None`` for the library default.
+        Noise model of the EKF; ``None`` for :func:`app.core.battery.ekf.robust_noise` of
+        the vehicle's battery.
     """
 
     rls_forgetting: float = 0.999
@@ -109,12 +142,27 @@ class OnlineState:
         e~_p, Eq. (15).
     alpha : ndarray, shape (2,)
         ``[alpha_1, alpha_2]`` of Eq. (33) in use, NaN while there is none.
+    soc_std : float
+        The EKF's one-sigma SoC uncertainty.
+    soc_cc : float
+        Coulomb counting from the same start, Eq. (21).
+    soc_disagreement_growing : bool
+        ``|SoC - SoC_cc|`` exceeds 3 sigma and 0.03 and rose by 0.01 or more over the last
+        60 s: the battery model, its capacity or the current sensor is not this pack's.
+    battery_model_mismatch : bool
+        The EKF's innovations are far larger than its noise model allows
+        (:data:`MODEL_MISMATCH_RATIO`): the voltage says little about the SoC, which then
+        follows coulomb counting.
     """
 
     soc: float
     power_now_w: float
     e_p_smoothed_w: float
     alpha: FloatArray
+    soc_std: float = float("nan")
+    soc_cc: float = float("nan")
+    soc_disagreement_growing: bool = False
+    battery_model_mismatch: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,8 +200,10 @@ class OnlineEstimator:
     vehicle : VehicleProfile
     sample_period_s : float
         Nominal period of the samples fed (sets the moving-average windows).
-    soc0 : float
-        Initial SoC of the EKF.
+    soc0 : float or InitialSoc
+        Initial SoC of the EKF: an :class:`~app.core.battery.initial.InitialSoc` (from
+        :func:`~app.core.battery.initial.initial_soc`) also sets the initial covariance
+        and polarisation; a bare number starts with the filter's default covariance.
     settings : OnlineSettings, optional
     """
 
@@ -162,16 +212,27 @@ class OnlineEstimator:
         vehicle: VehicleProfile,
         *,
         sample_period_s: float,
-        soc0: float,
+        soc0: float | InitialSoc,
         settings: OnlineSettings | None = None,
     ) -> None:
         if not sample_period_s > 0:
             raise ValueError("sample_period_s must be positive")
         self.vehicle = vehicle
+        self.sample_period_s = float(sample_period_s)
         self.settings = settings or OnlineSettings()
         s = self.settings
         model = vehicle.power_model
-        self._ekf = SocEkf(vehicle.battery, s.ekf_noise, soc0=soc0)
+        battery = vehicle.battery
+        noise = s.ekf_noise if s.ekf_noise is not None else robust_noise(battery)
+        if isinstance(soc0, InitialSoc):
+            self._ekf = SocEkf(battery, noise, soc0=soc0.soc, p0=soc0.covariance, v_d0=soc0.v_d_v)
+            soc_start = soc0.soc
+        else:
+            self._ekf = SocEkf(battery, noise, soc0=float(soc0))
+            soc_start = float(soc0)
+        self.soc_cc = soc_start
+        self._disagreement: deque[tuple[float, float]] = deque()
+        self.soc_disagreement_growing = False
         self._ep_mean = TrailingMean(
             max(1, round(model.maf_window * model.sample_period_s / sample_period_s))
         )
@@ -183,9 +244,32 @@ class OnlineEstimator:
         self._last_current_a: float | None = None
         prior = vehicle.thrust_voltage_alpha
         self._prior = None if prior is None else np.asarray(prior, dtype=float)
-        self.soc = float(soc0)
+        self.soc = soc_start
         self.e_p_smoothed_w = 0.0
         self.alpha = np.full(2, np.nan)
+
+    @property
+    def battery_model_mismatch(self) -> bool:
+        """See :attr:`OnlineState.battery_model_mismatch`."""
+        return bool(self._ekf.innovation_ratio > MODEL_MISMATCH_RATIO)
+
+    @property
+    def soc_std(self) -> float:
+        """The EKF's one-sigma SoC uncertainty, ``sqrt(P_00)``."""
+        return float(np.sqrt(max(self._ekf.covariance[0, 0], 0.0)))
+
+    def _track_disagreement(self, time_s: float) -> None:
+        d = abs(self.soc - self.soc_cc)
+        hist = self._disagreement
+        hist.append((time_s, d))
+        while len(hist) > 1 and hist[1][0] <= time_s - DISAGREEMENT_WINDOW_S:
+            hist.popleft()
+        old_t, old_d = hist[0]
+        self.soc_disagreement_growing = (
+            time_s - old_t >= DISAGREEMENT_WINDOW_S - self.sample_period_s
+            and d > max(DISAGREEMENT_FLOOR, 3.0 * self.soc_std)
+            and d - old_d >= DISAGREEMENT_GROWTH
+        )
 
     def update(
         self,
@@ -218,8 +302,10 @@ class OnlineEstimator:
             self.soc = self._ekf.step(
                 float(current_a), float(voltage_v), dt, input_current_a=held
             ).soc
+            self.soc_cc -= held * dt / self.vehicle.battery.ecm.c_t_f  # Eq. (21)
             self._last_battery_time_s = float(time_s)
             self._last_current_a = float(current_a)
+            self._track_disagreement(float(time_s))
         p_now = float(self.vehicle.power_model.power_now_w([v_v_mps], [v_h_mps])[0])
         self.e_p_smoothed_w = self._ep_mean.push(float(power_w) - p_now)  # Eqs. (14)-(15)
 
@@ -246,6 +332,10 @@ class OnlineEstimator:
             power_now_w=p_now,
             e_p_smoothed_w=self.e_p_smoothed_w,
             alpha=self.alpha.copy(),
+            soc_std=self.soc_std,
+            soc_cc=self.soc_cc,
+            soc_disagreement_growing=self.soc_disagreement_growing,
+            battery_model_mismatch=self.battery_model_mismatch,
         )
 
     def predict(
@@ -265,8 +355,11 @@ class OnlineEstimator:
         t = np.asarray(duration_s, dtype=float).ravel()
         e_r = model.energy_required_j(v_v_mps, v_h_mps, t, self.e_p_smoothed_w)
         rest = float(np.sum(t))
+        # Subsystem 2 at hover with the current e~_p: P_m of a manual flight and the power
+        # of the hover after the segments; evaluated once.
+        hover_w = float(model.power_ahead_w([0.0], [0.0], self.e_p_smoothed_w)[0])
         if fallback_power_w is None:
-            fallback_power_w = float(model.power_ahead_w([0.0], [0.0], self.e_p_smoothed_w)[0])
+            fallback_power_w = hover_w
         p_m = e_r / rest if rest > 0 and e_r > 0 else fallback_power_w
         alpha = self.alpha if np.all(np.isfinite(self.alpha)) else None
         m = flight_time_margin(
@@ -277,7 +370,6 @@ class OnlineEstimator:
             mean_power_w=p_m,
             alpha=alpha,
         )
-        hover_w = float(model.power_ahead_w([0.0], [0.0], self.e_p_smoothed_w)[0])
         hover_after = (
             float(
                 hover_time_to_limit_s(
@@ -297,3 +389,103 @@ class OnlineEstimator:
             flight_time_margin_s=float(m.flight_time_margin_s),
             feasible=bool(m.feasible),
         )
+
+    # ------------------------------------------------------------------ saved state
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything carried between samples, as a JSON-safe dict (no NaN, no arrays).
+
+        The vehicle profile is not included: :meth:`from_state` is given it again, and
+        refuses a state saved for a vehicle of another name.
+        """
+        rls = self._rls
+        return {
+            "version": STATE_VERSION,
+            "vehicle": self.vehicle.name,
+            "sample_period_s": self.sample_period_s,
+            "settings": {
+                "rls_forgetting": self.settings.rls_forgetting,
+                "rls_smoothing_s": self.settings.rls_smoothing_s,
+                "rls_max_std_v": self.settings.rls_max_std_v,
+                "ekf_noise": _noise_dict(self._ekf.noise),
+            },
+            "ekf": self._ekf.state_dict(),
+            "e_p_mean": self._ep_mean.state_dict(),
+            "thrust_mean": self._thrust_mean.state_dict(),
+            "voltage_mean": self._volt_mean.state_dict(),
+            "rls": {
+                "theta": [float(v) for v in rls.theta],
+                "covariance": [[float(v) for v in row] for row in rls.covariance],
+                "n_updates": int(rls.n_updates),
+                "residual_variance": float(rls.residual_variance),
+            },
+            "last_battery_time_s": self._last_battery_time_s,
+            "last_current_a": self._last_current_a,
+            "soc": self.soc,
+            "soc_cc": self.soc_cc,
+            "disagreement": [[t, d] for t, d in self._disagreement],
+            "soc_disagreement_growing": self.soc_disagreement_growing,
+            "e_p_smoothed_w": self.e_p_smoothed_w,
+            "alpha": [None if not math.isfinite(a) else float(a) for a in self.alpha],
+        }
+
+    @classmethod
+    def from_state(cls, vehicle: VehicleProfile, state: dict[str, Any]) -> OnlineEstimator:
+        """An estimator that continues exactly where :meth:`state_dict` left off.
+
+        Raises
+        ------
+        ValueError
+            A state of another version or saved for a vehicle of another name.
+        """
+        if state.get("version") != STATE_VERSION:
+            raise ValueError(
+                f"online estimator state version {state.get('version')!r}, expected {STATE_VERSION}"
+            )
+        if state.get("vehicle") != vehicle.name:
+            raise ValueError(
+                f"online estimator state was saved for vehicle {state.get('vehicle')!r}, "
+                f"not {vehicle.name!r}"
+            )
+        st = state["settings"]
+        settings = OnlineSettings(
+            rls_forgetting=float(st["rls_forgetting"]),
+            rls_smoothing_s=float(st["rls_smoothing_s"]),
+            rls_max_std_v=float(st["rls_max_std_v"]),
+            ekf_noise=EkfNoise(**st["ekf_noise"]),
+        )
+        est = cls(
+            vehicle,
+            sample_period_s=float(state["sample_period_s"]),
+            soc0=float(state["soc"]),
+            settings=settings,
+        )
+        est._ekf.load_state(state["ekf"])
+        est._ep_mean = TrailingMean.from_state(state["e_p_mean"])
+        est._thrust_mean = TrailingMean.from_state(state["thrust_mean"])
+        est._volt_mean = TrailingMean.from_state(state["voltage_mean"])
+        r = state["rls"]
+        est._rls.theta = np.asarray(r["theta"], dtype=float)
+        est._rls.covariance = np.asarray(r["covariance"], dtype=float)
+        est._rls.n_updates = int(r["n_updates"])
+        est._rls.residual_variance = float(r["residual_variance"])
+        last_t, last_i = state["last_battery_time_s"], state["last_current_a"]
+        est._last_battery_time_s = None if last_t is None else float(last_t)
+        est._last_current_a = None if last_i is None else float(last_i)
+        est.soc = float(state["soc"])
+        est.soc_cc = float(state["soc_cc"])
+        est._disagreement = deque((float(t), float(d)) for t, d in state["disagreement"])
+        est.soc_disagreement_growing = bool(state["soc_disagreement_growing"])
+        est.e_p_smoothed_w = float(state["e_p_smoothed_w"])
+        est.alpha = np.array(
+            [np.nan if a is None else float(a) for a in state["alpha"]], dtype=float
+        )
+        return est
+
+
+def _noise_dict(noise: EkfNoise) -> dict[str, float | None]:
+    out = dataclasses.asdict(noise)
+    # JSON has no infinity: an open gate is saved as a very large one.
+    if not math.isfinite(out["gate_sigma"]):
+        out["gate_sigma"] = 1e300
+    return out

@@ -3,9 +3,12 @@
 From take-off (first ``in_air``) to landing (last ``in_air``), every sample is fed to
 :class:`app.core.online.OnlineEstimator`, the object that runs live (EKF SoC, subsystem 1
 and the smoothed power error of Eqs. (13)-(15), the RLS of Eq. (33)); see that module for
-the definitions. The initial SoC is ``SoC(V + R_i I)`` of the first battery sample unless
-``soc0`` is given. Coulomb counting from the same start, ``SoC_cc = SoC_0 - int I dt / C_T``
-(Eq. (21)), is the reference the EKF is compared with.
+the definitions. The initial SoC is :func:`app.core.battery.initial.initial_soc_at` at
+take-off (the most lightly loaded sample in the minute before it, ``SoC(V + R_i I)``
+through the fuzzy SoC(OCV), with the covariance the OCV slope gives) unless ``soc0`` is
+given. The mission ahead is :meth:`app.core.mission.ahead.MissionAhead.remaining`, the
+code the live monitor calls too. Coulomb counting from the same start,
+``SoC_cc = SoC_0 - int I dt / C_T`` (Eq. (21)), is the reference the EKF is compared with.
 
 * **At each waypoint** (a change of ``mission_seq``; with no mission in the record, every
   ``waypoint_interval_s``), :meth:`~app.core.online.OnlineEstimator.predict` with the state
@@ -30,6 +33,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.core.battery.ekf import EkfNoise
+from app.core.battery.initial import InitialSoc, initial_soc_at
+from app.core.mission.ahead import MissionAhead
 from app.core.online import OnlineEstimator, OnlineSettings, Prediction
 from app.core.record import FlightRecord
 from app.core.vehicle import VehicleProfile
@@ -76,32 +81,6 @@ class ReplaySettings:
             raise ValueError("histogram_bin_s must be positive")
         if self.rls_smoothing_s < 0:
             raise ValueError("rls_smoothing_s must be >= 0")
-
-
-@dataclass(frozen=True, eq=False)
-class MissionAhead:
-    """A mission's velocity profile (segments of Eq. (17)) to predict the rest with.
-
-    Attributes
-    ----------
-    v_v_mps, v_h_mps, duration_s : ndarray, shape (S,)
-    item_index : ndarray of int, shape (S,)
-        ``MissionItem.source_index`` (home = 0, first item = 1) of the item each segment
-        flies towards, as :class:`app.core.mission.profile.VelocityProfile` gives it.
-    seq_offset : int or None
-        ``item_index`` of the current target minus the record's ``mission_seq``: 1 for
-        PX4 (and the simulator, which speaks PX4), whose ``MISSION_CURRENT.seq`` counts
-        from the first item because PX4 stores no home item; 0 for ArduPilot, whose
-        ``seq``/``CMD.CNum`` has home as 0. ``None`` infers it from the record's
-        metadata (:func:`mission_seq_offset`). At a waypoint with sequence ``s`` the
-        segments with ``item_index >= s + seq_offset`` remain.
-    """
-
-    v_v_mps: FloatArray
-    v_h_mps: FloatArray
-    duration_s: FloatArray
-    item_index: NDArray[np.int64]
-    seq_offset: int | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -154,6 +133,7 @@ class ReplayTraces:
     e_p_smoothed_w: FloatArray  # Eq. (15)
     soc_ekf: FloatArray  # held between battery samples
     soc_cc: FloatArray
+    soc_std: FloatArray  # the EKF's one sigma
 
 
 @dataclass(frozen=True, eq=False)
@@ -285,8 +265,9 @@ def replay_flight(
         Battery (EKF, Eqs. (34)-(39)), power model and margin settings.
     settings : ReplaySettings, optional
     mission : MissionAhead, optional
-        Predict with the mission's remaining segments instead of the flight's own
-        velocities; waypoints are then the record's ``mission_seq`` changes.
+        Predict with the mission's remaining segments (:meth:`MissionAhead.remaining`)
+        instead of the flight's own velocities; waypoints are then the record's
+        ``mission_seq`` changes.
 
     Raises
     ------
@@ -361,16 +342,27 @@ def replay_flight(
             "(the energy prediction and its error do not depend on them)"
         )
 
-    # --- initial SoC: SoC(V + R_i I) of the first battery sample, unless given
-    first = int(np.flatnonzero(measured)[0]) if measured.any() else None
+    # --- initial SoC at take-off, from the most lightly loaded sample before it, unless given
+    start: float | InitialSoc
     if s.soc0 is not None:
-        soc0 = float(s.soc0)
-    elif first is not None:
-        ocv0 = volt[first] + battery.ecm.r_i_ohm * cur[first]
-        soc0 = float(np.clip(battery.soc_of_ocv(ocv0), 0.0, 1.0))
+        start = float(s.soc0)
     else:
-        soc0 = 1.0
-        warnings.append("no measured battery sample: SoC starts at 1")
+        v_all = np.asarray(record["voltage_v"][:hi], dtype=float).copy()
+        i_all = np.asarray(record["current_a"][:hi], dtype=float).copy()
+        ok_all = np.isfinite(v_all) & np.isfinite(i_all)
+        if vmask is not None and cmask is not None:
+            ok_all &= np.asarray(vmask[:hi], dtype=bool) & np.asarray(cmask[:hi], dtype=bool)
+        first = int(np.flatnonzero(measured)[0]) + lo if measured.any() else None
+        v_all[~ok_all], i_all[~ok_all] = np.nan, np.nan
+        if first is not None:
+            at = lo if ok_all[: lo + 1].any() else first
+            start = initial_soc_at(
+                battery, np.asarray(record["time_s"][:hi], dtype=float), v_all, i_all, at_index=at
+            )
+        else:
+            start = 1.0
+            warnings.append("no measured battery sample: SoC starts at 1")
+    soc0 = start.soc if isinstance(start, InitialSoc) else start
 
     # --- waypoints
     seq = np.asarray(record["mission_seq"][lo:hi], dtype=float)
@@ -405,7 +397,7 @@ def replay_flight(
     online = OnlineEstimator(
         vehicle,
         sample_period_s=dt,
-        soc0=soc0,
+        soc0=start,
         settings=OnlineSettings(
             rls_forgetting=s.rls_forgetting,
             rls_smoothing_s=s.rls_smoothing_s,
@@ -414,6 +406,9 @@ def replay_flight(
         ),
     )
     soc_ekf = np.empty(t.size)
+    soc_std = np.empty(t.size)
+    growing = np.zeros(t.size, dtype=bool)
+    mismatch = np.zeros(t.size, dtype=bool)
     p_hat1 = np.empty(t.size)
     e_p = np.empty(t.size)
     seg_dt = np.diff(t)
@@ -428,17 +423,15 @@ def replay_flight(
             thrust=float(thrust[k]), battery_valid=bool(measured[k]),
         )  # fmt: skip
         soc_ekf[k], p_hat1[k], e_p[k] = state.soc, state.power_now_w, state.e_p_smoothed_w
+        soc_std[k], growing[k] = state.soc_std, state.soc_disagreement_growing
+        mismatch[k] = state.battery_model_mismatch
         if is_wp[k]:
             alpha_wp[len(predictions)] = state.alpha
             if mission is None:
                 predictions.append(online.predict(v_v[k:-1], v_h[k:-1], seg_dt[k:]))
             else:
-                sel = mission.item_index >= seq[k] + seq_offset
-                predictions.append(
-                    online.predict(
-                        mission.v_v_mps[sel], mission.v_h_mps[sel], mission.duration_s[sel]
-                    )
-                )
+                ahead = mission.remaining(seq[k], seq_offset=seq_offset)
+                predictions.append(online.predict(ahead.v_v_mps, ahead.v_h_mps, ahead.duration_s))
     soc_hi, soc_lo = float(np.max(soc_ekf)), float(np.min(soc_ekf))
     if soc_hi > 1.05 or soc_lo < -0.05:
         # The filter is not clamped on purpose: leaving [0, 1] is the clearest sign that the
@@ -450,6 +443,21 @@ def replay_flight(
         )
     charge_c = np.concatenate([[0.0], np.cumsum(0.5 * (cur_f[1:] + cur_f[:-1]) * np.diff(t))])
     soc_cc = soc0 - charge_c / battery.ecm.c_t_f
+    if mismatch.any():
+        k = int(np.flatnonzero(mismatch)[0])
+        warnings.append(
+            f"from t = {t[k]:.0f} s ({np.count_nonzero(mismatch)} samples) the measured voltage "
+            "is far from what the profile's battery model predicts (EKF innovations more than "
+            "5 times their expected size): the SoC follows coulomb counting and is only as "
+            "good as its start; fit this pack with `flightmargin fit-battery`"
+        )
+    if growing.any():
+        k = int(np.flatnonzero(growing)[0])
+        warnings.append(
+            f"the EKF and coulomb counting disagree more and more from t = {t[k]:.0f} s "
+            f"(by {abs(soc_ekf[k] - soc_cc[k]):.3f}, beyond 3 sigma of the filter): the "
+            "battery model, its capacity or the current sensor is not this pack's"
+        )
 
     e_meas_all = _energy_to_end_j(t, power)
     energy_used = float(e_meas_all[0])
@@ -495,6 +503,7 @@ def replay_flight(
             e_p_smoothed_w=e_p,
             soc_ekf=soc_ekf,
             soc_cc=soc_cc,
+            soc_std=soc_std,
         ),
         max_abs_error_s=float(np.max(abs_err)),
         mean_abs_error_s=float(np.mean(abs_err)),

@@ -2,7 +2,7 @@
 
 :class:`MavsdkMonitor` connects with the in-process MAVSDK C++ library (the ``mavsdk`` 4.x
 wheel, no ``mavsdk_server``), downloads the mission once, plans its legs and velocity
-profile (:func:`app.core.mission.legs.plan_legs`, :func:`app.core.mission.profile.velocity_profile`)
+profile (:meth:`app.core.mission.ahead.MissionAhead.from_mission`, shared with replay)
 with the vehicle profile's navigation limits, then polls telemetry at a fixed wall-clock rate
 and feeds :class:`app.core.online.OnlineEstimator` one sample at a time. Once per
 ``predict_interval_s`` (and whenever the current mission item changes) it predicts E^_R and
@@ -28,16 +28,15 @@ from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from typing import Any
 
-import numpy as np
 from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.mission_raw import MissionRaw, MissionRawResult
 from mavsdk.plugins.telemetry import Telemetry
 
+from app.core.battery.initial import initial_soc
 from app.core.mission import commands as cmd
-from app.core.mission.legs import plan_legs
+from app.core.mission.ahead import MissionAhead
 from app.core.mission.model import HomePosition, Mission, MissionItem
 from app.core.mission.parse import mission_from_items
-from app.core.mission.profile import VelocityProfile, velocity_profile
 from app.core.online import OnlineEstimator
 from app.core.vehicle import VehicleProfile
 
@@ -217,7 +216,7 @@ class MavsdkMonitor:
         self.soc0 = soc0
         self.seq_offset = int(seq_offset)
         self.mission: Mission | None = None
-        self.profile: VelocityProfile | None = None
+        self.ahead: MissionAhead | None = None
         self.n_raw_items = 0
         self._mav: Any = None
         self._system: Any = None
@@ -305,9 +304,10 @@ class MavsdkMonitor:
         mission = mission_from_items(
             items, self._home(), source=f"vehicle on {self.url}", firmware="px4"
         )
-        nav = self.vehicle.navigation
         self.mission = mission
-        self.profile = velocity_profile(plan_legs(mission, nav), nav)
+        self.ahead = MissionAhead.from_mission(
+            mission, self.vehicle.navigation, seq_offset=self.seq_offset
+        )
 
     def _home(self) -> HomePosition:
         """HOME_POSITION if the vehicle sent one within 3 s, else unknown (first item)."""
@@ -363,15 +363,14 @@ class MavsdkMonitor:
             Set it to end the iteration.
         """
         self.connect()
-        assert self.profile is not None
-        prof = self.profile
-        items = np.asarray(prof.item_index, dtype=np.int64)
+        assert self.ahead is not None
+        ahead = self.ahead
         bat = self._first_samples()
-        soc0 = self.soc0
+        soc0: Any = self.soc0
         if soc0 is None:
-            b = self.vehicle.battery
-            ocv0 = float(bat.voltage_v) + b.ecm.r_i_ohm * float(bat.current_battery_a)
-            soc0 = float(np.clip(b.soc_of_ocv(ocv0), 0.0, 1.0))
+            soc0 = initial_soc(
+                self.vehicle.battery, float(bat.voltage_v), float(bat.current_battery_a)
+            )
         period_wall = 1.0 / self.rate_hz
         est = OnlineEstimator(
             self.vehicle, sample_period_s=period_wall * self.time_scale, soc0=soc0
@@ -407,8 +406,8 @@ class MavsdkMonitor:
                     battery_valid=fresh,
                 )  # fmt: skip
             if now >= next_predict or (last_seq is not None and seq != last_seq):
-                sel = items >= max(seq, 0) + self.seq_offset
-                p = est.predict(prof.v_v_mps[sel], prof.v_h_mps[sel], prof.duration_s[sel])
+                rest = ahead.remaining(seq)
+                p = est.predict(rest.v_v_mps, rest.v_h_mps, rest.duration_s)
                 next_predict = now + self.predict_interval_s
                 last_seq = seq
                 yield MonitorUpdate(

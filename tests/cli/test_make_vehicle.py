@@ -24,6 +24,7 @@ HPPC = REPO / "tests" / "data" / "battery" / "ornl-cell-hppc-25c.csv"
 MISSION = REPO / "tests" / "data" / "missions" / "ardupilot__copter_mission.txt"
 LOG_4S = REPO / "tests" / "data" / "logs" / "ardupilot-copter-mechanical_fail.log"
 OCV_WARNING = "outside the profile battery's OCV range"
+MISMATCH_WARNING = "far from what the profile's battery model predicts"
 
 
 @pytest.fixture(scope="module")
@@ -299,7 +300,8 @@ def test_4s_log_replayed_with_4s_profiles(capsys: pytest.CaptureFixture[str], tm
     record = load_log_argument(str(LOG_4S))
     paper = replay_flight(record, load_vehicle("paper-hexarotor"))
     assert any(OCV_WARNING in w for w in paper.warnings)
-    assert np.nanmax(paper.traces.soc_ekf) > 3.0  # 3S OCV curve on a 4S pack: meaningless
+    # 3S OCV curve on a 4S pack: meaningless, and the EKF says so (innovations of ~3 V).
+    assert any(MISMATCH_WARNING in w for w in paper.warnings)
 
     rescaled = tmp_path / "paper4s.json"
     assert _run(capsys, "--out", str(rescaled), "--cells-series", "4")[0] == 0
@@ -308,11 +310,12 @@ def test_4s_log_replayed_with_4s_profiles(capsys: pytest.CaptureFixture[str], tm
     soc = r4.traces.soc_ekf
     # The voltage range is right now, but the paper pack's R_i + R_d (68 mOhm at 4S) is about
     # twice what this log shows (0.83 V sag at 23.5 A just after take-off, ~35 mOhm), and
-    # the pack rests at 16.93 V, above the paper cells' full 4.20 V: the EKF reads the
-    # extra voltage as charge and peaks at SoC ~1.28. Pinned so a change is noticed.
-    assert soc.min() >= 0.0
-    assert 1.2 < soc.max() < 1.3
-    assert r4.soc_ekf_vs_cc_max_abs < 0.45 < 2.0 < paper.soc_ekf_vs_cc_max_abs
+    # the pack rests at 16.93 V, above the paper cells' full 4.20 V. The EKF no longer reads
+    # the extra voltage as charge (it peaked at SoC ~1.28 before the filter took model error
+    # into account): it starts at SoC(OCV) clipped to 1, flags the misfit and counts charge.
+    assert soc.min() >= 0.0 and soc.max() <= 1.0
+    assert any(MISMATCH_WARNING in w for w in r4.warnings)
+    assert r4.soc_ekf_vs_cc_max_abs < 0.02
 
     fitted = tmp_path / "leaf4s.json"
     assert _run(capsys, "--out", str(fitted), "--battery", str(fitted_4s))[0] == 0

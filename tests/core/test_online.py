@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from app.core.battery.ekf import EkfNoise
 from app.core.online import OnlineEstimator, OnlineSettings, TrailingMean
 from app.core.power import moving_average
 from app.profiles import load_vehicle
@@ -26,7 +27,10 @@ def test_trailing_mean_is_the_incremental_moving_average_eq15():
 
 
 def test_smoothed_error_and_prediction_follow_the_model():
-    est = OnlineEstimator(PAPER, sample_period_s=0.1, soc0=0.8)
+    # The paper's EKF noise (Algorithm 1 as printed): this test is about the prediction, and
+    # its constant 11.8 V is no pack's voltage; the robust filter is tested in test_soc_init.
+    paper_ekf = OnlineSettings(ekf_noise=EkfNoise())
+    est = OnlineEstimator(PAPER, sample_period_s=0.1, soc0=0.8, settings=paper_ekf)
     # Table 5 at rest by hand (Eq. (5) with m = 1.4628, Eq. (2)): 258.4611 W
     hover = power_now_by_hand(0.0, 0.0)
     assert hover == pytest.approx(258.461103, abs=1e-6)

@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from app.core.battery.ekf import EkfNoise
 from app.core.power import FuzzySubsystem, PowerModel
 from app.core.record import COLUMNS, FlightRecord
 from app.core.replay import MissionAhead, ReplaySettings, replay_flight
@@ -66,7 +67,10 @@ def test_biased_model_error_is_offset_times_remaining_time_over_mean_power() -> 
 
 
 def test_soc_ekf_tracks_coulomb_counting_and_margin_is_finite() -> None:
-    r = replay_flight(flight(), vehicle(), settings=ReplaySettings(soc0=0.9))
+    # Algorithm 1 as printed (EkfNoise(): no model error, no adaptive R, no gate), so that
+    # the by-hand figures below are the paper's filter; the default robust one is below.
+    paper_ekf = ReplaySettings(soc0=0.9, ekf_noise=EkfNoise())
+    r = replay_flight(flight(), vehicle(), settings=paper_ekf)
     assert r.soc0 == 0.9
     assert r.traces.soc_cc[-1] < 0.9
     # Eq. (21) by hand: 0.9 - int I dt / C_T (trapezoid), C_T = 14400 F = 4 Ah: 0.743074
@@ -110,6 +114,14 @@ def test_soc_ekf_tracks_coulomb_counting_and_margin_is_finite() -> None:
     assert tl.soc_min[0] == 0.10 and tl.margin_s[0] == pytest.approx(669.98, abs=0.01)
     # last point: V_b,min = 10.92 V from the fit, SoC_min = 0.7978
     assert tl.soc_min[-1] == pytest.approx(0.7978, abs=1e-4)
+    # The default, model-error-aware filter (robust_noise) takes the 0.7 V the paper's
+    # 1-RC model cannot explain as model error, not as charge: it stays in [0, 1] and within
+    # a fifth of the paper filter's distance from coulomb counting (measured 0.096 vs 0.519).
+    robust = replay_flight(flight(), vehicle(), settings=ReplaySettings(soc0=0.9))
+    assert 0.0 <= robust.traces.soc_ekf.min() and robust.traces.soc_ekf.max() <= 1.0
+    assert robust.soc_ekf_vs_cc_max_abs < 0.2 * r.soc_ekf_vs_cc_max_abs
+    assert not any("EKF SoC left [0, 1]" in w for w in robust.warnings)
+    np.testing.assert_allclose(robust.traces.soc_cc, r.traces.soc_cc)  # same start, same I
 
 
 def test_soc_ekf_equals_coulomb_counting_on_a_consistent_noise_free_voltage() -> None:
@@ -172,12 +184,21 @@ def test_no_airborne_samples_is_an_error() -> None:
         replay_flight(rec, vehicle())
 
 
-def test_replay_warns_when_the_ekf_soc_leaves_zero_to_one():
+def test_replay_warns_when_the_battery_model_does_not_fit_the_pack():
     from pathlib import Path
 
     from app.logs import load_flight_log
 
     log = Path(__file__).parents[1] / "data" / "logs" / "ardupilot-copter-mechanical_fail.log"
-    r = replay_flight(load_flight_log(log), load_vehicle("paper-hexarotor"))  # a 4S log, 3S pack
+    record = load_flight_log(log)
+    paper = load_vehicle("paper-hexarotor")  # a 4S log, the paper's 3S pack
+    # Algorithm 1 as printed follows the 15 V as if it were charge, far beyond SoC 1 ...
+    r = replay_flight(record, paper, settings=ReplaySettings(ekf_noise=EkfNoise()))
     assert np.nanmax(r.traces.soc_ekf) > 1.05
     assert any("EKF SoC left [0, 1]" in w for w in r.warnings)
+    # ... the default filter sees innovations of about 3 V against the 0.09 V it allows for
+    # the model's error, says so, and falls back to coulomb counting from its start.
+    robust = replay_flight(record, paper)
+    assert any("far from what the profile's battery model predicts" in w for w in robust.warnings)
+    assert np.nanmax(robust.traces.soc_ekf) <= 1.01
+    assert robust.soc_ekf_vs_cc_max_abs < 0.02

@@ -2,7 +2,8 @@
 
 Bounds are measured (``bench/bench_margin_truth.py``, HPPC seed 0, validation seed 2) with
 headroom: Q_B +0.00 %, R_i 39.4 mOhm, R_i + R_d 49.7 mOhm; EKF SoC RMSE on the validation
-flight 0.0727 with the paper's battery, 0.0207 with the identified one.
+flight with Algorithm 1 as printed 0.0752 with the paper's battery, 0.0105 with the
+identified one; with the default robust filter 0.0074 and 0.0056.
 """
 
 from __future__ import annotations
@@ -15,8 +16,9 @@ import numpy as np
 import pytest
 
 from app.cli import main
+from app.core.battery.ekf import EkfNoise
 from app.core.battery.identify import find_rests, identify_battery
-from app.core.replay import replay_flight
+from app.core.replay import ReplaySettings, replay_flight
 from app.logs.battery_test_csv import read_battery_test_csv
 from app.profiles import load_vehicle
 from app.sim.hppc import HppcSettings, HppcTest, simulate_hppc, write_hppc_csv
@@ -119,13 +121,23 @@ def test_identified_battery_tracks_true_soc_better(test_run: HppcTest) -> None:
     air = np.flatnonzero(rec["in_air"] == 1)
     true_soc = rec["true_soc"][air[0] : air[-1] + 1]
 
-    def rmse(vehicle: object) -> tuple[float, float]:
-        e = replay_flight(rec, vehicle).traces.soc_ekf - true_soc  # type: ignore[arg-type]
+    def rmse(vehicle: object, noise: EkfNoise | None = None) -> tuple[float, float]:
+        settings = ReplaySettings(ekf_noise=noise)
+        r = replay_flight(rec, vehicle, settings=settings)  # type: ignore[arg-type]
+        e = r.traces.soc_ekf - true_soc
         return float(np.sqrt(np.mean(e**2))), float(e[-1])
 
+    # Algorithm 1 as printed (EkfNoise()): the paper's model is 0.07 off the truth, the
+    # identified one tracks it; the identification is what fixes the paper's filter.
+    rmse_paper, end_paper = rmse(paper, EkfNoise())
+    rmse_ident, end_ident = rmse(identified, EkfNoise())
+    assert rmse_paper > 0.06  # measured 0.0752
+    assert rmse_ident < 0.03  # measured 0.0105
+    assert rmse_ident < 0.4 * rmse_paper  # measured ratio 0.14
+    assert end_paper > 0.05  # measured +0.063
+    # The default filter (robust_noise, initial SoC before take-off): both within the
+    # issue's 2 % RMSE aim, the identified model better still (measured 0.0074 and 0.0056).
     rmse_paper, end_paper = rmse(paper)
     rmse_ident, end_ident = rmse(identified)
-    assert rmse_paper > 0.06  # measured 0.0727
-    assert rmse_ident < 0.03  # measured 0.0207
-    assert rmse_ident < 0.4 * rmse_paper  # measured ratio 0.28
-    assert end_paper > 0.05 and abs(end_ident) < 0.015  # measured +0.0625 / +0.0003
+    assert rmse_paper < 0.02 and rmse_ident < 0.02
+    assert abs(end_paper) < 0.03 and abs(end_ident) < 0.03  # measured +0.022 / +0.016

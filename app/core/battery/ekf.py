@@ -25,6 +25,37 @@ Noise model (ERRATA 4), :class:`EkfNoise`, per step of ``dt`` seconds:
 When the same current sample drives the prediction and the ``R_i`` drop, their noises
 are correlated; like the paper, the filter ignores that cross-covariance.
 
+Beyond the paper, for a battery model that is not quite the pack's (all off in the
+defaults of :class:`EkfNoise`, which are Algorithm 1 as printed; :func:`robust_noise` turns
+them on, and the online estimator uses it):
+
+* ``model_voltage_std_v``: the model's own voltage error (its fit RMSE) is part of R.
+  Without it a 10 mV sensor makes the filter believe a 1-RC model of a 2-RC pack to 10 mV,
+  and where the OCV is flat (1.3 V per unit SoC in the paper's Table 3 between 0.3 and
+  0.56) a 50 mV model error becomes a 0.04 SoC error.
+* ``innovation_window_s``: adaptive R. The innovation variance is tracked by an
+  exponentially weighted mean of ``nu^2`` over this window, and R is raised to
+  ``E[nu^2] - C P C^T`` when that is larger (the innovation covariance identity
+  ``S = C P C^T + R``): a model error that the fit statistics do not show (another pack,
+  an R_i that aged) widens R instead of dragging the SoC.
+* ``gate_sigma``: innovation gating. An innovation beyond ``gate_sigma sqrt(S)`` (a current
+  step the 1-RC model cannot follow, a sensor glitch) is not rejected, which would let a
+  real offset be ignored for ever, but its R is inflated so that its normalised
+  innovation equals the gate: no single sample moves the state by more than a
+  ``gate_sigma`` innovation would.
+* ``model_error_time_s``: the model error is not white. Correlated over ``tau_c`` it
+  carries one sample's worth of information per ``tau_c``, not per ``dt``, so its part of
+  R is multiplied by ``tau_c / dt`` (the white-noise equivalent of a correlated error).
+  Without it a 10 Hz filter believes a 30 mV model bias 1200 times over in two minutes
+  and follows the model's OCV curve instead of the charge counted (measured: 0.05 SoC RMSE
+  with a model fitted to the pack, against 0.01 with it).
+* ``soc_std_floor``, ``capacity_rel_std``: a floor on the SoC variance,
+  ``P_00 >= soc_std_floor^2 + (capacity_rel_std * Delta SoC)^2`` with ``Delta SoC`` the
+  charge counted since the start over C_T. Coulomb counting with a capacity known to
+  ``capacity_rel_std`` cannot be better than that, and without a floor P_00 shrinks
+  towards zero on a long flight, the gain vanishes and the filter can no longer see that
+  the capacity (an aged pack) is wrong.
+
 The covariance update uses the Joseph form and is symmetrised, so ``P`` stays symmetric
 positive semi-definite. SoC is not clamped: an estimate outside [0, 1] tells that the
 model or the capacity is wrong, and clamping would hide it.
@@ -33,12 +64,15 @@ model or the capacity is wrong, and clamping would hide it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from app.core.battery.ecm import Hold, discretise
+from app.core.battery.ecm import DiscreteEcm, Hold, discretise
+from app.core.battery.initial import is_fitted, model_ocv_std_v
 from app.core.battery.model import BatteryModel
+from app.core.fuzzy import TrapezoidTS
 
 FloatArray = NDArray[np.float64]
 
@@ -59,6 +93,14 @@ class EkfNoise:
         Additive SoC random walk, per square root of a second.
     process_vd_std_v : float
         Additive V_d random walk, V per square root of a second.
+    model_voltage_std_v : float
+        The battery model's own voltage error, added to R, V (0: the paper's R).
+    innovation_window_s : float
+        Window of the adaptive R (0: off).
+    gate_sigma : float
+        Innovation gate in standard deviations (inf: off).
+    soc_std_floor, capacity_rel_std : float
+        Floor of the SoC variance (module docstring; 0: off).
     """
 
     current_std_a: float = 0.05
@@ -66,6 +108,12 @@ class EkfNoise:
     voltage_std_v: float = 0.01
     process_soc_std: float = 1e-5
     process_vd_std_v: float = 1e-4
+    model_voltage_std_v: float = 0.0
+    innovation_window_s: float = 0.0
+    gate_sigma: float = float("inf")
+    soc_std_floor: float = 0.0
+    capacity_rel_std: float = 0.0
+    model_error_time_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -74,16 +122,81 @@ class EkfNoise:
             "voltage_std_v",
             "process_soc_std",
             "process_vd_std_v",
+            "model_voltage_std_v",
+            "innovation_window_s",
+            "soc_std_floor",
+            "capacity_rel_std",
+            "model_error_time_s",
         ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if not self.gate_sigma > 0:
+            raise ValueError(f"gate_sigma must be positive, got {self.gate_sigma!r}")
         if self.voltage_std_v == 0 and self.current_std_a == 0 and self.current_rel_std == 0:
             raise ValueError("the measurement noise is zero: set voltage_std_v > 0")
 
     def current_variance(self, current_a: float) -> float:
         """``sigma_I^2`` at a given current, A^2."""
         return self.current_std_a**2 + (self.current_rel_std * current_a) ** 2
+
+
+ROBUST_GATE_SIGMA = 4.0
+ROBUST_INNOVATION_WINDOW_S = 30.0
+ROBUST_SOC_STD_FLOOR = 0.0
+FITTED_MODEL_ERROR_TIME_S = 120.0
+UNFITTED_MODEL_ERROR_TIME_S = 600.0
+FITTED_CAPACITY_REL_STD = 0.03
+UNFITTED_CAPACITY_REL_STD = 0.15
+
+
+def robust_noise(battery: BatteryModel, base: EkfNoise | None = None) -> EkfNoise:
+    """The noise model the online estimator uses for ``battery`` (module docstring).
+
+    ``base``'s sensor noise is kept; model error from the battery's fit statistics
+    (:func:`app.core.battery.initial.model_ocv_std_v`); a 30 s adaptive-R window (several
+    of the 1-RC time constants, so a manoeuvre's transient does not raise R for long); a
+    4-sigma gate (a Gaussian innovation exceeds it once in 16,000 samples); a capacity
+    known to 3 % for a model fitted to a test of the pack (the fit's own capacity is within
+    0.5 %; the pack ages after the test), to 15 % for one that was not (an aged pack has
+    80-85 % of its rated capacity); and the model error's correlation time: 120 s for a
+    fitted model, whose remaining error is the dynamics a 1-RC circuit misses (a LiPo's
+    slow diffusion, minutes), 600 s (a whole flight) for one that was not fitted to this
+    pack, whose error is its OCV curve and R_i: a function of SoC and current that
+    persists as long as the flight does. Checked across the test matrix of
+    ``bench/bench_soc_matrix.py`` (fresh and aged packs, SoC 0.4-1.0, fitted and paper
+    models), not tuned to one flight.
+    """
+    b = base if base is not None else EkfNoise()
+    return EkfNoise(
+        current_std_a=b.current_std_a,
+        current_rel_std=b.current_rel_std,
+        voltage_std_v=b.voltage_std_v,
+        process_soc_std=b.process_soc_std,
+        process_vd_std_v=b.process_vd_std_v,
+        model_voltage_std_v=max(b.model_voltage_std_v, model_ocv_std_v(battery)),
+        innovation_window_s=ROBUST_INNOVATION_WINDOW_S,
+        gate_sigma=ROBUST_GATE_SIGMA,
+        soc_std_floor=ROBUST_SOC_STD_FLOOR,
+        model_error_time_s=(
+            FITTED_MODEL_ERROR_TIME_S if is_fitted(battery) else UNFITTED_MODEL_ERROR_TIME_S
+        ),
+        capacity_rel_std=(
+            FITTED_CAPACITY_REL_STD if is_fitted(battery) else UNFITTED_CAPACITY_REL_STD
+        ),
+    )
+
+
+def _ocv_and_slope(model: TrapezoidTS, soc: float) -> tuple[float, float]:
+    """``V_oc(soc)`` and the consequent slope (``TrapezoidTS.__call__`` and ``.slope``).
+
+    Both are membership-weighted means over the same memberships, so they are evaluated
+    from one membership row instead of two.
+    """
+    u = model.memberships(np.array([soc]))[0]
+    total = float(u.sum())
+    slope = float(u @ model.slopes) / total
+    return slope * soc + float(u @ model.intercepts) / total, slope
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,6 +255,15 @@ class SocEkf:
         if np.linalg.eigvalsh(p).min() < 0:
             raise ValueError("p0 must be positive semi-definite")
         self._p = p
+        self._discrete: DiscreteEcm | None = None  # cached for the last dt (constant live)
+        self._innovation_var = 0.0  # adaptive R: weighted mean of nu^2
+        self._n_updates = 0
+        self._counted_soc = 0.0  # |charge| moved since the start over C_T
+        self._last_dt_s: float | None = None
+        self.innovation_ratio = float("nan")
+        """Mean squared innovation over the adaptive-R window divided by what the noise model
+        expects (``C P C^T + R`` before adaptation): about 1 when the model fits the pack."""
+        self.last_r_v2 = float("nan")
 
     @property
     def soc(self) -> float:
@@ -151,35 +273,86 @@ class SocEkf:
     def covariance(self) -> FloatArray:
         return self._p.copy()
 
+    @property
+    def v_d_v(self) -> float:
+        return float(self._x[1])
+
+    def _discretised(self, dt_s: float) -> DiscreteEcm:
+        """Eq. (24)'s A and B, rebuilt only when dt changes (a live link's dt is constant)."""
+        d = self._discrete
+        if d is None or d.dt_s != dt_s:
+            d = self._discrete = discretise(self.battery.ecm, dt_s)
+        return d
+
     def predict(self, input_current_a: float, dt_s: float) -> None:
         """Eqs. (26)-(27): propagate over ``dt_s`` with the held current."""
         if dt_s == 0:
             return
-        d = discretise(self.battery.ecm, dt_s)
+        d = self._discretised(dt_s)
         b = d.B
         q = self.noise.current_variance(input_current_a) * np.outer(b, b)
         q[0, 0] += self.noise.process_soc_std**2 * dt_s
         q[1, 1] += self.noise.process_vd_std_v**2 * dt_s
         self._x = d.A @ self._x + b * input_current_a  # Eq. (26)
         self._p = d.A @ self._p @ d.A.T + q  # Eq. (27)
+        self._counted_soc += abs(b[0] * input_current_a)
+        n = self.noise
+        if n.soc_std_floor > 0 or n.capacity_rel_std > 0:
+            floor = n.soc_std_floor**2 + (n.capacity_rel_std * self._counted_soc) ** 2
+            if self._p[0, 0] < floor:
+                # Raise the SoC variance, keeping the correlation with V_d.
+                scale = np.sqrt(floor / self._p[0, 0]) if self._p[0, 0] > 0 else 0.0
+                if scale > 0:
+                    self._p[0, :] *= scale
+                    self._p[:, 0] *= scale
+                else:
+                    self._p[0, 0] = floor
 
-    def update(self, current_a: float, voltage_v: float) -> EkfState:
-        """Eqs. (28)-(30) with the voltage ``voltage_v`` measured at ``current_a``."""
+    def update(self, current_a: float, voltage_v: float, dt_s: float = 0.0) -> EkfState:
+        """Eqs. (28)-(30) with the voltage ``voltage_v`` measured at ``current_a``.
+
+        ``dt_s`` (time since the previous update) weights the adaptive R's mean.
+        """
         soc, v_d = float(self._x[0]), float(self._x[1])
-        ocv = float(self.battery.ocv_of_soc(soc))
-        slope = float(self.battery.ocv_of_soc.slope(soc))
+        ocv, slope = _ocv_and_slope(self.battery.ocv_of_soc, soc)
         r_i = self.battery.ecm.r_i_ohm
+        n = self.noise
         predicted = ocv - r_i * current_a - v_d  # y(x^-[k], u), nonlinear Eq. (23)
         c = np.array([slope, -1.0])  # Eq. (25)
-        r = (r_i**2) * self.noise.current_variance(current_a) + self.noise.voltage_std_v**2
+        r_white = (r_i**2) * n.current_variance(current_a) + n.voltage_std_v**2
+        r_model = n.model_voltage_std_v**2
         pc = self._p @ c
-        s = float(c @ pc) + r
-        k = pc / s  # Eq. (28)
+        cpc = float(c @ pc)
         innovation = float(voltage_v) - predicted
+        if n.innovation_window_s > 0:
+            if self._n_updates > 0:
+                r_model = max(r_model, self._innovation_var - cpc - r_white)
+            w = 1.0 if self._n_updates == 0 else min(1.0, dt_s / n.innovation_window_s)
+            self._innovation_var += w * (innovation**2 - self._innovation_var)
+            self.innovation_ratio = self._innovation_var / (
+                r_white + n.model_voltage_std_v**2 + cpc
+            )
+        if n.model_error_time_s > 0:
+            # A model error correlated over tau_c carries the information of one sample per
+            # tau_c, not one per dt: as white noise its variance is tau_c / dt times larger.
+            # A sample without an interval (the first) is counted as 1 s of evidence: it is
+            # close to the voltage the initial SoC was read from, with the same model error.
+            if dt_s > 0:
+                self._last_dt_s = dt_s
+            r_model *= max(1.0, n.model_error_time_s / (self._last_dt_s or 1.0))
+        r = r_white + r_model
+        s = cpc + r
+        if innovation**2 > n.gate_sigma**2 * s:
+            # Soft gate: inflate R so that this innovation sits on the gate.
+            s = innovation**2 / n.gate_sigma**2
+            r = s - cpc
+        self.last_r_v2 = r
+        k = pc / s  # Eq. (28)
         self._x = self._x + k * innovation  # Eq. (29), from x^-[k] (ERRATA 3)
         ikc = np.eye(2) - np.outer(k, c)
         p = ikc @ self._p @ ikc.T + r * np.outer(k, k)  # Eq. (30), Joseph form
         self._p = 0.5 * (p + p.T)
+        self._n_updates += 1
         return EkfState(
             soc=float(self._x[0]),
             v_d_v=float(self._x[1]),
@@ -187,6 +360,40 @@ class SocEkf:
             innovation_v=innovation,
             predicted_voltage_v=predicted,
         )
+
+    def state_dict(self) -> dict[str, Any]:
+        """The filter's state as a JSON-safe dict (:meth:`load_state` restores it)."""
+        return {
+            "x": [float(v) for v in self._x],
+            "p": [[float(v) for v in row] for row in self._p],
+            "innovation_var": float(self._innovation_var),
+            "n_updates": int(self._n_updates),
+            "counted_soc": float(self._counted_soc),
+            "last_dt_s": self._last_dt_s,
+            "innovation_ratio": (
+                None if not np.isfinite(self.innovation_ratio) else float(self.innovation_ratio)
+            ),
+        }
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` saved (the battery and noise are the caller's)."""
+        x = np.asarray(state["x"], dtype=float)
+        p = np.asarray(state["p"], dtype=float)
+        if (
+            x.shape != (2,)
+            or p.shape != (2, 2)
+            or not (np.all(np.isfinite(x)) and np.all(np.isfinite(p)))
+        ):
+            raise ValueError("EKF state: x must be 2 finite numbers and p a finite 2 x 2 matrix")
+        self._x, self._p = x, p
+        self._innovation_var = float(state["innovation_var"])
+        self._n_updates = int(state["n_updates"])
+        self._counted_soc = float(state["counted_soc"])
+        last = state.get("last_dt_s")
+        self._last_dt_s = None if last is None else float(last)
+        ratio = state.get("innovation_ratio")
+        self.innovation_ratio = float("nan") if ratio is None else float(ratio)
+        self._discrete = None
 
     def step(
         self,
@@ -213,7 +420,7 @@ class SocEkf:
             raise ValueError("current_a and voltage_v must be finite")
         u = current_a if input_current_a is None else input_current_a
         self.predict(float(u), float(dt_s))
-        return self.update(float(current_a), float(voltage_v))
+        return self.update(float(current_a), float(voltage_v), float(dt_s))
 
 
 @dataclass(frozen=True, eq=False)

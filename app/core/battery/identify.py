@@ -107,6 +107,9 @@ highest relaxed rest voltage of the file (1 %: 42 mV for a 4.2 V cell; the 1 h r
 the ORNL HPPC files are 10 % of charge, 90 mV, apart near full)."""
 
 
+MIN_RECHARGE_S = 300.0
+
+
 def _charge_runs(current_a: FloatArray, rest_current_a: float) -> tuple[IntArray, IntArray]:
     """First and one-past-last index of each run of charging samples (``I < -threshold``)."""
     charging = current_a < -rest_current_a
@@ -119,14 +122,16 @@ def _recharge_start(
 ) -> int:
     """Index of the first recharge after ``start``, else ``len(t)``.
 
-    A recharge is a charging run that puts back at least half of the net charge removed
-    since ``start``: the short charge pulses of an HPPC test put back far less (a 10 s
-    pulse against the 30 s pulse and 10 % discharge before it).
+    A recharge is a charging run of at least :data:`MIN_RECHARGE_S` that puts back at
+    least half of the net charge removed since ``start``. The charge pulses of an HPPC test
+    last 10 s (and may put back 75 % of the discharge pulse before them, USABC).
     """
     q = np.concatenate([[0.0], np.cumsum((i[1:] if hold == "next" else i[:-1]) * np.diff(t))])
     begins, ends = _charge_runs(i, rest_current_a)
     for b, e in zip(begins, ends, strict=True):
         if b <= start:
+            continue
+        if t[min(e, t.size - 1)] - t[b - 1] < MIN_RECHARGE_S:
             continue
         removed = q[b - 1] - q[start]
         put_back = q[b - 1] - q[min(e, t.size - 1)]
