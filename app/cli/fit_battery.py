@@ -3,20 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from app.cli import UserError, save_figure
-from app.core.battery.identify import (
-    BatteryIdentification,
-    DischargeCheck,
-    identify_battery,
-    validate_discharges,
-)
-from app.core.battery.model import BatteryModel
-from app.core.battery.pack import scale_to_pack
-from app.logs.battery_test_csv import BatteryTestCsvError, read_battery_test_csv
+from app.cli import check_png_path, emit, emit_json, save_figure
+
+if TYPE_CHECKING:
+    from app.core.battery.identify import BatteryIdentification, DischargeCheck
+    from app.core.battery.model import BatteryModel
+
+FLAGS = {"n_rules": "--rules", "cells_series": "--series", "cells_parallel": "--parallel"}
 
 
 def register(subparsers: Any) -> None:
@@ -61,110 +57,39 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument("--plot", metavar="PNG", help="save measured vs model plots here")
     parser.add_argument("--name", help="name of the battery profile (default from the file)")
-    parser.set_defaults(func=run)
-
-
-def _read(path: str) -> Any:
-    try:
-        return read_battery_test_csv(path)
-    except BatteryTestCsvError as exc:
-        raise UserError(str(exc)) from None
+    parser.set_defaults(func=run, flags=FLAGS)
 
 
 def run(args: argparse.Namespace) -> int:
-    if not 2 <= args.rules <= 20:
-        raise UserError(f"--rules must be between 2 and 20, got {args.rules}")
-    if args.series < 1 or args.parallel < 1:
-        raise UserError("--series and --parallel must be >= 1")
-    test = _read(args.csv)
-    name = args.name or f"fitted-{Path(args.csv).stem}"
-    try:
-        ident = identify_battery(
-            test.time_s, test.current_a, test.voltage_v, n_rules=args.rules, name=name
-        )
-    except ValueError as exc:
-        raise UserError(f"{args.csv}: cannot identify a battery model: {exc}") from None
+    from app.services.batteries import fit_battery
 
-    checks: tuple[DischargeCheck, ...] = ()
-    if args.validate:
-        other = _read(args.validate)
-        try:
-            checks = validate_discharges(
-                ident.battery, other.time_s, other.current_a, other.voltage_v
-            )
-        except ValueError as exc:
-            raise UserError(f"{args.validate}: cannot validate on this file: {exc}") from None
-    done = [c for c in checks if c.validation is not None]
-
-    cell = ident.battery
-    if done:
-        stats = dict(cell.fit_stats)
-        # The first validated discharge keeps the flat keys older profiles have; every
-        # discharge, validated or skipped with its reason, is listed under "discharges".
-        first = done[0].validation
-        assert first is not None
-        stats["validation"] = {
-            "source": other.source,
-            **first.to_stats(),
-            "worst_rmse_v": max(c.validation.rmse_v for c in done if c.validation),
-            "discharges": [c.to_stats() for c in checks],
-        }
-        cell = BatteryModel(
-            name=cell.name,
-            capacity_ah=cell.capacity_ah,
-            nominal_voltage_v=cell.nominal_voltage_v,
-            ecm=cell.ecm,
-            ocv_of_soc=cell.ocv_of_soc,
-            soc_of_ocv=cell.soc_of_ocv,
-            fit_stats=stats,
-        )
-    battery = cell
-    if args.series != 1 or args.parallel != 1:
-        battery = scale_to_pack(
-            cell,
-            args.series,
-            args.parallel,
-            name=args.name or f"{name}-{args.series}s{args.parallel}p",
-        )
-        if done:
-            # Voltages of identical cells in series add, as in scale_to_pack.
-            battery.fit_stats["validation"] = _scale_volts(
-                cell.fit_stats["validation"], args.series
-            )
-
+    if args.plot is not None:
+        check_png_path(args.plot)
+    fit = fit_battery(
+        Path(args.csv),
+        source=args.csv,
+        validation=None if args.validate is None else Path(args.validate),
+        validation_source=args.validate,
+        n_rules=args.rules,
+        cells_series=args.series,
+        cells_parallel=args.parallel,
+        name=args.name,
+    )
     if args.plot:
-        _plot(ident, done, args.plot)
-
+        _plot(fit.identification, fit.discharges, args.plot)
     if args.json:
-        print(json.dumps(battery.to_dict(), indent=2))
+        emit_json(fit.to_json())
     else:
-        print(
-            _summary(
-                test.source,
-                ident,
-                battery,
-                checks,
-                validation_source=args.validate or "",
-                pack=battery is not cell,
-            )
+        text = _summary(
+            fit.source,
+            fit.identification,
+            fit.battery,
+            fit.discharges,
+            validation_source=fit.validation_source,
+            pack=fit.is_pack,
         )
+        emit(text + "".join(f"\nwarning: {w}" for w in fit.warnings))
     return 0
-
-
-def _scale_volts(stats: Any, series: int) -> Any:
-    """``stats`` with every number under a key ending in ``_v`` times ``series``."""
-    if isinstance(stats, dict):
-        return {
-            k: (
-                v * series
-                if k.endswith("_v") and isinstance(v, int | float)
-                else _scale_volts(v, series)
-            )
-            for k, v in stats.items()
-        }
-    if isinstance(stats, list):
-        return [_scale_volts(v, series) for v in stats]
-    return stats
 
 
 def _summary(
@@ -180,9 +105,9 @@ def _summary(
     s = cell.fit_stats
     e = cell.ecm
     parts = []
-    if s["dropped_before_s"] > 0:
+    if s.get("dropped_before_s", 0) > 0:
         parts.append(f"{s['dropped_before_s'] / 3600:.1f} h before it (preconditioning)")
-    if s["dropped_after_s"] > 0:
+    if s.get("dropped_after_s", 0) > 0:
         parts.append(f"{s['dropped_after_s'] / 3600:.1f} h after it (recharge)")
     dropped = f"; left out {' and '.join(parts)}" if parts else ""
     lines = [
@@ -224,14 +149,15 @@ def _summary(
     return "\n".join(lines)
 
 
-def _plot(ident: BatteryIdentification, checks: list[DischargeCheck], path: str) -> None:
+def _plot(ident: BatteryIdentification, checks: tuple[DischargeCheck, ...], path: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    rows = 3 if checks else 2
+    done = [c for c in checks if c.validation is not None]
+    rows = 3 if done else 2
     fig, axes = plt.subplots(rows, 1, figsize=(10, 3.2 * rows))
     t_h = (ident.time_s - ident.time_s[0]) / 3600
     ax = axes[0]
@@ -247,9 +173,9 @@ def _plot(ident: BatteryIdentification, checks: list[DischargeCheck], path: str)
     ax.plot(ident.rest_soc, ident.rest_ocv_v, "o", label="rest points")
     ax.set(xlabel="SoC", ylabel="OCV [V]")
     ax.legend()
-    if checks:
+    if done:
         ax = axes[2]
-        for c in checks:
+        for c in done:
             v = c.validation
             assert v is not None
             tv = (v.time_s - v.time_s[0]) / 3600
@@ -258,7 +184,7 @@ def _plot(ident: BatteryIdentification, checks: list[DischargeCheck], path: str)
         ax.set(
             xlabel="time from the rest before each discharge [h]",
             ylabel="terminal voltage [V]",
-            title="validation, each discharge from full charge: RMSE per discharge",
+            title="validation on each discharge from full charge",
         )
         ax.legend(fontsize=7)
     save_figure(fig, path)
