@@ -187,16 +187,45 @@ def robust_noise(battery: BatteryModel, base: EkfNoise | None = None) -> EkfNois
     )
 
 
-def _ocv_and_slope(model: TrapezoidTS, soc: float) -> tuple[float, float]:
-    """``V_oc(soc)`` and the consequent slope (``TrapezoidTS.__call__`` and ``.slope``).
+Rule = tuple[float, float, float, float, float, float]
 
-    Both are membership-weighted means over the same memberships, so they are evaluated
-    from one membership row instead of two.
+
+def _rules(model: TrapezoidTS) -> tuple[Rule, ...]:
+    """``(a, b, c, d, slope, intercept)`` per rule, as Python floats for the scalar path."""
+    return tuple(
+        (float(p[0]), float(p[1]), float(p[2]), float(p[3]), float(sl), float(ic))
+        for p, sl, ic in zip(model.points, model.slopes, model.intercepts, strict=True)
+    )
+
+
+def _ocv_and_slope(rules: tuple[Rule, ...], soc: float) -> tuple[float, float]:
+    """``V_oc(soc)`` and the consequent slope, as ``TrapezoidTS.__call__`` and ``.slope``.
+
+    Both are membership-weighted means over the same memberships (Eqs. (2)-(3)), so one pass
+    gives both; in plain Python, because for one input numpy's per-call overhead is most of
+    the cost. Eq. (3) is applied literally (ERRATA 1), and outside every support the rule
+    whose core is nearest takes membership 1, exactly as :meth:`TrapezoidTS.memberships`.
     """
-    u = model.memberships(np.array([soc]))[0]
-    total = float(u.sum())
-    slope = float(u @ model.slopes) / total
-    return slope * soc + float(u @ model.intercepts) / total, slope
+    total = num_slope = num_icpt = 0.0
+    for a, b, c, d, sl, ic in rules:
+        rising = (soc - a) / (b - a) if b != a else (1.0 if soc >= a else 0.0)
+        falling = (d - soc) / (d - c) if d != c else (1.0 if soc <= d else 0.0)
+        u = max(min(min(rising, 1.0), falling), 0.0)
+        total += u
+        num_slope += u * sl
+        num_icpt += u * ic
+    if total == 0.0:
+        best = min(
+            range(len(rules)),
+            key=lambda k: (
+                max(min(rules[k][1], rules[k][2]) - soc, 0.0)
+                + max(soc - max(rules[k][1], rules[k][2]), 0.0)
+            ),
+        )
+        _, _, _, _, sl, ic = rules[best]
+        return sl * soc + ic, sl
+    slope = num_slope / total
+    return slope * soc + num_icpt / total, slope
 
 
 @dataclass(frozen=True, eq=False)
@@ -256,6 +285,7 @@ class SocEkf:
             raise ValueError("p0 must be positive semi-definite")
         self._p = p
         self._discrete: DiscreteEcm | None = None  # cached for the last dt (constant live)
+        self._ocv_rules = _rules(battery.ocv_of_soc)
         self._innovation_var = 0.0  # adaptive R: weighted mean of nu^2
         self._n_updates = 0
         self._counted_soc = 0.0  # |charge| moved since the start over C_T
@@ -314,7 +344,7 @@ class SocEkf:
         ``dt_s`` (time since the previous update) weights the adaptive R's mean.
         """
         soc, v_d = float(self._x[0]), float(self._x[1])
-        ocv, slope = _ocv_and_slope(self.battery.ocv_of_soc, soc)
+        ocv, slope = _ocv_and_slope(self._ocv_rules, soc)
         r_i = self.battery.ecm.r_i_ohm
         n = self.noise
         predicted = ocv - r_i * current_a - v_d  # y(x^-[k], u), nonlinear Eq. (23)

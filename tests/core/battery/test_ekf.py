@@ -138,3 +138,31 @@ def test_voltage_noise_term_changes_the_gain(paper) -> None:
     )
     k = int(0.5 / DT_S)
     assert abs(slow.soc[k] - truth.soc[k]) > 2 * abs(fast.soc[k] - truth.soc[k])
+
+
+def test_one_pass_ocv_and_slope_equal_the_fuzzy_model(paper) -> None:
+    """The EKF's scalar OCV evaluation is Eqs. (2)-(3) exactly, outside the supports too."""
+    from app.core.battery.ekf import _ocv_and_slope, _rules
+    from app.core.battery.ocv import fit_ocv_models
+
+    soc = np.linspace(0.0, 1.0, 201)
+    fitted = fit_ocv_models(soc, 3.0 + soc + 0.2 * np.sin(6 * soc)).ocv_of_soc
+    for model in (paper.ocv_of_soc, fitted):  # Table 3 literally (ERRATA 1), and a fit
+        rules = _rules(model)
+        x = np.linspace(-1.5, 2.5, 4001)  # beyond every support: nearest-core fallback
+        got = np.array([_ocv_and_slope(rules, float(s)) for s in x])
+        np.testing.assert_allclose(got[:, 0], model(x), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got[:, 1], model.slope(x), rtol=0, atol=1e-12)
+
+
+def test_discretisation_is_cached_per_dt_and_rebuilt_when_dt_changes(paper) -> None:
+    from app.core.battery.ecm import discretise
+
+    ekf = SocEkf(paper, NOISE, soc0=0.8)
+    ekf.predict(20.0, 0.1)
+    first = ekf._discrete
+    ekf.predict(20.0, 0.1)
+    assert ekf._discrete is first  # constant dt: built once
+    ekf.predict(20.0, 0.5)
+    assert ekf._discrete is not first and ekf._discrete.dt_s == 0.5
+    np.testing.assert_array_equal(ekf._discrete.A, discretise(paper.ecm, 0.5).A)
