@@ -34,10 +34,14 @@ def test_trained_on_first_part_replayed_on_rest(tmp_path: Path, capsys) -> None:
     _assert_summary_is_the_timeline(out, load_log_argument(f"{MECH}@70:"))
     # Measured max 11.59 s, mean 5.93 s: 29 % of the 40.1 s, far from the paper's 2 %; the
     # stretch after 70 s is the failure and the landing, outside what 0-70 s trained on.
-    # Seeded PSO and FCM: the figures are reproducible, so they are pinned.
+    # No hand derivation exists for a trained model's error. Tolerance 0.1 s: PSO and FCM
+    # are seeded, so the figure moves only when the method does, while floating-point
+    # reordering (BLAS, numpy versions) moves it by far less; 0.1 s is a tenth of the
+    # paper's 1-s bins (Fig. 15), so any change that matters fails here.
     assert out["max_abs_error_s"] == pytest.approx(11.59, abs=0.1)
     assert out["mean_abs_error_s"] == pytest.approx(5.93, abs=0.1)
-    assert len(out["timeline"]) == 9
+    # Waypoints every 5 s from take-off over the 40.1 s airborne span: 0, 5, ..., 40 s.
+    assert len(out["timeline"]) == int(out["flight_time_s"] // 5) + 1 == 9
     assert sum(out["histogram"]["counts"]) == 9
     assert any("OCV range" in w for w in out["warnings"])  # 4S log, 3S profile battery
     assert plot.stat().st_size > 10_000
@@ -88,4 +92,5 @@ def test_replay_subprocess_json() -> None:
     record = load_flight_log(DATA / "ardupilot-octo-power-module.log")
     _assert_summary_is_the_timeline(out, record)
     assert out["flight_time_s"] == pytest.approx(161.0, abs=1e-6)  # in the air 3.4-164.4 s
-    assert len(out["timeline"]) == 17  # every 10 s over 161 s
+    # every 10 s from take-off: 0, 10, ..., 160 s (the last sample itself is no waypoint)
+    assert len(out["timeline"]) == int(out["flight_time_s"] // 10) + 1 == 17

@@ -80,10 +80,13 @@ def test_soc_ekf_tracks_coulomb_counting_and_margin_is_finite() -> None:
     assert soc_cc_end == pytest.approx(0.743074, abs=1e-6)
     assert r.traces.soc_cc[-1] == pytest.approx(soc_cc_end, rel=1e-12)
     # This fixture's 12.3 V at ~19 A means V_oc = V + (R_i + R_d) I ~ 13.3 V, above the 3S
-    # pack's full 12.6 V: the EKF reads it as charge (SoC 1.21-1.37) and says so; measured
-    # 0.5193 away from coulomb counting. Tracking is checked on a consistent voltage below.
+    # pack's full 12.6 V: the EKF reads it as charge and says so. Table 3's rule 5
+    # (1.912 SoC + 10.69) puts 13.25-13.3 V at SoC 1.34-1.37 all flight, while coulomb
+    # counting goes 0.90 -> 0.74: a filter that follows the voltage ends 0.60-0.63 away, and
+    # one that lags (its gain falls as P shrinks) less; it must be beyond the 0.37 the start
+    # alone gives. Measured 0.519. Tracking is checked on a consistent voltage below.
     assert any("EKF SoC left [0, 1]" in w for w in r.warnings)
-    assert r.soc_ekf_vs_cc_max_abs == pytest.approx(0.5193, abs=1e-3)
+    assert 0.37 < r.soc_ekf_vs_cc_max_abs < 0.63
     assert np.all(np.isfinite(r.timeline.margin_s))
     assert np.all(np.isfinite(r.timeline.soc_min))
     # Eq. (33) is used once two smoothing windows (2 x 30 s) have passed and it is
@@ -110,7 +113,9 @@ def test_soc_ekf_tracks_coulomb_counting_and_margin_is_finite() -> None:
         t_m = (soc_f - soc_min) * E_T_J / p_m  # Eq. (39)
         assert tl.soc_min[k] == pytest.approx(soc_min, rel=1e-9)
         assert tl.margin_s[k] == pytest.approx(t_m, rel=1e-9)
-    # first point: V_oc,min = 10.83 V, SoC(V_oc,min) = 0.0067, so SoC_s = 0.1 holds
+    # first point: V_oc,min = 10.83 V, SoC(V_oc,min) = 0.0067, so SoC_s = 0.1 holds; the
+    # margin is the by-hand Eq. (39) above at the filter's SoC there (669.98 s), pinned to
+    # 0.01 s so that a change in the filter's first steps is noticed.
     assert tl.soc_min[0] == 0.10 and tl.margin_s[0] == pytest.approx(669.98, abs=0.01)
     # last point: V_b,min = 10.92 V from the fit, SoC_min = 0.7978
     assert tl.soc_min[-1] == pytest.approx(0.7978, abs=1e-4)

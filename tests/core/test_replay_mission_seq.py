@@ -75,7 +75,9 @@ def test_px4_numbering_taken_as_ardupilot_would_count_a_finished_leg() -> None:
 
 
 def test_unknown_autopilot_warns_and_an_explicit_offset_wins() -> None:
-    assert mission_seq_offset(flight(0, {})) == (0, mission_seq_offset(flight(0, {}))[1])
+    offset, note = mission_seq_offset(flight(0, {}))
+    assert offset == 0  # the mission file's own numbering (home = 0), as ArduPilot counts
+    assert note is not None and "does not say which autopilot" in note and "seq_offset=1" in note
     r = replay_flight(flight(1, {}), vehicle(), mission=ahead())
     assert any("does not say which autopilot" in w for w in r.warnings)
     np.testing.assert_allclose(r.timeline.energy_predicted_j, EXPECTED_J)

@@ -21,6 +21,7 @@ from app.core.battery.identify import find_rests, identify_battery
 from app.core.replay import ReplaySettings, replay_flight
 from app.logs.battery_test_csv import read_battery_test_csv
 from app.profiles import load_vehicle
+from app.sim.battery import LIPO_OCV_CELL_V
 from app.sim.hppc import HppcSettings, HppcTest, simulate_hppc, write_hppc_csv
 from app.sim.simulator import SimConfig, Simulator
 from app.sim.training import validation_mission
@@ -78,7 +79,9 @@ def test_csv_round_trip_and_identification(test_run: HppcTest, tmp_path: Path) -
     np.testing.assert_allclose(t.voltage_v, test_run.voltage_v, atol=1e-4)
     assert list(t.mode) == list(test_run.mode)
     b = identify_battery(t.time_s, t.current_a, t.voltage_v).battery
-    # Capacity: measured +0.00 %.
+    # Capacity: the test ends at the truth's empty point (end_reason "empty"), so the net
+    # charge removed is the truth's capacity; 0.5 % covers the integrated cycler current
+    # noise (2 mA + 0.05 % per sample, zero mean). Measured +0.00 %.
     assert abs(b.capacity_ah / TRUTH.capacity_ah - 1.0) < 0.005
     # R_i lies between the truth's instantaneous R0 (33 mOhm) and R0 + the fast RC's R1
     # (40.5 mOhm): the 1-RC model's R_i absorbs the 12 s pair. Measured 39.4 mOhm.
@@ -86,19 +89,33 @@ def test_csv_round_trip_and_identification(test_run: HppcTest, tmp_path: Path) -
     r1 = TRUTH.cells_series * TRUTH.r1_ohm
     assert r0 <= b.ecm.r_i_ohm <= r0 + r1 + 1.5e-3
     r_total = TRUTH.cells_series * (TRUTH.r0_ohm + TRUTH.r1_ohm + TRUTH.r2_ohm)
-    assert abs(b.ecm.r_i_ohm + b.ecm.r_d_ohm - r_total) < 0.08 * r_total  # measured +3.6 %
+    # Steady state: R_i + R_d is the truth's R0 + R1 + R2 (the resistances a 1 C step sees
+    # once both RC pairs settle); 8 % because the 1-RC time constant cannot settle both the
+    # 12 s and the 220 s pair at once (and R rises near empty). Measured +3.6 %.
+    assert abs(b.ecm.r_i_ohm + b.ecm.r_d_ohm - r_total) < 0.08 * r_total
     assert b.fit_stats["n_rest_points"] == 11
-    assert b.fit_stats["rmse_v"] < 0.035  # measured 25.7 mV
-    assert np.max(np.abs(np.array(b.fit_stats["rest_ocv_v"]) - [
-        9.81, 11.07, 11.19, 11.31, 11.40, 11.52, 11.61, 11.85, 12.06, 12.33, 12.60
-    ])) < 0.005  # fmt: skip
+    # A 1-RC model of a 2-RC pack: its voltage error is the 220 s pair it cannot follow,
+    # about R2 I (1 - e^(-t/220)) ~ 7.5 mOhm * 4 A = 30 mV at most in a 1 C step. Measured
+    # 25.7 mV RMSE; the bound is that worst case plus the cycler's 0.5 mV noise.
+    assert b.fit_stats["rmse_v"] < 0.035
+    # Rest points: the truth's OCV chart (3 cells) at SoC 1.0, 0.9, ..., 0: the relaxed end of
+    # each 900 s rest, where the 220 s polarisation has decayed to e^(-900/220) = 1.7 % of
+    # R2 I = 30 mV (0.5 mV), plus the cycler's 0.5 mV noise and 1 mV quantum: 5 mV bound.
+    chart = TRUTH.cells_series * LIPO_OCV_CELL_V[::2]  # SoC 0, 0.1, ..., 1.0
+    assert np.max(np.abs(np.sort(b.fit_stats["rest_ocv_v"]) - chart)) < 0.005
 
 
 def test_fit_battery_cli_reads_it(test_run: HppcTest, tmp_path: Path, capsys) -> None:
-    path = write_hppc_csv(tmp_path / "hppc.csv", test_run)
-    assert main(["fit-battery", str(path), "--json"]) == 0
+    # fit-battery fits a cell (and refuses a 3S pack's 9.8-12.6 V as one lithium cell): the
+    # test of the 3S pack as one cell's share of it, then --series 3 for the pack.
+    s = TRUTH.cells_series
+    cell = dataclasses.replace(test_run, voltage_v=test_run.voltage_v / s)
+    path = write_hppc_csv(tmp_path / "hppc.csv", cell)
+    assert main(["fit-battery", str(path), "--json", "--series", str(s)]) == 0
     profile = json.loads(capsys.readouterr().out)
     assert profile["capacity_ah"] == pytest.approx(4.0, rel=0.005)
+    assert profile["cells_series"] == s
+    # Between the truth's R0 (33 mOhm) and R0 + R1 + 1.5 mOhm, as for the direct fit above.
     assert 0.033 <= profile["ecm"]["r_i_ohm"] <= 0.042
 
 
