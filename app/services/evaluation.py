@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from app.core.battery.initial import initial_soc
 from app.core.mission.evaluate import MissionEvaluation, evaluate_mission
 from app.core.mission.legs import Leg, plan_legs
 from app.core.mission.model import Mission
@@ -70,7 +71,7 @@ def soc_from_rested_voltage(vehicle: VehicleProfile, voltage_v: float) -> float:
             f"of the vehicle's {b.cells_series}S battery {b.name!r}: wrong pack or cell count?",
             location=loc,
         )
-    soc = float(np.clip(b.soc_of_ocv(float(voltage_v)), 0.0, 1.0))
+    soc = initial_soc(b, float(voltage_v), 0.0).soc  # the estimator's own start, at rest
     if voltage_v >= ocv_hi:
         soc = 1.0
     if not soc > 0.0:
