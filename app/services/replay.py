@@ -32,7 +32,7 @@ MAX_INTERVAL_S = 3600.0
 def mission_ahead(mission: Mission, vehicle: VehicleProfile) -> MissionAhead:
     """The mission's velocity profile as the estimator's :class:`MissionAhead`."""
     try:
-        ahead = MissionAhead.from_mission(mission, vehicle.navigation)
+        ahead = MissionAhead.from_mission(mission, vehicle.navigation, flight=vehicle.flight_model)
     except MissionError as exc:
         raise located(exc, source=mission.source) from None
     if ahead.duration_s.size == 0:

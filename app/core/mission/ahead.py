@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from app.core.mission.flight_model import FlightModel
 from app.core.mission.legs import Leg, plan_legs
 from app.core.mission.model import Mission
 from app.core.mission.profile import VelocityProfile, velocity_profile
@@ -103,9 +104,15 @@ class MissionAhead:
 
     @classmethod
     def from_mission(
-        cls, mission: Mission, navigation: NavigationLimits, *, seq_offset: int | None = None
+        cls,
+        mission: Mission,
+        navigation: NavigationLimits,
+        *,
+        flight: FlightModel | None = None,
+        seq_offset: int | None = None,
     ) -> MissionAhead:
-        """Plan the mission's legs and velocity profile with the vehicle's navigation limits.
+        """Plan the mission's legs and velocity profile with the vehicle's navigation limits
+        (and its fitted flight model, ``VehicleProfile.flight_model``, when it has one).
 
         Raises
         ------
@@ -113,7 +120,8 @@ class MissionAhead:
             As :func:`app.core.mission.legs.plan_legs` does for a mission it cannot fly.
         """
         legs = plan_legs(mission, navigation)
-        return cls.from_profile(velocity_profile(legs, navigation), legs, seq_offset=seq_offset)
+        prof = velocity_profile(legs, navigation, flight)
+        return cls.from_profile(prof, legs, seq_offset=seq_offset)
 
     def remaining(
         self,
