@@ -191,6 +191,15 @@ def main() -> None:
     print(f"  before (hover power twice)                    {p_base * 1e6:8.1f} us/call")
     print(f"  after  (once)                                 {p_new * 1e6:8.1f} us/call")
     print(f"  ratio before / after                          {p_base / p_new:8.2f}")
+    model = vehicle.power_model
+    n = 2000
+    t0 = time.perf_counter()
+    for _ in range(n):
+        model.power_ahead_w([0.0], [0.0], 10.0)
+    saved = (time.perf_counter() - t0) / n
+    print(f"  the call no longer repeated (subsystem 2 at hover) {saved * 1e6:6.1f} us")
+    print("  (predict is dominated by the 2000-point circuit hover integral; the saving is")
+    print("   one subsystem-2 evaluation and lies within this machine's timing noise)")
 
 
 if __name__ == "__main__":
