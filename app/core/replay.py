@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from app.core.battery.ekf import EkfNoise
 from app.core.battery.initial import InitialSoc, initial_soc_at
 from app.core.mission.ahead import MissionAhead
+from app.core.mission.timing import MissionTiming
 from app.core.online import OnlineEstimator, OnlineSettings, Prediction
 from app.core.record import FlightRecord
 from app.core.serial import json_safe
@@ -63,6 +64,9 @@ class ReplaySettings:
         Noise model of the EKF; ``None`` for the library default.
     histogram_bin_s : float
         Bin width of the Fig. 15 histogram of the error in seconds.
+    correct_time : bool
+        With a mission: correct the time of the rest by the items flown so far
+        (:class:`app.core.mission.timing.MissionTiming`); False predicts as planned.
     """
 
     waypoint_interval_s: float = 10.0
@@ -72,6 +76,7 @@ class ReplaySettings:
     rls_max_std_v: float = 0.2
     ekf_noise: EkfNoise | None = None
     histogram_bin_s: float = 1.0
+    correct_time: bool = True
 
     def __post_init__(self) -> None:
         if not self.waypoint_interval_s > 0:
@@ -107,6 +112,8 @@ class ReplayTimeline:
     margin_s: FloatArray
     mean_power_ahead_w: FloatArray
     alpha: FloatArray  # shape (W, 2), NaN without a fit
+    time_ratio: FloatArray = field(default_factory=lambda: np.ones(0))
+    """Flown / predicted moving time applied to the rest (1: not corrected)."""
 
     def to_rows(self) -> list[dict[str, float | None]]:
         names = [
@@ -120,6 +127,8 @@ class ReplayTimeline:
             row = {n: json_safe(float(cols[n][k])) for n in names}
             row["alpha_1"] = json_safe(float(self.alpha[k, 0]))
             row["alpha_2"] = json_safe(float(self.alpha[k, 1]))
+            if self.time_ratio.size == self.time_s.size:
+                row["time_ratio"] = json_safe(float(self.time_ratio[k]))
             rows.append(row)
         return rows
 
@@ -391,8 +400,16 @@ def replay_flight(
 
     # --- the online estimator, sample by sample as it runs live; a prediction at each
     # waypoint from the state at that sample (so nothing from the future leaks in)
+    timing = None
+    if mission is not None and s.correct_time:
+        fm = vehicle.flight_model
+        timing = MissionTiming.for_profile(
+            mission.item_index, mission.v_v_mps, mission.v_h_mps, mission.duration_s,
+            flight_model_error_rel=None if fm is None else fm.time_error_rel,
+        )  # fmt: skip
     online = OnlineEstimator(
         vehicle,
+        timing=timing,
         sample_period_s=dt,
         soc0=start,
         settings=OnlineSettings(
@@ -411,6 +428,7 @@ def replay_flight(
     seg_dt = np.diff(t)
     predictions: list[Prediction] = []
     alpha_wp = np.full((wp.size, 2), np.nan)
+    ratio_wp = np.ones(wp.size)
     is_wp = np.zeros(t.size, dtype=bool)
     is_wp[wp] = True
     for k in range(t.size):
@@ -422,7 +440,12 @@ def replay_flight(
         soc_ekf[k], p_hat1[k], e_p[k] = state.soc, state.power_now_w, state.e_p_smoothed_w
         soc_std[k], growing[k] = state.soc_std, state.soc_disagreement_growing
         mismatch[k] = state.battery_model_mismatch
+        if mission is not None and seq[k] >= 0:
+            if k == 0 and timing is not None:  # the record starts at take-off
+                timing.begin(float(t[0]), int(seq[0]) + seq_offset)
+            online.observe_mission_item(float(t[k]), int(seq[k]) + seq_offset)
         if is_wp[k]:
+            ratio_wp[len(predictions)] = 1.0 if timing is None else timing.ratio
             alpha_wp[len(predictions)] = state.alpha
             if mission is None:
                 predictions.append(online.predict(v_v[k:-1], v_h[k:-1], seg_dt[k:]))
@@ -492,6 +515,7 @@ def replay_flight(
             margin_s=t_m,
             mean_power_ahead_w=p_ahead,
             alpha=alpha_wp,
+            time_ratio=ratio_wp,
         ),
         traces=ReplayTraces(
             time_s=t,

@@ -66,6 +66,7 @@ def replay(
     mission: Mission | None = None,
     interval_s: float = 10.0,
     soc0: float | None = None,
+    correct_time: bool = True,
 ) -> ReplayReport:
     """Replay ``record`` with ``vehicle`` (and ``power_model`` instead of the vehicle's).
 
@@ -89,7 +90,9 @@ def replay(
         vehicle = dataclasses.replace(vehicle, power_model=power_model)
     ahead = mission_ahead(mission, vehicle) if mission is not None else None
     try:
-        settings = ReplaySettings(waypoint_interval_s=float(interval_s), soc0=soc0)
+        settings = ReplaySettings(
+            waypoint_interval_s=float(interval_s), soc0=soc0, correct_time=bool(correct_time)
+        )
         with np.errstate(all="ignore"):
             result = replay_flight(record, vehicle, settings=settings, mission=ahead)
     except ValueError as exc:

@@ -8,6 +8,7 @@ so a page that showed a stale or a wrong report would fail.
 from __future__ import annotations
 
 from pathlib import Path
+from urllib.parse import quote
 
 import pytest
 
@@ -70,7 +71,7 @@ def test_upload_gives_the_verdict_margin_and_point_of_no_return(page, server):
     assert page.locator("#pf-soc-chart canvas").count() == 1
     assert page.locator("#pf-energy-chart canvas").count() == 1
     page.wait_for_timeout(300)  # let the map fit and the charts draw
-    screenshot(page, "preflight", doc=True, full_page=False)
+    screenshot(page, "preflight", doc=True, full_page=True)
     page.set_viewport_size({"width": 768, "height": 1024})
     page.wait_for_timeout(300)
     screenshot(page, "preflight-tablet")
@@ -100,3 +101,31 @@ def test_a_bad_file_shows_the_servers_error_with_its_location(page, server, tmp_
     assert "POST /api/missions failed with 422" in text
     assert "broken.plan" in text  # where: the server names the file
     assert page.inner_text("#pf-result") == ""  # no verdict shown for a refused file
+
+
+@pytest.mark.slow
+def test_the_map_takes_a_tile_url_from_the_query_string(page, server):
+    # a "tile server" on loopback: the server's own static files stand in for tiles
+    template = "/vendor/leaflet/images/layers.png?z={z}&x={x}&y={y}"
+    page.goto(f"/?tiles={quote(template, safe='')}#/vehicle/{server.vehicle_id()}")
+    # (Leaflet blanks tiles it prunes, so look for one that holds the template's URL)
+    page.wait_for_selector(
+        "#vh-map img.leaflet-tile[src^='/vendor/leaflet/images/layers.png?z=']", state="attached"
+    )
+    assert page.locator("#vh-map.blank").count() == 0
+    # and without one, a blank grid: no request leaves for a tile server
+    page.goto(f"/#/vehicle/{server.vehicle_id()}")
+    page.wait_for_selector("#vh-map.blank")
+    assert page.locator("#vh-map img.leaflet-tile").count() == 0
+
+
+@pytest.mark.slow
+def test_stored_evaluations_are_listed_and_shown_again(page, server):
+    report = _evaluate_in_page(page, PYRAMIDS, soc_pct=80)
+    page.wait_for_selector(f"#pf-history [data-show='{report['id']}']")
+    page.goto("/#/fleet")  # leave, come back: the stored report is what the server kept
+    page.goto("/#/preflight")
+    page.click(f"#pf-history [data-show='{report['id']}']")
+    page.wait_for_selector("#pf-banner")
+    assert page.locator("#pf-banner").count() == 1
+    assert page.inner_text("#pf-margin .v") == mmss(report["flight_time_margin_s"])

@@ -106,15 +106,15 @@ def test_csv_round_trip_and_identification(test_run: HppcTest, tmp_path: Path) -
 
 
 def test_fit_battery_cli_reads_it(test_run: HppcTest, tmp_path: Path, capsys) -> None:
-    # fit-battery fits a cell (and refuses a 3S pack's 9.8-12.6 V as one lithium cell): the
-    # test of the 3S pack as one cell's share of it, then --series 3 for the pack.
-    s = TRUTH.cells_series
-    cell = dataclasses.replace(test_run, voltage_v=test_run.voltage_v / s)
-    path = write_hppc_csv(tmp_path / "hppc.csv", cell)
-    assert main(["fit-battery", str(path), "--json", "--series", str(s)]) == 0
+    path = write_hppc_csv(tmp_path / "hppc.csv", test_run)
+    # The simulated test is of the 3S pack: fitted as one "cell" its OCV (9.8-12.6 V) is
+    # no lithium cell's, so it is refused unless the test's arrangement is given.
+    assert main(["fit-battery", str(path), "--json"]) == 2
+    assert "was the test of a pack?" in capsys.readouterr().err
+    assert main(["fit-battery", str(path), "--json", "--test-series", "3"]) == 0
     profile = json.loads(capsys.readouterr().out)
+    assert profile["cells_series"] == 3
     assert profile["capacity_ah"] == pytest.approx(4.0, rel=0.005)
-    assert profile["cells_series"] == s
     # Between the truth's R0 (33 mOhm) and R0 + R1 + 1.5 mOhm, as for the direct fit above.
     assert 0.033 <= profile["ecm"]["r_i_ohm"] <= 0.042
 
