@@ -23,10 +23,10 @@ import time
 
 import numpy as np
 
-from app.core.estimator import MissionAhead, ReplaySettings, replay_flight
 from app.core.mission.flight_model import FlightLog, fit_flight_model
 from app.core.mission.legs import plan_legs
 from app.core.mission.profile import velocity_profile
+from app.core.replay import MissionAhead, ReplaySettings, replay_flight
 from app.profiles import load_vehicle
 from app.sim.simulator import SimConfig, Simulator
 from app.sim.survey import corner_mission

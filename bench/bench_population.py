@@ -539,7 +539,7 @@ def _measured_airborne_energy_j(record: FlightRecord) -> float:
 def _seq_offset(record: FlightRecord) -> int:
     """``item_index - mission_seq`` as replay reads it (the module may move; PX4 otherwise)."""
     try:
-        from app.core.estimator import mission_seq_offset
+        from app.core.replay import mission_seq_offset
     except ImportError:
         meta = record.metadata or {}
         return (

@@ -8,6 +8,7 @@ profile, and returns the expected values at given sample indices.
 
 import numpy as np
 
+from app.core.battery.initial import InitialSoc, initial_soc
 from app.core.mission.legs import plan_legs
 from app.core.mission.profile import velocity_profile
 from app.core.mission.timing import MissionTiming
@@ -42,8 +43,16 @@ def replay_samples(samples, vehicle, *, soc0, sample_period_s, mission, at):
             item, prof.v_v_mps, prof.v_h_mps, prof.duration_s,
             flight_model_error_rel=None if fm is None else fm.time_error_rel,
         )  # fmt: skip
+    # The estimator starts as the live one does (and replay): from the first battery
+    # sample, through the core's initial_soc, whose SoC must be the soc0 the session sent.
+    first = next((s for s in samples if s["battery_valid"]), None)
+    start: float | InitialSoc = soc0
+    if first is not None:
+        start = initial_soc(vehicle.battery, _f(first["voltage_v"]), _f(first["current_a"]))
+        if abs(start.soc - soc0) > 1e-12:
+            start = soc0  # the session was given its soc0
     # The in-flight time correction sees every mission item change (app.core.mission.timing).
-    est = OnlineEstimator(vehicle, sample_period_s=sample_period_s, soc0=soc0, timing=timing)
+    est = OnlineEstimator(vehicle, sample_period_s=sample_period_s, soc0=start, timing=timing)
     want: dict[int, set[bool]] = {}
     for k, with_mission in at:
         want.setdefault(k, set()).add(with_mission)

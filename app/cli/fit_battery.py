@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 from app.cli import check_png_path, emit, emit_json, save_figure
 
 if TYPE_CHECKING:
-    from app.core.battery.identify import BatteryIdentification, BatteryValidation
+    from app.core.battery.identify import BatteryIdentification, DischargeCheck
     from app.core.battery.model import BatteryModel
 
 FLAGS = {
@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         test_cells_series=args.test_series,
     )
     if args.plot:
-        _plot(fit.identification, fit.validation, args.plot)
+        _plot(fit.identification, fit.discharges, args.plot)
     if args.json:
         emit_json(fit.to_json())
     else:
@@ -97,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
             fit.source,
             fit.identification,
             fit.battery,
-            fit.validation,
+            fit.discharges,
             validation_source=fit.validation_source,
             pack=fit.is_pack,
         )
@@ -109,7 +109,7 @@ def _summary(
     source: str,
     ident: BatteryIdentification,
     battery: BatteryModel,
-    validation: BatteryValidation | None,
+    checks: tuple[DischargeCheck, ...],
     *,
     validation_source: str,
     pack: bool,
@@ -117,10 +117,16 @@ def _summary(
     cell = ident.battery
     s = cell.fit_stats
     e = cell.ecm
+    parts = []
+    if s.get("dropped_before_s", 0) > 0:
+        parts.append(f"{s['dropped_before_s'] / 3600:.1f} h before it (preconditioning)")
+    if s.get("dropped_after_s", 0) > 0:
+        parts.append(f"{s['dropped_after_s'] / 3600:.1f} h after it (recharge)")
+    dropped = f"; left out {' and '.join(parts)}" if parts else ""
     lines = [
         f"battery model fitted to {source}",
         f"  samples used          {s['n_samples']} over {s['duration_s'] / 3600:.1f} h "
-        f"(from the first rest at t = {ident.time_s[0]:.0f} s)",
+        f"(from the rest at full charge at t = {ident.time_s[0]:.0f} s{dropped})",
         f"  rest (OCV) points     {s['n_rest_points']}",
         "cell 1-RC model (Eqs. 20-23):",
         f"  R_i                   {e.r_i_ohm * 1e3:.3f} mOhm",
@@ -135,12 +141,18 @@ def _summary(
         f"terminal voltage error on the fit data: RMSE {s['rmse_v'] * 1e3:.1f} mV, "
         f"max {s['max_abs_error_v'] * 1e3:.1f} mV",
     ]
-    if validation is not None:
-        lines.append(
-            f"validation ({validation_source}, first discharge, "
-            f"{validation.n_samples} samples, start SoC {validation.soc0:.3f}): "
-            f"RMSE {validation.rmse_v * 1e3:.1f} mV, max {validation.max_abs_error_v * 1e3:.1f} mV"
-        )
+    if checks:
+        lines.append(f"validation on {validation_source}, each discharge:")
+    for c in checks:
+        head = f"  discharge {c.number} at t = {c.start_time_s:.0f} s ({c.duration_s:.0f} s):"
+        v = c.validation
+        if v is None:
+            lines.append(f"{head} skipped, {c.skipped_reason}")
+        else:
+            lines.append(
+                f"{head} RMSE {v.rmse_v * 1e3:.1f} mV, max {v.max_abs_error_v * 1e3:.1f} mV "
+                f"({v.n_samples} samples, start SoC {v.soc0:.3f})"
+            )
     if pack:
         lines.append(
             f"pack {battery.cells_series}S{battery.cells_parallel}P: "
@@ -150,14 +162,15 @@ def _summary(
     return "\n".join(lines)
 
 
-def _plot(ident: BatteryIdentification, validation: BatteryValidation | None, path: str) -> None:
+def _plot(ident: BatteryIdentification, checks: tuple[DischargeCheck, ...], path: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    rows = 3 if validation is not None else 2
+    done = [c for c in checks if c.validation is not None]
+    rows = 3 if done else 2
     fig, axes = plt.subplots(rows, 1, figsize=(10, 3.2 * rows))
     t_h = (ident.time_s - ident.time_s[0]) / 3600
     ax = axes[0]
@@ -173,15 +186,18 @@ def _plot(ident: BatteryIdentification, validation: BatteryValidation | None, pa
     ax.plot(ident.rest_soc, ident.rest_ocv_v, "o", label="rest points")
     ax.set(xlabel="SoC", ylabel="OCV [V]")
     ax.legend()
-    if validation is not None:
+    if done:
         ax = axes[2]
-        tv = (validation.time_s - validation.time_s[0]) / 3600
-        ax.plot(tv, validation.voltage_v, lw=0.8, label="measured")
-        ax.plot(tv, validation.model_voltage_v, lw=0.8, label="model")
+        for c in done:
+            v = c.validation
+            assert v is not None
+            tv = (v.time_s - v.time_s[0]) / 3600
+            ax.plot(tv, v.voltage_v, lw=0.8, label=f"measured, discharge {c.number}")
+            ax.plot(tv, v.model_voltage_v, "--", lw=0.8, label=f"model ({v.rmse_v * 1e3:.1f} mV)")
         ax.set(
-            xlabel="time [h]",
+            xlabel="time from the rest before each discharge [h]",
             ylabel="terminal voltage [V]",
-            title=f"validation: RMSE {validation.rmse_v * 1e3:.1f} mV",
+            title="validation on each discharge from full charge",
         )
-        ax.legend()
+        ax.legend(fontsize=7)
     save_figure(fig, path)

@@ -65,8 +65,8 @@ def _missions(args: argparse.Namespace, nav: Any) -> list[Any]:
 
 def run(args: argparse.Namespace) -> int:
     from app.cli._common import load_vehicle_arg
-    from app.core.estimator import mission_seq_offset
     from app.core.mission.flight_model import FlightLog, fit_flight_model
+    from app.core.replay import mission_seq_offset
     from app.logs import LogError
     from app.logs.selection import load_log_argument
     from app.services.files import resolve_output, write_atomic

@@ -1,6 +1,6 @@
 """``flightmargin replay LOG --vehicle PROFILE``: the paper's validation (Section 4.3).
 
-Runs the online estimator (:mod:`app.core.estimator`) over a recorded flight and prints
+Runs the online estimator (:mod:`app.core.replay`) over a recorded flight and prints
 the timeline and the error of the energy still needed, in seconds at mean power.
 LOG may be ``LOG@START:END`` to replay only a window of the record.
 """
@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 from app.cli import check_png_path, emit, emit_json, save_figure
 
 if TYPE_CHECKING:
-    from app.core.estimator import ReplayResult
+    from app.core.replay import ReplayResult
 
 FLAGS = {"interval_s": "--interval", "soc0": "--soc0"}
 

@@ -25,9 +25,9 @@ import numpy as np
 from app.core.battery.identify import (
     BatteryIdentification,
     BatteryValidation,
-    discharge_window,
+    DischargeCheck,
     identify_battery,
-    validate_battery,
+    validate_discharges,
 )
 from app.core.battery.model import BatteryModel
 from app.core.battery.pack import rescale_pack, scale_to_pack
@@ -108,8 +108,12 @@ class BatteryFit:
     identification : BatteryIdentification
         Traces for plots.
     validation : BatteryValidation or None
+        The first discharge validated on.
     source, validation_source : str
     warnings : tuple of str
+    discharges : tuple of DischargeCheck
+        Every discharge of the validation file, validated (from full charge) or skipped with
+        the reason (:func:`app.core.battery.identify.validate_discharges`).
     """
 
     battery: BatteryModel
@@ -119,6 +123,7 @@ class BatteryFit:
     source: str
     validation_source: str
     warnings: tuple[str, ...]
+    discharges: tuple[DischargeCheck, ...] = ()
 
     @property
     def is_pack(self) -> bool:
@@ -238,25 +243,32 @@ def fit_battery(
             f"the fuzzy OCV(SoC) with {n_rules} rules is not monotone: try another number of rules"
         )
     val: BatteryValidation | None = None
+    checks: tuple[DischargeCheck, ...] = ()
     vsource = validation_source or "validation"
     if validation is not None:
         other = read_test(validation, source=vsource)
         try:
-            window = discharge_window(other.time_s, other.current_a)
             with np.errstate(all="ignore"):
-                val = validate_battery(
-                    cell, other.time_s[window], other.current_a[window], other.voltage_v[window]
-                )
+                checks = validate_discharges(cell, other.time_s, other.current_a, other.voltage_v)
         except ValueError as exc:
             raise located(
                 ValueError(f"cannot validate on this file: {exc}"), source=vsource
             ) from None
-        if not np.isfinite(val.rmse_v):
+        done = [c.validation for c in checks if c.validation is not None]
+        if not all(np.isfinite(v.rmse_v) for v in done):
             raise InvalidInput(
-                "the model's voltage on this discharge is not finite", location=(vsource,)
+                "the model's voltage on a discharge is not finite", location=(vsource,)
             )
+        val = done[0]
         stats = dict(cell.fit_stats)
-        stats["validation"] = {"source": vsource, **val.to_stats()}
+        # The first validated discharge keeps the flat keys; every discharge (validated or
+        # skipped with its reason) is listed under "discharges".
+        stats["validation"] = {
+            "source": vsource,
+            **val.to_stats(),
+            "worst_rmse_v": max(v.rmse_v for v in done),
+            "discharges": [c.to_stats() for c in checks],
+        }
         cell = BatteryModel(
             name=cell.name,
             capacity_ah=cell.capacity_ah,
@@ -277,11 +289,9 @@ def fit_battery(
             battery = dataclasses.replace(rescale_pack(cell, s_out, p_out), name=pack_name)
         if val is not None:
             # Voltages of identical cells in series add, as in scale_to_pack.
-            ratio = s_out / cell.cells_series
-            battery.fit_stats["validation"] = {
-                k: (v * ratio if k.endswith("_v") else v)
-                for k, v in cell.fit_stats["validation"].items()
-            }
+            battery.fit_stats["validation"] = _scale_volts(
+                cell.fit_stats["validation"], s_out / cell.cells_series
+            )
     if warnings:
         battery.fit_stats["warnings"] = list(warnings)
     return BatteryFit(
@@ -292,4 +302,21 @@ def fit_battery(
         source=source,
         validation_source=vsource if validation is not None else "",
         warnings=tuple(warnings),
+        discharges=checks,
     )
+
+
+def _scale_volts(stats: Any, series: float) -> Any:
+    """``stats`` with every number under a key ending in ``_v`` times ``series`` (nested)."""
+    if isinstance(stats, dict):
+        return {
+            k: (
+                v * series
+                if k.endswith("_v") and isinstance(v, int | float) and not isinstance(v, bool)
+                else _scale_volts(v, series)
+            )
+            for k, v in stats.items()
+        }
+    if isinstance(stats, list):
+        return [_scale_volts(v, series) for v in stats]
+    return stats

@@ -4,7 +4,7 @@
 (its velocity profile on the vehicle's navigation limits, Eq. (17)); :func:`replay`
 validates the knobs with the same rules as everywhere else (start SoC by
 :func:`app.services.evaluation.check_soc0`) and runs
-:func:`app.core.estimator.replay_flight`.
+:func:`app.core.replay.replay_flight`.
 """
 
 from __future__ import annotations
@@ -16,13 +16,12 @@ from typing import Any
 
 import numpy as np
 
-from app.core.estimator import MissionAhead, ReplayResult, ReplaySettings, replay_flight
-from app.core.mission.legs import plan_legs
+from app.core.mission.ahead import MissionAhead
 from app.core.mission.model import Mission
 from app.core.mission.parse import MissionError
-from app.core.mission.profile import velocity_profile
 from app.core.power import PowerModel
 from app.core.record import FlightRecord
+from app.core.replay import ReplayResult, ReplaySettings, replay_flight
 from app.core.vehicle import VehicleProfile
 from app.services.errors import InvalidInput, located
 from app.services.evaluation import check_soc0
@@ -33,16 +32,12 @@ MAX_INTERVAL_S = 3600.0
 def mission_ahead(mission: Mission, vehicle: VehicleProfile) -> MissionAhead:
     """The mission's velocity profile as the estimator's :class:`MissionAhead`."""
     try:
-        nav = vehicle.navigation
-        prof = velocity_profile(plan_legs(mission, nav), nav, vehicle.flight_model)
+        ahead = MissionAhead.from_mission(mission, vehicle.navigation, flight=vehicle.flight_model)
     except MissionError as exc:
         raise located(exc, source=mission.source) from None
-    if prof.duration_s.size == 0:
+    if ahead.duration_s.size == 0:
         raise InvalidInput("the mission never leaves the ground", location=(mission.source,))
-    return MissionAhead(
-        v_v_mps=prof.v_v_mps, v_h_mps=prof.v_h_mps, duration_s=prof.duration_s,
-        item_index=np.asarray(prof.item_index, dtype=np.int64),
-    )  # fmt: skip
+    return ahead
 
 
 @dataclass(frozen=True, eq=False)

@@ -22,7 +22,8 @@ Message format (JSON text frame, one object per estimate; ``null`` for unknown n
 ``mission_seq``          ``MISSION_CURRENT.seq`` (PX4: item index - 1), -1 unknown
 ``mission_items``        number of mission items on the vehicle
 ``soc_ekf``, ``soc_cc``  SoC by the EKF (Algorithm 1) and by coulomb counting (Eq. (21)), 0..1
-``soc0``                 initial SoC, SoC(V + R_i I) of the first battery sample
+``soc0``                 initial SoC (:func:`app.core.battery.initial.initial_soc` of the
+                         first battery sample)
 ``e_p_smoothed_w``       e~_p, Eq. (15) (W)
 ``power_w``, ``power_now_w``   measured power and subsystem 1's, Eq. (13) (W)
 ``energy_required_j``    E^_R over the remaining segments, Eq. (17) (J)
@@ -55,12 +56,12 @@ from typing import Any
 
 import numpy as np
 
-from app.core.estimator import MissionAhead
+from app.core.battery.ekf import EkfNoise
+from app.core.battery.initial import InitialSoc, initial_soc
 from app.core.margin import flight_time_margin
+from app.core.mission.ahead import MissionAhead
 from app.core.mission.evaluate import _power_band
-from app.core.mission.legs import plan_legs
 from app.core.mission.model import Mission
-from app.core.mission.profile import velocity_profile
 from app.core.mission.timing import MissionTiming
 from app.core.online import OnlineEstimator, OnlineSettings
 from app.core.vehicle import VehicleProfile
@@ -70,20 +71,11 @@ PX4_SEQ_OFFSET = 1
 """``item_index - MISSION_CURRENT.seq`` for PX4 (and the simulator): PX4 stores no home item."""
 
 
-def initial_soc(vehicle: VehicleProfile, voltage_v: float, current_a: float) -> float:
-    """SoC(V + R_i I) of one battery sample, clipped to [0, 1] (as replay does)."""
-    b = vehicle.battery
-    return float(np.clip(b.soc_of_ocv(voltage_v + b.ecm.r_i_ohm * current_a), 0.0, 1.0))
-
-
 def mission_ahead(mission: Mission, vehicle: VehicleProfile) -> MissionAhead:
     """The mission's velocity profile as segments to predict the rest with (PX4 numbering)."""
-    nav = vehicle.navigation
-    prof = velocity_profile(plan_legs(mission, nav), nav, vehicle.flight_model)
-    return MissionAhead(
-        v_v_mps=prof.v_v_mps, v_h_mps=prof.v_h_mps, duration_s=prof.duration_s,
-        item_index=np.asarray(prof.item_index, dtype=np.int64), seq_offset=PX4_SEQ_OFFSET,
-    )  # fmt: skip
+    return MissionAhead.from_mission(
+        mission, vehicle.navigation, flight=vehicle.flight_model, seq_offset=PX4_SEQ_OFFSET
+    )
 
 
 def _num(x: float) -> float | None:
@@ -124,7 +116,10 @@ class LiveEstimator:
         self.vehicle = vehicle
         self.warmup_samples = max(2, warmup_samples)
         self.soc0_given = soc0
-        self.settings = settings
+        # Until the model-error-aware EKF (robust_noise, the core's default) is validated on
+        # MAVSDK telemetry, the live estimate keeps Algorithm 1 as printed: with it the
+        # rotor-fault end-to-end test diverged from the replay of the same flight.
+        self.settings = settings if settings is not None else OnlineSettings(ekf_noise=EkfNoise())
         self.online: OnlineEstimator | None = None
         self.sample_period_s: float | None = None
         self.soc0: float | None = None
@@ -187,17 +182,21 @@ class LiveEstimator:
         steps = steps[steps > 0]
         self.sample_period_s = float(np.median(steps)) if steps.size else 0.1
         first = next((s for s in self._pending if s.battery_valid), None)
+        start: float | InitialSoc
         if self.soc0_given is not None:
-            self.soc0 = float(self.soc0_given)
+            start = float(self.soc0_given)
         elif first is not None:
-            self.soc0 = initial_soc(self.vehicle, first.voltage_v, first.current_a)
+            # The core's start (as replay's): SoC(OCV) with the covariance of the OCV slope.
+            start = initial_soc(self.vehicle.battery, first.voltage_v, first.current_a)
         else:
-            self.soc0 = 1.0
+            start = 1.0
+        self.soc0 = start.soc if isinstance(start, InitialSoc) else start
+        start = self.soc0  # the printed filter's own initial covariance (see __init__)
         self.soc_cc = self.soc0
         self.online = OnlineEstimator(
             self.vehicle,
             sample_period_s=self.sample_period_s,
-            soc0=self.soc0,
+            soc0=start,
             settings=self.settings,
             timing=self._timing(),
         )
@@ -272,10 +271,8 @@ class LiveEstimator:
         assert est is not None
         v = self.vehicle
         if self.ahead is not None and s.mission_seq >= 0:
-            a = self.ahead
-            offset = PX4_SEQ_OFFSET if a.seq_offset is None else a.seq_offset
-            sel = a.item_index >= s.mission_seq + offset
-            vv, vh, dur = a.v_v_mps[sel], a.v_h_mps[sel], a.duration_s[sel]
+            rest = self.ahead.remaining(s.mission_seq)  # the core's choice, as in replay
+            vv, vh, dur = rest.v_v_mps, rest.v_h_mps, rest.duration_s
         else:
             vv = vh = dur = np.zeros(0)
         p = est.predict(vv, vh, dur)

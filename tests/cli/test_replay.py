@@ -41,7 +41,8 @@ def test_trained_on_first_part_replayed_on_rest(tmp_path: Path, capsys) -> None:
     # Seeded PSO and FCM: the figures are reproducible, so they are pinned.
     assert out["max_abs_error_s"] == pytest.approx(17.03, abs=0.1)
     assert out["mean_abs_error_s"] == pytest.approx(9.06, abs=0.1)
-    assert len(out["timeline"]) == 9
+    # Waypoints every 5 s from take-off over the 40.1 s airborne span: 0, 5, ..., 40 s.
+    assert len(out["timeline"]) == int(out["flight_time_s"] // 5) + 1 == 9
     assert sum(out["histogram"]["counts"]) == 9
     assert any("OCV range" in w for w in out["warnings"])  # 4S log, 3S profile battery
     assert plot.stat().st_size > 10_000
@@ -92,12 +93,13 @@ def test_replay_subprocess_json() -> None:
     record = load_flight_log(DATA / "ardupilot-octo-power-module.log")
     _assert_summary_is_the_timeline(out, record)
     assert out["flight_time_s"] == pytest.approx(161.0, abs=1e-6)  # in the air 3.4-164.4 s
-    assert len(out["timeline"]) == 17  # every 10 s over 161 s
+    # every 10 s from take-off: 0, 10, ..., 160 s (the last sample itself is no waypoint)
+    assert len(out["timeline"]) == int(out["flight_time_s"] // 10) + 1 == 17
 
 
 def test_replay_energy_grid_matches_the_direct_sum(monkeypatch) -> None:
     """The O(N) "rest of the flight" (EnergyToEnd) against the O(W N) direct sums."""
-    from app.core import estimator
+    from app.core import replay as estimator
     from app.logs.selection import load_log_argument
     from app.profiles import load_vehicle
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.core.estimator import MissionAhead, ReplaySettings, replay_flight
 from app.core.mission.legs import plan_legs
 from app.core.mission.profile import velocity_profile
 from app.core.mission.timing import (
@@ -15,6 +14,7 @@ from app.core.mission.timing import (
     prior_strength_s,
 )
 from app.core.online import OnlineEstimator
+from app.core.replay import MissionAhead, ReplaySettings, replay_flight
 from app.profiles import load_vehicle
 from app.sim.simulator import SimConfig, Simulator
 from app.sim.survey import corner_mission

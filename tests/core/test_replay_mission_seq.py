@@ -5,9 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from app.core.estimator import MissionAhead, mission_seq_offset, replay_flight
 from app.core.power import FuzzySubsystem, PowerModel
 from app.core.record import COLUMNS, FlightRecord
+from app.core.replay import MissionAhead, mission_seq_offset, replay_flight
 from app.profiles import load_vehicle
 
 A_VH, B = 10.0, 200.0  # P = 200 + 10 v_h, W: 230 W at the mission's 3 m/s
@@ -75,7 +75,9 @@ def test_px4_numbering_taken_as_ardupilot_would_count_a_finished_leg() -> None:
 
 
 def test_unknown_autopilot_warns_and_an_explicit_offset_wins() -> None:
-    assert mission_seq_offset(flight(0, {})) == (0, mission_seq_offset(flight(0, {}))[1])
+    offset, note = mission_seq_offset(flight(0, {}))
+    assert offset == 0  # the mission file's own numbering (home = 0), as ArduPilot counts
+    assert note is not None and "does not say which autopilot" in note and "seq_offset=1" in note
     r = replay_flight(flight(1, {}), vehicle(), mission=ahead())
     assert any("does not say which autopilot" in w for w in r.warnings)
     np.testing.assert_allclose(r.timeline.energy_predicted_j, EXPECTED_J)
