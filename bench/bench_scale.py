@@ -114,7 +114,7 @@ def run_one(stage: str, n: int) -> dict[str, float]:
         started = time.perf_counter()
         fit_candidate(problem, 8, 2.0)
     elif stage == "replay":
-        from app.core.estimator import replay_flight
+        from app.core.replay import replay_flight
         from app.profiles import load_vehicle
 
         rec = _tiled_record(n)
