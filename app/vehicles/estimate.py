@@ -56,7 +56,6 @@ from typing import Any
 
 import numpy as np
 
-from app.core.battery.ekf import EkfNoise
 from app.core.battery.initial import InitialSoc, initial_soc
 from app.core.margin import flight_time_margin
 from app.core.mission.ahead import MissionAhead
@@ -116,10 +115,7 @@ class LiveEstimator:
         self.vehicle = vehicle
         self.warmup_samples = max(2, warmup_samples)
         self.soc0_given = soc0
-        # Until the model-error-aware EKF (robust_noise, the core's default) is validated on
-        # MAVSDK telemetry, the live estimate keeps Algorithm 1 as printed: with it the
-        # rotor-fault end-to-end test diverged from the replay of the same flight.
-        self.settings = settings if settings is not None else OnlineSettings(ekf_noise=EkfNoise())
+        self.settings = settings
         self.online: OnlineEstimator | None = None
         self.sample_period_s: float | None = None
         self.soc0: float | None = None
@@ -191,7 +187,6 @@ class LiveEstimator:
         else:
             start = 1.0
         self.soc0 = start.soc if isinstance(start, InitialSoc) else start
-        start = self.soc0  # the printed filter's own initial covariance (see __init__)
         self.soc_cc = self.soc0
         self.online = OnlineEstimator(
             self.vehicle,
