@@ -22,7 +22,10 @@ def test_a_browser_on_process_b_sees_the_vehicle_process_a_holds(
     tmp_path, postgres_server, redis_server
 ):
     url = postgres_server.create_database("live_two_processes")
-    env = {"DATABASE_URL": url, "REDIS_URL": redis_server.url, "FLIGHTMARGIN_API_TOKEN": ""}
+    # A database index of its own: earlier tests on this redis-server leave their vehicles'
+    # last estimates under the same keys, which /ws/fleet would replay on connect.
+    redis_url = redis_server.url.rsplit("/", 1)[0] + "/9"
+    env = {"DATABASE_URL": url, "REDIS_URL": redis_url, "FLIGHTMARGIN_API_TOKEN": ""}
     a = ServerProcess(env, tmp_path / "a.log")
     b = ServerProcess(env, tmp_path / "b.log")
     sim = None
