@@ -97,8 +97,7 @@ class WaypointTable:
 class MissionEvaluation:
     """Everything :func:`evaluate_mission` found. Segment arrays have shape (S,).
 
-    ``feasible`` and ``reason`` are the verdict, taken at the pessimistic edge of the band
-    (``flight_time_margin_band_s[0] >= 0``); ``flight_time_margin_s`` is t_m of Eq. (39)
+    ``feasible`` and ``reason`` are the verdict; ``flight_time_margin_s`` is t_m of Eq. (39)
     (negative: time missing); ``point_of_no_return_index`` is the item (sequence number)
     of the last leg end from which return is feasible, None if none is.
     """
@@ -344,8 +343,7 @@ def evaluate_mission(
     -----
     ``E_R = sum_i P_m,i T_i`` (Eq. (17)) with ``P_m,i`` = subsystem 2 at the segment's
     ``(v_v, v_h, e_p)``; ``P_m = E_R / T`` (time-weighted mean power) enters Eqs. (35) and
-    (39); ``SoC_f = SoC_0 - E_R / E_T`` (Eq. (37)); feasible when ``SoC_f >= SoC_min`` at the
-    band's pessimistic edge (most energy, highest mean power).
+    (39); ``SoC_f = SoC_0 - E_R / E_T`` (Eq. (37)); feasible when ``SoC_f >= SoC_min``.
     """
     if not (np.isfinite(soc0) and 0.0 < soc0 <= 1.0):
         raise ValueError(f"initial SoC must be in (0, 1], got {soc0!r}")
@@ -375,9 +373,7 @@ def evaluate_mission(
         e_r + lo_w * t_total - p_m * t_lo * t_total,
         e_r + hi_w * t_total + p_m * t_hi * t_total,
     )
-    # The mean power's band is the power error alone: a mission that takes longer draws the
-    # same power for longer (more energy, above), not a higher current (Eqs. (34)-(36)).
-    p_band = np.array([max(p_m + hi_w, 1e-6), p_m, max(p_m + lo_w, 1e-6)])
+    p_band = np.array([max(e_band[1] / t_total, 1e-6), p_m, max(e_band[0] / t_total, 1e-6)])
     alpha = vehicle.thrust_voltage_alpha
     res = flight_time_margin(
         battery=battery,
@@ -390,12 +386,7 @@ def evaluate_mission(
     soc_f = float(res.soc_final[1])
     soc_min = float(res.soc_min[1])
     t_m = float(res.flight_time_margin_s[1])
-    # The verdict is taken at the band's pessimistic edge (most energy, highest mean power):
-    # an optimistic go/no-go can put a vehicle down short of home, a pessimistic one only
-    # costs a flight.
-    feasible = bool(res.feasible[0])
-    soc_f_edge = float(res.soc_final[0])
-    soc_min_edge = float(res.soc_min[0])
+    feasible = bool(res.feasible[1])
 
     cum_e = np.cumsum(energy)
     soc_after = soc0 - cum_e / e_t
@@ -458,17 +449,10 @@ def evaluate_mission(
             "the mission ends in the air (no LAND or RTL at the end): the energy to come "
             f"home from there ({ret_e[-1]:.0f} J) is not included in E_R"
         )
-    if feasible:
+    if soc_f >= soc_min:
         reason = (
             f"feasible: SoC at the end {soc_f:.3f} >= SoC_min {soc_min:.3f}, "
             f"{t_m:.0f} s of flight-time margin"
-        )
-    elif soc_f >= soc_min:
-        reason = (
-            f"infeasible at the pessimistic edge of the band: SoC at the end could be "
-            f"{soc_f_edge:.3f} < SoC_min {soc_min_edge:.3f} (central estimate {soc_f:.3f}, "
-            f"{t_m:.0f} s of margin; band {float(res.flight_time_margin_s[0]):.0f} s to "
-            f"{float(res.flight_time_margin_s[2]):.0f} s)"
         )
     else:
         reason = (

@@ -281,23 +281,3 @@ def test_extra_hover_on_the_battery_circuit_is_below_the_linear_energy_estimate(
     # pays R I^2: the circuit gives less time than (SoC_f - SoC_min) E_T / P_hover.
     assert 0.8 * r.extra_hover_time_s < r.extra_hover_time_direct_s < r.extra_hover_time_s
     assert r.to_dict()["extra_hover_time_direct_s"] == pytest.approx(r.extra_hover_time_direct_s)
-
-
-def test_go_no_go_is_taken_at_the_pessimistic_edge_of_the_band() -> None:
-    box = read_mission_file(DATA / "PX4-Autopilot__MC_mission_box.plan")
-    full = evaluate_mission(box, VEHICLE, 1.0)
-    e_t = full.energy_total_j
-    # a start charge between what the central estimate and the band's high edge need
-    between_j = 0.5 * (full.energy_required_j + full.energy_required_band_j[1])
-    soc0 = full.soc_min + between_j / e_t
-    r = evaluate_mission(box, VEHICLE, soc0)
-    assert r.soc_final >= r.soc_min  # the central estimate alone would say GO
-    assert r.flight_time_margin_s > 0
-    assert r.flight_time_margin_band_s[0] < 0  # its pessimistic edge does not
-    assert not r.feasible
-    assert "pessimistic edge" in r.reason
-    # with the whole band covered, GO again
-    r_ok = evaluate_mission(
-        box, VEHICLE, min(1.0, full.soc_min + 1.01 * full.energy_required_band_j[1] / e_t)
-    )
-    assert r_ok.feasible and r_ok.flight_time_margin_band_s[0] >= 0
