@@ -5,6 +5,8 @@
   recorded flight; ``POST /api/vehicles/{id}/disconnect`` ends both.
 * ``GET /api/vehicles/{id}/live``: the last estimate (from any server process when
   ``REDIS_URL`` is set); ``GET /api/live``: every vehicle's.
+* ``GET /api/vehicles/{id}/mission``: the mission downloaded from the vehicle as a
+  pre-flight report (legs, point of no return) for the map.
 * ``GET /api/flights[?vehicle_id=]`` and ``GET /api/flights/{id}?offset=&limit=&max_points=``:
   recorded flights, with a page of samples and estimates (``max_points`` downsamples).
 * ``/ws/vehicles/{id}`` and ``/ws/fleet``: the last estimate on connect, then every update,
@@ -116,6 +118,26 @@ async def live_estimate(vehicle_id: PathId, request: Request) -> dict[str, Any]:
     if msg is None:
         raise NotFound(f"no live estimate for vehicle {vehicle_id}: connect it first")
     return msg
+
+
+@router.get("/api/vehicles/{vehicle_id}/mission", responses=NOT_FOUND)
+async def live_mission(vehicle_id: PathId, request: Request) -> dict[str, Any]:
+    """The mission this process downloaded from the vehicle, as a pre-flight report with
+    legs and point of no return (from the session's initial SoC), for the map."""
+    from app.services.evaluation import evaluate
+
+    session = _manager(request).sessions.get(str(vehicle_id))
+    mission = None if session is None else session.estimator.mission
+    if session is None or mission is None:
+        raise NotFound(f"no mission downloaded from vehicle {vehicle_id} in this server process")
+    soc0 = session.estimator.soc0
+    # the estimator's start SoC may sit just outside (0, 1] (a full pack read under load)
+    soc0 = None if soc0 is None else min(max(soc0, 1e-3), 1.0)
+    report = await run_in_threadpool(evaluate, mission, session.vehicle, soc0=soc0)
+    out: dict[str, Any] = report.to_json()
+    out["source"] = "downloaded from the vehicle"
+    out["flight_id"] = session.flight_id
+    return out
 
 
 @router.get("/api/live")
