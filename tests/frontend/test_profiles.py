@@ -66,7 +66,8 @@ def test_a_training_jobs_progress_bar_moves_to_done(page, server):
     page.set_input_files("#job-file", str(LOG))
     page.fill("#job-name", "browser-trained")
     page.fill("#job-particles", "8")
-    page.fill("#job-iterations", "30")
+    # long enough that the page polls it mid-run even on an idle machine (~0.1 s an iteration)
+    page.fill("#job-iterations", "120")
     page.click("#pr-job-form button[type=submit]")
     page.wait_for_selector("#job-progress")
     fractions: list[float] = []
