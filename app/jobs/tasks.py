@@ -36,6 +36,8 @@ KINDS = (FIT_BATTERY, TRAIN_POWER)
 
 _ENGINES: dict[str, Engine] = {}
 PROGRESS_INTERVAL_S = 0.25
+# A training job's progress: logs read and paired, then the two subsystems' PSO iterations.
+READING_LOGS, TRAINING_START, TRAINING_END = 0.02, 0.05, 0.95
 
 
 class JobCancelled(Exception):
@@ -91,7 +93,14 @@ class ProgressWriter:
                     "best_cost": float(best_cost),
                     "best_clusters": int(best_m_clusters),
                     "best_m": float(best_m),
-                    "fraction": min(1.0, ((int(subsystem) - 1) + iteration / n) / 2),
+                    # reading and pairing the logs is the first few per cent of the work
+                    "fraction": min(
+                        TRAINING_END,
+                        TRAINING_START
+                        + (TRAINING_END - TRAINING_START)
+                        * ((int(subsystem) - 1) + iteration / n)
+                        / 2,
+                    ),
                 },
                 force=iteration >= n,
             )
@@ -217,7 +226,7 @@ def _train_power(
     settings = training_settings(params.get("settings") or {})
     logs = [(fname, data) for role, fname, data in files if role == "log"]
     validation = [(fname, data) for role, fname, data in files if role == "validation"]
-    progress({"stage": "reading logs", "fraction": 0.0}, force=True)
+    progress({"stage": "reading logs", "fraction": READING_LOGS}, force=True)
     report = train_power(
         logs,
         settings=settings,
