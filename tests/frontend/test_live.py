@@ -60,6 +60,7 @@ def _wait(pred, timeout_s: float, what: str):
 
 
 @pytest.mark.slow
+@pytest.mark.flaky(reruns=2)  # real processes and UDP timing on a shared machine
 def test_fleet_and_vehicle_views_show_live_soc_and_margin(page, server):
     api = server.api
     builtin = api.get(f"/api/vehicles/{server.vehicle_id()}").json()

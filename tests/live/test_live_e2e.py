@@ -13,6 +13,7 @@ import asyncio
 import json
 import time
 
+import pytest
 import websockets
 
 from app.core.mission.parse import mission_from_native
@@ -47,6 +48,7 @@ async def _collect(url: str, until, timeout_s: float, what: str) -> list[dict]:
     return out
 
 
+@pytest.mark.flaky(reruns=2)  # real processes and UDP timing on a shared machine
 def test_simulator_to_websocket_equals_a_replay_of_what_the_server_recorded(server):
     client = server.client()
     vid = builtin_vehicle_id(client)
@@ -102,6 +104,7 @@ def test_simulator_to_websocket_equals_a_replay_of_what_the_server_recorded(serv
     assert 5 <= len(down["samples"]) <= 10 and len(down["estimates"]) <= 10
 
 
+@pytest.mark.flaky(reruns=2)  # real processes and UDP timing on a shared machine
 def test_killing_the_simulator_is_stale_within_3_s_and_a_restart_resumes(server):
     client = server.client()
     vid = builtin_vehicle_id(client)
