@@ -462,6 +462,8 @@ def run_vehicle(vehicle: PopulationVehicle, settings: BenchSettings) -> dict[str
                     "energy_measured_j": _measured_airborne_energy_j(res.record),
                     "t_m_s": hover.margin_s,
                     "t_m_limit": hover.limit,
+                    "hover_power_w": hover.hover_power_w,
+                    "soc_end_of_mission": hover.soc_start,
                     "sim_margin_to_cutoff_s": res.true_margin_s,
                     "feasible": truth_feasible,
                     "mission_time_s": (
@@ -474,6 +476,9 @@ def run_vehicle(vehicle: PopulationVehicle, settings: BenchSettings) -> dict[str
                     "t_m_s": ev["flight_time_margin_s"],
                     "t_m_band_s": ev["flight_time_margin_band_s"],
                     "hover_on_circuit_s": ev["extra_hover_time_direct_s"],
+                    "hover_power_w": ev["hover_power_w"],
+                    "t_m_eq39_s": ev.get("flight_time_margin_eq39_s"),
+                    "t_m_band_sources_s": ev.get("flight_time_margin_sources_s"),
                     "mission_time_s": ev["mission_time_s"],
                     "feasible": bool(ev["feasible"]),
                     "feasible_pessimistic": _pessimistic_go(ev),

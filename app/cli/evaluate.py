@@ -93,6 +93,7 @@ def format_report(r: MissionEvaluation, *, vehicle_name: str = "", max_rows: int
     """Readable report: summary, per-waypoint table; every number carries its unit."""
     lo, hi = r.energy_required_band_j
     tlo, thi = r.flight_time_margin_band_s
+    elo, ehi = r.flight_time_margin_eq39_band_s
     pnr = (
         "none (no waypoint allows a return)"
         if r.point_of_no_return_index is None
@@ -123,7 +124,15 @@ def format_report(r: MissionEvaluation, *, vehicle_name: str = "", max_rows: int
         f"  Mean power P_m           {r.mean_power_w:10.1f} W  (hover {r.hover_power_w:.1f} W)",
         f"  SoC start / end / min    {r.soc0 * 100:6.1f} % / {soc_end} / {r.soc_min * 100:.1f} %",
         f"  Flight-time margin t_m   {r.flight_time_margin_s:10.1f} s  [{tlo:.1f} s, {thi:.1f} s]"
-        + ("" if r.feasible else "  (negative: flight time missing)"),
+        + "  (battery circuit"
+        + ("" if r.flight_time_margin_s >= 0 else "; negative: missing")
+        + ")",
+        f"  t_m of Eq. (39)          {r.flight_time_margin_eq39_s:10.1f} s  "
+        f"[{elo:.1f} s, {ehi:.1f} s]",
+        "  Band sources (down/up)   "
+        + ", ".join(
+            f"{k} {d:.0f}/{u:.0f} s" for k, (d, u) in r.flight_time_margin_sources_s.items()
+        ),
         f"  Extra hover time         {extra_hover}",
         f"  Point of no return       {pnr}",
         f"  Band                     {r.band_method}",

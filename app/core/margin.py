@@ -259,6 +259,44 @@ def flight_time_margin(
     )
 
 
+def _discharge_time_curve(
+    battery: BatteryModel,
+    settings: MarginSettings,
+    soc_start: FloatArray,
+    power_w: FloatArray,
+    v_b_min_v: FloatArray,
+    n_grid: int,
+) -> tuple[FloatArray, FloatArray]:
+    """SoC grid and cumulative time of a constant-power discharge on the 1-RC circuit.
+
+    Rows are instances (1-D inputs of one length K), columns the SoC grid from
+    ``soc_start`` down to SoC_s (G = ``n_grid`` points). At each SoC the current solves
+    ``P = (V_oc(SoC) - I (R_i + R_d)) I`` (Eqs. (21)-(23) at steady state, ``V_d = I R_d``);
+    the discharge is alive while the terminal voltage stays at or above ``V_b,min``
+    (Eq. (34)) and ``dt = C_T / I dSoC`` (Eq. (20)). After the first failure the time stays
+    constant. Returns ``(soc, t_cum)``, both (K, G), ``t_cum[:, 0] = 0``.
+    """
+    if np.any(~(power_w > 0)):
+        raise ValueError("power must be positive")
+    r = battery.ecm.r_i_ohm + battery.ecm.r_d_ohm
+    lo = settings.soc_s
+    frac = np.linspace(1.0, 0.0, n_grid)  # from soc_start down to SoC_s
+    span = np.maximum(soc_start - lo, 0.0)
+    soc = lo + span[:, None] * frac[None, :]  # (K, G), decreasing along axis 1
+    voc = np.asarray(battery.ocv_of_soc(soc.ravel()), dtype=float).reshape(soc.shape)
+    disc = voc * voc - 4.0 * r * power_w[:, None]
+    with np.errstate(invalid="ignore"):
+        current = (voc - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r)
+    ok = (disc > 0) & (voc - current * r >= v_b_min_v[:, None])
+    alive = np.logical_and.accumulate(ok, axis=1)  # the first failure ends the flight
+    rate = np.where(alive, battery.ecm.c_t_f / np.where(current > 0, current, np.inf), 0.0)
+    d_soc = span[:, None] / (n_grid - 1)
+    both = alive[:, 1:] & alive[:, :-1]
+    step = np.where(both, 0.5 * (rate[:, 1:] + rate[:, :-1]), 0.0) * d_soc
+    t_cum = np.concatenate([np.zeros((soc.shape[0], 1)), np.cumsum(step, axis=1)], axis=1)
+    return soc, t_cum
+
+
 def hover_time_to_limit_s(
     *,
     battery: BatteryModel,
@@ -296,22 +334,108 @@ def hover_time_to_limit_s(
         np.asarray(v_b_min_v, dtype=float),
     )
     shape = soc0.shape
-    soc0, p, vmin = soc0.ravel(), p.ravel(), vmin.ravel()
-    if np.any(~(p > 0)):
-        raise ValueError("power must be positive")
-    r = battery.ecm.r_i_ohm + battery.ecm.r_d_ohm
-    lo = settings.soc_s
-    frac = np.linspace(1.0, 0.0, n_grid)  # from soc_start down to SoC_s
-    soc = lo + (soc0[:, None] - lo) * frac[None, :]  # (K, G), decreasing along axis 1
-    voc = np.asarray(battery.ocv_of_soc(soc.ravel()), dtype=float).reshape(soc.shape)
-    disc = voc * voc - 4.0 * r * p[:, None]
-    with np.errstate(invalid="ignore"):
-        current = (voc - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r)
-    ok = (disc > 0) & (voc - current * r >= vmin[:, None])
-    alive = np.logical_and.accumulate(ok, axis=1)  # the first failure ends the flight
-    rate = np.where(alive, battery.ecm.c_t_f / np.where(current > 0, current, np.inf), 0.0)
-    d_soc = (soc0 - lo)[:, None] / (n_grid - 1)
-    both = alive[:, 1:] & alive[:, :-1]
-    t = np.sum(np.where(both, 0.5 * (rate[:, 1:] + rate[:, :-1]), 0.0) * d_soc, axis=1)
-    t = np.where(soc0 > lo, t, 0.0)
+    _, t_cum = _discharge_time_curve(
+        battery, settings, soc0.ravel(), p.ravel(), vmin.ravel(), n_grid
+    )
+    t = np.where(soc0.ravel() > settings.soc_s, t_cum[:, -1], 0.0)
     return t.reshape(shape)
+
+
+@dataclass(frozen=True, eq=False)
+class CircuitMarginResult:
+    """:func:`circuit_flight_time_margin`; arrays of the broadcast inputs' shape.
+
+    Attributes
+    ----------
+    soc_final : SoC at mission end, E_R drawn through the circuit at P_m (Eq. (37)'s role).
+    energy_available_j : energy the circuit delivers at P_m from SoC_0 to the first limit
+        (V_b,min of Eq. (34), SoC_s): Eq. (38)'s E_T (SoC_0 - SoC_min) without the linear
+        energy and Eq. (35)'s current.
+    feasible : ``E_R <= energy_available_j``: the mission ends within the limits.
+    hover_time_s : hover at P_hover from ``soc_final`` to the first limit; 0 if infeasible.
+    flight_time_margin_s : t_m (Eq. (39)'s role): ``hover_time_s`` when feasible, else
+        ``-(E_R - energy_available_j) / P_m``, the flight time missing (negative).
+    """
+
+    soc_final: FloatArray
+    energy_available_j: FloatArray
+    feasible: NDArray[np.bool_]
+    hover_time_s: FloatArray
+    flight_time_margin_s: FloatArray
+
+
+def circuit_flight_time_margin(
+    *,
+    battery: BatteryModel,
+    settings: MarginSettings,
+    soc0: ArrayLike,
+    energy_required_j: ArrayLike,
+    mean_power_w: ArrayLike,
+    hover_power_w: ArrayLike,
+    v_b_min_v: ArrayLike,
+    n_grid: int = 2000,
+) -> CircuitMarginResult:
+    """The flight-time margin of Eqs. (37)-(39) with the battery flown on its circuit.
+
+    Beyond the paper (ERRATA 8). Eq. (37) turns the mission's energy into SoC at the
+    nominal voltage (``E_T = Q_B V_nom``, Eq. (38)) and Eq. (39) the energy left into time
+    at the mission's mean power with the limit of Eq. (35) at the current ``P_m / V_b,min``.
+    Energy per unit SoC is ``C_T V_b`` (Eq. (20)), and ``V_b`` falls below V_nom as the pack
+    empties and under load (``R_i + R_d``), so Eqs. (37)-(39) are optimistic, most of all
+    from a partly charged pack; and the margin is flown as a hover, not at P_m. Here:
+
+    1. the mission: the 1-RC circuit (Eqs. (21)-(23), steady-state ``V_d = I R_d``) is
+       discharged at the mission's mean power P_m from SoC_0; the cumulative energy
+       ``int C_T V_b dSoC`` down to the first limit (terminal voltage V_b,min of Eq. (34),
+       SoC_s) is ``energy_available_j``, and SoC_f is where it equals E_R (Eq. (17));
+    2. the margin: a hover at ``hover_power_w`` from SoC_f on the same circuit until the
+       first limit (:func:`hover_time_to_limit_s`).
+
+    Parameters
+    ----------
+    soc0, energy_required_j, mean_power_w, hover_power_w, v_b_min_v : array_like
+        Broadcastable; powers in W (> 0), energy in J, V_b,min in V (Eq. (34)).
+    n_grid : int
+        SoC grid points per instance and discharge.
+    """
+    arrays = np.broadcast_arrays(
+        *(np.asarray(x, dtype=float)
+          for x in (soc0, energy_required_j, mean_power_w, hover_power_w, v_b_min_v))
+    )  # fmt: skip
+    shape = arrays[0].shape
+    s0, e_r, p_m, p_h, vmin = (a.ravel() for a in arrays)
+    soc, t_cum = _discharge_time_curve(battery, settings, s0, p_m, vmin, n_grid)
+    e_cum = p_m[:, None] * t_cum  # delivered energy, J, non-decreasing along the grid
+    e_avail = np.where(s0 > settings.soc_s, e_cum[:, -1], 0.0)
+    feasible = e_r <= e_avail
+    # SoC where the delivered energy reaches E_R: linear interpolation between grid points.
+    rows = np.arange(s0.size)
+    j = np.clip(np.sum(e_cum < e_r[:, None], axis=1), 1, n_grid - 1)
+    e_a, e_b = e_cum[rows, j - 1], e_cum[rows, j]
+    w = np.clip((e_r - e_a) / np.where(e_b > e_a, e_b - e_a, np.inf), 0.0, 1.0)
+    soc_in = soc[rows, j - 1] + w * (soc[rows, j] - soc[rows, j - 1])
+    soc_in = np.where(e_r <= 0, s0, soc_in)
+    # Beyond the limit the SoC is only indicative: the energy missing at E_T's rate.
+    alive_end = soc[rows, np.sum(e_cum < e_avail[:, None], axis=1).clip(0, n_grid - 1)]
+    soc_out = alive_end - (e_r - e_avail) / battery.energy_total_j
+    soc_f = np.where(feasible, soc_in, soc_out)
+    hover = np.where(
+        feasible & (soc_f > settings.soc_s),
+        hover_time_to_limit_s(
+            battery=battery,
+            settings=settings,
+            soc_start=np.where(feasible, soc_f, settings.soc_s),
+            power_w=p_h,
+            v_b_min_v=vmin,
+            n_grid=n_grid,
+        ),
+        0.0,
+    )
+    t_m = np.where(feasible, hover, -(e_r - e_avail) / p_m)
+    return CircuitMarginResult(
+        soc_final=soc_f.reshape(shape),
+        energy_available_j=e_avail.reshape(shape),
+        feasible=feasible.reshape(shape),
+        hover_time_s=hover.reshape(shape),
+        flight_time_margin_s=t_m.reshape(shape),
+    )

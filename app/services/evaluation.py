@@ -212,9 +212,14 @@ def evaluate(
         raise InvalidInput(
             "give either soc0 or rested_voltage_v, not both", location=("rested_voltage_v",)
         )
+    start_std = 0.0  # a start charge given is taken as known
     if rested_voltage_v is not None:
         start = soc_from_rested_voltage(vehicle, rested_voltage_v)
         source = f"rested voltage {rested_voltage_v:g} V"
+        # the SoC(OCV) uncertainty at that voltage: a source of the t_m band
+        start_std = (
+            0.0 if start >= 1.0 else initial_soc(vehicle.battery, rested_voltage_v, 0.0).soc_std
+        )
     elif soc0 is not None:
         start = check_soc0(soc0)
         source = "given"
@@ -252,7 +257,7 @@ def evaluate(
             )
     try:
         with np.errstate(all="ignore"):
-            ev = evaluate_mission(mission, vehicle, start, legs=legs)
+            ev = evaluate_mission(mission, vehicle, start, legs=legs, soc0_std=start_std)
     except MissionError as exc:
         raise located(exc, source=mission.source) from None
     numbers = (

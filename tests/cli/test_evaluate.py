@@ -22,7 +22,9 @@ def test_box_feasible_table_has_units(capsys: pytest.CaptureFixture[str]) -> Non
     assert main(["evaluate", BOX]) == 0
     out = capsys.readouterr().out
     assert "GO: feasible" in out
-    assert re.search(r"Flight-time margin t_m\s+5\d\d\.\d s", out)
+    # t_m on the battery circuit, and the paper's Eq. (39) beside it (more optimistic)
+    assert re.search(r"Flight-time margin t_m\s+4\d\d\.\d s .*\(battery circuit\)", out)
+    assert re.search(r"t_m of Eq\. \(39\)\s+5\d\d\.\d s", out)
     summary = out.split("\n\n")[1]
     assert len(summary.splitlines()) >= 9
     for line in summary.splitlines():

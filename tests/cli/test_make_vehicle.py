@@ -285,13 +285,13 @@ def test_subprocess_then_evaluate_and_replay(
     t_m = (soc_f - 0.1) * 4 * 14.8 * 3600 / paper["mean_power_w"]
     assert result["feasible"] is True and result["soc_min"] == pytest.approx(0.1)
     assert result["soc_final"] == pytest.approx(soc_f, rel=1e-12)
-    assert result["flight_time_margin_s"] == pytest.approx(t_m, rel=1e-9)
-    assert result["reason"] == (
-        f"feasible: SoC at the end {soc_f:.3f} >= SoC_min 0.100, {t_m:.0f} s of flight-time margin"
+    assert result["flight_time_margin_eq39_s"] == pytest.approx(t_m, rel=1e-9)
+    assert result["reason"].endswith(
+        f"Eqs. (37)-(39): SoC at the end {soc_f:.3f} >= SoC_min 0.100, t_m {t_m:.0f} s"
     )
-    assert result["reason"] == (
-        "feasible: SoC at the end 0.672 >= SoC_min 0.100, 485 s of flight-time margin"
-    )
+    assert result["reason"].endswith("SoC at the end 0.672 >= SoC_min 0.100, t_m 485 s")
+    # t_m itself is flown on the pack's circuit, below Eq. (39)'s linear energy
+    assert 0 < result["flight_time_margin_band_s"][0] < result["flight_time_margin_s"] < t_m
 
     assert main(["replay", str(LOG_4S), "--vehicle", str(out), "--json"]) == 0
     replay = json.loads(capsys.readouterr().out)

@@ -6,6 +6,7 @@ from app.core.fuzzy import TrapezoidTS
 from app.core.margin import (
     MarginSettings,
     RecursiveLeastSquares,
+    circuit_flight_time_margin,
     flight_time_margin,
     hover_time_to_limit_s,
     rls_fit,
@@ -188,3 +189,55 @@ def test_hover_time_stops_where_the_terminal_voltage_reaches_v_b_min():
     with pytest.raises(ValueError, match="positive"):
         hover_time_to_limit_s(battery=b, settings=MarginSettings(), soc_start=0.9,
                               power_w=0.0, v_b_min_v=9.6)  # fmt: skip
+
+
+def test_circuit_margin_on_a_flat_ocv_by_hand():
+    # Flat OCV 12 V: at constant power the current is constant, P = (V_oc - I R) I, and a
+    # unit of SoC holds C_T coulomb, i.e. C_T V_b joule at the terminals (V_b = P / I).
+    b = flat_battery(12.0)
+    r = b.ecm.r_i_ohm + b.ecm.r_d_ohm
+
+    def current(p: float) -> float:
+        return float((12.0 - np.sqrt(144.0 - 4 * r * p)) / (2 * r))
+
+    p_m, p_h, e_r = 200.0, 250.0, 60e3
+    res = circuit_flight_time_margin(
+        battery=b, settings=MarginSettings(soc_s=0.1), soc0=[0.9, 0.4], energy_required_j=e_r,
+        mean_power_w=p_m, hover_power_w=p_h, v_b_min_v=9.6,
+    )  # fmt: skip
+    j_per_soc = b.ecm.c_t_f * p_m / current(p_m)
+    soc_f = 0.9 - e_r / j_per_soc
+    assert res.soc_final[0] == pytest.approx(soc_f, rel=1e-9)
+    assert res.energy_available_j[0] == pytest.approx(0.8 * j_per_soc, rel=1e-9)
+    assert res.feasible[0]
+    assert res.flight_time_margin_s[0] == pytest.approx(
+        (soc_f - 0.1) * b.ecm.c_t_f / current(p_h), rel=1e-9
+    )
+    assert res.hover_time_s[0] == res.flight_time_margin_s[0]
+    # from SoC 0.4 the 60 kJ are more than the 0.3 * j_per_soc the pack gives: the time
+    # missing is the energy short at the mission's mean power
+    assert not res.feasible[1] and res.hover_time_s[1] == 0.0
+    assert res.flight_time_margin_s[1] == pytest.approx(-(e_r - 0.3 * j_per_soc) / p_m, rel=1e-9)
+
+
+def test_circuit_margin_is_below_eq39_from_a_partly_charged_pack():
+    # OCV(SoC) = 10 + 2 SoC less the 1.3 V its 25 A cost in R_i + R_d is below V_nom = 11.1 V
+    # R I^2: Eq. (37)-(39), linear in SoC at V_nom, promise more than the circuit delivers.
+    b = linear_battery()
+    s = MarginSettings(soc_s=0.1)
+    paper = flight_time_margin(battery=b, settings=s, soc0=0.8, energy_required_j=30e3,
+                               mean_power_w=250.0)  # fmt: skip
+    res = circuit_flight_time_margin(
+        battery=b, settings=s, soc0=0.8, energy_required_j=30e3, mean_power_w=250.0,
+        hover_power_w=250.0, v_b_min_v=9.6,
+    )  # fmt: skip
+    assert bool(paper.feasible) and bool(res.feasible)
+    assert float(res.soc_final) < float(paper.soc_final)
+    assert 0.0 < float(res.flight_time_margin_s) < 0.9 * float(paper.flight_time_margin_s)
+    # a terminal-voltage limit reached before SoC_s ends the mission's energy earlier
+    tight = circuit_flight_time_margin(
+        battery=b, settings=s, soc0=0.8, energy_required_j=30e3, mean_power_w=250.0,
+        hover_power_w=250.0, v_b_min_v=10.0,
+    )  # fmt: skip
+    assert float(tight.energy_available_j) < float(res.energy_available_j)
+    assert float(tight.flight_time_margin_s) < float(res.flight_time_margin_s)

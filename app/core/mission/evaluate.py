@@ -39,14 +39,23 @@ Beyond the paper:
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from app.core.margin import MarginResult, flight_time_margin, hover_time_to_limit_s
-from app.core.mission.flight_model import apply_flight_model
+from app.core.battery.initial import model_ocv_std_v
+from app.core.battery.model import BatteryModel
+from app.core.margin import (
+    CircuitMarginResult,
+    MarginResult,
+    circuit_flight_time_margin,
+    flight_time_margin,
+    hover_time_to_limit_s,
+)
+from app.core.mission.flight_model import TIME_ERROR_FLOOR_REL, apply_flight_model
 from app.core.mission.legs import LAND_SLOW_ALT_M, RTL_MIN_DIST_M, Leg, plan_legs
 from app.core.mission.model import Mission
 from app.core.mission.parse import MissionError
@@ -62,6 +71,14 @@ BAND_K = 1.96
 
 DEFAULT_TIME_BAND_REL = (0.05, 0.25)
 """Mission-time band (shorter, longer) as a share of the time, without a flight model."""
+
+MIN_WINDOW_BLOCKS = 10
+"""Windows of the power model's windowed validation error used for the band need at least
+this many independent blocks: an RMS of n block means is known to about 1 / sqrt(2 n)
+(22 % at 10), and one block (a 300 s window on 5 short held-out flights) says nothing."""
+
+BAND_SOURCES = ("power", "mission_time", "battery_voltage", "soc0")
+"""The t_m band's error sources, in ``flight_time_margin_sources_s`` order."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,9 +114,14 @@ class WaypointTable:
 class MissionEvaluation:
     """Everything :func:`evaluate_mission` found. Segment arrays have shape (S,).
 
-    ``feasible`` and ``reason`` are the verdict; ``flight_time_margin_s`` is t_m of Eq. (39)
-    (negative: time missing); ``point_of_no_return_index`` is the item (sequence number)
-    of the last leg end from which return is feasible, None if none is.
+    ``feasible`` and ``reason`` are the verdict, taken at the pessimistic edge of the t_m
+    band (``flight_time_margin_band_s[0] >= 0``; ``feasible_central`` is the central
+    estimate's). ``flight_time_margin_s`` is t_m flown on the battery's circuit (negative:
+    time missing), ``flight_time_margin_eq39_s`` the paper's Eq. (39) with its band;
+    ``flight_time_margin_sources_s`` gives, per error source, how far it moves t_m down and
+    up (s, >= 0), the band being their root sum of squares. ``point_of_no_return_index``
+    is the item (sequence number) of the last leg end from which return is feasible, None
+    if none is.
     """
 
     mission: Mission
@@ -122,6 +144,11 @@ class MissionEvaluation:
     energy_total_j: float
     flight_time_margin_s: float
     flight_time_margin_band_s: tuple[float, float]
+    flight_time_margin_eq39_s: float
+    flight_time_margin_eq39_band_s: tuple[float, float]
+    flight_time_margin_sources_s: dict[str, tuple[float, float]]
+    soc_final_circuit: float
+    feasible_central: bool
     extra_hover_time_s: float
     extra_hover_time_direct_s: float
     feasible: bool
@@ -134,6 +161,7 @@ class MissionEvaluation:
     flight_model_note: str
     e_p_w: float
     margin: MarginResult
+    circuit: CircuitMarginResult
     warnings: tuple[str, ...]
 
     def to_dict(self, *, segments: bool = True) -> dict[str, Any]:
@@ -153,6 +181,13 @@ class MissionEvaluation:
             "soc_min": self.soc_min,
             "flight_time_margin_s": self.flight_time_margin_s,
             "flight_time_margin_band_s": list(self.flight_time_margin_band_s),
+            "flight_time_margin_eq39_s": self.flight_time_margin_eq39_s,
+            "flight_time_margin_eq39_band_s": list(self.flight_time_margin_eq39_band_s),
+            "flight_time_margin_sources_s": {
+                k: list(v) for k, v in self.flight_time_margin_sources_s.items()
+            },
+            "soc_final_circuit": self.soc_final_circuit,
+            "feasible_central": self.feasible_central,
             "extra_hover_time_s": self.extra_hover_time_s,
             "extra_hover_time_direct_s": self.extra_hover_time_direct_s,
             "mission_time_s": self.mission_time_s,
@@ -209,10 +244,20 @@ def _power_band(
     bias = float(val.get("bias_w", 0.0) or 0.0)
     windows = val.get("window_mean_error") or {}
     if n > 0 and windows.get("window_s"):
-        r_t = float(np.interp(mission_time_s, windows["window_s"], windows["rms_w"]))
+        w_s = np.asarray(windows["window_s"], dtype=float)
+        rms = np.asarray(windows["rms_w"], dtype=float)
+        blocks = windows.get("n_blocks")
+        if blocks is not None and len(blocks) == w_s.size:
+            # Only windows with enough blocks for their RMS to mean something; beyond the
+            # longest of them the RMS is held (slow errors do not average out).
+            enough = np.asarray(blocks, dtype=float) >= MIN_WINDOW_BLOCKS
+            if enough.any():
+                w_s, rms = w_s[enough], rms[enough]
+        r_t = float(np.interp(mission_time_s, w_s, rms))
         how = (
             f"validation residuals (n={n}): bias {bias:+.1f} W, RMS of the mean error over "
-            f"{mission_time_s:.0f} s {r_t:.1f} W; bias +/- {BAND_K} RMS"
+            f"{mission_time_s:.0f} s {r_t:.1f} W (windows of >= {MIN_WINDOW_BLOCKS} blocks, "
+            f"held beyond {w_s[-1]:.0f} s); bias +/- {BAND_K} RMS"
         )
     else:
         sigma = val.get("residual_std_w", val.get("rmse_w"))
@@ -245,16 +290,125 @@ def _time_band(vehicle: VehicleProfile) -> tuple[float, float, str]:
                 "`flightmargin fit-flight` on this vehicle's logs)"
             ),
         )
-    k = BAND_K * fm.time_error_rel
     n = fm.source.get("n_flights", "?")
+    errs = np.asarray((fm.residuals or {}).get("flight_time_rel_errors") or [], dtype=float)
+    errs = errs[np.isfinite(errs)]
+    if errs.size == 0:
+        k = BAND_K * fm.time_error_rel
+        return (
+            k,
+            k,
+            (
+                f"flight model fitted on {n} flight(s): time error {fm.time_error_rel:.1%} "
+                f"RMS, band +/- {k:.1%} of the time"
+            ),
+        )
+    # The model's per-flight errors e = (flown - predicted) / flown, split by sign: the RMS
+    # of the positive parts (flights longer than predicted) bounds the long side, of the
+    # negative parts the short side (s_long^2 + s_short^2 = RMS^2, the model's stated
+    # error); each at least the model's floor. flown = predicted / (1 - e).
+    floor = TIME_ERROR_FLOOR_REL
+    s_long = max(float(np.sqrt(np.mean(np.maximum(errs, 0.0) ** 2))), floor)
+    s_short = max(float(np.sqrt(np.mean(np.minimum(errs, 0.0) ** 2))), floor)
+    e_long = min(BAND_K * s_long, 0.9)
+    hi = 1.0 / (1.0 - e_long) - 1.0
+    lo = 1.0 - 1.0 / (1.0 + BAND_K * s_short)
     return (
-        k,
-        k,
+        lo,
+        hi,
         (
-            f"flight model fitted on {n} flight(s): time error {fm.time_error_rel:.1%} RMS, "
-            f"band +/- {k:.1%} of the time"
+            f"flight model fitted on {n} flight(s): time error {fm.time_error_rel:.1%} RMS "
+            f"({s_long:.1%} on flights longer than predicted, {s_short:.1%} shorter, floor "
+            f"{floor:.0%}), band -{lo:.1%} / +{hi:.1%} of the time"
         ),
     )
+
+
+def _battery_voltage_std_v(battery: BatteryModel) -> float:
+    """The battery model's voltage error, 1 sigma (:func:`model_ocv_std_v`).
+
+    A pack scaled from a fitted cell (:func:`app.core.battery.pack.scale_to_pack`) keeps the
+    cell's identification statistics in ``cell_fit_stats`` and the pack's voltage errors
+    at the top level; :func:`model_ocv_std_v` would treat it as unfitted (0.03 V per cell).
+    """
+    stats = battery.fit_stats or {}
+    cell = stats.get("cell_fit_stats")
+    if isinstance(cell, dict) and "capacity_source" in cell and "capacity_source" not in stats:
+        scaled = {**stats, "capacity_source": cell["capacity_source"]}
+        battery = dataclasses.replace(battery, fit_stats=scaled)
+    return model_ocv_std_v(battery)
+
+
+def _circuit_margin_band(
+    vehicle: VehicleProfile,
+    *,
+    soc0: float,
+    soc0_std: float,
+    energy_j: float,
+    mission_time_s: float,
+    mean_power_w: float,
+    hover_power_w: float,
+    v_b_min_v: float,
+    power_offsets_w: tuple[float, float],
+    time_band_rel: tuple[float, float],
+) -> tuple[CircuitMarginResult, float, tuple[float, float], dict[str, tuple[float, float]]]:
+    """t_m on the battery circuit and its band from stated error sources (beyond the paper).
+
+    Each source is moved to its pessimistic and its optimistic end (already 1.96 sigma)
+    and flown through :func:`app.core.margin.circuit_flight_time_margin` with the rest at
+    their central values; the sources are independent, so the band's half-widths are the
+    root sum of squares of the moves (first-order propagation, each side on its own):
+
+    * ``power``: the power model's held-out error (:func:`_power_band`), one offset on every
+      instant's power, as in Eq. (16): the mission's energy moves by ``dP T``, its mean
+      power and the hover power by ``dP``;
+    * ``mission_time``: the flight-time model's error (:func:`_time_band`): the mission
+      lasts ``T (1 +/- dT)`` at the same mean power, so its energy moves by ``P_m dT T``;
+    * ``battery_voltage``: the battery model's voltage error
+      (:func:`_battery_voltage_std_v`, its fit and validation RMSE): a
+      model that reads ``dV`` high reaches the true V_b,min ``dV`` later, so V_b,min of
+      Eq. (34) moves by ``+/- 1.96 dV``;
+    * ``soc0``: the start charge's uncertainty, ``+/- 1.96 soc0_std``.
+
+    Returns ``(circuit result (row 0 central), t_m, (low, high), {source: (down, up)})``.
+    """
+    lo_w, hi_w = power_offsets_w
+    t_lo, t_hi = time_band_rel
+    d_v = BAND_K * _battery_voltage_std_v(vehicle.battery)
+    d_s = BAND_K * soc0_std
+    e_t, t_tot, p_m, p_h, vmin = energy_j, mission_time_s, mean_power_w, hover_power_w, v_b_min_v
+    # rows: central, then (pessimistic, optimistic) per source in BAND_SOURCES order
+    rows = np.array(
+        [
+            [soc0, e_t, p_m, p_h, vmin],
+            [soc0, e_t + hi_w * t_tot, p_m + hi_w, p_h + hi_w, vmin],
+            [soc0, e_t + lo_w * t_tot, p_m + lo_w, p_h + lo_w, vmin],
+            [soc0, e_t * (1.0 + t_hi), p_m, p_h, vmin],
+            [soc0, e_t * (1.0 - t_lo), p_m, p_h, vmin],
+            [soc0, e_t, p_m, p_h, vmin + d_v],
+            [soc0, e_t, p_m, p_h, max(vmin - d_v, 1e-6)],
+            [max(soc0 - d_s, 1e-6), e_t, p_m, p_h, vmin],
+            [min(soc0 + d_s, 1.0), e_t, p_m, p_h, vmin],
+        ]
+    )
+    rows[:, 2:4] = np.maximum(rows[:, 2:4], 1e-6)  # a power offset larger than the power
+    res = circuit_flight_time_margin(
+        battery=vehicle.battery,
+        settings=vehicle.margin,
+        soc0=rows[:, 0],
+        energy_required_j=rows[:, 1],
+        mean_power_w=rows[:, 2],
+        hover_power_w=rows[:, 3],
+        v_b_min_v=rows[:, 4],
+    )
+    t = res.flight_time_margin_s
+    t_m = float(t[0])
+    moves = t[1:].reshape(len(BAND_SOURCES), 2) - t_m
+    down = np.maximum(-moves, 0.0).max(axis=1)
+    up = np.maximum(moves, 0.0).max(axis=1)
+    band = (t_m - float(np.sqrt(np.sum(down**2))), t_m + float(np.sqrt(np.sum(up**2))))
+    sources = {k: (float(down[i]), float(up[i])) for i, k in enumerate(BAND_SOURCES)}
+    return res, t_m, band, sources
 
 
 def return_reserve(
@@ -319,6 +473,7 @@ def evaluate_mission(
     *,
     e_p_w: float = 0.0,
     legs: tuple[Leg, ...] | None = None,
+    soc0_std: float = 0.0,
 ) -> MissionEvaluation:
     """Evaluate a mission before (or, with ``e_p_w``, during) flight.
 
@@ -334,6 +489,10 @@ def evaluate_mission(
         Smoothed power error of Eq. (15); 0 before take-off.
     legs : tuple of Leg, optional
         Precomputed :func:`plan_legs` output.
+    soc0_std : float >= 0
+        1-sigma uncertainty of ``soc0`` (0: the start charge is known; from a rested
+        voltage, :func:`app.core.battery.initial.initial_soc`'s ``soc_std``). A source of
+        the t_m band.
 
     Returns
     -------
@@ -343,10 +502,16 @@ def evaluate_mission(
     -----
     ``E_R = sum_i P_m,i T_i`` (Eq. (17)) with ``P_m,i`` = subsystem 2 at the segment's
     ``(v_v, v_h, e_p)``; ``P_m = E_R / T`` (time-weighted mean power) enters Eqs. (35) and
-    (39); ``SoC_f = SoC_0 - E_R / E_T`` (Eq. (37)); feasible when ``SoC_f >= SoC_min``.
+    (39); ``SoC_f = SoC_0 - E_R / E_T`` (Eq. (37)) and Eq. (39)'s t_m are reported as
+    ``soc_final`` and ``flight_time_margin_eq39_s``. ``flight_time_margin_s`` and its band
+    are the circuit's (:func:`app.core.margin.circuit_flight_time_margin`: the mission at
+    P_m, then a hover at subsystem 2's hover power, on the 1-RC circuit down to V_b,min of
+    Eq. (34) or SoC_s), and the verdict is GO when the band's pessimistic edge is >= 0.
     """
     if not (np.isfinite(soc0) and 0.0 < soc0 <= 1.0):
         raise ValueError(f"initial SoC must be in (0, 1], got {soc0!r}")
+    if not (np.isfinite(soc0_std) and soc0_std >= 0.0):
+        raise ValueError(f"soc0_std must be finite and >= 0, got {soc0_std!r}")
     if not np.isfinite(e_p_w):
         raise ValueError(f"power error e_p must be finite, got {e_p_w!r}")
     nav = vehicle.navigation
@@ -368,10 +533,11 @@ def evaluate_mission(
 
     lo_w, hi_w, how = _power_band(vehicle, p_m, t_total)
     t_lo, t_hi, time_note = _time_band(vehicle)
-    # Power and time errors add (conservative: they are not assumed independent).
+    # The power model's error and the flight-time model's are independent: their parts
+    # of the E_R band add in quadrature (each is already a 1.96-sigma half-width).
     e_band = (
-        e_r + lo_w * t_total - p_m * t_lo * t_total,
-        e_r + hi_w * t_total + p_m * t_hi * t_total,
+        e_r - float(np.hypot(lo_w * t_total, p_m * t_lo * t_total)),
+        e_r + float(np.hypot(hi_w * t_total, p_m * t_hi * t_total)),
     )
     p_band = np.array([max(e_band[1] / t_total, 1e-6), p_m, max(e_band[0] / t_total, 1e-6)])
     alpha = vehicle.thrust_voltage_alpha
@@ -385,8 +551,25 @@ def evaluate_mission(
     )
     soc_f = float(res.soc_final[1])
     soc_min = float(res.soc_min[1])
-    t_m = float(res.flight_time_margin_s[1])
-    feasible = bool(res.feasible[1])
+    t_m_eq39 = float(res.flight_time_margin_s[1])
+    v_b_min = float(res.v_b_min_v[1])
+    hover_w = float(vehicle.power_model.power_ahead_w(0.0, 0.0, 0.0)[0])
+    circuit, t_m, tm_band, sources = _circuit_margin_band(
+        vehicle,
+        soc0=soc0,
+        soc0_std=soc0_std,
+        energy_j=e_r,
+        mission_time_s=t_total,
+        mean_power_w=p_m,
+        hover_power_w=hover_w,
+        v_b_min_v=v_b_min,
+        power_offsets_w=(lo_w, hi_w),
+        time_band_rel=(t_lo, t_hi),
+    )
+    feasible_central = bool(circuit.feasible[0])
+    # The verdict at the band's pessimistic edge: an optimistic GO can put the vehicle down
+    # short of home, a pessimistic NO-GO costs a flight (issue 9).
+    feasible = bool(tm_band[0] >= 0.0)
 
     cum_e = np.cumsum(energy)
     soc_after = soc0 - cum_e / e_t
@@ -427,7 +610,6 @@ def evaluate_mission(
         pnr_leg = int(bad[0] - 1)
     pnr_item = None if pnr_leg is None else int(legs[pnr_leg].item_index)
 
-    hover_w = float(vehicle.power_model.power_ahead_w(0.0, 0.0, 0.0)[0])
     extra_hover = (soc_f - soc_min) * e_t / hover_w if hover_w > 0 else float("nan")
     extra_hover_direct = (
         float(
@@ -436,7 +618,7 @@ def evaluate_mission(
                 settings=vehicle.margin,
                 soc_start=soc_f,
                 power_w=hover_w,
-                v_b_min_v=float(res.v_b_min_v[1]),
+                v_b_min_v=v_b_min,
             )
         )
         if hover_w > 0 and soc_f > vehicle.margin.soc_s
@@ -449,16 +631,27 @@ def evaluate_mission(
             "the mission ends in the air (no LAND or RTL at the end): the energy to come "
             f"home from there ({ret_e[-1]:.0f} J) is not included in E_R"
         )
-    if soc_f >= soc_min:
+    soc_f_circuit = float(circuit.soc_final[0])
+    usable_j = float(circuit.energy_available_j[0])
+    band_txt = f"band {tm_band[0]:.0f} s to {tm_band[1]:.0f} s"
+    if feasible:
         reason = (
-            f"feasible: SoC at the end {soc_f:.3f} >= SoC_min {soc_min:.3f}, "
-            f"{t_m:.0f} s of flight-time margin"
+            f"feasible: {t_m:.0f} s of flight-time margin on the battery circuit ({band_txt}); "
+            f"Eqs. (37)-(39): SoC at the end {soc_f:.3f} {'>=' if soc_f >= soc_min else '<'} "
+            f"SoC_min {soc_min:.3f}, t_m {t_m_eq39:.0f} s"
+        )
+    elif feasible_central:
+        reason = (
+            f"infeasible at the pessimistic edge of the band: {t_m:.0f} s of margin on the "
+            f"central estimate, but {band_txt} (Eq. (39): {t_m_eq39:.0f} s)"
         )
     else:
+        ratio = e_r / usable_j if usable_j > 0 else float("inf")
         reason = (
-            f"infeasible: SoC at the end would be {soc_f:.3f} < SoC_min {soc_min:.3f}; the "
-            f"mission needs {e_r / 1000:.1f} kJ, {e_r / ((soc0 - soc_min) * e_t):.2f} times the "
-            f"usable {(soc0 - soc_min) * e_t / 1000:.1f} kJ ({-t_m:.0f} s of flight missing)"
+            f"infeasible: the mission needs {e_r / 1000:.1f} kJ, {ratio:.2f} times the "
+            f"{usable_j / 1000:.1f} kJ the battery delivers before its limits (V_b,min "
+            f"{v_b_min:.2f} V, SoC_s {vehicle.margin.soc_s:.2f}) ({-t_m:.0f} s of flight "
+            f"missing; Eq. (39): SoC at the end {soc_f:.3f}, SoC_min {soc_min:.3f})"
         )
 
     return MissionEvaluation(
@@ -481,10 +674,15 @@ def evaluate_mission(
         soc_min=soc_min,
         energy_total_j=float(e_t),
         flight_time_margin_s=t_m,
-        flight_time_margin_band_s=(
+        flight_time_margin_band_s=tm_band,
+        flight_time_margin_eq39_s=t_m_eq39,
+        flight_time_margin_eq39_band_s=(
             float(res.flight_time_margin_s[0]),
             float(res.flight_time_margin_s[2]),
         ),
+        flight_time_margin_sources_s=sources,
+        soc_final_circuit=soc_f_circuit,
+        feasible_central=feasible_central,
         extra_hover_time_s=float(extra_hover),
         extra_hover_time_direct_s=extra_hover_direct,
         feasible=feasible,
@@ -497,5 +695,6 @@ def evaluate_mission(
         flight_model_note=time_note,
         e_p_w=float(e_p_w),
         margin=res,
+        circuit=circuit,
         warnings=tuple(warnings),
     )

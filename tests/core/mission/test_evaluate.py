@@ -8,11 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.core.margin import hover_time_to_limit_s
 from app.core.mission.evaluate import (
+    BAND_K,
+    BAND_SOURCES,
     DEFAULT_RELATIVE_POWER_ERROR,
     DEFAULT_TIME_BAND_REL,
     evaluate_mission,
 )
+from app.core.mission.flight_model import TIME_ERROR_FLOOR_REL, FlightModel
 from app.core.mission.legs import plan_legs
 from app.core.mission.model import HomePosition, MissionItem
 from app.core.mission.parse import (
@@ -106,27 +110,55 @@ def test_box_mission_feasible_with_plausible_margin() -> None:
     assert 25 < r.mission_time_s < 60
     assert 5e3 < r.energy_required_j < 15e3
     assert r.soc_min == pytest.approx(0.10)  # SoC_s dominates at this power
-    # t_m = (SoC_f - SoC_min) E_T / P_m, Eq. (39): several minutes of hover left
-    assert r.flight_time_margin_s == pytest.approx(
+    # the paper's t_m = (SoC_f - SoC_min) E_T / P_m, Eq. (39), reported beside
+    assert r.flight_time_margin_eq39_s == pytest.approx(
         (r.soc_final - r.soc_min) * r.energy_total_j / r.mean_power_w
     )
-    assert 400 < r.flight_time_margin_s < 600
+    # t_m: the hover on the battery circuit from the circuit's SoC at mission end, down to
+    # SoC_s (V_b,min = V_b,s without an Eq. (33) fit); several minutes, below Eq. (39)
+    hover = hover_time_to_limit_s(
+        battery=VEHICLE.battery, settings=VEHICLE.margin, soc_start=r.soc_final_circuit,
+        power_w=r.hover_power_w, v_b_min_v=VEHICLE.margin.v_b_s_v,
+    )  # fmt: skip
+    assert r.flight_time_margin_s == pytest.approx(float(hover), rel=1e-6)
+    assert 400 < r.flight_time_margin_s < 0.95 * r.flight_time_margin_eq39_s
+    # Eq. (37) draws E_R at V_nom: a full pack's terminal voltage is above it (the circuit's
+    # SoC at the end is higher), a pack at 40 % below it (lower)
+    assert r.soc_final_circuit > r.soc_final
+    low = evaluate_mission(read_mission_file(DATA / "PX4-Autopilot__MC_mission_box.plan"),
+                           VEHICLE, 0.4)  # fmt: skip
+    assert low.soc_final_circuit < low.soc_final
     lo, hi = r.energy_required_band_j
     assert lo < r.energy_required_j < hi
     # No validation data (power +/- 5 %) and no flight model (time -5 % / +25 %): the
-    # offsets add, each a share of E_R = P_m T.
+    # two independent parts add in quadrature, each a share of E_R = P_m T.
     assert hi - r.energy_required_j == pytest.approx(
-        (DEFAULT_RELATIVE_POWER_ERROR + DEFAULT_TIME_BAND_REL[1]) * r.energy_required_j, rel=1e-9
+        np.hypot(DEFAULT_RELATIVE_POWER_ERROR, DEFAULT_TIME_BAND_REL[1]) * r.energy_required_j,
+        rel=1e-9,
     )
     assert r.energy_required_j - lo == pytest.approx(
-        (DEFAULT_RELATIVE_POWER_ERROR + DEFAULT_TIME_BAND_REL[0]) * r.energy_required_j, rel=1e-9
+        np.hypot(DEFAULT_RELATIVE_POWER_ERROR, DEFAULT_TIME_BAND_REL[0]) * r.energy_required_j,
+        rel=1e-9,
     )
     assert r.mission_time_band_s == pytest.approx(
         (0.95 * r.mission_time_s, 1.25 * r.mission_time_s)
     )
     assert not r.flight_model_fitted and "no flight model" in r.flight_model_note
     tlo, thi = r.flight_time_margin_band_s
-    assert tlo < r.flight_time_margin_s < thi
+    assert 0 < tlo < r.flight_time_margin_s < thi
+    # the band is the root sum of squares of the sources' moves (no soc0 uncertainty here)
+    src = r.flight_time_margin_sources_s
+    assert set(src) == set(BAND_SOURCES) and src["soc0"] == (0.0, 0.0)
+    assert r.flight_time_margin_s - tlo == pytest.approx(
+        np.sqrt(sum(d * d for d, _ in src.values())), rel=1e-9
+    )
+    assert thi - r.flight_time_margin_s == pytest.approx(
+        np.sqrt(sum(u * u for _, u in src.values())), rel=1e-9
+    )
+    assert src["mission_time"][0] > 0 and src["power"][0] > 0
+    assert r.feasible_central and r.to_dict()["flight_time_margin_sources_s"]["power"] == list(
+        src["power"]
+    )
     assert r.point_of_no_return_index == 6 and bool(np.all(r.waypoints.can_return))
     assert r.waypoints.return_energy_j[-1] == 0.0  # landed at home
 
@@ -190,8 +222,8 @@ def test_band_from_validation_residuals() -> None:
     lo, hi = r.energy_required_band_j
     t = r.mission_time_s
     e_lo, e_hi = (f * r.energy_required_j for f in DEFAULT_TIME_BAND_REL)  # no flight model
-    assert lo == pytest.approx(r.energy_required_j + (4.0 - 1.96 * 10.0) * t - e_lo)
-    assert hi == pytest.approx(r.energy_required_j + (4.0 + 1.96 * 10.0) * t + e_hi)
+    assert lo == pytest.approx(r.energy_required_j - np.hypot((4.0 - 1.96 * 10.0) * t, e_lo))
+    assert hi == pytest.approx(r.energy_required_j + np.hypot((4.0 + 1.96 * 10.0) * t, e_hi))
     assert "n=5000" in r.band_method
 
 
@@ -215,9 +247,22 @@ def test_band_uses_the_windowed_mean_error_at_the_mission_time() -> None:
     r_t = 4.0 + (t - 30.0) / 30.0 * (3.0 - 4.0)
     lo, hi = r.energy_required_band_j
     e_lo, e_hi = (f * r.energy_required_j for f in DEFAULT_TIME_BAND_REL)  # no flight model
-    assert lo == pytest.approx(r.energy_required_j + (1.0 - 1.96 * r_t) * t - e_lo)
-    assert hi == pytest.approx(r.energy_required_j + (1.0 + 1.96 * r_t) * t + e_hi)
+    assert lo == pytest.approx(r.energy_required_j - np.hypot((1.0 - 1.96 * r_t) * t, e_lo))
+    assert hi == pytest.approx(r.energy_required_j + np.hypot((1.0 + 1.96 * r_t) * t, e_hi))
     assert "RMS of the mean error over 35 s" in r.band_method
+    # A window of too few blocks says nothing: with only 3 blocks of 30 s, the 10 s
+    # window's RMS is held beyond it.
+    few = {**windows, "n_blocks": [40, 3, 1]}
+    pm_few = replace(pm, validation={**pm.validation, "window_mean_error": few})
+    r_few = evaluate_mission(
+        read_mission_file(DATA / "PX4-Autopilot__MC_mission_box.plan"),
+        replace(VEHICLE, power_model=pm_few),
+        1.0,
+    )
+    assert r_few.energy_required_band_j[1] == pytest.approx(
+        r.energy_required_j + np.hypot((1.0 + 1.96 * 6.0) * t, e_hi)
+    )
+    assert "held beyond 10 s" in r_few.band_method
 
 
 def test_per_waypoint_and_segment_tables_consistent() -> None:
@@ -281,3 +326,64 @@ def test_extra_hover_on_the_battery_circuit_is_below_the_linear_energy_estimate(
     # pays R I^2: the circuit gives less time than (SoC_f - SoC_min) E_T / P_hover.
     assert 0.8 * r.extra_hover_time_s < r.extra_hover_time_direct_s < r.extra_hover_time_s
     assert r.to_dict()["extra_hover_time_direct_s"] == pytest.approx(r.extra_hover_time_direct_s)
+
+
+def test_go_no_go_is_taken_at_the_pessimistic_edge_of_the_band() -> None:
+    box = read_mission_file(DATA / "PX4-Autopilot__MC_mission_box.plan")
+    full = evaluate_mission(box, VEHICLE, 1.0)
+    width = full.flight_time_margin_s - full.flight_time_margin_band_s[0]
+    # Bisect the start charge where the central t_m is half the band's pessimistic width:
+    # the central estimate alone says GO, its pessimistic edge does not.
+    lo_s, hi_s = 0.1, 1.0
+    for _ in range(40):
+        mid = 0.5 * (lo_s + hi_s)
+        r = evaluate_mission(box, VEHICLE, mid)
+        lo_s, hi_s = (mid, hi_s) if r.flight_time_margin_s < 0.5 * width else (lo_s, mid)
+    r = evaluate_mission(box, VEHICLE, hi_s)
+    assert r.flight_time_margin_s > 0 and r.feasible_central
+    assert r.flight_time_margin_band_s[0] < 0
+    assert not r.feasible and "pessimistic edge" in r.reason
+    # well above it, GO
+    assert evaluate_mission(box, VEHICLE, min(1.0, hi_s + 0.1)).feasible
+
+
+def test_soc0_uncertainty_widens_the_band_and_only_through_its_source() -> None:
+    box = read_mission_file(DATA / "PX4-Autopilot__MC_mission_box.plan")
+    known = evaluate_mission(box, VEHICLE, 0.8)
+    unsure = evaluate_mission(box, VEHICLE, 0.8, soc0_std=0.03)
+    assert unsure.flight_time_margin_s == pytest.approx(known.flight_time_margin_s)
+    down, up = unsure.flight_time_margin_sources_s["soc0"]
+    # 1.96 x 0.03 of SoC is about that share of the pack's hover time
+    hover_s = VEHICLE.battery.energy_total_j / unsure.hover_power_w
+    assert 0.5 * BAND_K * 0.03 * hover_s < down < 1.5 * BAND_K * 0.03 * hover_s
+    assert up > 0
+    assert unsure.flight_time_margin_band_s[0] < known.flight_time_margin_band_s[0]
+    for k in ("power", "mission_time", "battery_voltage"):
+        assert unsure.flight_time_margin_sources_s[k] == pytest.approx(
+            known.flight_time_margin_sources_s[k]
+        )
+    with pytest.raises(ValueError, match="soc0_std"):
+        evaluate_mission(box, VEHICLE, 0.8, soc0_std=-0.1)
+
+
+def test_time_band_from_the_flight_models_errors_split_by_sign() -> None:
+    # Five training flights, all flown shorter than predicted (e = (flown - pred) / flown
+    # < 0): nothing says a flight runs longer, so the long side is the model's floor.
+    errs = [-0.05, -0.2, -0.04, -0.1, -0.03]
+    fm = FlightModel(
+        time_error_rel=float(np.sqrt(np.mean(np.square(errs)))),
+        residuals={"flight_time_rel_errors": errs},
+        source={"n_flights": 5},
+    )
+    box = read_mission_file(DATA / "PX4-Autopilot__MC_mission_box.plan")
+    r = evaluate_mission(box, replace(VEHICLE, flight_model=fm), 1.0)
+    t = r.mission_time_s
+    s_short = float(np.sqrt(np.mean(np.square(errs))))
+    assert r.mission_time_band_s[1] == pytest.approx(t / (1 - BAND_K * TIME_ERROR_FLOOR_REL))
+    assert r.mission_time_band_s[0] == pytest.approx(t / (1 + BAND_K * s_short))
+    assert "shorter" in r.flight_model_note
+    # a flight flown 10 % longer than predicted widens the long side
+    fm_long = replace(fm, residuals={"flight_time_rel_errors": [*errs, 0.1]})
+    r_long = evaluate_mission(box, replace(VEHICLE, flight_model=fm_long), 1.0)
+    s_long = float(np.sqrt(0.1**2 / 6))
+    assert r_long.mission_time_band_s[1] == pytest.approx(t / (1 - BAND_K * s_long))

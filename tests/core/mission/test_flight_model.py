@@ -9,7 +9,12 @@ import numpy as np
 import pytest
 
 from app.core.mission.evaluate import BAND_K, evaluate_mission
-from app.core.mission.flight_model import FlightLog, FlightModel, fit_flight_model
+from app.core.mission.flight_model import (
+    TIME_ERROR_FLOOR_REL,
+    FlightLog,
+    FlightModel,
+    fit_flight_model,
+)
 from app.core.mission.legs import plan_legs
 from app.core.mission.profile import velocity_profile
 from app.core.vehicle import NavigationLimits, VehicleProfile
@@ -147,10 +152,15 @@ def test_evaluate_uses_the_model_and_its_band(ardupilot) -> None:
     plain = evaluate_mission(mission, base, 1.0)
     fitted = evaluate_mission(mission, replace(base, flight_model=model), 1.0)
     assert abs(fitted.mission_time_s - flown) < abs(plain.mission_time_s - flown)
-    k = BAND_K * model.time_error_rel
+    # the band: the model's per-flight errors e = (flown - predicted) / flown split by
+    # sign, each side's RMS at least the floor; flown = predicted / (1 - e)
+    errs = np.asarray(model.residuals["flight_time_rel_errors"])
+    s_long = max(float(np.sqrt(np.mean(np.maximum(errs, 0) ** 2))), TIME_ERROR_FLOOR_REL)
+    s_short = max(float(np.sqrt(np.mean(np.minimum(errs, 0) ** 2))), TIME_ERROR_FLOOR_REL)
+    assert s_long**2 + s_short**2 >= model.time_error_rel**2 - 1e-12
     lo, hi = fitted.mission_time_band_s
-    assert lo == pytest.approx(fitted.mission_time_s * (1 - k))
-    assert hi == pytest.approx(fitted.mission_time_s * (1 + k))
+    assert lo == pytest.approx(fitted.mission_time_s / (1 + BAND_K * s_short))
+    assert hi == pytest.approx(fitted.mission_time_s / (1 - BAND_K * s_long))
     assert lo <= flown <= hi
     assert fitted.flight_model_fitted and not plain.flight_model_fitted
     assert fitted.to_dict(segments=False)["flight_model"]["fitted"] is True
