@@ -31,10 +31,14 @@ mean wind until the first of the profile's limits (V_b,s, SoC_s, delta_T,max).
 Baselines, fitted on the same training flights (the same in-flight samples,
 :func:`app.logs.training.power_samples`): constant power (the mean) and a linear regression
 of power on (v_v, v_h, v_h^2). They predict the energy of the same velocity profile
-(``evaluate``'s segments, so they share FlightMargin's navigation model), and t_m through the
-same Eqs. (34)-(39) with the profile's battery and limits. Their band is
-``bias +/- 1.96 sd`` of the per-flight mean power error of leave-one-flight-out fits. In
-flight they predict the remaining segments at each waypoint, with no correction.
+(``evaluate``'s segments, so they share FlightMargin's navigation model), and t_m the way
+``evaluate`` does with the profile's battery and limits: on the battery circuit
+(:func:`app.core.margin.circuit_flight_time_margin`, the hover at the baseline's power at
+rest) where the core has it, else Eqs. (34)-(39). Their band is ``bias +/- 1.96 sd`` of the
+per-flight mean power error of leave-one-flight-out fits, and their verdict is taken at its
+pessimistic edge, as ``evaluate``'s. In flight they predict the remaining segments at each
+waypoint, with no correction. A false NO-GO is also counted among missions whose true
+margin is at least ``AMPLE_MARGIN_S`` (a minute).
 
 Figures over held-out cases: pre-flight t_m error (median, p90, max of the signed error in s
 and in % of the true margin; optimistic = predicted > true), in-flight
@@ -68,6 +72,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from app.cli import main as flightmargin
 from app.core.margin import flight_time_margin
+
+try:  # the circuit margin (issue 9); absent on older branches
+    from app.core.margin import circuit_flight_time_margin
+except ImportError:  # pragma: no cover
+    circuit_flight_time_margin = None  # type: ignore[assignment]
 from app.core.mission.parse import mission_to_native, read_mission_file
 from app.core.record import FlightRecord
 from app.logs.csv_record import write_record_csv
@@ -92,6 +101,9 @@ AIM_INFLIGHT_MEDIAN_S = 3.5
 AIM_COVERAGE = 0.90
 BAND_K = 1.96
 SOC_SETTLE_S = 60.0
+AMPLE_MARGIN_S = 60.0
+"""A true margin of at least a minute of hover is ample: a NO-GO there is a false alarm
+whatever the band's width; below it a NO-GO at the pessimistic edge is the band working."""
 METHODS = ("flightmargin", "constant", "linear")
 
 
@@ -205,7 +217,13 @@ def fit_baseline(name: str, records: Sequence[FlightRecord]) -> Baseline:
 def baseline_preflight(
     base: Baseline, segments: list[dict[str, Any]], profile: Any, soc0: float
 ) -> dict[str, Any]:
-    """E_R, t_m (Eqs. (34)-(39)) and their bands for ``evaluate``'s segments."""
+    """E_R, t_m and their bands for ``evaluate``'s segments.
+
+    t_m the way ``evaluate`` computes it on this branch, so that only the power model
+    differs: on the battery circuit (:func:`app.core.margin.circuit_flight_time_margin`,
+    the mission at P_m then a hover at the baseline's power at rest) when the core has it,
+    with the band's power offset on every instant; Eq. (39) beside it (``t_m_eq39_s``).
+    """
     vv = np.array([s["v_v_mps"] for s in segments])
     vh = np.array([s["v_h_mps"] for s in segments])
     dur = np.array([s["duration_s"] for s in segments])
@@ -223,14 +241,36 @@ def baseline_preflight(
         alpha=None if alpha is None else np.asarray(alpha, dtype=float),
     )
     tm = res.flight_time_margin_s
-    return {
+    out = {
         "energy_j": e_r,
         "energy_band_j": [lo, hi],
         "t_m_s": float(tm[1]),
         "t_m_band_s": [float(tm[0]), float(tm[2])],
+        "t_m_eq39_s": float(tm[1]),
         "feasible": bool(res.feasible[1]),
         "feasible_pessimistic": bool(res.feasible[0]),
     }
+    if circuit_flight_time_margin is not None:
+        offsets = np.array([base.band_w[1], 0.0, base.band_w[0]])
+        p_m = e_r / t_total
+        hover = float(base.power_w(np.zeros(1), np.zeros(1))[0])
+        c = circuit_flight_time_margin(
+            battery=profile.battery,
+            settings=profile.margin,
+            soc0=soc0,
+            energy_required_j=energies,
+            mean_power_w=np.maximum(p_m + offsets, 1e-6),
+            hover_power_w=np.maximum(hover + offsets, 1e-6),
+            v_b_min_v=res.v_b_min_v,
+        )
+        ct = c.flight_time_margin_s
+        out.update(
+            t_m_s=float(ct[1]),
+            t_m_band_s=[float(ct[0]), float(ct[2])],
+            feasible=bool(ct[0] >= 0),  # the verdict at the pessimistic edge, as evaluate's
+            feasible_pessimistic=bool(ct[0] >= 0),
+        )
+    return out
 
 
 def baseline_inflight(
@@ -640,6 +680,13 @@ def summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
             1 for c in cases if c[m]["feasible_pessimistic"] and not c["truth"]["feasible"]
         )
         false_nogo = sum(1 for c in cases if not c[m]["feasible"] and c["truth"]["feasible"])
+        false_nogo_ample = sum(
+            1
+            for c in cases
+            if not c[m]["feasible"]
+            and c["truth"]["feasible"]
+            and c["truth"]["t_m_s"] >= AMPLE_MARGIN_S
+        )
         out["methods"][m] = {
             "t_m_error_s": _signed_stats(err_s),
             "t_m_error_pct": _signed_stats(err_pct),
@@ -654,6 +701,12 @@ def summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
             "false_go": false_go,
             "false_go_pessimistic_edge": false_go_p,
             "false_nogo": false_nogo,
+            "false_nogo_ample_margin": false_nogo_ample,
+            "false_nogo_true_margins_s": sorted(
+                round(c["truth"]["t_m_s"], 1)
+                for c in cases
+                if not c[m]["feasible"] and c["truth"]["feasible"]
+            ),
         }
     soc_cases = [c for c in cases if c["mission"] != "validation-42wp"]
     out["soc"] = {
@@ -734,7 +787,10 @@ def format_table(summary: dict[str, Any]) -> str:
             "false GO / on pessimistic edge",
             lambda d: f"{d['false_go']} / {d['false_go_pessimistic_edge']}",
         ),
-        row("false NO-GO", lambda d: f"{d['false_nogo']}"),
+        row(
+            f"false NO-GO / with true t_m >= {AMPLE_MARGIN_S:.0f} s",
+            lambda d: f"{d['false_nogo']} / {d.get('false_nogo_ample_margin', '?')}",
+        ),
     ]
     for nav, d in summary.get("by_navigator", {}).items():
         lines.append(
