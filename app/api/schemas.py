@@ -257,7 +257,9 @@ class EvaluationOut(BaseModel):
     reason: str
     energy_required_j: float | None = Field(description="E_R, J")
     energy_required_band_j: list[float | None]
-    flight_time_margin_s: float | None = Field(description="t_m of Eq. (39), s")
+    flight_time_margin_s: float | None = Field(
+        description="t_m flown on the battery circuit, s (Eq. (39) in flight_time_margin_eq39_s)"
+    )
     flight_time_margin_band_s: list[float | None]
     mission_time_s: float | None
     point_of_no_return_index: int | None

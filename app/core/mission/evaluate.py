@@ -9,23 +9,34 @@ Beyond the paper:
   see :func:`app.core.power_training.window_error_statistics`); noise averages out in
   long windows, slow errors (wind, payload, a colder pack) do not. The band is
   ``E_R + T * [min(0, b - k r_T), max(0, b + k r_T)]`` with bias ``b``, ``k = 1.96`` and
-  ``r_T`` the windowed RMS interpolated at T (held at the longest window beyond it).
+  ``r_T`` the windowed RMS interpolated at T (held at the longest window beyond it; only
+  windows of at least ``MIN_WINDOW_BLOCKS`` blocks count).
   A model with only per-sample statistics uses their standard deviation as ``r_T``
   (conservative: as if every error were slow). A model with no validation data (the
   paper's published profile) uses ``+/- DEFAULT_RELATIVE_POWER_ERROR`` of the mean power
   instead: the paper's worst reported energy error is 2 % of the mission time, widened
-  to 5 % for a vehicle that is not the paper's own. The t_m band is Eq. (39) at the
-  band's ends.
+  to 5 % for a vehicle that is not the paper's own. The power and time parts of the E_R
+  band are independent and add in quadrature.
 * **Flight time.** The velocity profile flies the vehicle's fitted flight model
   (:mod:`app.core.mission.flight_model`) when the profile has one, else the PX4-like
   model. A mission's time error adds ``P_m dT`` to the energy band: with a fitted model
-  ``dT = +/- 1.96 time_error_rel T`` (the model's own flight-time residuals); without,
+  its per-flight errors ``e = (flown - predicted) / flown`` split by sign (RMS of the
+  positive parts for the long side, of the negative parts for the short side, each at
+  least ``TIME_ERROR_FLOOR_REL``; ``flown = T / (1 - 1.96 s)``); without,
   ``dT`` from ``-DEFAULT_TIME_BAND_REL[0] T`` to ``+DEFAULT_TIME_BAND_REL[1] T``: the
   PX4-like profile was within +/-2 % of the PX4-like simulator's flights, but an unseen
   ArduCopter-like vehicle flew the same missions 12 % longer (issue 9) and the project's
   ArduPilot-like navigator 19-24 % longer, while no vehicle flew them more than ~3 %
   faster; so -5 % / +25 %, wider on the optimistic side of time. ``mission_time_band_s``
   and ``flight_model`` (fitted or not, and the note) are in the result.
+* **t_m on the battery circuit, its band and the verdict** (ERRATA 8, issue 9). Eqs.
+  (37)-(39) draw E_R at V_nom and spend the rest at P_m down to SoC_min: optimistic (on
+  simulated vehicles +65 s median, in every case, with the true energy). ``t_m`` is
+  :func:`app.core.margin.circuit_flight_time_margin` (the mission at P_m through the
+  1-RC circuit, then a hover at subsystem 2's hover power to V_b,min or SoC_s), Eq. (39)
+  beside it. The band propagates the stated error sources through the same circuit
+  (:func:`_circuit_margin_band`: power model, flight time, battery voltage, SoC_0;
+  quadrature), and the go/no-go is taken at its pessimistic edge.
 * **Return reserve.** From the end of every leg: the energy to RTL from there (climb to
   RTL_RETURN_ALT unless near home, fly home at the vehicle's cruise speed, descend and
   land), each part a stop-to-stop leg of the same velocity model. The point of no return
