@@ -259,6 +259,10 @@ def flight_time_margin(
     )
 
 
+OCV_TABLE_POINTS = 4001
+"""SoC points of the OCV table used when a discharge has more points than twice this."""
+
+
 def _discharge_time_curve(
     battery: BatteryModel,
     settings: MarginSettings,
@@ -283,7 +287,13 @@ def _discharge_time_curve(
     frac = np.linspace(1.0, 0.0, n_grid)  # from soc_start down to SoC_s
     span = np.maximum(soc_start - lo, 0.0)
     soc = lo + span[:, None] * frac[None, :]  # (K, G), decreasing along axis 1
-    voc = np.asarray(battery.ocv_of_soc(soc.ravel()), dtype=float).reshape(soc.shape)
+    if soc.size > 2 * OCV_TABLE_POINTS:
+        # Many instances (a band's rows): the fuzzy OCV model once on a fixed table from
+        # SoC_s to full, then linear interpolation (a step of at most 1/4000 of SoC).
+        table = np.linspace(lo, max(1.0, float(soc.max())), OCV_TABLE_POINTS)
+        voc = np.interp(soc, table, np.asarray(battery.ocv_of_soc(table), dtype=float))
+    else:
+        voc = np.asarray(battery.ocv_of_soc(soc.ravel()), dtype=float).reshape(soc.shape)
     disc = voc * voc - 4.0 * r * power_w[:, None]
     with np.errstate(invalid="ignore"):
         current = (voc - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r)

@@ -241,3 +241,34 @@ def test_circuit_margin_is_below_eq39_from_a_partly_charged_pack():
     )  # fmt: skip
     assert float(tight.energy_available_j) < float(res.energy_available_j)
     assert float(tight.flight_time_margin_s) < float(res.flight_time_margin_s)
+
+
+def test_many_instances_use_an_ocv_table_that_agrees_with_the_model():
+    # 12 instances x 2000 points go through a 4001-point OCV table (linear interpolation),
+    # one instance through the fuzzy model itself: the same times within 1e-5 (a 1/4000
+    # step on a curve whose second derivative is small against its slope).
+    b = linear_battery()
+    quad = {
+        "rules": [
+            {"trapezoid": [-1.0, -1.0, 0.5, 0.6], "slope": 3.0, "intercept": 9.6},
+            {"trapezoid": [0.5, 0.6, 2.0, 2.0], "slope": 1.0, "intercept": 10.8},
+        ]
+    }
+    b = BatteryModel(
+        name="two rules",
+        capacity_ah=4.0,
+        nominal_voltage_v=11.1,
+        ecm=b.ecm,
+        ocv_of_soc=TrapezoidTS.from_dict(quad),
+        soc_of_ocv=b.soc_of_ocv,
+    )
+    s = MarginSettings(soc_s=0.1)
+    soc0 = np.linspace(0.3, 1.0, 12)
+    p = np.linspace(150.0, 400.0, 12)
+    many = hover_time_to_limit_s(battery=b, settings=s, soc_start=soc0, power_w=p, v_b_min_v=9.6)
+    one = [
+        float(hover_time_to_limit_s(battery=b, settings=s, soc_start=a, power_w=w, v_b_min_v=9.6))
+        for a, w in zip(soc0, p, strict=True)
+    ]
+    assert np.all(many > 0)
+    np.testing.assert_allclose(many, one, rtol=1e-5)
