@@ -77,21 +77,28 @@ class RecursiveLeastSquares:
         self.n_updates = 0
         self.residual_variance = 0.0
 
-    def update(self, phi: ArrayLike, y: float) -> FloatArray:
-        """One RLS step with regressor ``phi`` and measurement ``y``; returns theta."""
+    def update(self, phi: ArrayLike, y: float, *, forgetting: float | None = None) -> FloatArray:
+        """One RLS step with regressor ``phi`` and measurement ``y``; returns theta.
+
+        ``forgetting`` overrides the factor for this step (samples at an uneven rate
+        forget by the time elapsed, not by their count).
+        """
+        lam = self.forgetting if forgetting is None else float(forgetting)
+        if not 0.0 < lam <= 1.0:
+            raise ValueError(f"forgetting factor must be in (0, 1], got {lam}")
         p = np.asarray(phi, dtype=float)
         pp = self.covariance @ p
-        denom = self.forgetting + p @ pp
+        denom = lam + p @ pp
         gain = pp / denom
         error = y - p @ self.theta
         self.theta = self.theta + gain * error
         # Weighted variance of the a-posteriori errors (the a-priori ones of the first,
         # prior-dominated updates are huge), with the RLS's memory once it is full.
-        posterior = error * self.forgetting / denom
-        memory = 1.0 / (1.0 - self.forgetting) if self.forgetting < 1.0 else np.inf
-        w = 1.0 / (self.n_updates + 1) if self.n_updates + 1 < memory else 1.0 - self.forgetting
+        posterior = error * lam / denom
+        memory = 1.0 / (1.0 - lam) if lam < 1.0 else np.inf
+        w = 1.0 / (self.n_updates + 1) if self.n_updates + 1 < memory else 1.0 - lam
         self.residual_variance += w * (posterior * posterior - self.residual_variance)
-        cov = (self.covariance - np.outer(gain, pp)) / self.forgetting
+        cov = (self.covariance - np.outer(gain, pp)) / lam
         self.covariance = 0.5 * (cov + cov.T)  # keep it symmetric against round-off
         self.n_updates += 1
         return self.theta

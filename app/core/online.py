@@ -56,7 +56,10 @@ from app.core.vehicle import VehicleProfile
 
 FloatArray = NDArray[np.float64]
 MIN_RLS_UPDATES = 10
-STATE_VERSION = 1
+RLS_FORGETTING_PERIOD_S = 0.1
+"""The period ``OnlineSettings.rls_forgetting`` is given per (the paper's 10 Hz samples)."""
+STATE_VERSION = 2
+"""2: moving averages over seconds of the sample clock (1: over sample counts)."""
 DISAGREEMENT_WINDOW_S = 60.0
 """EKF - coulomb counting is "growing" when it rose over this window ..."""
 DISAGREEMENT_GROWTH = 0.01
@@ -68,33 +71,68 @@ the battery model does not describe this pack (a 3S model on a 4S pack gives ~10
 
 
 class TrailingMean:
-    """Mean of the last ``window`` values pushed (of all of them before it is full).
+    """Mean of the values pushed over the last ``window_s`` seconds of the sample clock.
 
-    The incremental form of :func:`app.core.power.moving_average`, Eq. (15).
+    The incremental form of :func:`app.core.power.moving_average`, Eq. (15), with the
+    window in seconds rather than samples: for samples every ``T`` seconds and
+    ``window_s = j T`` it is the mean of the last ``j`` values (of all of them before
+    that), as Eq. (15) with window ``j``. In seconds, a link whose rate changes in flight
+    (a ground station asking for another stream rate, a sample period measured from the
+    first few jittery samples) keeps the window the power model was trained with, and a
+    gap in the samples leaves no stale values in the mean.
     """
 
-    def __init__(self, window: int) -> None:
-        if window < 1:
-            raise ValueError(f"moving-average window must be >= 1, got {window}")
-        self.window = window
-        self._values: deque[float] = deque(maxlen=window)
+    # Times within this of the window's edge count as on it, so that a sample clock of
+    # k * T (with its rounding) keeps exactly j samples.
+    EDGE_S = 1e-6
+
+    def __init__(self, window_s: float) -> None:
+        if not (math.isfinite(window_s) and window_s > 0):
+            raise ValueError(f"moving-average window must be > 0 s, got {window_s!r}")
+        self.window_s = float(window_s)
+        self._times: deque[float] = deque()
+        self._values: deque[float] = deque()
         self._sum = 0.0
 
-    def push(self, value: float) -> float:
+    def __len__(self) -> int:
+        return len(self._values)
+
+    @property
+    def mean(self) -> float:
+        """The current mean (NaN before the first value)."""
+        return self._sum / len(self._values) if self._values else math.nan
+
+    def push(self, time_s: float, value: float) -> float:
+        """Add ``value`` at ``time_s`` (non-decreasing) and return the trailing mean."""
         if not math.isfinite(value):
             raise ValueError(f"moving average: value must be finite, got {value!r}")
-        if len(self._values) == self.window:
-            self._sum -= self._values[0]
-        self._values.append(value)
+        if self._times and time_s < self._times[-1]:
+            raise ValueError(
+                f"moving average: time went back from {self._times[-1]} s to {time_s} s"
+            )
+        edge = time_s - self.window_s + self.EDGE_S
+        while self._times and self._times[0] <= edge:
+            self._times.popleft()
+            self._sum -= self._values.popleft()
+        self._times.append(float(time_s))
+        self._values.append(float(value))
         self._sum += value
+        if len(self._values) == 1:
+            self._sum = float(value)  # no rounding carried over from values gone
         return self._sum / len(self._values)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"window": self.window, "values": list(self._values), "sum": self._sum}
+        return {
+            "window_s": self.window_s,
+            "times": list(self._times),
+            "values": list(self._values),
+            "sum": self._sum,
+        }
 
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> TrailingMean:
-        m = cls(int(state["window"]))
+        m = cls(float(state["window_s"]))
+        m._times.extend(float(t) for t in state["times"])
         m._values.extend(float(v) for v in state["values"])
         m._sum = float(state["sum"])
         return m
@@ -107,7 +145,9 @@ class OnlineSettings:
     Attributes
     ----------
     rls_forgetting : float
-        Forgetting factor of the RLS of Eq. (33).
+        Forgetting factor of the RLS of Eq. (33) per ``RLS_FORGETTING_PERIOD_S`` (0.1 s,
+        the paper's 10 Hz samples) of the sample clock: 0.999 is a memory of about 100 s
+        whatever the rate the samples come at.
     rls_smoothing_s : float
         Trailing moving-average window of delta_T and V_b before the RLS (0: raw samples).
     rls_max_std_v : float
@@ -200,7 +240,9 @@ class OnlineEstimator:
     ----------
     vehicle : VehicleProfile
     sample_period_s : float
-        Nominal period of the samples fed (sets the moving-average windows).
+        Nominal period of the samples fed (s). Informative only: the moving averages run
+        over seconds of the samples' own clock, so a rate that changes in flight, or a
+        period measured from a few jittery samples, changes nothing.
     soc0 : float or InitialSoc
         Initial SoC of the EKF: an :class:`~app.core.battery.initial.InitialSoc` (from
         :func:`~app.core.battery.initial.initial_soc`) also sets the initial covariance
@@ -238,13 +280,15 @@ class OnlineEstimator:
         self.soc_cc = soc_start
         self._disagreement: deque[tuple[float, float]] = deque()
         self.soc_disagreement_growing = False
-        self._ep_mean = TrailingMean(
-            max(1, round(model.maf_window * model.sample_period_s / sample_period_s))
-        )
-        self.rls_window = max(1, round(s.rls_smoothing_s / sample_period_s))
-        self._thrust_mean = TrailingMean(self.rls_window)
-        self._volt_mean = TrailingMean(self.rls_window)
+        # Eq. (15)'s window j at the training period, in seconds of the sample clock.
+        self._ep_mean = TrailingMean(model.maf_window * model.sample_period_s)
+        # rls_smoothing_s = 0: raw samples (a window shorter than any sample period).
+        rls_window_s = s.rls_smoothing_s if s.rls_smoothing_s > 0 else 2 * TrailingMean.EDGE_S
+        self._thrust_mean = TrailingMean(rls_window_s)
+        self._volt_mean = TrailingMean(rls_window_s)
         self._rls = RecursiveLeastSquares(2, forgetting=s.rls_forgetting)
+        self._rls_first_time_s: float | None = None
+        self._rls_last_time_s: float | None = None
         self._last_battery_time_s: float | None = None
         self._last_current_a: float | None = None
         prior = vehicle.thrust_voltage_alpha
@@ -314,20 +358,34 @@ class OnlineEstimator:
             self._last_current_a = float(current_a)
             self._track_disagreement(float(time_s))
         p_now = float(self.vehicle.power_model.power_now_w([v_v_mps], [v_h_mps])[0])
-        self.e_p_smoothed_w = self._ep_mean.push(float(power_w) - p_now)  # Eqs. (14)-(15)
+        t = float(time_s)
+        self.e_p_smoothed_w = self._ep_mean.push(t, float(power_w) - p_now)  # Eqs. (14)-(15)
 
         if np.isfinite(thrust) and np.isfinite(voltage_v):
-            thrust_s = self._thrust_mean.push(float(thrust))
-            volt_s = self._volt_mean.push(float(voltage_v))
+            thrust_s = self._thrust_mean.push(t, float(thrust))
+            volt_s = self._volt_mean.push(t, float(voltage_v))
             if battery_valid:
-                self._rls.update([thrust_s, 1.0], volt_s)
+                last = self._rls_last_time_s
+                step_s = RLS_FORGETTING_PERIOD_S if last is None else max(t - last, 0.0)
+                lam = self.settings.rls_forgetting ** (step_s / RLS_FORGETTING_PERIOD_S)
+                self._rls.update([thrust_s, 1.0], volt_s, forgetting=lam)
+                if self._rls_first_time_s is None:
+                    self._rls_first_time_s = t
+                self._rls_last_time_s = t
         rls = self._rls
         delta_max = self.vehicle.margin.delta_t_max
+        # Smoothed samples are correlated over the window: its sample count inflates the
+        # variance, and the fit waits for two windows of evidence (in seconds, so a faster
+        # stream does not make a shorter wait).
+        n_window = max(1, len(self._volt_mean))
+        evidence_s = 0.0 if self._rls_first_time_s is None else t - self._rls_first_time_s
         if (
-            rls.n_updates >= max(MIN_RLS_UPDATES, 2 * self.rls_window)
+            rls.n_updates >= MIN_RLS_UPDATES
+            and evidence_s >= 2 * self.settings.rls_smoothing_s
             and rls.theta[0] < 0
-            and rls_prediction_std(rls, [delta_max, 1.0]) * np.sqrt(self.rls_window)
+            and rls_prediction_std(rls, [delta_max, 1.0]) * np.sqrt(n_window)
             < self.settings.rls_max_std_v
+            and self._consistent_with_eq32(rls.theta, delta_max)
         ):
             self.alpha = rls.theta.copy()
         elif self._prior is not None:
@@ -344,6 +402,28 @@ class OnlineEstimator:
             soc_disagreement_growing=self.soc_disagreement_growing,
             battery_model_mismatch=self.battery_model_mismatch,
         )
+
+    def _consistent_with_eq32(self, theta: FloatArray, delta_max: float) -> bool:
+        """Whether the Eq. (33) line at delta_T,max is one Eq. (32) allows.
+
+        Eq. (32), ``V_m = V_b u_d``: at a constant flight condition the motors need the same
+        V_m, so the duty rises as V_b falls along the hyperbola ``u_d V_b = V_m``. delta_T is
+        the duty or, with a quadratic thrust curve (PX4's ``THR_MDL_FAC`` = 1), about its
+        square: ``delta_T V_b^n`` is constant with n in [1, 2]. Any line through data on
+        such a convex curve (a secant or a tangent) meets delta_T,max at or below the
+        curve's ``V_b (delta_T / delta_T,max)^(1/n)`` from the present smoothed point; n = 2
+        gives the highest. A fit above that, by more than the accepted standard error, has
+        learnt the load sag of manoeuvres (delta_T up, V_b down by R_i I within a second),
+        not the discharge, and would put V_b,min near the present voltage: SoC_min of 0.8
+        on a full pack, a false NO-GO.
+        """
+        v_now, d_now = self._volt_mean.mean, self._thrust_mean.mean
+        if not (math.isfinite(v_now) and math.isfinite(d_now) and 0 < d_now <= delta_max):
+            # at or beyond delta_T,max already: Eq. (33) is an interpolation, nothing to bound
+            return math.isfinite(v_now) and math.isfinite(d_now) and d_now > 0
+        v_at_max = float(theta[0]) * delta_max + float(theta[1])
+        bound = v_now * math.sqrt(d_now / delta_max) + self.settings.rls_max_std_v
+        return v_at_max <= bound
 
     def observe_mission_item(self, time_s: float, item_index: int) -> None:
         """The vehicle is flying to mission item ``item_index`` (``source_index``) now."""
@@ -438,6 +518,8 @@ class OnlineEstimator:
                 "covariance": [[float(v) for v in row] for row in rls.covariance],
                 "n_updates": int(rls.n_updates),
                 "residual_variance": float(rls.residual_variance),
+                "first_time_s": self._rls_first_time_s,
+                "last_time_s": self._rls_last_time_s,
             },
             "last_battery_time_s": self._last_battery_time_s,
             "last_current_a": self._last_current_a,
@@ -489,6 +571,10 @@ class OnlineEstimator:
         est._rls.covariance = np.asarray(r["covariance"], dtype=float)
         est._rls.n_updates = int(r["n_updates"])
         est._rls.residual_variance = float(r["residual_variance"])
+        first = r["first_time_s"]
+        est._rls_first_time_s = None if first is None else float(first)
+        last_rls = r["last_time_s"]
+        est._rls_last_time_s = None if last_rls is None else float(last_rls)
         last_t, last_i = state["last_battery_time_s"], state["last_current_a"]
         est._last_battery_time_s = None if last_t is None else float(last_t)
         est._last_current_a = None if last_i is None else float(last_i)

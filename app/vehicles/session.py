@@ -651,7 +651,10 @@ class VehicleSession:
         last = self._last_sample_wall
         gap = now - (self.started_at if last is None else last)
         if gap > self.settings.gap_after_s and self.estimator.n_samples:
-            why.append(f"no telemetry sample for {gap:.1f} s: predicted through")
+            if self.estimator.online is None:  # still buffering the warm-up: nothing to predict
+                why.append(f"no telemetry sample for {gap:.1f} s (before the estimate started)")
+            else:
+                why.append(f"no telemetry sample for {gap:.1f} s: predicted through")
         return "; ".join(why)
 
     def _publish(self, now: float | None = None) -> None:

@@ -19,11 +19,27 @@ PAPER = load_vehicle("paper-hexarotor")
 
 
 def test_trailing_mean_is_the_incremental_moving_average_eq15():
-    x = np.random.default_rng(0).normal(size=50)
-    tm = TrailingMean(7)
-    np.testing.assert_allclose([tm.push(v) for v in x], moving_average(x, 7), atol=1e-12)
-    with pytest.raises(ValueError):
-        TrailingMean(0)
+    x = np.random.default_rng(0).normal(size=500)
+    # samples every 0.1 s over a window of 7 samples: Eq. (15) with j = 7, to rounding
+    tm = TrailingMean(0.7)
+    got = [tm.push(0.1 * k, v) for k, v in enumerate(x)]
+    np.testing.assert_allclose(got, moving_average(x, 7), atol=1e-12)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError):
+            TrailingMean(bad)
+    with pytest.raises(ValueError, match="time went back"):
+        tm.push(1.0, 0.0)
+
+
+def test_trailing_mean_window_is_in_seconds_whatever_the_rate():
+    tm = TrailingMean(1.0)
+    for k in range(10):  # 10 Hz for 1 s, then 2 Hz: the window keeps 1 s of samples
+        tm.push(0.1 * k, 0.0)
+    for k in range(1, 5):
+        mean = tm.push(0.9 + 0.5 * k, 1.0)
+    assert len(tm) == 2 and mean == 1.0
+    # a gap longer than the window leaves only what came after it
+    assert tm.push(10.0, 5.0) == 5.0 and len(tm) == 1
 
 
 def test_smoothed_error_and_prediction_follow_the_model():
@@ -88,7 +104,40 @@ def test_a_manual_flight_has_no_energy_ahead_and_uses_hover_power():
 
 
 def test_eq33_is_used_once_determined_and_moves_soc_min():
-    # The pack sags from 12.2 V while the mean thrust rises: V_b = 14.0 - 4 delta_T.
+    # A heavy vehicle at a constant flight condition: Eq. (32) with delta_T the duty,
+    # delta_T V_b = V_m = 7.93 V, as the pack falls from 12.2 V to 10.7 V in 300 s.
+    est = OnlineEstimator(PAPER, sample_period_s=0.1, soc0=0.9, settings=OnlineSettings())
+    rng = np.random.default_rng(1)
+    v_m = 7.93
+    for k in range(3000):
+        volt = 12.2 - 1.5 * k / 3000
+        est.update(
+            time_s=0.1 * k, v_v_mps=0.0, v_h_mps=0.0, power_w=260.0, voltage_v=volt,
+            current_a=22.0, thrust=v_m / volt + 0.002 * rng.standard_normal(),
+            battery_valid=True,
+        )  # fmt: skip
+    assert np.all(np.isfinite(est.alpha)) and est.alpha[0] < 0
+    # The fit is a secant of the convex curve delta_T = V_m / V_b (its forgetting keeps
+    # e^-2 of the weight of the flight's start): at delta_T,max = 0.78 it meets V_b below
+    # the curve itself, 7.93 / 0.78 = 10.167 V, near the secant over the whole flight,
+    # 10.7 - (1.5 / (7.93 / 10.7 - 7.93 / 12.2)) (0.78 - 7.93 / 10.7) = 10.060 V; the
+    # 30 s smoothing lags the points by 15 s (measured 10.045 V).
+    v_b_delta = est.alpha[0] * 0.78 + est.alpha[1]
+    assert 10.0 <= v_b_delta <= 10.167
+    # V_b,delta(0.78) > 9.6 V: the thrust limit now sets SoC_min, by Eqs. (35)-(36).
+    pred = est.predict([0.0], [0.0], [1.0])
+    p_m = power_ahead_by_hand(0.0, 0.0, 260.0 - power_now_by_hand(0.0, 0.0))
+    assert pred.mean_power_ahead_w == pytest.approx(p_m, rel=1e-9)
+    v_oc_min = v_b_delta + p_m / v_b_delta * (R_I_OHM + R_D_OHM)
+    soc_min = max(0.10, float(PAPER.battery.soc_of_ocv(v_oc_min)))
+    assert soc_min > 0.10
+    assert pred.soc_min == pytest.approx(soc_min, abs=1e-9)
+
+
+def test_eq33_refuses_a_load_sag_line_that_eq32_does_not_allow():
+    # V_b = 14.0 - 4 delta_T: the sag of a manoeuvre (R_i I), not a discharge. At
+    # delta_T = 0.55 and 11.8 V, Eq. (32) allows at most 11.8 sqrt(0.55 / 0.78) = 9.91 V
+    # at delta_T,max; the line says 10.88 V (SoC_min 0.81 on a 0.9 pack: a false NO-GO).
     est = OnlineEstimator(PAPER, sample_period_s=0.1, soc0=0.9, settings=OnlineSettings())
     rng = np.random.default_rng(1)
     for k in range(3000):
@@ -97,20 +146,9 @@ def test_eq33_is_used_once_determined_and_moves_soc_min():
             time_s=0.1 * k, v_v_mps=0.0, v_h_mps=0.0, power_w=260.0, voltage_v=14.0 - 4.0 * delta,
             current_a=22.0, thrust=delta, battery_valid=True,
         )  # fmt: skip
-    np.testing.assert_allclose(est.alpha, [-4.0, 14.0], atol=1e-3)  # measured -3.99989, 13.99995
-    # V_b,delta(0.78) = 14 - 3.12 = 10.88 V > 9.6 V: the thrust limit now sets SoC_min.
-    pred = est.predict([0.0], [0.0], [1.0])
-    assert pred.soc_min > 0.10
-    # By hand: e~_p = 260 - 258.4611 W (Table 5 at rest), P_m = Table 6 at rest with it;
-    # Eq. (35) V_oc,min = 10.88 + P_m / 10.88 (R_i + R_d); Eq. (36) with the profile's
-    # SoC(OCV). Measured 0.810754 against 0.810747. alpha within 1e-3 moves V_b,min by at
-    # most 1.78 mV, and SoC(OCV) rises 0.45 per V there: 1e-3 covers it.
-    p_m = power_ahead_by_hand(0.0, 0.0, 260.0 - power_now_by_hand(0.0, 0.0))
-    assert pred.mean_power_ahead_w == pytest.approx(p_m, rel=1e-9)
-    v_oc_min = 10.88 + p_m / 10.88 * (R_I_OHM + R_D_OHM)
-    soc_min = max(0.10, float(PAPER.battery.soc_of_ocv(v_oc_min)))
-    assert soc_min == pytest.approx(0.81075, abs=1e-4)
-    assert pred.soc_min == pytest.approx(soc_min, abs=1e-3)
+    np.testing.assert_allclose(est._rls.theta, [-4.0, 14.0], atol=1e-3)  # the fit is right...
+    assert np.all(np.isnan(est.alpha))  # ...and not used: V_b,min = V_b,s
+    assert est.predict([0.0], [0.0], [1.0]).soc_min == pytest.approx(0.10)
     with pytest.raises(ValueError):
         OnlineSettings(rls_smoothing_s=-1.0)
 
@@ -127,4 +165,4 @@ def test_non_finite_samples_are_refused_instead_of_poisoning_the_average():
     state = est.update(**{**ok, "time_s": 0.2})
     assert np.isfinite(state.e_p_smoothed_w)  # the refused samples left no trace
     with pytest.raises(ValueError, match="finite"):
-        TrailingMean(3).push(float("nan"))
+        TrailingMean(3.0).push(0.0, float("nan"))

@@ -89,14 +89,12 @@ def test_soc_ekf_tracks_coulomb_counting_and_margin_is_finite() -> None:
     assert 0.37 < r.soc_ekf_vs_cc_max_abs < 0.63
     assert np.all(np.isfinite(r.timeline.margin_s))
     assert np.all(np.isfinite(r.timeline.soc_min))
-    # Eq. (33) is used once two smoothing windows (2 x 30 s) have passed and it is
-    # determined: V_b = 12.3 - 0.0005 t and delta_T = 0.5 + 0.0001 t give
-    # alpha_1 = -5 V and alpha_2 = 12.3 + 5 * 0.5 = 14.8 V exactly.
-    late = r.timeline.time_s >= 60.0
-    assert np.all(np.isnan(r.timeline.alpha[~late]))
-    used = np.isfinite(r.timeline.alpha[:, 0])
-    assert used[-1]  # by the end of the 120 s flight the line is determined
-    np.testing.assert_allclose(r.timeline.alpha[used], [[-5.0, 14.8]] * int(used.sum()), atol=0.1)
+    # Eq. (33) is fitted, but this fixture's V_b = 12.3 - 0.0005 t with delta_T = 0.5 +
+    # 0.0001 t is the line V_b = 14.8 - 5 delta_T: at delta_T,max it says 10.90 V (SoC_min
+    # 0.80 on a pack at 0.85: a false NO-GO). Eq. (32) at the end (12.24 V, delta_T 0.512)
+    # allows at most 12.24 sqrt(0.512 / 0.78) + 0.2 = 10.12 V: the line is refused all flight.
+    assert 12.24 * np.sqrt(0.512 / 0.78) + 0.2 < 14.8 - 5.0 * 0.78
+    assert np.all(np.isnan(r.timeline.alpha))
     # t_m by hand, Eqs. (34)-(39), at the first point (no fit) and the last (fit in use).
     tl = r.timeline
     r_ohm = R_I_OHM + R_D_OHM
@@ -117,8 +115,9 @@ def test_soc_ekf_tracks_coulomb_counting_and_margin_is_finite() -> None:
     # margin is the by-hand Eq. (39) above at the filter's SoC there (669.98 s), pinned to
     # 0.01 s so that a change in the filter's first steps is noticed.
     assert tl.soc_min[0] == 0.10 and tl.margin_s[0] == pytest.approx(669.98, abs=0.01)
-    # last point: V_b,min = 10.92 V from the fit, SoC_min = 0.7978
-    assert tl.soc_min[-1] == pytest.approx(0.7978, abs=1e-4)
+    # last point: V_b,min = V_b,s: V_oc,min = 9.6 + P_m / 9.6 (R_i + R_d) is below the
+    # OCV curve's 10-% point, so SoC_s holds
+    assert tl.soc_min[-1] == 0.10
     # The default, model-error-aware filter (robust_noise) takes the 0.7 V the paper's
     # 1-RC model cannot explain as model error, not as charge: it stays in [0, 1] and within
     # a fifth of the paper filter's distance from coulomb counting (measured 0.096 vs 0.519).

@@ -5,14 +5,19 @@ loses 30 % of rotor 1's efficiency at FAULT_S; the server's session estimates li
 MAVSDK. The simulator's own flight record (``--log``, 10 Hz, its sensor model) is then
 replayed through the same :class:`~app.vehicles.estimate.LiveEstimator`, sample by sample.
 
-Asserted: the replay of the simulator's record loses more than 30 s of t_m between the
-WINDOW_S before the fault and the WINDOW_S from DELAY_S after it, and every live t_m
-equals the core estimator's on the samples the server recorded. NOT asserted (printed):
-the live fall against the replay's. On a loaded machine the live link delivers ~1 sample
-per vehicle second at 10x, so the RLS of Eq. (33) smooths over 33 samples instead of
-300 and its acceptance test (std * sqrt(window)) flips Eq. (34)'s V_b,min in and out:
-live t_m then jumps by hundreds of seconds either way (observed: -72.5 s vs -85.1 s in
-one run, +328.7 s vs -131.7 s in another), a sample-rate sensitivity of the estimator.
+Asserted, with the fall measured as the mean t_m over the WINDOW_S from DELAY_S after the
+fault less the mean over the WINDOW_S before it:
+
+* the replay of the simulator's record loses more than 30 s of t_m;
+* the live fall is the replay's within TOLERANCE_S, the replay estimated at the vehicle
+  times of the live estimates (the live link delivers ~1 sample per vehicle second at
+  10x, the record 10);
+* every live t_m equals the core estimator's on the samples the server recorded.
+
+The second holds because the estimator's windows and forgetting run in seconds of the
+vehicle's clock, not in samples, and Eq. (33) is refused when Eq. (32) rules its line out
+(before that, the sparser live samples made t_m jump by hundreds of seconds: +328.7 s live
+against -131.7 s replayed in one run).
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from tests.sim_link import run_async
 FAULT_S = 150.0
 DELAY_S = 15.0
 WINDOW_S = 60.0
+TOLERANCE_S = 30.0
 
 
 def _drop(times, margins):
@@ -97,20 +103,25 @@ def test_rotor_fault_costs_margin_and_live_t_m_is_the_recorded_replay(server, tm
     mission = flight
     est = LiveEstimator(vehicle)
     est.set_mission(mission_from_native(mission["mission"]))
-    times, margins = [], []
+    # The simulator's 10 Hz record, estimated at the vehicle times the live estimates were
+    # made (t_m moves by tens of seconds between estimates with e~_p, Eq. (15): comparing
+    # at the same instants leaves only what the link changed: its rate, quantisation, drops)
     lo, hi = FAULT_S - WINDOW_S, FAULT_S + DELAY_S + WINDOW_S
-    for k, s in enumerate(record_samples(record)):
+    instants = [m["vehicle_time_s"] for m in live if lo <= m["vehicle_time_s"] < hi]
+    times, margins = [], []
+    for s in record_samples(record):
         est.feed(s)
-        # one estimate per vehicle second in the windows (the live ones come every ~5 s)
-        if est.online is not None and k % 10 == 0 and lo <= s.vehicle_time_s < hi:
-            m = est.estimate()
-            times.append(s.vehicle_time_s)
-            margins.append(m["flight_time_margin_s"])
+        while instants and s.vehicle_time_s >= instants[0] and est.online is not None:
+            times.append(instants.pop(0))
+            margins.append(est.estimate()["flight_time_margin_s"])
     replay_drop = _drop(times, margins)
     print(
         f"t_m change after the fault: live {live_drop:+.1f} s, replay {replay_drop:+.1f} s; {diag}"
     )
     assert replay_drop < -30.0, f"the fault should cost margin: replay {replay_drop:+.1f} s"
+    # The live fall is the replay's: same estimator, samples 10x sparser and quantised by
+    # MAVLink (mV, cA, % throttle). Measured 1-15 s apart over four runs; 30 s stated.
+    assert abs(live_drop - replay_drop) <= TOLERANCE_S, (live_drop, replay_drop)
     # What the live path adds to the estimator is nothing: every live t_m (before and after
     # the fault) is the core estimator's t_m on the samples the server recorded.
     samples = client.get(f"/api/flights/{flight['id']}").json()["samples"]

@@ -67,8 +67,11 @@ def test_live_estimates_equal_a_replay_of_the_samples_fed():
     assert sum(m["link"] == "live" for m in flowing) >= 0.9 * len(flowing)
     live = [m for m in estimates if m["soc_ekf"] is not None]
     assert len(live) >= 5
-    # the vehicle's clock: ~10 telemetry samples per wall second, SPEEDUP vehicle seconds
-    assert session.estimator.sample_period_s == pytest.approx(SPEEDUP / 10.0, rel=0.3)
+    # the vehicle's clock, not the wall's: the simulator runs SPEEDUP times faster (less when
+    # the machine is loaded: it catches up in bursts), so its seconds outrun the wall's
+    times = [s.time_s for _, s in samples]
+    assert times == sorted(times)
+    assert times[-1] - times[0] > 2.0 * (wall - 1.0)
     assert live[-1]["mission_seq"] > live[0]["mission_seq"]
     assert all(0.8 <= m["soc_cc"] <= 1.0 for m in live)
     assert all(m["verdict"] in ("GO", "CAUTION", "NO-GO") for m in live)
@@ -131,18 +134,20 @@ def test_a_telemetry_dropout_is_predicted_through_and_marked_degraded():
 
     async def main():
         port = free_port()
-        # 15 vehicle seconds of silence at 40 s: 1.5 wall seconds
-        veh = validation_vehicle(port, speedup=SPEEDUP, faults=(parse_fault("dropout=15@40"),))
+        # 15 vehicle seconds of silence at 60 s (1.5 wall seconds), well after the warm-up
+        veh = validation_vehicle(port, speedup=SPEEDUP, faults=(parse_fault("dropout=15@60"),))
         estimates = []
         session = VehicleSession(
             "1", VEHICLE, url=f"udpin://127.0.0.1:{port}", on_estimate=estimates.append
         )
         with VehicleRunner([veh]):
             await session.start()
-            await _wait(
-                lambda: any("predicted through" in m["degraded"] for m in estimates),
-                20, "an estimate predicted through the gap",
-            )  # fmt: skip
+
+            def bridged():  # the vehicle clock jumped over the injected 15 s of silence
+                times = [m["time_s"] for m in estimates if m["time_s"] is not None]
+                return any(b - a >= 10.0 for a, b in itertools.pairwise(times))
+
+            await _wait(bridged, 20, "samples after the dropout")
             n = session.estimator.n_samples
             await _wait(lambda: session.estimator.n_samples > n + 10, 10, "samples after the gap")
             await asyncio.sleep(1.0)
@@ -150,13 +155,16 @@ def test_a_telemetry_dropout_is_predicted_through_and_marked_degraded():
         return estimates
 
     estimates = _run(main())
-    gap = [m for m in estimates if "predicted through" in m["degraded"]]
-    assert gap, "no estimate said it was predicting through the gap"
-    assert all(m["soc_ekf"] is not None for m in gap)
-    assert estimates[-1]["degraded"] == ""
     times = [m["time_s"] for m in estimates if m["time_s"] is not None]
     # the vehicle clock bridges the gap with its real length (about 15 s)
-    assert max(b - a for a, b in itertools.pairwise(times)) >= 10.0
+    k = next(i for i, (a, b) in enumerate(itertools.pairwise(times)) if b - a >= 10.0)
+    before_gap = times[k]
+    gap = [m for m in estimates if m["time_s"] == before_gap]
+    # while silent, the estimate goes on from the last sample and says it is predicting
+    assert any("predicted through" in m["degraded"] for m in gap), [m["degraded"] for m in gap]
+    said = [m for m in estimates if "predicted through" in m["degraded"]]
+    assert all(m["soc_ekf"] is not None for m in said)  # never said with nothing to predict
+    assert estimates[-1]["degraded"] == ""
 
 
 def test_replaying_a_recorded_flight_at_accelerated_time():
