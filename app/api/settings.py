@@ -16,6 +16,9 @@ variable                           meaning
 ``REDIS_URL``                      when set, jobs go through RQ to ``flightmargin worker``
                                    and live estimates are shared over Redis pub/sub
 ``FLIGHTMARGIN_LIVE_ALLOW_ALL_INTERFACES`` accept ``udpin://0.0.0.0`` vehicle URLs (default no)
+``FLIGHTMARGIN_RESUME_FLIGHTS``    resume flights a stopped server left (default yes)
+``FLIGHTMARGIN_RESUME_STALE_S``    a flight not written for this long has lost its server
+                                   and is resumed here (default 5 s)
 =================================  =====================================================
 """
 
@@ -48,6 +51,8 @@ class Settings(BaseSettings):
     )
     rq_queue: str = "flightmargin"
     live_allow_all_interfaces: bool = False
+    resume_flights: bool = True
+    resume_stale_s: float = Field(default=5.0, gt=0, le=600)
     migrate_on_start: bool = True
     seed_on_start: bool = True
 

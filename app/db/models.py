@@ -229,6 +229,8 @@ class FlightRow(Base):
     Samples and estimates are written in batches (:mod:`app.live.recorder`), so a server
     restart loses at most the last batch. ``soc0``, ``sample_period_s`` and the mission
     are what the estimator started from: with them the flight replays exactly.
+    ``estimator_state`` is the estimator after the last batch: a server that restarts
+    while the vehicle flies resumes the flight from it (``state`` back to ``recording``).
     """
 
     __tablename__ = "flights"
@@ -248,6 +250,11 @@ class FlightRow(Base):
     n_samples: Mapped[int] = mapped_column(Integer, default=0)
     n_estimates: Mapped[int] = mapped_column(Integer, default=0)
     last_estimate: Mapped[dict[str, Any] | None]
+    # What a restarted server resumes from (app.live.recorder): the estimator after the
+    # last batch, the server process that writes the flight, and when it last wrote.
+    estimator_state: Mapped[dict[str, Any] | None]
+    owner: Mapped[str | None] = mapped_column(String(100))
+    updated_at: Mapped[datetime | None] = mapped_column(UtcDateTime())
 
 
 class FlightSampleRow(Base):

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
-from collections.abc import AsyncIterator
+import os
+import socket
+import uuid
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from typing import Any
 
@@ -13,17 +17,31 @@ from starlette.concurrency import run_in_threadpool
 
 from app.core.mission.parse import mission_to_native
 from app.core.vehicle import VehicleProfile
+from app.db import repositories as repo
 from app.live.hub import Hub
-from app.live.recorder import FlightRecorder, FlightStore
+from app.live.recorder import FlightRecorder, FlightStore, ResumePoint
 from app.vehicles.estimate import LinkState
 from app.vehicles.session import SessionSettings, VehicleSession
-from app.vehicles.telemetry import Sample
+from app.vehicles.telemetry import MAX_CLOCK_JUMP_S, Sample
 
 log = logging.getLogger(__name__)
 
 
+RESUME_WITHIN_S = MAX_CLOCK_JUMP_S
+"""A flight whose last batch is older is not resumed: the vehicle clock's gap would read
+as a reboot, and the vehicle has landed by then."""
+
+
 class LiveManager:
-    """Connect, disconnect and list the sessions of this process."""
+    """Connect, disconnect and list the sessions of this process.
+
+    Flights are resumed across server restarts: each batch saves the session's state
+    (:meth:`VehicleSession.state_dict`), a clean shutdown leaves the flights
+    ``interrupted``, and :meth:`resume_stale` (every ``resume_stale_s`` while running)
+    claims the flights whose server has not written for that long, reconnects their
+    vehicles and goes on from the saved state. ``profile_of`` gives a stored vehicle's
+    profile by its id.
+    """
 
     def __init__(
         self,
@@ -32,14 +50,20 @@ class LiveManager:
         *,
         settings: SessionSettings | None = None,
         flush_interval_s: float = 1.0,
+        profile_of: Callable[[int], VehicleProfile] | None = None,
+        resume_stale_s: float = 5.0,
     ) -> None:
         self.hub = hub
         self.store = store
         self.settings = settings or SessionSettings()
         self.flush_interval_s = flush_interval_s
+        self.profile_of = profile_of
+        self.resume_stale_s = resume_stale_s
+        self.owner = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         self.sessions: dict[str, VehicleSession] = {}
         self.recorders: dict[str, FlightRecorder] = {}
         self._lock = asyncio.Lock()
+        self._resume_task: asyncio.Task[None] | None = None
 
     async def connect(
         self,
@@ -48,21 +72,38 @@ class LiveManager:
         url: str,
         *,
         db_vehicle_id: int | None = None,
+        resume: ResumePoint | None = None,
     ) -> VehicleSession:
-        """A new session for the vehicle (an existing one is stopped first)."""
+        """A new session for the vehicle (an existing one is stopped first).
+
+        ``resume`` continues a claimed flight (:meth:`FlightStore.claim`) from its saved
+        state; without it a new flight is recorded and the vehicle's interrupted ones are
+        no longer resumed.
+        """
         vid = str(vehicle_id)
-        session = VehicleSession(vid, vehicle, url=url, settings=self.settings)
+        session = VehicleSession(
+            vid, vehicle, url=url, settings=self.settings,
+            resume_state=None if resume is None else resume.state,
+        )  # fmt: skip
         async with self._lock:
             await self._disconnect(vid)
             recorder = None
             if self.store is not None:
-                flight_id = await run_in_threadpool(
-                    self.store.create, vehicle_id=db_vehicle_id, vehicle_name=vehicle.name,
-                    source=url,
-                )  # fmt: skip
+                if resume is not None:
+                    flight_id = resume.flight_id
+                else:
+                    if db_vehicle_id is not None:
+                        await run_in_threadpool(self.store.forget, vehicle_id=db_vehicle_id)
+                    flight_id = await run_in_threadpool(
+                        self.store.create, vehicle_id=db_vehicle_id, vehicle_name=vehicle.name,
+                        source=url, owner=self.owner,
+                    )  # fmt: skip
                 recorder = FlightRecorder(
-                    self.store, flight_id, flush_interval_s=self.flush_interval_s
-                )
+                    self.store, flight_id, flush_interval_s=self.flush_interval_s,
+                    owner=self.owner, state=session.state_dict,
+                )  # fmt: skip
+                if resume is not None:
+                    recorder.n_samples, recorder.n_estimates = resume.n_samples, resume.n_estimates
                 session.flight_id = flight_id
                 self.recorders[vid] = recorder
             session.on_estimate = self._on_estimate(session, recorder)
@@ -107,11 +148,53 @@ class LiveManager:
 
         return on_sample
 
+    async def resume_stale(self) -> list[int]:
+        """One pass: claim the flights whose server went away and resume them here.
+
+        Returns the ids of the flights resumed. A flight that cannot be resumed (its
+        vehicle deleted, its state refused, its URL busy) is left ``interrupted`` and
+        never tried again.
+        """
+        if self.store is None or self.profile_of is None:
+            return []
+        busy = {int(v) for v in self.sessions if v.isdigit()}
+        points = await run_in_threadpool(
+            self.store.claim, owner=self.owner, stale_after_s=self.resume_stale_s,
+            within_s=RESUME_WITHIN_S, busy=busy,
+        )  # fmt: skip
+        resumed = []
+        for p in points:
+            try:
+                profile = await run_in_threadpool(self.profile_of, p.vehicle_id)
+                await self.connect(
+                    p.vehicle_id, profile, p.source, db_vehicle_id=p.vehicle_id, resume=p
+                )
+            except Exception as exc:
+                log.warning("flight %d: not resumed: %s", p.flight_id, exc)
+                await run_in_threadpool(self.store.give_up, flight_id=p.flight_id)
+                continue
+            log.warning("flight %d of vehicle %d resumed from its saved state",
+                        p.flight_id, p.vehicle_id)  # fmt: skip
+            resumed.append(p.flight_id)
+        return resumed
+
+    async def _resume_loop(self) -> None:
+        while True:
+            try:
+                await self.resume_stale()
+            except Exception:  # the database may be briefly away: try again next time
+                log.exception("resuming flights failed")
+            await asyncio.sleep(self.resume_stale_s)
+
+    def start_resuming(self) -> None:
+        self._resume_task = asyncio.create_task(self._resume_loop(), name="flight-resume")
+
     async def disconnect(self, vehicle_id: int | str) -> VehicleSession | None:
+        """Stop the vehicle's session: its flight ends (it is not resumed)."""
         async with self._lock:
             return await self._disconnect(str(vehicle_id))
 
-    async def _disconnect(self, vid: str) -> VehicleSession | None:
+    async def _disconnect(self, vid: str, *, state: str = "ended") -> VehicleSession | None:
         session = self.sessions.pop(vid, None)
         if session is None:
             return None
@@ -128,14 +211,20 @@ class LiveManager:
         recorder = self.recorders.pop(vid, None)
         if recorder is not None:
             try:
-                await recorder.close()
+                await recorder.close(state)
             except Exception as exc:
                 log.warning("flight %d: final batch not written: %s", recorder.flight_id, exc)
         return session
 
     async def stop_all(self) -> None:
-        for vid in list(self.sessions):
-            await self.disconnect(vid)
+        """Server shutdown: the flights are left ``interrupted``, to be resumed."""
+        if self._resume_task is not None:
+            self._resume_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._resume_task
+        async with self._lock:
+            for vid in list(self.sessions):
+                await self._disconnect(vid, state="interrupted")
 
 
 @asynccontextmanager
@@ -145,17 +234,27 @@ async def live_lifespan(app: FastAPI) -> AsyncIterator[None]:
     hub = Hub(redis_url=settings.redis_url)
     await hub.start()
     store = FlightStore(app.state.sessions)
-    interrupted = await run_in_threadpool(store.recover)
+    stale_s = float(getattr(settings, "resume_stale_s", 5.0))
+    interrupted = await run_in_threadpool(store.recover, stale_after_s=stale_s)
     if interrupted:
         log.warning("marked %d flight(s) the last run left recording as interrupted", interrupted)
+
+    def profile_of(vehicle_id: int) -> VehicleProfile:
+        with app.state.sessions() as session:
+            return repo.vehicle_profile(repo.get_vehicle(session, vehicle_id=vehicle_id))
+
     manager = LiveManager(
         hub,
         store,
         settings=SessionSettings(
             allow_all_interfaces=bool(getattr(settings, "live_allow_all_interfaces", False))
         ),
+        profile_of=profile_of,
+        resume_stale_s=stale_s,
     )
     app.state.live = manager
+    if bool(getattr(settings, "resume_flights", True)):
+        manager.start_resuming()
     try:
         yield
     finally:

@@ -14,10 +14,12 @@ import asyncio
 import contextlib
 import logging
 import math
-from datetime import UTC, datetime
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
 from typing import Any
 
-from sqlalchemy import func, insert, select
+from sqlalchemy import func, insert, or_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.engine import session_scope
@@ -53,11 +55,14 @@ class FlightStore:
     def __init__(self, sessions: sessionmaker[Session]) -> None:
         self.sessions = sessions
 
-    def create(self, *, vehicle_id: int | None, vehicle_name: str, source: str) -> int:
+    def create(
+        self, *, vehicle_id: int | None, vehicle_name: str, source: str, owner: str | None = None
+    ) -> int:
         with session_scope(self.sessions) as s:
             row = FlightRow(
                 vehicle_id=vehicle_id, vehicle_name=vehicle_name, source=source[:500],
-                state="recording", n_samples=0, n_estimates=0,
+                state="recording", n_samples=0, n_estimates=0, owner=owner,
+                updated_at=datetime.now(UTC),
             )  # fmt: skip
             s.add(row)
             s.flush()
@@ -79,24 +84,136 @@ class FlightStore:
             if row is not None:
                 for key, value in meta.items():
                     setattr(row, key, value)
+                row.updated_at = datetime.now(UTC)
 
-    def recover(self) -> int:
-        """Flights a previous run left recording: marked ``interrupted`` (on start-up)."""
+    def recover(self, *, stale_after_s: float) -> int:
+        """Flights left ``recording`` and not written for ``stale_after_s``: ``interrupted``.
+
+        Another server process may be recording its own flights now (scale-out over
+        Redis): those it writes every batch are left alone.
+        """
+        cutoff = datetime.now(UTC) - timedelta(seconds=stale_after_s)
         with session_scope(self.sessions) as s:
-            rows = s.scalars(select(FlightRow).where(FlightRow.state == "recording")).all()
+            rows = s.scalars(
+                select(FlightRow).where(
+                    FlightRow.state == "recording",
+                    or_(FlightRow.updated_at.is_(None), FlightRow.updated_at < cutoff),
+                )
+            ).all()
             for row in rows:
                 row.state = "interrupted"
-                row.ended_at = row.ended_at or datetime.now(UTC)
+                row.ended_at = row.ended_at or row.updated_at or datetime.now(UTC)
             return len(rows)
+
+    def claim(
+        self, *, owner: str, stale_after_s: float, within_s: float, busy: set[int]
+    ) -> list[ResumePoint]:
+        """Take over the flights whose server went away, to resume them in this process.
+
+        A flight qualifies when it was left ``recording`` or ``interrupted`` with a saved
+        estimator state, its last batch is older than ``stale_after_s`` (its server is
+        gone) but younger than ``within_s`` (beyond, the vehicle has landed or rebooted),
+        and its vehicle is not in ``busy`` (held here). Only a vehicle's latest flight is
+        taken. Each is claimed by a conditional update, so that of two processes only one
+        resumes it.
+        """
+        now = datetime.now(UTC)
+        out: list[ResumePoint] = []
+        with session_scope(self.sessions) as s:
+            rows = s.scalars(
+                select(FlightRow)
+                .where(
+                    FlightRow.state.in_(("recording", "interrupted")),
+                    FlightRow.estimator_state.is_not(None),
+                    FlightRow.vehicle_id.is_not(None),
+                    FlightRow.updated_at < now - timedelta(seconds=stale_after_s),
+                    FlightRow.updated_at > now - timedelta(seconds=within_s),
+                )
+                .order_by(FlightRow.updated_at.desc())
+            ).all()
+            seen = set(busy)
+            for row in rows:
+                vid = int(row.vehicle_id) if row.vehicle_id is not None else -1
+                if vid in seen:
+                    continue
+                seen.add(vid)
+                taken = s.execute(
+                    update(FlightRow)
+                    .where(
+                        FlightRow.id == row.id,
+                        FlightRow.state == row.state,
+                        FlightRow.updated_at == row.updated_at,
+                    )
+                    .values(state="recording", owner=owner, updated_at=now, ended_at=None)
+                    .execution_options(synchronize_session=False)
+                )
+                if getattr(taken, "rowcount", 0) == 1 and row.estimator_state is not None:
+                    out.append(
+                        ResumePoint(
+                            flight_id=int(row.id),
+                            vehicle_id=vid,
+                            source=row.source,
+                            state=dict(row.estimator_state),
+                            n_samples=int(row.n_samples),
+                            n_estimates=int(row.n_estimates),
+                        )
+                    )
+        return out
+
+    def give_up(self, *, flight_id: int) -> None:
+        """A claimed flight that could not be resumed: interrupted, never tried again."""
+        with session_scope(self.sessions) as s:
+            row = s.get(FlightRow, flight_id)
+            if row is not None:
+                row.state, row.estimator_state = "interrupted", None
+                row.ended_at = row.ended_at or datetime.now(UTC)
+
+    def forget(self, *, vehicle_id: int) -> None:
+        """A new flight of the vehicle starts: its interrupted ones are not resumed."""
+        with session_scope(self.sessions) as s:
+            s.execute(
+                update(FlightRow)
+                .where(
+                    FlightRow.vehicle_id == vehicle_id,
+                    FlightRow.state.in_(("recording", "interrupted")),
+                    FlightRow.estimator_state.is_not(None),
+                )
+                .values(estimator_state=None)
+                .execution_options(synchronize_session=False)
+            )
+
+
+@dataclass(frozen=True)
+class ResumePoint:
+    """A flight claimed to be resumed: where its server left it."""
+
+    flight_id: int
+    vehicle_id: int
+    source: str
+    state: dict[str, Any]
+    n_samples: int
+    n_estimates: int
 
 
 class FlightRecorder:
     """Buffers one session's samples and estimates and flushes them in batches."""
 
-    def __init__(self, store: FlightStore, flight_id: int, *, flush_interval_s: float = 1.0):
+    def __init__(
+        self,
+        store: FlightStore,
+        flight_id: int,
+        *,
+        flush_interval_s: float = 1.0,
+        owner: str | None = None,
+        state: Callable[[], dict[str, Any]] | None = None,
+    ):
         self.store = store
         self.flight_id = flight_id
         self.flush_interval_s = flush_interval_s
+        self.owner = owner
+        # The estimator's state, saved with each batch: taken in the same step of the loop
+        # as the batch, it is the state after exactly the samples written.
+        self.state = state
         self._samples: list[dict[str, Any]] = []
         self._estimates: list[dict[str, Any]] = []
         self._meta: dict[str, Any] = {}
@@ -141,6 +258,13 @@ class FlightRecorder:
                 return
             self._samples, self._estimates, self._meta = [], [], {}
             meta = {**meta, "n_samples": self.n_samples, "n_estimates": self.n_estimates}
+            if self.owner is not None:
+                meta["owner"] = self.owner
+            if self.state is not None:
+                try:
+                    meta["estimator_state"] = self.state()
+                except Exception:  # never lose a batch for it; the last saved state stands
+                    log.exception("flight %d: estimator state not saved", self.flight_id)
             try:
                 await asyncio.to_thread(self.store.write, self.flight_id, samples, estimates, meta)
             except BaseException:
@@ -151,12 +275,13 @@ class FlightRecorder:
                 raise
             self.batches += 1
 
-    async def close(self) -> None:
+    async def close(self, state: str = "ended") -> None:
+        """Write the last batch; ``state`` ``interrupted`` leaves the flight to resume."""
         if self._task is not None:
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await self._task
-        self._meta.setdefault("state", "ended")
+        self._meta.setdefault("state", state)
         self.set_meta(ended_at=datetime.now(UTC))
         await self.flush()
 

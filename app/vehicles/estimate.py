@@ -61,11 +61,14 @@ from app.core.margin import flight_time_margin
 from app.core.mission.ahead import MissionAhead
 from app.core.mission.evaluate import _power_band
 from app.core.mission.model import Mission
+from app.core.mission.parse import mission_from_native, mission_to_native
 from app.core.mission.timing import MissionTiming
 from app.core.online import OnlineEstimator, OnlineSettings
+from app.core.serial import json_safe
 from app.core.vehicle import VehicleProfile
 from app.vehicles.telemetry import Sample
 
+STATE_VERSION = 1
 PX4_SEQ_OFFSET = 1
 """``item_index - MISSION_CURRENT.seq`` for PX4 (and the simulator): PX4 stores no home item."""
 
@@ -79,6 +82,20 @@ def mission_ahead(mission: Mission, vehicle: VehicleProfile) -> MissionAhead:
 
 def _num(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
+
+
+def _opt(x: Any) -> float | None:
+    return None if x is None else float(x)
+
+
+def _nan(x: Any) -> float:
+    return math.nan if x is None else float(x)
+
+
+def _sample(d: dict[str, Any]) -> Sample:
+    """A :class:`Sample` from its saved dict (``None`` for NaN)."""
+    fields: dict[str, Any] = {k: (math.nan if v is None else v) for k, v in d.items()}
+    return Sample(**fields)
 
 
 @dataclass(frozen=True)
@@ -216,6 +233,84 @@ class LiveEstimator:
                 t_prev, i_prev = self._cc_last
                 self.soc_cc -= i_prev * (s.time_s - t_prev) / self.vehicle.battery.ecm.c_t_f
             self._cc_last = (s.time_s, s.current_a)
+
+    # ------------------------------------------------------------------ saved state
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything carried between samples, JSON-safe (NaN as ``None``), to resume from.
+
+        Saved with every batch of a recorded flight (:mod:`app.live.recorder`), so that a
+        restarted server goes on from the last batch rather than from a new SoC_0.
+        """
+        return json_safe(
+            {
+                "version": STATE_VERSION,
+                "vehicle": self.vehicle.name,
+                "online": None if self.online is None else self.online.state_dict(),
+                "warmup_samples": self.warmup_samples,
+                "soc0_given": self.soc0_given,
+                "sample_period_s": self.sample_period_s,
+                "soc0": self.soc0,
+                "soc_cc": self.soc_cc,
+                "mission": None if self.mission is None else mission_to_native(self.mission),
+                "mission_items": self.mission_items,
+                "n_samples": self.n_samples,
+                "n_estimates": self.n_estimates,
+                "last": None if self.last is None else self.last.to_dict(),
+                "pending": [p.to_dict() for p in self._pending],
+                "cc_last": None if self._cc_last is None else list(self._cc_last),
+                "power_now_w": self._power_now_w,
+                "seq_changes": [[t, q] for t, q in self._seq_changes],
+            }
+        )
+
+    @classmethod
+    def from_state(
+        cls,
+        vehicle: VehicleProfile,
+        state: dict[str, Any],
+        *,
+        settings: OnlineSettings | None = None,
+    ) -> LiveEstimator:
+        """The estimator :meth:`state_dict` saved, for ``vehicle`` (of the same name).
+
+        Raises
+        ------
+        ValueError
+            Another version, another vehicle, or a state that does not load.
+        """
+        if state.get("version") != STATE_VERSION:
+            raise ValueError(f"live estimator state version {state.get('version')!r}")
+        if state.get("vehicle") != vehicle.name:
+            raise ValueError(
+                f"live estimator state was saved for {state.get('vehicle')!r}, not {vehicle.name!r}"
+            )
+        est = cls(
+            vehicle,
+            warmup_samples=int(state["warmup_samples"]),
+            soc0=None if state["soc0_given"] is None else float(state["soc0_given"]),
+            settings=settings,
+        )
+        est.sample_period_s = _opt(state["sample_period_s"])
+        est.soc0 = _opt(state["soc0"])
+        est.soc_cc = _nan(state["soc_cc"])
+        est.n_samples = int(state["n_samples"])
+        est.n_estimates = int(state["n_estimates"])
+        est.last = None if state["last"] is None else _sample(state["last"])
+        est._pending = [_sample(p) for p in state["pending"]]
+        cc = state["cc_last"]
+        est._cc_last = None if cc is None else (float(cc[0]), _nan(cc[1]))
+        est._power_now_w = _nan(state["power_now_w"])
+        est._seq_changes = [(float(t), int(q)) for t, q in state["seq_changes"]]
+        if state["online"] is not None:
+            est.online = OnlineEstimator.from_state(vehicle, state["online"])
+        mission = state["mission"]
+        # set_mission rebuilds the time correction from the item changes seen (as live)
+        est.set_mission(
+            None if mission is None else mission_from_native(mission, source="saved state"),
+            int(state["mission_items"]),
+        )
+        return est
 
     # ------------------------------------------------------------------ outputs
 

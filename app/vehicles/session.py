@@ -456,6 +456,10 @@ class VehicleSession:
         Initial SoC instead of SoC(V + R_i I).
     on_estimate, on_sample : callables, optional
         Called on the loop with each estimate (a JSON-ready dict) and each sample fed.
+    resume_state : dict, optional
+        :meth:`state_dict` of a session that stopped (a server restart in flight): the
+        estimator and the vehicle clock go on from it. If the vehicle rebooted since (its
+        clock went back), the estimator starts again from the voltage, as for a new flight.
     """
 
     def __init__(
@@ -471,6 +475,7 @@ class VehicleSession:
         settings: SessionSettings | None = None,
         on_estimate: EstimateCallback | None = None,
         on_sample: SampleCallback | None = None,
+        resume_state: dict[str, Any] | None = None,
     ) -> None:
         if (url is None) == (record is None):
             raise ValueError("a session needs exactly one of a MAVLink url and a record")
@@ -482,7 +487,14 @@ class VehicleSession:
         self.url = url
         self.record = record
         self.replay_speed = replay_speed
+        self.soc0 = soc0
         self.estimator = LiveEstimator(vehicle, soc0=soc0)
+        self._resume_clock: dict[str, Any] | None = None
+        self.resumed = False
+        if resume_state is not None:
+            self.estimator = LiveEstimator.from_state(vehicle, resume_state["estimator"])
+            self._resume_clock = resume_state.get("clock")
+            self.resumed = True
         if mission is not None:
             self.estimator.set_mission(mission, len(mission.items))
         self.on_estimate = on_estimate
@@ -519,6 +531,8 @@ class VehicleSession:
                 rate_hz=self.settings.telemetry_rate_hz,
             )  # fmt: skip
             self._source = link
+            if self._resume_clock is not None:
+                link.assembler.load_clock_state(self._resume_clock)
             await asyncio.to_thread(link.open)
         else:
             assert self.record is not None
@@ -538,6 +552,32 @@ class VehicleSession:
             await asyncio.gather(self._task, return_exceptions=True)
         if isinstance(self._source, MavsdkLink):
             await asyncio.to_thread(self._source.close)
+
+    def state_dict(self) -> dict[str, Any]:
+        """The estimator and the vehicle clock, JSON-safe, for ``resume_state``."""
+        link = self._source
+        clock = link.assembler.clock_state() if isinstance(link, MavsdkLink) else None
+        return {"estimator": self.estimator.state_dict(), "clock": clock}
+
+    def _check_resumed_clock(self) -> None:
+        """After a resume, a vehicle clock that went back is a reboot: a new flight."""
+        link = self._source
+        if not (self.resumed and self._resume_clock is not None and isinstance(link, MavsdkLink)):
+            return
+        saved_resets = int(self._resume_clock.get("resets", 0))
+        self._resume_clock = None  # checked once, on the first sample after the resume
+        if link.assembler.clock.resets > saved_resets:
+            log.warning(
+                "vehicle %s rebooted since its saved state: the estimate starts again",
+                self.vehicle_id,
+            )
+            old = self.estimator
+            fresh = LiveEstimator(self.vehicle, soc0=self.soc0)
+            fresh.set_mission(old.mission, old.mission_items)
+            fresh.n_samples, fresh.n_estimates = old.n_samples, old.n_estimates  # k goes on
+            self.estimator = fresh
+            self._degraded_why = "vehicle rebooted since the saved state: estimate restarted"
+            self._degraded_until = time.monotonic() + 10.0
 
     @property
     def replay_finished(self) -> bool:
@@ -606,6 +646,8 @@ class VehicleSession:
             timeout = max(0.0, min(0.1, target - t))
             batch = await self._bridge.get_batch(timeout)
             now = time.monotonic()
+            if batch and self._resume_clock is not None:
+                self._check_resumed_clock()
             for s in batch:
                 try:
                     self.estimator.feed(s)

@@ -99,6 +99,16 @@ class VehicleClock:
         self.time_s = 0.0
         self.resets = 0
 
+    def state_dict(self) -> dict[str, Any]:
+        """What a restarted server needs to go on with the same session seconds."""
+        return {"time_s": self.time_s, "last_boot_s": self._last_boot_s, "resets": self.resets}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.time_s = float(state["time_s"])
+        last = state["last_boot_s"]
+        self._last_boot_s = None if last is None else float(last)
+        self.resets = int(state["resets"])
+
     def advance(self, boot_s: float) -> float:
         last = self._last_boot_s
         self._last_boot_s = boot_s
@@ -140,6 +150,15 @@ class TelemetryAssembler:
         self._last_v = (0.0, 0.0)
         self._last_power_w = math.nan
         self.messages = 0
+
+    def clock_state(self) -> dict[str, Any]:
+        """The session clock's state, read under the lock MAVSDK's threads take."""
+        with self._lock:
+            return self.clock.state_dict()
+
+    def load_clock_state(self, state: dict[str, Any]) -> None:
+        with self._lock:
+            self.clock.load_state(state)
 
     def on_message(self, name: str, fields: dict[str, Any]) -> Sample | None:
         """Take one decoded message (``MavlinkDirect`` JSON fields); a sample or ``None``."""
