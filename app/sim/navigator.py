@@ -97,8 +97,11 @@ def _path_limit(d: Sequence[float], leg: Leg, nav: NavigationLimits) -> tuple[fl
     return s, a
 
 
-class Navigator:
-    """Flies a tuple of legs step by step (the simulator's integrator; recursive by nature).
+class LegFollower:
+    """What every navigator shares: arming, idle, touchdown, disarm, yaw, the output.
+
+    A subclass flies the legs in :meth:`_fly`, one step of ``dt_s`` in the air; this
+    class runs the ground phases around it and records each step in :meth:`run`.
 
     Parameters
     ----------
@@ -106,10 +109,11 @@ class Navigator:
         From :func:`app.core.mission.legs.plan_legs`.
     nav : NavigationLimits
     dt_s : float
-    start_ned : sequence of 3 floats
-        Start position (home on the ground by default).
+    start_ned, start_vel_ned : sequence of 3 floats
+        Start position (home on the ground by default) and velocity, NED.
     airborne : bool
         Start in the air (a mission uploaded in flight): takeoff legs are skipped.
+    yaw_rad : float
     """
 
     def __init__(
@@ -134,7 +138,6 @@ class Navigator:
         if airborne:
             while self.leg < len(self.legs) and self.legs[self.leg].kind == "takeoff":
                 self.leg += 1
-        self.v_exit = exit_speeds(self.legs, nav, start_ned)
         self.hold_left_s: float | None = None
         self.in_air = airborne
         self.armed = True
@@ -177,22 +180,70 @@ class Navigator:
             arm[k] = self.armed
         return NavChunk(pos, vel, acc, yaw, legi, seq, air, arm)
 
-    # ------------------------------------------------------------------ internals
-
     def _step(self) -> None:
-        dt = self.dt_s
-        self.time_s += dt
+        self.time_s += self.dt_s
         if not self.armed:
             return
-        if self._landed_at is not None:
+        if self._landed_at is not None:  # on the ground after the mission: disarm
             if self.time_s - self._landed_at >= DISARM_AFTER_LAND_S:
                 self.armed = False
             return
-        if not self.in_air:
-            self._idle_left -= dt
+        if not self.in_air:  # armed on the ground before takeoff
+            self._idle_left -= self.dt_s
             if self._idle_left > 0 or not self.legs:
                 return
             self.in_air = True
+        self._fly()
+
+    def _fly(self) -> None:
+        """One step in the air (the subclass's navigation)."""
+        raise NotImplementedError
+
+    def _touchdown(self) -> None:
+        self.in_air = False
+        self._landed_at = self.time_s
+        self.leg = len(self.legs)
+        self.v = [0.0, 0.0, 0.0]
+        self.a = [0.0, 0.0, 0.0]
+        if self.mission_complete_time_s is None:
+            self.mission_complete_time_s = self.time_s
+
+    def _yaw_step(self, dt: float) -> None:
+        sh = math.hypot(self.v[0], self.v[1])
+        if sh < 1.0:
+            return
+        want = math.atan2(self.v[1], self.v[0])
+        err = (want - self.yaw + math.pi) % (2 * math.pi) - math.pi
+        step = max(-YAW_RATE_RAD_S * dt, min(YAW_RATE_RAD_S * dt, err))
+        self.yaw = (self.yaw + step + math.pi) % (2 * math.pi) - math.pi
+
+
+class Navigator(LegFollower):
+    """Flies a tuple of legs step by step, PX4-like (the simulator's integrator; recursive
+    by nature). Parameters as :class:`LegFollower`.
+    """
+
+    def __init__(
+        self,
+        legs: Sequence[Leg],
+        nav: NavigationLimits,
+        dt_s: float,
+        *,
+        start_ned: Sequence[float] = (0.0, 0.0, 0.0),
+        start_vel_ned: Sequence[float] = (0.0, 0.0, 0.0),
+        airborne: bool = False,
+        yaw_rad: float = 0.0,
+    ) -> None:
+        super().__init__(
+            legs, nav, dt_s, start_ned=start_ned, start_vel_ned=start_vel_ned,
+            airborne=airborne, yaw_rad=yaw_rad,
+        )  # fmt: skip
+        self.v_exit = exit_speeds(self.legs, nav, start_ned)
+
+    # ------------------------------------------------------------------ internals
+
+    def _fly(self) -> None:
+        dt = self.dt_s
         target, leg, v_exit = self._target()
         d = [target[i] - self.p[i] for i in range(3)]
         dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
@@ -265,19 +316,3 @@ class Navigator:
         self.leg += 1
         if self.leg >= len(self.legs):
             self.mission_complete_time_s = self.time_s
-
-    def _touchdown(self) -> None:
-        self.in_air = False
-        self._landed_at = self.time_s
-        self.leg = len(self.legs)
-        if self.mission_complete_time_s is None:
-            self.mission_complete_time_s = self.time_s
-
-    def _yaw_step(self, dt: float) -> None:
-        sh = math.hypot(self.v[0], self.v[1])
-        if sh < 1.0:
-            return
-        want = math.atan2(self.v[1], self.v[0])
-        err = (want - self.yaw + math.pi) % (2 * math.pi) - math.pi
-        step = max(-YAW_RATE_RAD_S * dt, min(YAW_RATE_RAD_S * dt, err))
-        self.yaw = (self.yaw + step + math.pi) % (2 * math.pi) - math.pi

@@ -38,12 +38,7 @@ import numpy as np
 
 from app.core.mission.legs import Leg
 from app.core.vehicle import NavigationLimits
-from app.sim.navigator import (
-    ARMED_IDLE_S,
-    DISARM_AFTER_LAND_S,
-    YAW_RATE_RAD_S,
-    NavChunk,
-)
+from app.sim.navigator import LegFollower
 
 _STOP_KINDS = ("takeoff", "land", "hold")
 _STRAIGHT_RAD = math.radians(1.0)
@@ -100,11 +95,12 @@ def stopping_distance_m(
     return s1 + s2 + max(s3, 0.0)
 
 
-class ArduPilotNavigator:
+class ArduPilotNavigator(LegFollower):
     """Flies a tuple of legs step by step, ArduCopter-like (see the module notes).
 
-    Same interface as :class:`app.sim.navigator.Navigator`: ``run(n)``, ``finished``,
-    ``current_seq()``, ``mission_complete_time_s``, ``p``, ``v``, ``yaw``, ``in_air``.
+    Same interface as :class:`app.sim.navigator.Navigator` (both are
+    :class:`~app.sim.navigator.LegFollower`): ``run(n)``, ``finished``, ``current_seq()``,
+    ``mission_complete_time_s``, ``p``, ``v``, ``yaw``, ``in_air``.
     """
 
     def __init__(
@@ -119,26 +115,11 @@ class ArduPilotNavigator:
         yaw_rad: float = 0.0,
         params: ArduPilotParams | None = None,
     ) -> None:
-        self.legs = tuple(legs)
-        self.nav = nav
+        super().__init__(
+            legs, nav, dt_s, start_ned=start_ned, start_vel_ned=start_vel_ned,
+            airborne=airborne, yaw_rad=yaw_rad,
+        )  # fmt: skip
         self.params = params or ArduPilotParams()
-        self.dt_s = dt_s
-        self.p = [float(x) for x in start_ned]
-        self.v = [float(x) for x in start_vel_ned]
-        self.a = [0.0, 0.0, 0.0]
-        self.yaw = yaw_rad
-        self.leg = 0
-        if airborne:
-            while self.leg < len(self.legs) and self.legs[self.leg].kind == "takeoff":
-                self.leg += 1
-        self.in_air = airborne
-        self.armed = True
-        self.time_s = 0.0
-        self._idle_left = 0.0 if airborne else ARMED_IDLE_S
-        self._landed_at: float | None = None
-        self.mission_complete_time_s: float | None = None if self.legs else 0.0
-        self.last_seq = self.legs[0].item_index - 1 if self.legs else -1
-        self.hold_left_s: float | None = None
         self._plan(np.asarray(start_ned, dtype=float))
         # Along-track state of the current leg.
         self._s = 0.0
@@ -237,57 +218,10 @@ class ArduPilotNavigator:
             s, a = 0.0, par.accel_mps2
         return s, a
 
-    # ------------------------------------------------------------------ interface
-
-    @property
-    def finished(self) -> bool:
-        """Landed and disarmed after the mission (nothing more will happen)."""
-        return not self.armed
-
-    def current_seq(self) -> int:
-        """MAVLink sequence number of the current item (PX4 convention: item_index - 1)."""
-        if self.leg < len(self.legs):
-            self.last_seq = self.legs[self.leg].item_index - 1
-        return self.last_seq
-
-    def run(self, n: int) -> NavChunk:
-        """Advance ``n`` steps."""
-        pos = np.empty((n, 3))
-        vel = np.empty((n, 3))
-        acc = np.empty((n, 3))
-        yaw = np.empty(n)
-        legi = np.empty(n, dtype=np.int64)
-        seq = np.empty(n, dtype=np.int64)
-        air = np.empty(n, dtype=bool)
-        arm = np.empty(n, dtype=bool)
-        for k in range(n):
-            self._step()
-            pos[k] = self.p
-            vel[k] = self.v
-            acc[k] = self.a
-            yaw[k] = self.yaw
-            legi[k] = self.leg
-            seq[k] = self.current_seq()
-            air[k] = self.in_air
-            arm[k] = self.armed
-        return NavChunk(pos, vel, acc, yaw, legi, seq, air, arm)
-
     # ------------------------------------------------------------------ stepping
 
-    def _step(self) -> None:
+    def _fly(self) -> None:
         dt = self.dt_s
-        self.time_s += dt
-        if not self.armed:
-            return
-        if self._landed_at is not None:
-            if self.time_s - self._landed_at >= DISARM_AFTER_LAND_S:
-                self.armed = False
-            return
-        if not self.in_air:
-            self._idle_left -= dt
-            if self._idle_left > 0 or not self.legs:
-                return
-            self.in_air = True
         if self.leg >= len(self.legs):
             self._set_motion(np.asarray(self.p), np.zeros(3))  # holding the last target
             return
@@ -456,21 +390,3 @@ class ArduPilotNavigator:
         self._u[self.leg] = u
         self._len[self.leg] = length
         self._vlim[self.leg], self._alim[self.leg] = self._limits(u, self.legs[self.leg])
-
-    def _touchdown(self) -> None:
-        self.in_air = False
-        self._landed_at = self.time_s
-        self.leg = len(self.legs)
-        self.v = [0.0, 0.0, 0.0]
-        self.a = [0.0, 0.0, 0.0]
-        if self.mission_complete_time_s is None:
-            self.mission_complete_time_s = self.time_s
-
-    def _yaw_step(self, dt: float) -> None:
-        sh = math.hypot(self.v[0], self.v[1])
-        if sh < 1.0:
-            return
-        want = math.atan2(self.v[1], self.v[0])
-        err = (want - self.yaw + math.pi) % (2 * math.pi) - math.pi
-        step = max(-YAW_RATE_RAD_S * dt, min(YAW_RATE_RAD_S * dt, err))
-        self.yaw = (self.yaw + step + math.pi) % (2 * math.pi) - math.pi
