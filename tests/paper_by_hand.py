@@ -65,3 +65,26 @@ def hover_time_by_hand(
     bad = np.flatnonzero(~ok)
     first = int(bad[-1]) + 1 if bad.size else 0
     return float(np.trapezoid(C_T_F / i[first:], s[first:]))
+
+
+def soc_after_energy_by_hand(
+    ocv_of_soc: Callable[[ArrayLike], ArrayLike],
+    *,
+    soc_start: float,
+    energy_j: float,
+    power_w: float,
+    n: int = 400_001,
+) -> float:
+    """The SoC after drawing ``energy_j`` at constant ``power_w`` on the same circuit.
+
+    Energy per unit SoC is ``C_T V_b`` (``dE = P dt`` and ``dt = C_T dSoC / I``), so the
+    answer solves ``int_{SoC_f}^{soc_start} C_T V_b(s) ds = energy_j`` (trapezoid on a
+    fine grid, linear between its points).
+    """
+    r = R_I_OHM + R_D_OHM
+    s = np.linspace(soc_start, 0.0, n)
+    voc = np.asarray(ocv_of_soc(s), dtype=float)
+    i = (voc - np.sqrt(voc**2 - 4 * r * power_w)) / (2 * r)
+    per_soc = C_T_F * (voc - i * r)
+    e = np.concatenate([[0.0], np.cumsum(0.5 * (per_soc[1:] + per_soc[:-1]) * -np.diff(s))])
+    return float(np.interp(energy_j, e, s))

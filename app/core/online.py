@@ -47,8 +47,8 @@ from app.core.battery.ekf import EkfNoise, SocEkf, robust_noise
 from app.core.battery.initial import InitialSoc
 from app.core.margin import (
     RecursiveLeastSquares,
+    circuit_flight_time_margin,
     flight_time_margin,
-    hover_time_to_limit_s,
     rls_prediction_std,
 )
 from app.core.mission.timing import MissionTiming
@@ -216,12 +216,21 @@ class Prediction:
         E^_R, Eq. (17).
     mean_power_ahead_w : float
         P_m used in Eqs. (35) and (39): E^_R over the time ahead.
-    soc_final, soc_min, flight_time_margin_s : float
-        Eqs. (37), (36), (39).
-    feasible : bool
+    soc_min : float
+        SoC_min, Eq. (36) (with V_b,min of Eq. (34)).
+    soc_final, flight_time_margin_s, feasible : float, float, bool
+        SoC at the end of the segments and t_m on the battery circuit, as ``evaluate``
+        gives them before take-off (:func:`app.core.margin.circuit_flight_time_margin`:
+        E^_R drawn at P_m, then a hover down to V_b,min or SoC_s); ``feasible``: the
+        segments end within those limits.
     hover_after_s : float
-        Hover time left after the segments, flown on the battery circuit down to V_b,min
-        or SoC_s (:func:`app.core.margin.hover_time_to_limit_s`; 0 when infeasible).
+        The hover time of that margin (0 when infeasible).
+    soc_final_eq37, flight_time_margin_eq39_s : float
+        The paper's Eqs. (37) and (39), reported beside (optimistic from a partly
+        charged pack: the energy per unit SoC falls with the voltage).
+    hover_power_w, v_b_min_v : float
+        The hover power of the margin (subsystem 2 at rest with the current e~_p) and
+        V_b,min of Eq. (34): what a band around this prediction is computed with.
     """
 
     energy_required_j: float
@@ -231,6 +240,10 @@ class Prediction:
     flight_time_margin_s: float
     feasible: bool
     hover_after_s: float
+    soc_final_eq37: float = math.nan
+    flight_time_margin_eq39_s: float = math.nan
+    hover_power_w: float = math.nan
+    v_b_min_v: float = math.nan
 
 
 class OnlineEstimator:
@@ -470,24 +483,25 @@ class OnlineEstimator:
             mean_power_w=p_m,
             alpha=alpha,
         )
-        hover_after = (
-            float(
-                hover_time_to_limit_s(
-                    battery=self.vehicle.battery, settings=self.vehicle.margin,
-                    soc_start=float(m.soc_final), power_w=hover_w, v_b_min_v=float(m.v_b_min_v),
-                )
-            )
-            if bool(m.feasible) and hover_w > 0
-            else 0.0
+        # t_m as evaluate gives it before take-off: the rest drawn through the circuit at
+        # P_m, then a hover to the first limit (ERRATA 8); Eq. (39) beside it.
+        c = circuit_flight_time_margin(
+            battery=self.vehicle.battery, settings=self.vehicle.margin, soc0=self.soc,
+            energy_required_j=max(e_r, 0.0), mean_power_w=p_m,
+            hover_power_w=hover_w if hover_w > 0 else p_m, v_b_min_v=float(m.v_b_min_v),
         )  # fmt: skip
         return Prediction(
-            hover_after_s=hover_after,
+            hover_after_s=float(c.hover_time_s),
             energy_required_j=float(e_r),
             mean_power_ahead_w=float(p_m),
-            soc_final=float(m.soc_final),
+            soc_final=float(c.soc_final),
             soc_min=float(m.soc_min),
-            flight_time_margin_s=float(m.flight_time_margin_s),
-            feasible=bool(m.feasible),
+            flight_time_margin_s=float(c.flight_time_margin_s),
+            feasible=bool(c.feasible),
+            soc_final_eq37=float(m.soc_final),
+            flight_time_margin_eq39_s=float(m.flight_time_margin_s),
+            hover_power_w=hover_w if hover_w > 0 else p_m,
+            v_b_min_v=float(m.v_b_min_v),
         )
 
     # ------------------------------------------------------------------ saved state

@@ -101,7 +101,9 @@ class ReplayTimeline:
     ``energy_*_j`` are E_R still needed from the waypoint to landing: measured
     (``int V I dt``) and predicted (Eq. (17)). ``error_s = (E_R - E^_R) / P_m`` with the
     flight's mean power; ``soc_ekf``/``soc_cc`` the filter and coulomb counting there;
-    ``soc_min``, ``soc_final`` and ``margin_s`` Eqs. (36), (37), (39).
+    ``soc_min`` Eq. (36); ``soc_final`` and ``margin_s`` on the battery circuit, as
+    ``evaluate`` and the live estimate give them (:class:`app.core.online.Prediction`);
+    ``margin_eq39_s`` the paper's Eq. (39) beside them.
     """
 
     time_s: FloatArray
@@ -119,12 +121,13 @@ class ReplayTimeline:
     alpha: FloatArray  # shape (W, 2), NaN without a fit
     time_ratio: FloatArray = field(default_factory=lambda: np.ones(0))
     """Flown / predicted moving time applied to the rest (1: not corrected)."""
+    margin_eq39_s: FloatArray = field(default_factory=lambda: np.ones(0))
 
     def to_rows(self) -> list[dict[str, float | None]]:
         names = [
             "time_s", "mission_seq", "energy_measured_j", "energy_predicted_j", "error_s",
             "e_p_smoothed_w", "soc_ekf", "soc_cc", "soc_min", "soc_final", "margin_s",
-            "mean_power_ahead_w",
+            "margin_eq39_s", "mean_power_ahead_w",
         ]  # fmt: skip
         cols = {n: getattr(self, n) for n in names}
         rows = []
@@ -509,6 +512,7 @@ def replay_flight(
     soc_min = np.array([p.soc_min for p in predictions])
     soc_f = np.array([p.soc_final for p in predictions])
     t_m = np.array([p.flight_time_margin_s for p in predictions])
+    t_m39 = np.array([p.flight_time_margin_eq39_s for p in predictions])
     e_meas = e_meas_all[wp]
     err_s = (e_meas - e_pred) / p_mean
 
@@ -536,6 +540,7 @@ def replay_flight(
             mean_power_ahead_w=p_ahead,
             alpha=alpha_wp,
             time_ratio=ratio_wp,
+            margin_eq39_s=t_m39,
         ),
         traces=ReplayTraces(
             time_s=t,

@@ -31,7 +31,8 @@ Message format (JSON text frame, one object per estimate; ``null`` for unknown n
 ``mean_power_ahead_w``   P_m = E^_R / T_rest (W)
 ``time_ahead_s``         T_rest, mission time still ahead (s)
 ``soc_final``, ``soc_min``, ``soc_s``   Eqs. (37), (36) and the operator's SoC_s
-``flight_time_margin_s``       t_m, Eq. (39) (s; negative = time missing)
+``flight_time_margin_s``       t_m on the battery circuit, as ``evaluate`` (s; negative = time
+                         missing); ``flight_time_margin_eq39_s``: the paper's Eq. (39)
 ``flight_time_margin_band_s``  ``[pessimistic, optimistic]`` (s)
 ``hover_after_s``        hover time left after the mission on the battery circuit (s)
 ``feasible``             SoC_f >= SoC_min for the central estimate (bool)
@@ -57,7 +58,7 @@ from typing import Any
 import numpy as np
 
 from app.core.battery.initial import InitialSoc, initial_soc
-from app.core.margin import flight_time_margin
+from app.core.margin import circuit_flight_time_margin
 from app.core.mission.ahead import MissionAhead
 from app.core.mission.evaluate import _power_band
 from app.core.mission.model import Mission
@@ -374,13 +375,14 @@ class LiveEstimator:
         else:
             lo_w = hi_w = 0.0
         e_band = (e_r + lo_w * t_rest, e_r + hi_w * t_rest)
-        alpha = est.alpha if np.all(np.isfinite(est.alpha)) else None
         if t_rest > 0:
+            # the band's ends on the same circuit as the central t_m (as evaluate does)
             p_hi, p_lo = max(e_band[1] / t_rest, 1e-6), max(e_band[0] / t_rest, 1e-6)
-            band = flight_time_margin(
+            band = circuit_flight_time_margin(
                 battery=v.battery, settings=v.margin, soc0=est.soc,
-                energy_required_j=np.array([e_band[1], e_band[0]]),
-                mean_power_w=np.array([p_hi, p_lo]), alpha=alpha,
+                energy_required_j=np.maximum([e_band[1], e_band[0]], 0.0),
+                mean_power_w=np.array([p_hi, p_lo]), hover_power_w=p.hover_power_w,
+                v_b_min_v=p.v_b_min_v,
             )  # fmt: skip
             tm_band = [float(band.flight_time_margin_s[0]), float(band.flight_time_margin_s[1])]
             pessimistic_ok = bool(band.feasible[0])
@@ -390,8 +392,9 @@ class LiveEstimator:
         if not p.feasible:
             verdict = "NO-GO"
             reason = (
-                f"SoC at mission end {100 * p.soc_final:.1f} % is below SoC_min "
-                f"{100 * p.soc_min:.1f} %: {-p.flight_time_margin_s:.0f} s of flight missing"
+                f"the battery reaches its limit (V_b,min {p.v_b_min_v:.2f} V or SoC_s "
+                f"{100 * v.margin.soc_s:.0f} %) before the mission ends: "
+                f"{-p.flight_time_margin_s:.0f} s of flight missing"
             )
         elif not pessimistic_ok:
             verdict = "CAUTION"
@@ -419,6 +422,7 @@ class LiveEstimator:
             "soc_final": _num(p.soc_final),
             "soc_min": _num(p.soc_min),
             "flight_time_margin_s": _num(p.flight_time_margin_s),
+            "flight_time_margin_eq39_s": _num(p.flight_time_margin_eq39_s),
             "flight_time_margin_band_s": [_num(tm_band[0]), _num(tm_band[1])],
             "hover_after_s": _num(p.hover_after_s),
             "feasible": bool(p.feasible),
@@ -432,7 +436,7 @@ _EMPTY: dict[str, Any] = {
     for k in (
         "soc_ekf", "soc_cc", "e_p_smoothed_w", "power_now_w", "energy_required_j",
         "mean_power_ahead_w", "time_ahead_s", "soc_final", "soc_min",
-        "flight_time_margin_s", "hover_after_s",
+        "flight_time_margin_s", "flight_time_margin_eq39_s", "hover_after_s",
     )
 }  # fmt: skip
 _EMPTY.update(

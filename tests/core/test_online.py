@@ -13,6 +13,7 @@ from tests.paper_by_hand import (
     hover_time_by_hand,
     power_ahead_by_hand,
     power_now_by_hand,
+    soc_after_energy_by_hand,
 )
 
 PAPER = load_vehicle("paper-hexarotor")
@@ -67,25 +68,31 @@ def test_smoothed_error_and_prediction_follow_the_model():
     assert pred.energy_required_j == pytest.approx(expected, rel=1e-9)
     assert pred.mean_power_ahead_w == pytest.approx(expected / 70.0)
     e_t = PAPER.battery.energy_total_j
-    assert pred.soc_final == pytest.approx(est.soc - expected / e_t)  # Eq. (37)
+    assert pred.soc_final_eq37 == pytest.approx(est.soc - expected / e_t)  # Eq. (37)
     # No Eq. (33) fit: V_b,min = V_b,s = 9.6 V, and Eq. (35) at P_m gives V_oc,min.
     ecm = PAPER.battery.ecm
     v_oc_min = 9.6 + pred.mean_power_ahead_w / 9.6 * (ecm.r_i_ohm + ecm.r_d_ohm)
     soc_min = max(0.10, float(PAPER.battery.soc_of_ocv(v_oc_min)))
     assert pred.soc_min == pytest.approx(soc_min)  # Eq. (36)
-    t_m = (pred.soc_final - pred.soc_min) * e_t / pred.mean_power_ahead_w  # Eq. (39)
-    assert pred.flight_time_margin_s == pytest.approx(t_m)
-    assert pred.feasible
-    hover = power_ahead_by_hand(0.0, 0.0, 30.0)  # Table 6 at rest, e_p = 30 W: 297.5385 W
-    linear = (pred.soc_final - pred.soc_min) * e_t / hover  # Eq. (39) at hover power
-    assert 0.8 * linear < pred.hover_after_s < linear  # the circuit pays R I^2 and a lower V
-    # int C_T / I dSoC on a fine grid, from SoC_f down to V_b = 9.6 V or SoC_s = 0.1;
-    # measured 435.04 s against 435.23 s by hand (0.04 %, the app's 2000-point grid).
-    by_hand = hover_time_by_hand(
-        PAPER.battery.ocv_of_soc, soc_start=pred.soc_final, power_w=hover, v_b_min_v=9.6,
-        soc_s=0.10,
+    t_m39 = (pred.soc_final_eq37 - pred.soc_min) * e_t / pred.mean_power_ahead_w  # Eq. (39)
+    assert pred.flight_time_margin_eq39_s == pytest.approx(t_m39)
+    # t_m on the circuit (as evaluate): E^_R drawn at P_m (energy per SoC C_T V_b, not
+    # Eq. (38)'s C_T V_nom), then a hover at Table 6's 297.5385 W (e_p = 30 W) from there
+    # down to V_b = 9.6 V or SoC_s = 0.1. (This filter reads 11.8 V as SoC 1.12, so V_b is
+    # above V_nom here and SoC_f above Eq. (37)'s.)
+    soc_f = soc_after_energy_by_hand(
+        PAPER.battery.ocv_of_soc, soc_start=est.soc, energy_j=expected,
+        power_w=pred.mean_power_ahead_w,
     )  # fmt: skip
+    assert pred.soc_final == pytest.approx(soc_f, abs=2e-4)  # the app's 2000-point grid
+    hover = power_ahead_by_hand(0.0, 0.0, 30.0)
+    assert pred.hover_power_w == pytest.approx(hover, rel=1e-9)
+    by_hand = hover_time_by_hand(
+        PAPER.battery.ocv_of_soc, soc_start=soc_f, power_w=hover, v_b_min_v=9.6, soc_s=0.10
+    )
+    assert pred.feasible
     assert pred.hover_after_s == pytest.approx(by_hand, rel=0.005)
+    assert pred.flight_time_margin_s == pred.hover_after_s
 
 
 def test_a_manual_flight_has_no_energy_ahead_and_uses_hover_power():

@@ -10,7 +10,14 @@ from app.core.power import FuzzySubsystem, PowerModel
 from app.core.record import COLUMNS, FlightRecord
 from app.core.replay import MissionAhead, ReplaySettings, replay_flight
 from app.profiles import load_vehicle
-from tests.paper_by_hand import C_D_F, C_T_F, E_T_J, R_D_OHM, R_I_OHM
+from tests.paper_by_hand import (
+    C_D_F,
+    C_T_F,
+    E_T_J,
+    R_D_OHM,
+    R_I_OHM,
+    soc_after_energy_by_hand,
+)
 
 A_VV, A_VH, B = -30.0, 10.0, 200.0  # P = 200 + 10 v_h - 30 v_v, W
 
@@ -95,26 +102,31 @@ def test_soc_ekf_tracks_coulomb_counting_and_margin_is_finite() -> None:
     # allows at most 12.24 sqrt(0.512 / 0.78) + 0.2 = 10.12 V: the line is refused all flight.
     assert 12.24 * np.sqrt(0.512 / 0.78) + 0.2 < 14.8 - 5.0 * 0.78
     assert np.all(np.isnan(r.timeline.alpha))
-    # t_m by hand, Eqs. (34)-(39), at the first point (no fit) and the last (fit in use).
+    # t_m by hand at the first and the last point: Eqs. (34)-(39) for the paper's figure,
+    # and the circuit (E^_R drawn at P_m, then a hover to V_b,min or SoC_s) for t_m.
     tl = r.timeline
     r_ohm = R_I_OHM + R_D_OHM
     battery = vehicle().battery
     for k in (0, tl.time_s.size - 1):
         p_m = tl.mean_power_ahead_w[k]
-        if np.isfinite(tl.alpha[k, 0]):
-            v_b_min = max(9.6, tl.alpha[k, 0] * 0.78 + tl.alpha[k, 1])  # Eq. (34)
-        else:
-            v_b_min = 9.6
+        v_b_min = 9.6  # Eq. (34) without a fit
         v_oc_min = v_b_min + p_m / v_b_min * r_ohm  # Eq. (35)
         soc_min = max(0.10, float(battery.soc_of_ocv(v_oc_min)))  # Eq. (36)
         soc_f = tl.soc_ekf[k] - tl.energy_predicted_j[k] / E_T_J  # Eq. (37)
         t_m = (soc_f - soc_min) * E_T_J / p_m  # Eq. (39)
         assert tl.soc_min[k] == pytest.approx(soc_min, rel=1e-9)
-        assert tl.margin_s[k] == pytest.approx(t_m, rel=1e-9)
+        assert tl.margin_eq39_s[k] == pytest.approx(t_m, rel=1e-9)
+        soc_c = soc_after_energy_by_hand(
+            battery.ocv_of_soc, soc_start=min(tl.soc_ekf[k], 1.0),
+            energy_j=tl.energy_predicted_j[k], power_w=p_m,
+        )  # fmt: skip
+        if tl.soc_ekf[k] <= 1.0:  # (above 1 the OCV model extrapolates)
+            assert tl.soc_final[k] == pytest.approx(soc_c, abs=2e-4)
     # first point: V_oc,min = 10.83 V, SoC(V_oc,min) = 0.0067, so SoC_s = 0.1 holds; the
-    # margin is the by-hand Eq. (39) above at the filter's SoC there (669.98 s), pinned to
-    # 0.01 s so that a change in the filter's first steps is noticed.
-    assert tl.soc_min[0] == 0.10 and tl.margin_s[0] == pytest.approx(669.98, abs=0.01)
+    # Eq. (39) margin is the by-hand one above at the filter's SoC there (669.98 s), pinned
+    # to 0.01 s so that a change in the filter's first steps is noticed.
+    assert tl.soc_min[0] == 0.10 and tl.margin_eq39_s[0] == pytest.approx(669.98, abs=0.01)
+    assert np.all(np.isfinite(tl.margin_s))
     # last point: V_b,min = V_b,s: V_oc,min = 9.6 + P_m / 9.6 (R_i + R_d) is below the
     # OCV curve's 10-% point, so SoC_s holds
     assert tl.soc_min[-1] == 0.10
