@@ -13,7 +13,9 @@ written.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -270,6 +272,28 @@ OCV_TABLE_POINTS = 4001
 """SoC points of the OCV table used when a discharge has more points than twice this."""
 
 
+_OCV_TABLES: weakref.WeakKeyDictionary[Any, FloatArray] = weakref.WeakKeyDictionary()
+
+
+def _ocv_on_grid(battery: BatteryModel, soc: FloatArray) -> FloatArray:
+    """V_oc(SoC) on a grid of SoCs, through a table of the fuzzy OCV model.
+
+    The model is evaluated once per battery model on OCV_TABLE_POINTS SoCs over [0, 1]
+    (kept while the model lives) and interpolated linearly, a step of 1/4000 of SoC: the
+    circuit margins are then a few array operations per estimate, not thousands of fuzzy
+    evaluations. SoCs outside [0, 1] (a filter reading an unknown pack) use the model.
+    """
+    model = battery.ocv_of_soc
+    if soc.size and (float(soc.min()) < 0.0 or float(soc.max()) > 1.0):
+        return np.asarray(model(soc.ravel()), dtype=float).reshape(soc.shape)
+    table = _OCV_TABLES.get(model)
+    if table is None:
+        table = np.asarray(model(np.linspace(0.0, 1.0, OCV_TABLE_POINTS)), dtype=float)
+        _OCV_TABLES[model] = table
+    grid = np.linspace(0.0, 1.0, OCV_TABLE_POINTS)
+    return np.interp(soc, grid, table)
+
+
 def _discharge_time_curve(
     battery: BatteryModel,
     settings: MarginSettings,
@@ -294,13 +318,7 @@ def _discharge_time_curve(
     frac = np.linspace(1.0, 0.0, n_grid)  # from soc_start down to SoC_s
     span = np.maximum(soc_start - lo, 0.0)
     soc = lo + span[:, None] * frac[None, :]  # (K, G), decreasing along axis 1
-    if soc.size > 2 * OCV_TABLE_POINTS:
-        # Many instances (a band's rows): the fuzzy OCV model once on a fixed table from
-        # SoC_s to full, then linear interpolation (a step of at most 1/4000 of SoC).
-        table = np.linspace(lo, max(1.0, float(soc.max())), OCV_TABLE_POINTS)
-        voc = np.interp(soc, table, np.asarray(battery.ocv_of_soc(table), dtype=float))
-    else:
-        voc = np.asarray(battery.ocv_of_soc(soc.ravel()), dtype=float).reshape(soc.shape)
+    voc = _ocv_on_grid(battery, soc)
     disc = voc * voc - 4.0 * r * power_w[:, None]
     with np.errstate(invalid="ignore"):
         current = (voc - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r)

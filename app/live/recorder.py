@@ -80,11 +80,14 @@ class FlightStore:
                 s.execute(insert(FlightSampleRow), samples)
             if estimates:
                 s.execute(insert(FlightEstimateRow), estimates)
-            row = s.get(FlightRow, flight_id)
-            if row is not None:
-                for key, value in meta.items():
-                    setattr(row, key, value)
-                row.updated_at = datetime.now(UTC)
+            # One UPDATE, without loading the row: its JSON columns (the mission, the last
+            # estimate, the estimator's state) are written, never read back, every second.
+            s.execute(
+                update(FlightRow)
+                .where(FlightRow.id == flight_id)
+                .values(**meta, updated_at=datetime.now(UTC))
+                .execution_options(synchronize_session=False)
+            )
 
     def recover(self, *, stale_after_s: float) -> int:
         """Flights left ``recording`` and not written for ``stale_after_s``: ``interrupted``.
