@@ -60,7 +60,7 @@ import numpy as np
 from app.core.battery.initial import InitialSoc, initial_soc
 from app.core.margin import circuit_flight_time_margin
 from app.core.mission.ahead import MissionAhead
-from app.core.mission.evaluate import _power_band
+from app.core.mission.evaluate import power_band_w
 from app.core.mission.model import Mission
 from app.core.mission.parse import mission_from_native, mission_to_native
 from app.core.mission.timing import MissionTiming
@@ -371,7 +371,7 @@ class LiveEstimator:
         t_rest = float(np.sum(dur if est.timing is None else est.timing.scale(vv, vh, dur)))
         e_r, p_m = p.energy_required_j, p.mean_power_ahead_w
         if t_rest > 0:
-            lo_w, hi_w, _ = _power_band(v, p_m, t_rest)
+            lo_w, hi_w, _ = power_band_w(v, p_m, t_rest)
         else:
             lo_w = hi_w = 0.0
         e_band = (e_r + lo_w * t_rest, e_r + hi_w * t_rest)

@@ -246,10 +246,14 @@ class MissionEvaluation:
         return out
 
 
-def _power_band(
+def power_band_w(
     vehicle: VehicleProfile, mean_power_w: float, mission_time_s: float
 ) -> tuple[float, float, str]:
-    """Offsets (W, low <= 0 <= high) added to every instant's power, and how they were derived."""
+    """Offsets (W, low <= 0 <= high) added to every instant's power, and how they were derived.
+
+    From the power model's held-out validation; the pre-flight band here and the live
+    estimate's band (app.vehicles.estimate) both use it.
+    """
     val = vehicle.power_model.validation or {}
     n = val.get("n_samples", 0) or 0
     bias = float(val.get("bias_w", 0.0) or 0.0)
@@ -370,7 +374,7 @@ def _circuit_margin_band(
     their central values; the sources are independent, so the band's half-widths are the
     root sum of squares of the moves (first-order propagation, each side on its own):
 
-    * ``power``: the power model's held-out error (:func:`_power_band`), one offset on every
+    * ``power``: the power model's held-out error (:func:`power_band_w`), one offset on every
       instant's power, as in Eq. (16): the mission's energy moves by ``dP T``, its mean
       power and the hover power by ``dP``;
     * ``mission_time``: the flight-time model's error (:func:`_time_band`): the mission
@@ -542,7 +546,7 @@ def evaluate_mission(
     battery = vehicle.battery
     e_t = battery.energy_total_j
 
-    lo_w, hi_w, how = _power_band(vehicle, p_m, t_total)
+    lo_w, hi_w, how = power_band_w(vehicle, p_m, t_total)
     t_lo, t_hi, time_note = _time_band(vehicle)
     # The power model's error and the flight-time model's are independent: their parts
     # of the E_R band add in quadrature (each is already a 1.96-sigma half-width).
