@@ -17,9 +17,9 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
-from typing import Any
+from typing import Any, cast
 
-from sqlalchemy import func, insert, or_, select, update
+from sqlalchemy import Table, func, insert, or_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.engine import session_scope
@@ -27,6 +27,9 @@ from app.db.models import FlightEstimateRow, FlightRow, FlightSampleRow
 from app.vehicles.telemetry import Sample
 
 log = logging.getLogger(__name__)
+# Core inserts (executemany on the tables), not the ORM's bulk path: rows only go in.
+_SAMPLES = cast(Table, FlightSampleRow.__table__)
+_ESTIMATES = cast(Table, FlightEstimateRow.__table__)
 
 
 def _num(x: float) -> float | None:
@@ -77,9 +80,9 @@ class FlightStore:
     ) -> None:
         with session_scope(self.sessions) as s:
             if samples:
-                s.execute(insert(FlightSampleRow), samples)
+                s.execute(insert(_SAMPLES), samples)
             if estimates:
-                s.execute(insert(FlightEstimateRow), estimates)
+                s.execute(insert(_ESTIMATES), estimates)
             # One UPDATE, without loading the row: its JSON columns (the mission, the last
             # estimate, the estimator's state) are written, never read back, every second.
             s.execute(
