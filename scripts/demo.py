@@ -3,7 +3,8 @@
 One vehicle flies QGroundControl's sample mission on a full pack and lands with a margin; the
 other flies the 42-waypoint validation mission on a pack at 60 % that loses 15 % rotor
 efficiency two minutes in: it is NO-GO (red) from its first estimates, since 60 % is not
-enough for that mission (the simulated pack reaches its cut-off about 225 s in). Ctrl-C stops everything this script started.
+enough for that mission (the simulated pack reaches its cut-off about 225 s in).
+Ctrl-C stops everything this script started.
 """
 
 from __future__ import annotations
