@@ -87,7 +87,9 @@ def test_a_training_jobs_progress_bar_moves_to_done(page, server):
     moving = [f for f in fractions if 0 < f < 1]
     assert moving, f"the bar never showed a fraction between 0 and 1: {fractions}"
     assert fractions == sorted(fractions), "the bar went backwards"
-    assert fractions[-1] == 1.0
+    # The bar and the state are set in one render but read in two round trips: the last
+    # poll may read the bar just before that render. Read it again now.
+    assert float(page.get_attribute("#job-progress", "data-fraction") or "nan") == 1.0
     width = page.eval_on_selector("#job-progress .bar", "e => e.style.width")
     assert width == "100%"
     # the text names the stored model, and the list shows it
