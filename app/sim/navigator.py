@@ -21,6 +21,7 @@ Model (a kinematic point mass with PX4's cascaded position/velocity loop and lim
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -130,6 +131,7 @@ class LegFollower:
         self.legs = tuple(legs)
         self.nav = nav
         self.dt_s = dt_s
+        self.start_ned = tuple(float(x) for x in start_ned)
         self.p = [float(x) for x in start_ned]
         self.v = [float(x) for x in start_vel_ned]
         self.a = [0.0, 0.0, 0.0]
@@ -223,22 +225,10 @@ class Navigator(LegFollower):
     by nature). Parameters as :class:`LegFollower`.
     """
 
-    def __init__(
-        self,
-        legs: Sequence[Leg],
-        nav: NavigationLimits,
-        dt_s: float,
-        *,
-        start_ned: Sequence[float] = (0.0, 0.0, 0.0),
-        start_vel_ned: Sequence[float] = (0.0, 0.0, 0.0),
-        airborne: bool = False,
-        yaw_rad: float = 0.0,
-    ) -> None:
-        super().__init__(
-            legs, nav, dt_s, start_ned=start_ned, start_vel_ned=start_vel_ned,
-            airborne=airborne, yaw_rad=yaw_rad,
-        )  # fmt: skip
-        self.v_exit = exit_speeds(self.legs, nav, start_ned)
+    @functools.cached_property
+    def v_exit(self) -> list[float]:
+        """Exit speed of each leg (:func:`exit_speeds`, from the start position)."""
+        return exit_speeds(self.legs, self.nav, self.start_ned)
 
     # ------------------------------------------------------------------ internals
 

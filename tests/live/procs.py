@@ -5,6 +5,7 @@ Both run on 127.0.0.1 on free ports and are killed by pid when the test ends.
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import signal
@@ -14,6 +15,7 @@ import time
 from pathlib import Path
 
 import httpx
+import websockets
 
 from tests.servers import free_port as free_tcp_port
 
@@ -99,3 +101,23 @@ def builtin_vehicle_id(client: httpx.Client) -> int:
 
 def loads(frame: str) -> dict:
     return json.loads(frame)
+
+
+async def collect(url: str, until, timeout_s: float, what: str) -> list[dict]:
+    """JSON frames from the WebSocket ``url`` until ``until(messages)`` is true."""
+    out: list[dict] = []
+    async with websockets.connect(url, open_timeout=10) as ws:
+        end = time.monotonic() + timeout_s
+        while not until(out):
+            left = end - time.monotonic()
+            if left <= 0:
+                last = out[-1] if out else None
+                raise AssertionError(
+                    f"timed out after {timeout_s:g} s waiting for {what}; last {last}"
+                )
+            try:
+                frame = await asyncio.wait_for(ws.recv(), left)
+            except TimeoutError:
+                continue
+            out.append(json.loads(frame))
+    return out

@@ -18,7 +18,7 @@ import websockets
 
 from app.core.mission.parse import mission_from_native
 from app.profiles import load_vehicle
-from tests.live.procs import SimProcess, builtin_vehicle_id
+from tests.live.procs import SimProcess, builtin_vehicle_id, collect
 from tests.live_replay import assert_matches_replay, estimate_keys, replay_samples
 from tests.sim_link import free_port as free_udp_port
 from tests.sim_link import run_async
@@ -26,26 +26,6 @@ from tests.sim_link import run_async
 SPEEDUP = 10.0
 CONTRACT_KEYS = {"soc_ekf", "flight_time_margin_s", "energy_required_j", "feasible", "link",
                  "mission_seq", "time_s"}  # fmt: skip
-
-
-async def _collect(url: str, until, timeout_s: float, what: str) -> list[dict]:
-    """JSON frames from ``url`` until ``until(messages)`` is true."""
-    out: list[dict] = []
-    async with websockets.connect(url, open_timeout=10) as ws:
-        end = time.monotonic() + timeout_s
-        while not until(out):
-            left = end - time.monotonic()
-            if left <= 0:
-                last = out[-1] if out else None
-                raise AssertionError(
-                    f"timed out after {timeout_s:g} s waiting for {what}; last {last}"
-                )
-            try:
-                frame = await asyncio.wait_for(ws.recv(), left)
-            except TimeoutError:
-                continue
-            out.append(json.loads(frame))
-    return out
 
 
 @pytest.mark.flaky(reruns=2)  # real processes and UDP timing on a shared machine
@@ -59,7 +39,7 @@ def test_simulator_to_websocket_equals_a_replay_of_what_the_server_recorded(serv
     sim = SimProcess(port, speedup=SPEEDUP, seed=4)
     try:
         msgs = run_async(
-            _collect(
+            collect(
                 f"{server.ws_base}/ws/vehicles/{vid}",
                 lambda m: sum(x["soc_ekf"] is not None for x in m) >= 30
                 and m[-1]["mission_seq"] >= 8,

@@ -14,36 +14,18 @@ correction), it would not.
 
 from __future__ import annotations
 
-import asyncio
-import json
 import signal
 import sqlite3
 import time
 
 import pytest
-import websockets
 
 from app.core.mission.parse import mission_from_native
 from app.profiles import load_vehicle
-from tests.live.procs import ServerProcess, SimProcess, builtin_vehicle_id
+from tests.live.procs import ServerProcess, SimProcess, builtin_vehicle_id, collect
 from tests.live_replay import assert_matches_replay, estimate_keys, replay_samples
 from tests.sim_link import free_port as free_udp_port
 from tests.sim_link import run_async
-
-
-async def _collect(url: str, until, timeout_s: float, what: str) -> list[dict]:
-    out: list[dict] = []
-    async with websockets.connect(url, open_timeout=10) as ws:
-        end = time.monotonic() + timeout_s
-        while not until(out):
-            left = end - time.monotonic()
-            if left <= 0:
-                raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
-            try:
-                out.append(json.loads(await asyncio.wait_for(ws.recv(), left)))
-            except TimeoutError:
-                continue
-    return out
 
 
 def _server(tmp_path, name):
@@ -69,7 +51,7 @@ def test_a_restarted_server_resumes_the_flight_from_its_saved_state(tmp_path, ho
         url = {"url": f"udpin://127.0.0.1:{port}"}
         assert client.post(f"/api/vehicles/{vid}/connect", json=url).status_code == 200
         before = run_async(
-            _collect(
+            collect(
                 f"{first.ws_base}/ws/vehicles/{vid}",
                 lambda m: len(_estimating(m)) >= 10 and m[-1]["mission_items"] > 0, 60,
                 "10 estimates with the mission",
@@ -90,7 +72,7 @@ def test_a_restarted_server_resumes_the_flight_from_its_saved_state(tmp_path, ho
         second = _server(tmp_path, "second")
         client = second.client()
         after = run_async(
-            _collect(
+            collect(
                 f"{second.ws_base}/ws/vehicles/{vid}",
                 lambda m: len(_estimating(m)) >= 8, 30, "8 estimates after the restart",
             )
