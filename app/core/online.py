@@ -58,7 +58,7 @@ FloatArray = NDArray[np.float64]
 MIN_RLS_UPDATES = 10
 RLS_FORGETTING_PERIOD_S = 0.1
 """The period ``OnlineSettings.rls_forgetting`` is given per (the paper's 10 Hz samples)."""
-STATE_VERSION = 2
+STATE_VERSION = 3
 """2: moving averages over seconds of the sample clock (1: over sample counts)."""
 DISAGREEMENT_WINDOW_S = 60.0
 """EKF - coulomb counting is "growing" when it rose over this window ..."""
@@ -539,7 +539,11 @@ class OnlineEstimator:
             "last_current_a": self._last_current_a,
             "soc": self.soc,
             "soc_cc": self.soc_cc,
-            "disagreement": [[t, d] for t, d in self._disagreement],
+            # two flat lists, not pairs: saved every batch, and flat lists are cheap to check
+            "disagreement": {
+                "times": [t for t, _ in self._disagreement],
+                "values": [d for _, d in self._disagreement],
+            },
             "soc_disagreement_growing": self.soc_disagreement_growing,
             "e_p_smoothed_w": self.e_p_smoothed_w,
             "alpha": [None if not math.isfinite(a) else float(a) for a in self.alpha],
@@ -594,7 +598,10 @@ class OnlineEstimator:
         est._last_current_a = None if last_i is None else float(last_i)
         est.soc = float(state["soc"])
         est.soc_cc = float(state["soc_cc"])
-        est._disagreement = deque((float(t), float(d)) for t, d in state["disagreement"])
+        dis = state["disagreement"]
+        est._disagreement = deque(
+            (float(t), float(d)) for t, d in zip(dis["times"], dis["values"], strict=True)
+        )
         est.soc_disagreement_growing = bool(state["soc_disagreement_growing"])
         est.e_p_smoothed_w = float(state["e_p_smoothed_w"])
         est.alpha = np.array(

@@ -40,5 +40,9 @@ def json_safe(obj: Any) -> Any:
     if isinstance(obj, Mapping):
         return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
+        # Fast path for the long float lists of saved estimator states (every second per
+        # live vehicle): a finite sum means every term is finite.
+        if obj and all(type(v) is float for v in obj) and math.isfinite(sum(obj)):
+            return list(obj)
         return [json_safe(v) for v in obj]
     raise TypeError(f"not JSON data: {type(obj).__name__}")

@@ -268,9 +268,7 @@ class MavlinkVehicle:
                 else [int(c * 1000) for c in cells]
             )
             voltages = (cv + [65535] * 10)[:10]
-            energy_hj = int(
-                sum(float(c["power_w"].sum()) for c in sim._chunks) * sim.config.dt_s / 100
-            )
+            energy_hj = int(sim.energy_drawn_j / 100)
             m.battery_status_send(
                 0,
                 mavlink.MAV_BATTERY_FUNCTION_ALL,

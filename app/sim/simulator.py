@@ -200,6 +200,7 @@ class Simulator:
         self._persist_low = 0
         self._applied_cell_faults: set[int] = set()
         self._chunks: list[dict[str, NDArray[Any]]] = []
+        self.energy_drawn_j = 0.0  # electrical energy so far (BATTERY_STATUS reports it)
         self.latest: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ properties
@@ -351,6 +352,7 @@ class Simulator:
             chunk = {k: v[:m] for k, v in chunk.items()}
         self.step_index += m
         self._chunks.append(chunk)
+        self.energy_drawn_j += float(np.sum(chunk["power_w"])) * self.config.dt_s
         self.latest = {k: v[-1] for k, v in chunk.items()}
         self.latest["consumed_ah"] = self.battery.state.consumed_ah
         if end_k is not None:

@@ -139,6 +139,7 @@ class LiveEstimator:
         self.soc0: float | None = None
         self.soc_cc = math.nan
         self.mission: Mission | None = None
+        self._mission_native: dict[str, Any] | None = None
         self.ahead: MissionAhead | None = None
         self.mission_items = 0
         self.n_samples = 0
@@ -155,6 +156,8 @@ class LiveEstimator:
         """The mission the vehicle flies (``None``: predict hover at the current state)."""
         self.mission = mission
         self.mission_items = n_items
+        # saved with the state every batch: converted once
+        self._mission_native = None if mission is None else json_safe(mission_to_native(mission))
         self.ahead = None if mission is None else mission_ahead(mission, self.vehicle)
         if self.online is not None:
             self.online.timing = self._timing()
@@ -243,7 +246,7 @@ class LiveEstimator:
         Saved with every batch of a recorded flight (:mod:`app.live.recorder`), so that a
         restarted server goes on from the last batch rather than from a new SoC_0.
         """
-        return json_safe(
+        state = json_safe(
             {
                 "version": STATE_VERSION,
                 "vehicle": self.vehicle.name,
@@ -253,7 +256,6 @@ class LiveEstimator:
                 "sample_period_s": self.sample_period_s,
                 "soc0": self.soc0,
                 "soc_cc": self.soc_cc,
-                "mission": None if self.mission is None else mission_to_native(self.mission),
                 "mission_items": self.mission_items,
                 "n_samples": self.n_samples,
                 "n_estimates": self.n_estimates,
@@ -264,6 +266,8 @@ class LiveEstimator:
                 "seq_changes": [[t, q] for t, q in self._seq_changes],
             }
         )
+        state["mission"] = self._mission_native  # JSON-safe already (set_mission)
+        return state
 
     @classmethod
     def from_state(

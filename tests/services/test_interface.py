@@ -52,6 +52,11 @@ def test_json_safe_is_the_one_nan_policy() -> None:
         "b": [None, 1.0],
         "c": [2],
     }
+    # the all-float fast path: the same answer, overflow and NaN included
+    assert json_safe([1.0, 2.5]) == [1.0, 2.5]
+    assert json_safe([1e308, 1e308]) == [1e308, 1e308]
+    assert json_safe([1.0, float("nan")]) == [1.0, None]
+    assert json_safe([float("inf"), float("-inf")]) == [None, None]
 
 
 def test_load_json_bytes_limits() -> None:
