@@ -52,7 +52,7 @@ def fleet_main(ports: list[int], max_wall_s: float) -> None:
             now = time.monotonic()
             for v in vehicles:
                 v.tick(now)
-            time.sleep(0.02)  # 50 ticks/s: enough for 10 Hz telemetry, cheap for 50 vehicles
+            time.sleep(0.03)  # ~30 ticks/s: enough for 10 Hz telemetry, cheap for 50 vehicles
     finally:
         for v in vehicles:
             v.close()

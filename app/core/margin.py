@@ -269,6 +269,11 @@ def flight_time_margin(
 
 
 OCV_TABLE_POINTS = 4001
+
+CIRCUIT_GRID_POINTS = 400
+"""SoC grid points of a circuit discharge (:func:`hover_time_to_limit_s`). With the limit
+placed inside its step, 400 points put the end within 0.01 s of a 40 000-point grid
+(``tests/core/test_margin.py``), and a live estimate stays cheap."""
 """SoC points of the OCV table used when a discharge has more points than twice this."""
 
 
@@ -322,12 +327,26 @@ def _discharge_time_curve(
     disc = voc * voc - 4.0 * r * power_w[:, None]
     with np.errstate(invalid="ignore"):
         current = (voc - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r)
-    ok = (disc > 0) & (voc - current * r >= v_b_min_v[:, None])
+    headroom = voc - current * r - v_b_min_v[:, None]  # terminal voltage above V_b,min
+    ok = (disc > 0) & (headroom >= 0)
     alive = np.logical_and.accumulate(ok, axis=1)  # the first failure ends the flight
     rate = np.where(alive, battery.ecm.c_t_f / np.where(current > 0, current, np.inf), 0.0)
     d_soc = span[:, None] / (n_grid - 1)
     both = alive[:, 1:] & alive[:, :-1]
     step = np.where(both, 0.5 * (rate[:, 1:] + rate[:, :-1]), 0.0) * d_soc
+    # The limit falls between the last alive grid point and the first dead one: add the
+    # part of that step flown before the terminal voltage reaches V_b,min (linear in the
+    # headroom; beyond the power the circuit can give, the headroom at its peak, V_oc / 2),
+    # so that a coarse grid places the end within a small part of one step.
+    n_alive = alive.sum(axis=1)
+    cut = (n_alive > 0) & (n_alive < n_grid)
+    if np.any(cut):
+        rows = np.flatnonzero(cut)
+        j = n_alive[rows]  # the first dead point
+        h0 = headroom[rows, j - 1]
+        h1 = np.where(disc[rows, j] > 0, headroom[rows, j], 0.5 * voc[rows, j] - v_b_min_v[rows])
+        frac_cut = np.clip(h0 / np.where(h0 > h1, h0 - h1, np.inf), 0.0, 1.0)
+        step[rows, j - 1] = rate[rows, j - 1] * frac_cut * d_soc[rows, 0]
     t_cum = np.concatenate([np.zeros((soc.shape[0], 1)), np.cumsum(step, axis=1)], axis=1)
     return soc, t_cum
 
@@ -339,7 +358,7 @@ def hover_time_to_limit_s(
     soc_start: ArrayLike,
     power_w: ArrayLike,
     v_b_min_v: ArrayLike,
-    n_grid: int = 2000,
+    n_grid: int = CIRCUIT_GRID_POINTS,
 ) -> FloatArray:
     """Time to draw ``power_w`` from ``soc_start`` until a limit, from the circuit itself.
 
@@ -408,7 +427,7 @@ def circuit_flight_time_margin(
     mean_power_w: ArrayLike,
     hover_power_w: ArrayLike,
     v_b_min_v: ArrayLike,
-    n_grid: int = 2000,
+    n_grid: int = CIRCUIT_GRID_POINTS,
 ) -> CircuitMarginResult:
     """The flight-time margin of Eqs. (37)-(39) with the battery flown on its circuit.
 

@@ -19,7 +19,7 @@ from app.core.mission.parse import mission_to_native
 from app.core.vehicle import VehicleProfile
 from app.db import repositories as repo
 from app.live.hub import Hub
-from app.live.recorder import FlightRecorder, FlightStore, ResumePoint
+from app.live.recorder import BatchWriter, FlightRecorder, FlightStore, ResumePoint
 from app.vehicles.estimate import LinkState
 from app.vehicles.session import SessionSettings, VehicleSession
 from app.vehicles.telemetry import MAX_CLOCK_JUMP_S, Sample
@@ -59,6 +59,8 @@ class LiveManager:
         self.flush_interval_s = flush_interval_s
         self.profile_of = profile_of
         self.resume_stale_s = resume_stale_s
+        # every flight's batch of one moment in one transaction
+        self.writer = None if store is None else BatchWriter(store)
         self.owner = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         self.sessions: dict[str, VehicleSession] = {}
         self.recorders: dict[str, FlightRecorder] = {}
@@ -100,7 +102,7 @@ class LiveManager:
                     )  # fmt: skip
                 recorder = FlightRecorder(
                     self.store, flight_id, flush_interval_s=self.flush_interval_s,
-                    owner=self.owner, state=session.state_dict,
+                    owner=self.owner, state=session.state_dict, writer=self.writer,
                 )  # fmt: skip
                 if resume is not None:
                     recorder.n_samples, recorder.n_estimates = resume.n_samples, resume.n_estimates

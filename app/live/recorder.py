@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any, cast
 
-from sqlalchemy import Table, func, insert, or_, select, update
+from sqlalchemy import Table, bindparam, func, insert, or_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.engine import session_scope
@@ -30,6 +30,7 @@ log = logging.getLogger(__name__)
 # Core inserts (executemany on the tables), not the ORM's bulk path: rows only go in.
 _SAMPLES = cast(Table, FlightSampleRow.__table__)
 _ESTIMATES = cast(Table, FlightEstimateRow.__table__)
+_FLIGHTS = cast(Table, FlightRow.__table__)
 
 
 def _num(x: float) -> float | None:
@@ -78,19 +79,36 @@ class FlightStore:
         estimates: list[dict[str, Any]],
         meta: dict[str, Any],
     ) -> None:
+        self.write_batches([Batch(flight_id, samples, estimates, meta)])
+
+    def write_batches(self, batches: list[Batch]) -> None:
+        """Several flights' batches in one transaction.
+
+        One insert of all their samples, one of all their estimates, and one UPDATE per
+        set of flight columns written.
+        """
+        samples = [r for b in batches for r in b.samples]
+        estimates = [r for b in batches for r in b.estimates]
+        now = datetime.now(UTC)
+        updates: dict[tuple[str, ...], list[dict[str, Any]]] = {}
+        for b in batches:
+            # the flight row without loading it: its JSON columns (the mission, the last
+            # estimate, the estimator's state) are written, never read back, every second
+            values = {**b.meta, "updated_at": now}
+            row = {f"v_{k}": v for k, v in values.items()}  # a bind may not bear a column's name
+            updates.setdefault(tuple(sorted(values)), []).append({"_flight_id": b.flight_id, **row})
         with session_scope(self.sessions) as s:
             if samples:
                 s.execute(insert(_SAMPLES), samples)
             if estimates:
                 s.execute(insert(_ESTIMATES), estimates)
-            # One UPDATE, without loading the row: its JSON columns (the mission, the last
-            # estimate, the estimator's state) are written, never read back, every second.
-            s.execute(
-                update(FlightRow)
-                .where(FlightRow.id == flight_id)
-                .values(**meta, updated_at=datetime.now(UTC))
-                .execution_options(synchronize_session=False)
-            )
+            for keys, rows in updates.items():
+                stmt = (
+                    update(_FLIGHTS)
+                    .where(_FLIGHTS.c.id == bindparam("_flight_id"))
+                    .values({k: bindparam(f"v_{k}") for k in keys})
+                )
+                s.connection().execute(stmt, rows)
 
     def recover(self, *, stale_after_s: float) -> int:
         """Flights left ``recording`` and not written for ``stale_after_s``: ``interrupted``.
@@ -201,6 +219,73 @@ class ResumePoint:
     n_estimates: int
 
 
+@dataclass(frozen=True)
+class Batch:
+    """What one flight's recorder writes in one go: rows and flight-row columns."""
+
+    flight_id: int
+    samples: list[dict[str, Any]]
+    estimates: list[dict[str, Any]]
+    meta: dict[str, Any]
+
+
+class BatchWriter:
+    """Every flight's batches of one moment in one transaction, on a worker thread.
+
+    The recorders flush on the same clock ticks (:meth:`FlightRecorder._loop`), so with
+    many vehicles one transaction per tick goes to the database instead of one per
+    flight. If the combined write fails, each batch is tried alone, so that one flight's
+    bad batch does not hold back the others.
+    """
+
+    def __init__(self, store: FlightStore) -> None:
+        self.store = store
+        self._queue: list[tuple[Batch, asyncio.Future[None]]] = []
+        self._scheduled = False
+        self._tasks: set[asyncio.Task[None]] = set()
+        self.transactions = 0
+
+    async def write(self, batch: Batch) -> None:
+        loop = asyncio.get_running_loop()
+        done: asyncio.Future[None] = loop.create_future()
+        self._queue.append((batch, done))
+        if not self._scheduled:
+            self._scheduled = True
+            # after the callbacks of this tick have queued theirs
+            loop.call_soon(self._start_drain)
+        await done
+
+    def _start_drain(self) -> None:
+        task = asyncio.ensure_future(self._drain())
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def _drain(self) -> None:
+        items, self._queue, self._scheduled = self._queue, [], False
+        if not items:
+            return
+        try:
+            await asyncio.to_thread(self.store.write_batches, [b for b, _ in items])
+            self.transactions += 1
+            outcomes: list[BaseException | None] = [None] * len(items)
+        except Exception:
+            outcomes = []
+            for b, _ in items:
+                try:
+                    await asyncio.to_thread(self.store.write_batches, [b])
+                    self.transactions += 1
+                    outcomes.append(None)
+                except Exception as exc:
+                    outcomes.append(exc)
+        for (_, fut), outcome in zip(items, outcomes, strict=True):
+            if fut.done():  # its recorder was cancelled meanwhile
+                continue
+            if outcome is None:
+                fut.set_result(None)
+            else:
+                fut.set_exception(outcome)
+
+
 class FlightRecorder:
     """Buffers one session's samples and estimates and flushes them in batches."""
 
@@ -212,8 +297,10 @@ class FlightRecorder:
         flush_interval_s: float = 1.0,
         owner: str | None = None,
         state: Callable[[], dict[str, Any]] | None = None,
+        writer: BatchWriter | None = None,
     ):
         self.store = store
+        self.writer = writer
         self.flight_id = flight_id
         self.flush_interval_s = flush_interval_s
         self.owner = owner
@@ -250,8 +337,12 @@ class FlightRecorder:
         self._task = asyncio.create_task(self._loop(), name=f"flight-recorder-{self.flight_id}")
 
     async def _loop(self) -> None:
+        loop = asyncio.get_running_loop()
         while True:
-            await asyncio.sleep(self.flush_interval_s)
+            # on the ticks of the loop clock, so that every recorder's batch of this moment
+            # goes into one transaction (BatchWriter)
+            period = self.flush_interval_s
+            await asyncio.sleep(period - loop.time() % period)
             try:
                 await self.flush()
             except Exception as exc:  # the database may be briefly away: keep the batch
@@ -272,7 +363,11 @@ class FlightRecorder:
                 except Exception:  # never lose a batch for it; the last saved state stands
                     log.exception("flight %d: estimator state not saved", self.flight_id)
             try:
-                await asyncio.to_thread(self.store.write, self.flight_id, samples, estimates, meta)
+                batch = Batch(self.flight_id, samples, estimates, meta)
+                if self.writer is not None:
+                    await self.writer.write(batch)
+                else:
+                    await asyncio.to_thread(self.store.write_batches, [batch])
             except BaseException:
                 # put the batch back in front, to be retried with the next one
                 self._samples = samples + self._samples

@@ -172,20 +172,34 @@ def test_hover_time_on_a_flat_ocv_is_charge_over_the_constant_power_current():
 
 
 def test_hover_time_stops_where_the_terminal_voltage_reaches_v_b_min():
-    # OCV(SoC) = 10 + 2 SoC; at 250 W the terminal voltage V_oc - I R reaches 11 V at a
+    # OCV(SoC) = 10 + 2 SoC; at 250 W the terminal voltage V_oc - I R reaches 10 V at a
     # SoC found by bisection of the same relation; the time is int C_T / I dSoC above it.
     b = linear_battery()
     r = b.ecm.r_i_ohm + b.ecm.r_d_ohm
     s = np.linspace(0.0, 1.0, 200001)
     voc = 10.0 + 2.0 * s
     i = (voc - np.sqrt(voc**2 - 4 * r * 250.0)) / (2 * r)
-    above = (voc - i * r >= 11.0) & (s <= 0.9)
+    above = (voc - i * r >= 10.0) & (s <= 0.9)
     expected = np.trapezoid(b.ecm.c_t_f / i[above], s[above])
     t = hover_time_to_limit_s(
         battery=b, settings=MarginSettings(soc_s=0.0), soc_start=0.9, power_w=250.0,
-        v_b_min_v=11.0, n_grid=20001,
+        v_b_min_v=10.0, n_grid=20001,
     )  # fmt: skip
+    assert 100.0 < expected < 0.9 * b.ecm.c_t_f / i[0]  # the voltage limit ends it first
     assert float(t) == pytest.approx(expected, rel=2e-3)
+    # the default grid places the limit inside its step: as close as the fine grid,
+    # where a grid that stopped at its last point would be off by up to one step
+    v_min = np.linspace(9.2, 10.6, 13)
+    fine, coarse = (
+        hover_time_to_limit_s(
+            battery=b, settings=MarginSettings(soc_s=0.0), soc_start=0.9, power_w=250.0,
+            v_b_min_v=v_min, n_grid=n,
+        )
+        for n in (20001, 400)
+    )  # fmt: skip
+    flown = fine > 0
+    assert flown.sum() >= 8
+    assert np.max(np.abs(coarse[flown] / fine[flown] - 1.0)) < 1e-4
     with pytest.raises(ValueError, match="positive"):
         hover_time_to_limit_s(battery=b, settings=MarginSettings(), soc_start=0.9,
                               power_w=0.0, v_b_min_v=9.6)  # fmt: skip
