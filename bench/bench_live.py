@@ -152,12 +152,18 @@ def run_case(n_vehicles: int, n_clients: int, duration_s: float, redis: bool) ->
             r = client.post("/api/vehicles", json=body)
             r.raise_for_status()
             vids.append(int(r.json()["id"]))
+        connected, refused = [], []
         for k, (vid, port) in enumerate(zip(vids, ports, strict=True)):
             srv = servers[k % len(servers)]
             r = srv.client().post(
                 f"/api/vehicles/{vid}/connect", json={"url": f"udpin://127.0.0.1:{port}"}
             )
+            if r.status_code == 503:  # MAVSDK's links per process (MAX_MAVLINK_LINKS)
+                refused.append(r.json()["message"])
+                continue
             r.raise_for_status()
+            connected.append(vid)
+        vids = connected
         warmup_s = 8.0 + 0.1 * n_vehicles
         fleet = __import__("subprocess").Popen(
             [sys.executable, __file__, "--_fleet", ",".join(map(str, ports)),
@@ -192,6 +198,9 @@ def run_case(n_vehicles: int, n_clients: int, duration_s: float, redis: bool) ->
     lat = np.asarray(latencies) * 1000.0
     return {
         "vehicles": n_vehicles,
+        "connected": len(vids),
+        "refused": len(refused),
+        "refused_why": refused[0] if refused else "",
         "clients": n_clients,
         "processes": len(servers),
         "estimate_hz_min": float(np.min(est_rates)),
@@ -207,7 +216,9 @@ def run_case(n_vehicles: int, n_clients: int, duration_s: float, redis: bool) ->
         "delivery_ms_p99": float(np.percentile([b for _, b in parts], 99)) * 1000 if parts else 0.0,
         "server_cpu": [round(c, 2) for c in cpu],
         "fleet_cpu": round(fleet_cpu, 2),
-        "sustained": bool(min(est_rates) >= 1.8 and min(sample_rates) >= 9.0 and drops == 0),
+        "sustained": bool(
+            not refused and min(est_rates) >= 1.8 and min(sample_rates) >= 9.0 and drops == 0
+        ),
     }
 
 
@@ -249,6 +260,8 @@ def main() -> None:
             f"{n * cost:>10.2f}c",
             flush=True,
         )
+        if r["refused"]:
+            print(f"      {r['refused']} of {n} refused (503): {r['refused_why']}", flush=True)
         print(
             f"      sample-in to estimate p50 {r['estimate_delay_ms_p50']:.0f} ms; estimate to "
             f"client p50 {r['delivery_ms_p50']:.0f} ms, p99 {r['delivery_ms_p99']:.0f} ms; "

@@ -21,7 +21,7 @@ from app.db import repositories as repo
 from app.live.hub import Hub
 from app.live.recorder import BatchWriter, FlightRecorder, FlightStore, ResumePoint
 from app.vehicles.estimate import LinkState
-from app.vehicles.session import SessionSettings, VehicleSession
+from app.vehicles.session import SessionSettings, VehicleSession, check_link_capacity
 from app.vehicles.telemetry import MAX_CLOCK_JUMP_S, Sample
 
 log = logging.getLogger(__name__)
@@ -88,6 +88,9 @@ class LiveManager:
             resume_state=None if resume is None else resume.state,
         )  # fmt: skip
         async with self._lock:
+            # refused before anything is stopped or stored (MAVSDK's links per process)
+            old = self.sessions.get(vid)
+            check_link_capacity(url, freed=int(old is not None and old.url is not None))
             await self._disconnect(vid)
             recorder = None
             if self.store is not None:

@@ -379,7 +379,10 @@ class FlightRecorder:
     async def close(self, state: str = "ended") -> None:
         """Write the last batch; ``state`` ``interrupted`` leaves the flight to resume."""
         if self._task is not None:
-            self._task.cancel()
+            # Not in the middle of a write: a cancelled write may still land in its thread,
+            # and its batch, put back, would then be written twice (UNIQUE (flight_id, k)).
+            async with self._lock:
+                self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await self._task
         self._meta.setdefault("state", state)

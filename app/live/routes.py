@@ -32,8 +32,8 @@ from app.db.models import FlightRow
 from app.live.hub import Hub
 from app.live.manager import LiveManager
 from app.live.recorder import flight_detail, list_flights
-from app.services.errors import InvalidInput, NotFound
-from app.vehicles.session import VehicleLinkError, check_vehicle_url
+from app.services.errors import InvalidInput, NotFound, Unavailable
+from app.vehicles.session import LinkCapacityError, VehicleLinkError, check_vehicle_url
 
 router = APIRouter(tags=["live"])
 ws_router = APIRouter()
@@ -95,6 +95,8 @@ async def connect_vehicle(
         raise InvalidInput(str(exc), location=["body", "url"]) from None
     try:
         await manager.connect(vehicle_id, profile, url, db_vehicle_id=vehicle_id)
+    except LinkCapacityError as exc:
+        raise Unavailable(str(exc)) from None
     except VehicleLinkError as exc:
         raise InvalidInput(str(exc), location=["body", "url"]) from None
     return _status(manager, str(vehicle_id))

@@ -91,6 +91,12 @@ class Conflict(ServiceError):
     status_code = 409
 
 
+class Unavailable(ServiceError):
+    """The server cannot take this now (a capacity limit); another process or later can."""
+
+    status_code = 503
+
+
 def located(exc: Exception, *, source: str) -> InvalidInput:
     """An :class:`InvalidInput` from an adapter's ``ValueError`` that already names a place.
 

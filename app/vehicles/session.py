@@ -82,6 +82,55 @@ class VehicleLinkError(RuntimeError):
     """The vehicle link cannot be opened, or did not answer within the time allowed."""
 
 
+class LinkCapacityError(VehicleLinkError):
+    """This process holds :data:`MAX_MAVLINK_LINKS` MAVSDK links already."""
+
+
+MAX_MAVLINK_LINKS = 32
+"""MAVSDK links one process may hold. MAVSDK gives each connection one of the MAVLink C
+library's ``MAVLINK_COMM_NUM_BUFFERS`` (32) parser channels, for the whole process; the
+33rd connection is given channel 0 of another ("Could not get a MAVLink channel, using
+default 0"), the two interleave their bytes in one parser, packets are lost (bench_live at
+40 vehicles: 7.6 of 10 samples/s reached the estimators) and the process can crash when
+they are destroyed (``double free or corruption``). So a link beyond it is refused, with
+what to do instead: another server process with ``REDIS_URL`` set."""
+
+_links_lock = threading.Lock()
+_links_open = 0
+
+
+def check_link_capacity(url: str, *, freed: int = 0) -> None:
+    """Raise :class:`LinkCapacityError` if no MAVSDK link is left for ``url``.
+
+    ``freed``: links that will be closed first (a vehicle connected again).
+    """
+    if _links_open - freed >= MAX_MAVLINK_LINKS:
+        raise LinkCapacityError(
+            f"cannot open {url}: this server process holds {_links_open} MAVLink links, "
+            f"MAVSDK's limit per process ({MAX_MAVLINK_LINKS} parser channels); "
+            "disconnect a vehicle, or run another server process with REDIS_URL set "
+            "and connect the vehicle there"
+        )
+
+
+def _take_link_slot(url: str) -> None:
+    global _links_open
+    with _links_lock:
+        check_link_capacity(url)
+        _links_open += 1
+
+
+def _give_link_slot() -> None:
+    global _links_open
+    with _links_lock:
+        _links_open = max(0, _links_open - 1)
+
+
+def mavlink_links_open() -> int:
+    """MAVSDK links this process holds now (at most :data:`MAX_MAVLINK_LINKS`)."""
+    return _links_open
+
+
 def check_vehicle_url(url: str, *, allow_all_interfaces: bool = False) -> str:
     """Accept ``udpin://HOST:PORT`` with HOST a loopback address (``0.0.0.0`` if allowed).
 
@@ -246,11 +295,18 @@ class MavsdkLink:
         from mavsdk import ComponentType, Configuration, Mavsdk
 
         route_mavsdk_logging()
-        self._mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        result = self._mav.add_any_connection(self.url)
+        _take_link_slot(self.url)
+        try:
+            mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        except BaseException:
+            _give_link_slot()
+            raise
+        self._mav = mav
+        result = mav.add_any_connection(self.url)
         if getattr(result, "name", "SUCCESS") != "SUCCESS":
-            self._mav.destroy()
+            mav.destroy()
             self._mav = None
+            _give_link_slot()
             raise VehicleLinkError(f"cannot listen on {self.url}: {result.name}")
         self._wait = self._mav.first_autopilot_async(-1.0, self._on_system)
 
@@ -352,6 +408,7 @@ class MavsdkLink:
             self._system.destroy()
         self._mav.destroy()
         self._mav = None
+        _give_link_slot()
 
 
 def record_samples(r: FlightRecord) -> list[Sample]:

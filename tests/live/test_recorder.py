@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import time
 from pathlib import Path
 
 import pytest
@@ -78,3 +79,32 @@ def test_a_bad_batch_fails_alone_and_is_kept(store: FlightStore) -> None:
         assert s.get(FlightRow, good.flight_id).n_samples == 1  # type: ignore[union-attr]
         assert s.get(FlightRow, bad.flight_id).n_samples == 0  # type: ignore[union-attr]
         assert s.scalar(select(func.count()).select_from(FlightSampleRow)) == 1
+
+
+class _SlowStore(FlightStore):
+    def write_batches(self, batches):  # type: ignore[no-untyped-def]
+        time.sleep(0.3)  # a write in progress when the recorder is closed
+        super().write_batches(batches)
+
+
+def test_closing_during_a_write_writes_every_row_once(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'slow.db'}"
+    upgrade(url)
+    store = _SlowStore(make_session_factory(make_engine(url)))
+    fid = store.create(vehicle_id=None, vehicle_name="v", source="test")
+    rec = FlightRecorder(store, fid, flush_interval_s=0.1)
+
+    async def run() -> None:
+        rec.start()
+        for k in range(3):
+            rec.add_sample(k, _sample(0.1 * k))
+        await asyncio.sleep(0.25)  # the loop's first write has begun
+        rec.add_sample(3, _sample(0.3))
+        await rec.close()  # before the fix: the first batch again, refused as a duplicate
+
+    asyncio.run(run())
+    with store.sessions() as s:
+        row = s.get(FlightRow, fid)
+        assert row is not None and row.state == "ended" and row.n_samples == 4
+        ks = s.scalars(select(FlightSampleRow.k).where(FlightSampleRow.flight_id == fid)).all()
+        assert sorted(ks) == [0, 1, 2, 3]
