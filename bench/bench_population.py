@@ -533,6 +533,10 @@ def run_vehicle(vehicle: PopulationVehicle, settings: BenchSettings) -> dict[str
                     "inflight_false_nogo": bool(
                         truth_feasible and np.nanmin(margins_in_flight) < 0
                     ),
+                    # how steady the answer is: GO/NO-GO changes between successive
+                    # waypoints, and the median |change| of t_m from one to the next
+                    "inflight_verdict_changes": _verdict_changes(margins_in_flight),
+                    "inflight_t_m_step_s": _median_step(margins_in_flight),
                     "replay_warnings": rp.get("warnings", []),
                 },
                 "soc": {
@@ -599,6 +603,16 @@ def _pessimistic_go(ev: dict[str, Any]) -> bool:
     """GO on the band's pessimistic edge: the t_m band's low end is >= 0."""
     lo = ev["flight_time_margin_band_s"][0]
     return lo is not None and lo >= 0
+
+
+def _verdict_changes(margins_s: np.ndarray) -> int:
+    go = margins_s[np.isfinite(margins_s)] >= 0
+    return int(np.count_nonzero(go[1:] != go[:-1]))
+
+
+def _median_step(margins_s: np.ndarray) -> float | None:
+    m = margins_s[np.isfinite(margins_s)]
+    return float(np.median(np.abs(np.diff(m)))) if m.size > 1 else None
 
 
 def _rms(x: np.ndarray) -> float | None:
@@ -720,6 +734,15 @@ def summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
         "inflight_t_m_max_abs_error_s": _stats(
             [c["flightmargin"]["inflight_t_m_max_abs_error_s"] for c in cases]
         ),
+        "inflight_verdict_changes": _stats(
+            [c["flightmargin"].get("inflight_verdict_changes") for c in cases]
+        ),
+        "inflight_flights_with_verdict_changes": sum(
+            1 for c in cases if c["flightmargin"].get("inflight_verdict_changes")
+        ),
+        "inflight_t_m_step_s": _stats(
+            [c["flightmargin"].get("inflight_t_m_step_s") for c in cases]
+        ),
     }
     fm = out["methods"]["flightmargin"]
     out["aims"] = {
@@ -820,6 +843,11 @@ def format_table(summary: dict[str, Any]) -> str:
         f"  in-flight t_m vs the true margin, max |error| per flight med/p90/max "
         f"{f3(s['inflight_t_m_max_abs_error_s'], 's')}; false NO-GO in flight: "
         f"{s['inflight_false_nogo']}",
+        f"  in-flight steadiness: GO/NO-GO changes per flight med/p90/max "
+        f"{f3(s['inflight_verdict_changes'], '').strip()} "
+        f"({s['inflight_flights_with_verdict_changes']} of {summary['cases']} flights with any); "
+        f"|t_m step| between waypoints, median per flight, med/p90/max "
+        f"{f3(s['inflight_t_m_step_s'], 's')}",
         "aims: " + ", ".join(f"{k} {'MET' if v else 'missed'}" for k, v in summary["aims"].items()),
     ]
     return "\n".join(lines)

@@ -155,16 +155,22 @@ class OnlineSettings:
     ekf_noise : EkfNoise or None
         Noise model of the EKF; ``None`` for :func:`app.core.battery.ekf.robust_noise` of
         the vehicle's battery.
+    e_p_ahead_s : float
+        Window (s of the sample clock) of the e_p average fed to subsystem 2 for the rest
+        of the mission (:attr:`OnlineState.e_p_ahead_w`); 0: Eq. (15)'s own window.
     """
 
     rls_forgetting: float = 0.999
     rls_smoothing_s: float = 30.0
     rls_max_std_v: float = 0.2
     ekf_noise: EkfNoise | None = None
+    e_p_ahead_s: float = 30.0
 
     def __post_init__(self) -> None:
         if self.rls_smoothing_s < 0:
             raise ValueError("rls_smoothing_s must be >= 0")
+        if not self.e_p_ahead_s >= 0:
+            raise ValueError("e_p_ahead_s must be >= 0")
         if not self.rls_max_std_v > 0:
             raise ValueError("rls_max_std_v must be positive")
 
@@ -181,6 +187,13 @@ class OnlineState:
         Subsystem 1, Eq. (13).
     e_p_smoothed_w : float
         e~_p, Eq. (15).
+    e_p_ahead_w : float
+        The e_p that subsystem 2 (Eq. (16)) is given for the segments ahead: its average
+        over :attr:`OnlineSettings.e_p_ahead_s`. Beyond the paper, which leaves Eq. (15)'s
+        window j open: that e_p is applied to minutes of flight ahead, and over a few
+        seconds it is mostly the manoeuvre just flown (arriving at a waypoint, turning,
+        climbing), which does not persist; 5 s swung t_m by +-100 s between waypoints and
+        the verdict between GO and NO-GO (``docs/accuracy.md``).
     alpha : ndarray, shape (2,)
         ``[alpha_1, alpha_2]`` of Eq. (33) in use, NaN while there is none.
     soc_std : float
@@ -200,6 +213,7 @@ class OnlineState:
     power_now_w: float
     e_p_smoothed_w: float
     alpha: FloatArray
+    e_p_ahead_w: float = float("nan")
     soc_std: float = float("nan")
     soc_cc: float = float("nan")
     soc_disagreement_growing: bool = False
@@ -295,6 +309,8 @@ class OnlineEstimator:
         self.soc_disagreement_growing = False
         # Eq. (15)'s window j at the training period, in seconds of the sample clock.
         self._ep_mean = TrailingMean(model.maf_window * model.sample_period_s)
+        ahead_s = s.e_p_ahead_s if s.e_p_ahead_s > 0 else model.maf_window * model.sample_period_s
+        self._ep_ahead = TrailingMean(ahead_s)
         # rls_smoothing_s = 0: raw samples (a window shorter than any sample period).
         rls_window_s = s.rls_smoothing_s if s.rls_smoothing_s > 0 else 2 * TrailingMean.EDGE_S
         self._thrust_mean = TrailingMean(rls_window_s)
@@ -308,6 +324,7 @@ class OnlineEstimator:
         self._prior = None if prior is None else np.asarray(prior, dtype=float)
         self.soc = soc_start
         self.e_p_smoothed_w = 0.0
+        self.e_p_ahead_w = 0.0
         self.alpha = np.full(2, np.nan)
         # Mission time corrected in flight (app.core.mission.timing); None: as predicted.
         self.timing = timing
@@ -372,7 +389,9 @@ class OnlineEstimator:
             self._track_disagreement(float(time_s))
         p_now = float(self.vehicle.power_model.power_now_w([v_v_mps], [v_h_mps])[0])
         t = float(time_s)
-        self.e_p_smoothed_w = self._ep_mean.push(t, float(power_w) - p_now)  # Eqs. (14)-(15)
+        e_p = float(power_w) - p_now  # Eq. (14)
+        self.e_p_smoothed_w = self._ep_mean.push(t, e_p)  # Eq. (15)
+        self.e_p_ahead_w = self._ep_ahead.push(t, e_p)
 
         if np.isfinite(thrust) and np.isfinite(voltage_v):
             thrust_s = self._thrust_mean.push(t, float(thrust))
@@ -409,6 +428,7 @@ class OnlineEstimator:
             soc=self.soc,
             power_now_w=p_now,
             e_p_smoothed_w=self.e_p_smoothed_w,
+            e_p_ahead_w=self.e_p_ahead_w,
             alpha=self.alpha.copy(),
             soc_std=self.soc_std,
             soc_cc=self.soc_cc,
@@ -466,11 +486,11 @@ class OnlineEstimator:
         else:
             if self.timing is not None:  # the moving segments ahead at the pace flown so far
                 t = self.timing.scale(np.ravel(v_v_mps), np.ravel(v_h_mps), t)
-            e_r = model.energy_required_j(v_v_mps, v_h_mps, t, self.e_p_smoothed_w)
+            e_r = model.energy_required_j(v_v_mps, v_h_mps, t, self.e_p_ahead_w)
         rest = float(np.sum(t))
         # Subsystem 2 at hover with the current e~_p: P_m of a manual flight and the power
         # of the hover after the segments; evaluated once.
-        hover_w = float(model.power_ahead_w([0.0], [0.0], self.e_p_smoothed_w)[0])
+        hover_w = float(model.power_ahead_w([0.0], [0.0], self.e_p_ahead_w)[0])
         if fallback_power_w is None:
             fallback_power_w = hover_w
         p_m = e_r / rest if rest > 0 and e_r > 0 else fallback_power_w
@@ -522,6 +542,7 @@ class OnlineEstimator:
                 "rls_smoothing_s": self.settings.rls_smoothing_s,
                 "rls_max_std_v": self.settings.rls_max_std_v,
                 "ekf_noise": _noise_dict(self._ekf.noise),
+                "e_p_ahead_s": self.settings.e_p_ahead_s,
             },
             "ekf": self._ekf.state_dict(),
             "e_p_mean": self._ep_mean.state_dict(),
@@ -546,6 +567,8 @@ class OnlineEstimator:
             },
             "soc_disagreement_growing": self.soc_disagreement_growing,
             "e_p_smoothed_w": self.e_p_smoothed_w,
+            "e_p_ahead": self._ep_ahead.state_dict(),
+            "e_p_ahead_w": self.e_p_ahead_w,
             "alpha": [None if not math.isfinite(a) else float(a) for a in self.alpha],
         }
 
@@ -573,6 +596,7 @@ class OnlineEstimator:
             rls_smoothing_s=float(st["rls_smoothing_s"]),
             rls_max_std_v=float(st["rls_max_std_v"]),
             ekf_noise=EkfNoise(**st["ekf_noise"]),
+            e_p_ahead_s=float(st["e_p_ahead_s"]),
         )
         est = cls(
             vehicle,
@@ -604,6 +628,8 @@ class OnlineEstimator:
         )
         est.soc_disagreement_growing = bool(state["soc_disagreement_growing"])
         est.e_p_smoothed_w = float(state["e_p_smoothed_w"])
+        est._ep_ahead = TrailingMean.from_state(state["e_p_ahead"])
+        est.e_p_ahead_w = float(state["e_p_ahead_w"])
         est.alpha = np.array(
             [np.nan if a is None else float(a) for a in state["alpha"]], dtype=float
         )

@@ -441,9 +441,10 @@ def replay_flight(
     is_wp[wp] = True
     to_end: EnergyToEnd | None = None
     if mission is None and wp.size * t.size > DIRECT_ENERGY_LIMIT:
-        # the online e~_p (Eqs. (14)-(15)) vectorised, only to place the grid
+        # the online e_p ahead (OnlineState.e_p_ahead_w) vectorised, only to place the grid
         model = vehicle.power_model
-        window = max(1, round(model.maf_window * model.sample_period_s / dt))
+        ahead_s = online.settings.e_p_ahead_s or model.maf_window * model.sample_period_s
+        window = max(1, round(ahead_s / dt))
         e_s = moving_average(power - model.power_now_w(v_v, v_h), window)[wp]
         to_end = EnergyToEnd.build(
             model, v_v[:-1], v_h[:-1], seg_dt, wp, (float(e_s.min()), float(e_s.max()))
@@ -466,7 +467,7 @@ def replay_flight(
             alpha_wp[len(predictions)] = state.alpha
             e_r = None
             if to_end is not None:
-                e_r = to_end.energy_j(len(predictions), state.e_p_smoothed_w)
+                e_r = to_end.energy_j(len(predictions), state.e_p_ahead_w)
             if e_r is not None:
                 rest = [float(t[-1] - t[k])]
                 predictions.append(online.predict([0.0], [0.0], rest, energy_required_j=e_r))

@@ -418,6 +418,7 @@ class LiveEstimator:
             "soc_ekf": _num(est.soc),
             "soc_cc": _num(self.soc_cc),
             "e_p_smoothed_w": _num(est.e_p_smoothed_w),
+            "e_p_ahead_w": _num(est.e_p_ahead_w),
             "power_now_w": _num(self._power_now_w),
             "energy_required_j": _num(e_r),
             "energy_required_band_j": [_num(e_band[0]), _num(e_band[1])],
@@ -438,7 +439,7 @@ class LiveEstimator:
 _EMPTY: dict[str, Any] = {
     k: None
     for k in (
-        "soc_ekf", "soc_cc", "e_p_smoothed_w", "power_now_w", "energy_required_j",
+        "soc_ekf", "soc_cc", "e_p_smoothed_w", "e_p_ahead_w", "power_now_w", "energy_required_j",
         "mean_power_ahead_w", "time_ahead_s", "soc_final", "soc_min",
         "flight_time_margin_s", "flight_time_margin_eq39_s", "hover_after_s",
     )

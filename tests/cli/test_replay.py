@@ -32,7 +32,8 @@ def test_trained_on_first_part_replayed_on_rest(tmp_path: Path, capsys) -> None:
     assert 0 < out["mean_abs_error_s"] <= out["max_abs_error_s"] < 20.0
     assert abs(out["flight_time_s"] - 40.1) < 0.05
     _assert_summary_is_the_timeline(out, load_log_argument(f"{MECH}@70:"))
-    # Measured max 17.03 s, mean 9.06 s: 42 % of the 40.1 s, far from the paper's 2 %; the
+    # Measured max 17.03 s, mean 9.26 s (9.06 s with e_p ahead averaged over Eq. (15)'s 5 s;
+    # 30 s reacts later to the failure): 42 % of the 40.1 s, far from the paper's 2 %; the
     # stretch after 70 s is the failure and the landing, outside what 0-70 s trained on.
     # With the end-of-flight split and w2 = 0.5 (before held-out validation) the same
     # command gave 11.59 s / 5.93 s; one flight cut in 4 blocks now selects M1 = M2 = 2
@@ -40,7 +41,7 @@ def test_trained_on_first_part_replayed_on_rest(tmp_path: Path, capsys) -> None:
     # way; bench/bench_power_heldout.py judges on simulated flights of two vehicles.
     # Seeded PSO and FCM: the figures are reproducible, so they are pinned.
     assert out["max_abs_error_s"] == pytest.approx(17.03, abs=0.1)
-    assert out["mean_abs_error_s"] == pytest.approx(9.06, abs=0.1)
+    assert out["mean_abs_error_s"] == pytest.approx(9.26, abs=0.1)
     # Waypoints every 5 s from take-off over the 40.1 s airborne span: 0, 5, ..., 40 s.
     assert len(out["timeline"]) == int(out["flight_time_s"] // 5) + 1 == 9
     assert sum(out["histogram"]["counts"]) == 9

@@ -84,7 +84,7 @@ def test_smoothed_error_and_prediction_follow_the_model():
         PAPER.battery.ocv_of_soc, soc_start=est.soc, energy_j=expected,
         power_w=pred.mean_power_ahead_w,
     )  # fmt: skip
-    assert pred.soc_final == pytest.approx(soc_f, abs=2e-4)  # the app's 2000-point grid
+    assert pred.soc_final == pytest.approx(soc_f, abs=2e-4)  # the app's 400-point grid
     hover = power_ahead_by_hand(0.0, 0.0, 30.0)
     assert pred.hover_power_w == pytest.approx(hover, rel=1e-9)
     by_hand = hover_time_by_hand(
@@ -93,6 +93,40 @@ def test_smoothed_error_and_prediction_follow_the_model():
     assert pred.feasible
     assert pred.hover_after_s == pytest.approx(by_hand, rel=0.005)
     assert pred.flight_time_margin_s == pred.hover_after_s
+
+
+def test_subsystem_2_is_given_the_persistent_error_not_the_last_manoeuvre():
+    # e_p ahead (OnlineSettings.e_p_ahead_s, 30 s) beside Eq. (15)'s 5 s e~_p: a 5 s burst
+    # of +120 W (a climb out of a waypoint) moves the first fully and the second by its
+    # share of the window; an offset that persists (a failing rotor) is taken whole by both.
+    hover = power_now_by_hand(0.0, 0.0)
+    est = OnlineEstimator(PAPER, sample_period_s=0.1, soc0=0.8)
+    window = PAPER.power_model.maf_window * PAPER.power_model.sample_period_s
+    assert window == pytest.approx(5.0)
+
+    def fly(t0_s: float, seconds: float, extra_w: float):
+        for k in range(round(seconds / 0.1)):
+            state = est.update(
+                time_s=t0_s + 0.1 * k, v_v_mps=0.0, v_h_mps=0.0, power_w=hover + extra_w,
+                voltage_v=11.8, current_a=(hover + extra_w) / 11.8, thrust=0.55,
+                battery_valid=k % 5 == 0,
+            )  # fmt: skip
+        return state
+
+    fly(0.0, 60.0, 0.0)
+    burst = fly(60.0, 5.0, 120.0)
+    assert burst.e_p_smoothed_w == pytest.approx(120.0, rel=0.03)
+    assert burst.e_p_ahead_w == pytest.approx(120.0 * 5.0 / 30.0, rel=0.05)
+    # and the prediction ahead takes e_p ahead (Eq. (16) at 20 W, not 120 W)
+    pred = est.predict([0.0], [5.0], [60.0])
+    assert pred.energy_required_j == pytest.approx(
+        60.0 * power_ahead_by_hand(0.0, 5.0, est.e_p_ahead_w), rel=1e-9
+    )
+    persistent = fly(65.0, 40.0, 50.0)
+    assert persistent.e_p_smoothed_w == pytest.approx(50.0, rel=1e-6)
+    assert persistent.e_p_ahead_w == pytest.approx(50.0, rel=1e-6)
+    with pytest.raises(ValueError, match="e_p_ahead_s"):
+        OnlineSettings(e_p_ahead_s=-1.0)
 
 
 def test_a_manual_flight_has_no_energy_ahead_and_uses_hover_power():
