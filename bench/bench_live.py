@@ -1,7 +1,7 @@
 """Live monitoring capacity and latency: N simulated vehicles at 10 Hz, 100 dashboard clients.
 
 Run: python bench/bench_live.py [--vehicles 10,25,50] [--clients 100] [--duration-s 20]
-                                [--redis | --redis-only]
+                                [--redis | --redis-only] [--router]
 
 Everything is real and on 127.0.0.1: a server process (uvicorn, SQLite, flights recorded),
 a simulator process flying N validation-mission vehicles in real time (one MAVLink system
@@ -20,6 +20,9 @@ this process holding the WebSocket clients (90 % on ``/ws/vehicles/{id}`` round-
   and the sustained count is reported against it.
 * ``--redis``: two server processes and a redis-server; vehicles alternate between A and
   B, all clients connect to B, so half the estimates cross Redis.
+* ``--router``: every vehicle sends to one port and is connected as
+  ``udpin://127.0.0.1:PORT?sysid=N`` (as behind a MAVLink router): one MAVSDK instance and
+  link per server process instead of one per vehicle (MAVSDK allows 32 links per process).
 """
 
 from __future__ import annotations
@@ -120,7 +123,9 @@ async def _clients(ws_base: str, vids: list[int], n: int, duration_s: float, war
     return latencies, parts, per_vehicle, degraded_drops
 
 
-def run_case(n_vehicles: int, n_clients: int, duration_s: float, redis: bool) -> dict:
+def run_case(
+    n_vehicles: int, n_clients: int, duration_s: float, redis: bool, router: bool = False
+) -> dict:
     from tests.live.procs import ServerProcess
     from tests.servers import start_redis
     from tests.sim_link import free_port as free_udp_port
@@ -141,7 +146,9 @@ def run_case(n_vehicles: int, n_clients: int, duration_s: float, redis: bool) ->
             servers[1].wait_ready()
         client = servers[0].client()
         base = next(r for r in client.get("/api/vehicles").json() if r["name"] == "paper-hexarotor")
-        ports = [free_udp_port() for _ in range(n_vehicles)]
+        # --router: a process's vehicles on one port, told apart by system id (one link)
+        shared = [free_udp_port() for _ in servers]
+        ports = [shared[k % len(servers)] if router else free_udp_port() for k in range(n_vehicles)]
         vids = []
         for k in range(n_vehicles):
             body = {
@@ -155,9 +162,8 @@ def run_case(n_vehicles: int, n_clients: int, duration_s: float, redis: bool) ->
         connected, refused = [], []
         for k, (vid, port) in enumerate(zip(vids, ports, strict=True)):
             srv = servers[k % len(servers)]
-            r = srv.client().post(
-                f"/api/vehicles/{vid}/connect", json={"url": f"udpin://127.0.0.1:{port}"}
-            )
+            url = f"udpin://127.0.0.1:{port}" + (f"?sysid={1 + k % 250}" if router else "")
+            r = srv.client().post(f"/api/vehicles/{vid}/connect", json={"url": url})
             if r.status_code == 503:  # MAVSDK's links per process (MAX_MAVLINK_LINKS)
                 refused.append(r.json()["message"])
                 continue
@@ -203,6 +209,7 @@ def run_case(n_vehicles: int, n_clients: int, duration_s: float, redis: bool) ->
         "refused_why": refused[0] if refused else "",
         "clients": n_clients,
         "processes": len(servers),
+        "router": router,
         "estimate_hz_min": float(np.min(est_rates)),
         "estimate_hz_median": float(np.median(est_rates)),
         "sample_hz_min": float(np.min(sample_rates)),
@@ -229,6 +236,10 @@ def main() -> None:
     p.add_argument("--duration-s", type=float, default=20.0)
     p.add_argument("--redis", action="store_true", help="also two processes over Redis")
     p.add_argument("--redis-only", action="store_true", help="only two processes over Redis")
+    p.add_argument(
+        "--router", action="store_true",
+        help="all vehicles on one port, by system id (as behind a MAVLink router)",
+    )  # fmt: skip
     p.add_argument("--_fleet", help=argparse.SUPPRESS)
     p.add_argument("--_max-wall-s", type=float, default=120.0, help=argparse.SUPPRESS)
     args = p.parse_args()
@@ -250,7 +261,7 @@ def main() -> None:
         f"{'server CPU':>11} {'sustained':>9} {'vs baseline':>11}"
     )
     for n, redis in cases:
-        r = run_case(n, args.clients, args.duration_s, redis)
+        r = run_case(n, args.clients, args.duration_s, redis, args.router)
         print(
             f"{r['processes']:>5} {n:>4} {r['clients']:>7} "
             f"{r['estimate_hz_min']:>7.2f}/{r['estimate_hz_median']:<7.2f} "

@@ -102,8 +102,12 @@ _links_open = 0
 def check_link_capacity(url: str, *, freed: int = 0) -> None:
     """Raise :class:`LinkCapacityError` if no MAVSDK link is left for ``url``.
 
-    ``freed``: links that will be closed first (a vehicle connected again).
+    ``freed``: links that will be closed first (a vehicle connected again). A URL shared
+    by system id (:func:`split_system_id`) that is open already needs no new link.
     """
+    base, system_id = split_system_id(url)
+    if system_id is not None and base in _shared:
+        return
     if _links_open - freed >= MAX_MAVLINK_LINKS:
         raise LinkCapacityError(
             f"cannot open {url}: this server process holds {_links_open} MAVLink links, "
@@ -131,6 +135,26 @@ def mavlink_links_open() -> int:
     return _links_open
 
 
+def split_system_id(url: str) -> tuple[str, int | None]:
+    """``udpin://HOST:PORT?sysid=N`` -> (``udpin://HOST:PORT``, N); without it, ``None``.
+
+    With a system id, the vehicle shares its URL with others of other ids (behind a
+    MAVLink router): one MAVSDK instance and one link for all of them.
+
+    Raises
+    ------
+    ValueError
+        A query other than ``sysid=N`` with N in 1..255.
+    """
+    base, sep, query = url.partition("?")
+    if not sep:
+        return url, None
+    key, _, value = query.partition("=")
+    if key != "sysid" or not value.isdigit() or not 1 <= int(value) <= 255:
+        raise ValueError(f"URL {url!r}: the only option is ?sysid=N, N in 1..255")
+    return base, int(value)
+
+
 def check_vehicle_url(url: str, *, allow_all_interfaces: bool = False) -> str:
     """Accept ``udpin://HOST:PORT`` with HOST a loopback address (``0.0.0.0`` if allowed).
 
@@ -142,7 +166,8 @@ def check_vehicle_url(url: str, *, allow_all_interfaces: bool = False) -> str:
     ValueError
         Any other scheme, host or port, saying what is accepted.
     """
-    scheme, sep, rest = url.partition("://")
+    base, _ = split_system_id(url)
+    scheme, sep, rest = base.partition("://")
     host, _, port = rest.rpartition(":")
     if not sep or scheme != "udpin" or not host or not port.isdigit():
         raise ValueError(f"URL {url!r}: expected udpin://127.0.0.1:PORT")
@@ -250,6 +275,89 @@ class SessionSettings:
                 raise ValueError(f"{name} must be positive, got {value!r}")
 
 
+class _SharedConnection:
+    """One MAVSDK instance for a URL that vehicles of distinct system ids share.
+
+    Behind a MAVLink router every vehicle arrives on one port; MAVSDK tells them apart by
+    system id, and the whole fleet then costs one link (:data:`MAX_MAVLINK_LINKS`) and one
+    set of MAVSDK threads. :func:`_acquire_shared` / :func:`_release_shared` count its
+    users; the last one destroys it.
+    """
+
+    def __init__(self, url: str, mav: Any) -> None:
+        self.url = url
+        self.mav = mav
+        self.users = 0
+        self._lock = threading.Lock()
+        self._waiters: dict[int, Callable[[Any], None]] = {}
+        self._new_system = mav.subscribe_on_new_system(lambda _ud: self._match())
+
+    def wait_for(self, system_id: int, callback: Callable[[Any], None]) -> None:
+        """``callback(system)`` once, on a MAVSDK or this thread, when ``system_id`` is seen."""
+        with self._lock:
+            if system_id in self._waiters:
+                raise VehicleLinkError(f"system {system_id} on {self.url} is watched already")
+            self._waiters[system_id] = callback
+        self._match()
+
+    def cancel(self, system_id: int) -> None:
+        with self._lock:
+            self._waiters.pop(system_id, None)
+
+    def _match(self) -> None:
+        with self._lock:
+            if not self._waiters:
+                return
+            found = []
+            for system in self.mav.get_systems():
+                callback = self._waiters.pop(system.get_system_id(), None)
+                if callback is not None:
+                    found.append((callback, system))
+        for callback, system in found:
+            callback(system)
+
+    def destroy(self) -> None:
+        self.mav.unsubscribe_on_new_system(self._new_system)
+        self.mav.destroy()
+
+
+_shared_lock = threading.Lock()
+_shared: dict[str, _SharedConnection] = {}
+
+
+def _acquire_shared(url: str) -> _SharedConnection:
+    from mavsdk import ComponentType, Configuration, Mavsdk
+
+    with _shared_lock:
+        conn = _shared.get(url)
+        if conn is None:
+            _take_link_slot(url)
+            try:
+                mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+            except BaseException:
+                _give_link_slot()
+                raise
+            result = mav.add_any_connection(url)
+            if getattr(result, "name", "SUCCESS") != "SUCCESS":
+                mav.destroy()
+                _give_link_slot()
+                raise VehicleLinkError(f"cannot listen on {url}: {result.name}")
+            conn = _SharedConnection(url, mav)
+            _shared[url] = conn
+        conn.users += 1
+        return conn
+
+
+def _release_shared(conn: _SharedConnection) -> None:
+    with _shared_lock:
+        conn.users -= 1
+        if conn.users > 0:
+            return
+        del _shared[conn.url]
+    conn.destroy()
+    _give_link_slot()
+
+
 class MavsdkLink:
     """MAVSDK for one vehicle; callbacks on MAVSDK threads, events posted to the loop.
 
@@ -267,6 +375,9 @@ class MavsdkLink:
         rate_hz: float,
     ) -> None:
         self.url = url
+        # a system id: the URL is shared with other vehicles (one MAVSDK instance)
+        self.listen_url, self.system_id = split_system_id(url)
+        self._shared: _SharedConnection | None = None
         self.loop = loop
         self.bridge = bridge
         self.on_event = on_event
@@ -295,6 +406,16 @@ class MavsdkLink:
         from mavsdk import ComponentType, Configuration, Mavsdk
 
         route_mavsdk_logging()
+        if self.system_id is not None:
+            conn = _acquire_shared(self.listen_url)
+            self._shared = conn
+            try:
+                conn.wait_for(self.system_id, self._on_system)
+            except BaseException:
+                self._shared = None
+                _release_shared(conn)
+                raise
+            return
         _take_link_slot(self.url)
         try:
             mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
@@ -393,7 +514,11 @@ class MavsdkLink:
             self._closed = True
             done = self._download_done
         self.bridge.close()
-        if self._mav is None:
+        shared = self._shared
+        if shared is not None:
+            assert self.system_id is not None
+            shared.cancel(self.system_id)
+        elif self._mav is None:
             return
         if self._wait is not None:
             self._mav.cancel_first_autopilot(self._wait)  # returns once the callback cannot run
@@ -406,6 +531,10 @@ class MavsdkLink:
                 plugin.destroy()
         if self._system is not None:
             self._system.destroy()
+        if shared is not None:
+            self._shared = None
+            _release_shared(shared)
+            return
         self._mav.destroy()
         self._mav = None
         _give_link_slot()

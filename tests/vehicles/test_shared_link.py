@@ -1,0 +1,93 @@
+"""Vehicles behind one port (a MAVLink router): one MAVSDK link, told apart by system id.
+
+Two simulated vehicles, system ids 1 and 2, send to the same UDP port; two sessions listen
+on ``udpin://127.0.0.1:PORT?sysid=1`` and ``?sysid=2``. Each must get its own vehicle's
+telemetry and mission (the estimates equal a replay of what each one fed), and the pair
+must cost one link of :data:`app.vehicles.session.MAX_MAVLINK_LINKS`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import pytest
+
+from app.profiles import load_vehicle
+from app.vehicles import session as session_mod
+from app.vehicles.session import VehicleSession, check_vehicle_url, split_system_id
+from tests.live_replay import assert_matches_replay, estimate_keys, replay_samples
+from tests.sim_link import VehicleRunner, free_port, run_async, validation_vehicle
+
+VEHICLE = load_vehicle("paper-hexarotor")
+
+
+async def _wait(pred, timeout_s, what):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return
+        await asyncio.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
+
+
+def test_the_system_id_in_the_url():
+    assert split_system_id("udpin://127.0.0.1:14550") == ("udpin://127.0.0.1:14550", None)
+    assert split_system_id("udpin://127.0.0.1:14550?sysid=7") == ("udpin://127.0.0.1:14550", 7)
+    assert check_vehicle_url("udpin://127.0.0.1:14550?sysid=7").endswith("?sysid=7")
+    for bad in ("?sysid=0", "?sysid=256", "?sysid=x", "?port=3"):
+        with pytest.raises(ValueError, match="sysid=N"):
+            check_vehicle_url("udpin://127.0.0.1:14550" + bad)
+
+
+def test_two_vehicles_on_one_port_each_get_their_own_estimate():
+    port = free_port()
+    base_links = session_mod.mavlink_links_open()
+
+    async def main():
+        # different missions' timing: seed and speed differ, so the two records differ
+        vehicles = [
+            validation_vehicle(port, sysid=1, seed=11, speedup=8.0),
+            validation_vehicle(port, sysid=2, seed=12, speedup=10.0),
+        ]
+        out = {}
+        sessions = {}
+        for sysid in (1, 2):
+            est, samples = [], []
+            out[sysid] = (est, samples)
+            sessions[sysid] = VehicleSession(
+                str(sysid), VEHICLE, url=f"udpin://127.0.0.1:{port}?sysid={sysid}",
+                on_estimate=est.append, on_sample=lambda k, s, samples=samples: samples.append(s),
+            )  # fmt: skip
+        with VehicleRunner(vehicles):
+            for s in sessions.values():
+                await s.start()
+            links_while = session_mod.mavlink_links_open()
+            for sysid, s in sessions.items():
+                await _wait(lambda s=s: s.estimator.mission_items, 20, f"mission of {sysid}")
+                await _wait(lambda sysid=sysid: len(out[sysid][1]) >= 60, 30, "60 samples")
+            await asyncio.sleep(1.0)
+            for s in sessions.values():
+                await s.stop()
+        return sessions, out, links_while, vehicles
+
+    sessions, out, links_while, vehicles = run_async(asyncio.wait_for(main(), 120))
+    assert links_while == base_links + 1  # one link for both
+    assert session_mod.mavlink_links_open() == base_links  # released with the last user
+    first = {}
+    for sysid, s in sessions.items():
+        est, samples = out[sysid]
+        assert s.estimator.mission_items == 50
+        live = [m for m in est if m["soc_ekf"] is not None]
+        assert len(live) >= 5
+        expected = replay_samples(
+            [x.to_dict() for x in samples], VEHICLE, soc0=s.estimator.soc0,
+            sample_period_s=s.estimator.sample_period_s, mission=s.estimator.mission,
+            at=estimate_keys(live),
+        )  # fmt: skip
+        assert assert_matches_replay(live, expected) == len(live)
+        first[sysid] = [(x.time_s, x.v_h_mps, x.voltage_v) for x in samples[:40]]
+    # each session saw its own vehicle: their telemetry differs (other seeds and speeds)
+    assert first[1] != first[2]
+    for sysid, veh in zip((1, 2), vehicles, strict=True):
+        assert veh.sysid == sysid
