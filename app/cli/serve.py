@@ -53,5 +53,8 @@ def run(args: argparse.Namespace) -> int:
         port=args.port,
         log_level=args.log_level,
         proxy_headers=False,
+        # Live estimates are small JSON frames sent to every dashboard: deflating each one
+        # for each client cost more CPU than the estimators (bench/bench_live.py).
+        ws_per_message_deflate=False,
     )
     return 0

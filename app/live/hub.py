@@ -47,6 +47,13 @@ class Subscriber:
         self._queue.append(text)
         self._ready.set()
 
+    def pop_nowait(self) -> str | None:
+        """The oldest queued message, or ``None`` if there is none (never waits)."""
+        if not self._queue:
+            return None
+        self.delivered += 1
+        return self._queue.popleft()
+
     async def get(self) -> str:
         while not self._queue:
             self._ready.clear()

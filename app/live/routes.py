@@ -206,6 +206,9 @@ async def _stream(websocket: WebSocket, vehicle_id: str | None) -> None:
                     getter.cancel()
                     break
                 await websocket.send_text(getter.result())
+                # what queued meanwhile goes out without another wait
+                while not reader.done() and (text := sub.pop_nowait()) is not None:
+                    await websocket.send_text(text)
         finally:
             reader.cancel()
             with contextlib.suppress(BaseException):

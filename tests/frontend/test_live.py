@@ -30,7 +30,13 @@ SIMS = [  # (name, extra sim arguments)
 
 
 def _shown(page, selector: str) -> dict:
-    """What one card or banner shows, read in one go so it belongs to one estimate."""
+    """What one card or banner shows, read in one go so it belongs to one estimate.
+
+    Empty until the element is on the page (a card appears with its vehicle's first
+    estimate), so that waiting for it is not a failure.
+    """
+    if page.query_selector(selector) is None:
+        return {"seq": None, "level": None, "soc": "", "margin": ""}
     return page.eval_on_selector(
         selector,
         """(el) => ({
@@ -68,6 +74,9 @@ def test_fleet_and_vehicle_views_show_live_soc_and_margin(page, server):
     for name, _ in SIMS[1:]:
         keep = ("battery_id", "power_model_id", "margin", "navigation", "mass_kg", "rotors")
         r = api.post("/api/vehicles", json={"name": name, **{k: builtin[k] for k in keep}})
+        if r.status_code == 409:  # a rerun: the first attempt made it
+            ids.append(server.vehicle_id(name))
+            continue
         assert r.status_code == 201, r.text
         ids.append(r.json()["id"])
     frames: list[dict] = []

@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 class ServerProcess:
-    """``uvicorn --factory app.api.app:create_app`` with the given environment."""
+    """``flightmargin serve`` (uvicorn) with the given environment."""
 
     def __init__(self, env: dict[str, str], log_path: Path) -> None:
         self.port = free_tcp_port()
@@ -33,8 +33,8 @@ class ServerProcess:
         full_env = {**os.environ, **env, "PYTHONUNBUFFERED": "1"}
         self._log = open(log_path, "wb")  # closed in stop()
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "uvicorn", "--factory", "app.api.app:create_app",
-             "--host", "127.0.0.1", "--port", str(self.port), "--log-level", "warning"],
+            [sys.executable, "-m", "app", "serve", "--host", "127.0.0.1",
+             "--port", str(self.port), "--log-level", "warning"],
             cwd=ROOT, env=full_env, stdout=self._log, stderr=subprocess.STDOUT,
         )  # fmt: skip
 
