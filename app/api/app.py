@@ -10,6 +10,7 @@ and starts the job runner. ``uvicorn --factory app.api.app:create_app`` and
 
 from __future__ import annotations
 
+import gc
 import logging
 from collections.abc import AsyncIterator
 from contextlib import AsyncExitStack, asynccontextmanager
@@ -85,8 +86,13 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         async with AsyncExitStack() as stack:
             for hook in LIFESPAN_HOOKS:
                 await stack.enter_async_context(hook(app))
+            # What start-up made (modules, models, profiles) lives as long as the process:
+            # out of the collector's way, a full collection no longer walks it, which
+            # stalled the event loop for hundreds of ms under live load (bench_live p99).
+            gc.freeze()
             yield
     finally:
+        gc.unfreeze()  # collectable again (tests start many apps in one process)
         await run_in_threadpool(runner.shutdown)
         engine.dispose()
         app.state.settings = None
