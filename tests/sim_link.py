@@ -81,6 +81,16 @@ def wait_for(pred, timeout_s: float = 10.0):
     return pred()
 
 
+async def wait_until(pred, timeout_s: float, what: str) -> None:
+    """Await until ``pred()`` is truthy; fail saying ``what`` was awaited after ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return
+        await asyncio.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
+
+
 def run_async(coro):
     """``asyncio.run(coro)`` in a thread of its own.
 

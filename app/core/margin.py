@@ -269,12 +269,12 @@ def flight_time_margin(
 
 
 OCV_TABLE_POINTS = 4001
+"""SoC points of the OCV table used when a discharge has more points than twice this."""
 
 CIRCUIT_GRID_POINTS = 400
 """SoC grid points of a circuit discharge (:func:`hover_time_to_limit_s`). With the limit
-placed inside its step, 400 points put the end within 0.01 s of a 40 000-point grid
+placed inside its step, 400 points give the time within 1e-4 of a 20 001-point grid
 (``tests/core/test_margin.py``), and a live estimate stays cheap."""
-"""SoC points of the OCV table used when a discharge has more points than twice this."""
 
 
 _OCV_TABLES: weakref.WeakKeyDictionary[Any, FloatArray] = weakref.WeakKeyDictionary()

@@ -59,7 +59,8 @@ MIN_RLS_UPDATES = 10
 RLS_FORGETTING_PERIOD_S = 0.1
 """The period ``OnlineSettings.rls_forgetting`` is given per (the paper's 10 Hz samples)."""
 STATE_VERSION = 3
-"""2: moving averages over seconds of the sample clock (1: over sample counts)."""
+"""3: with e_p ahead, the disagreement window as flat lists; 2: moving averages over
+seconds of the sample clock (1: over sample counts)."""
 DISAGREEMENT_WINDOW_S = 60.0
 """EKF - coulomb counting is "growing" when it rose over this window ..."""
 DISAGREEMENT_GROWTH = 0.01
@@ -193,7 +194,7 @@ class OnlineState:
         window j open: that e_p is applied to minutes of flight ahead, and over a few
         seconds it is mostly the manoeuvre just flown (arriving at a waypoint, turning,
         climbing), which does not persist; 5 s swung t_m by +-100 s between waypoints and
-        the verdict between GO and NO-GO (``docs/accuracy.md``).
+        the verdict between GO and NO-GO (``docs/population-bench.md``).
     alpha : ndarray, shape (2,)
         ``[alpha_1, alpha_2]`` of Eq. (33) in use, NaN while there is none.
     soc_std : float
@@ -309,8 +310,7 @@ class OnlineEstimator:
         self.soc_disagreement_growing = False
         # Eq. (15)'s window j at the training period, in seconds of the sample clock.
         self._ep_mean = TrailingMean(model.maf_window * model.sample_period_s)
-        ahead_s = s.e_p_ahead_s if s.e_p_ahead_s > 0 else model.maf_window * model.sample_period_s
-        self._ep_ahead = TrailingMean(ahead_s)
+        self._ep_ahead = TrailingMean(s.e_p_ahead_s or self._ep_mean.window_s)
         # rls_smoothing_s = 0: raw samples (a window shorter than any sample period).
         rls_window_s = s.rls_smoothing_s if s.rls_smoothing_s > 0 else 2 * TrailingMean.EDGE_S
         self._thrust_mean = TrailingMean(rls_window_s)
@@ -457,6 +457,11 @@ class OnlineEstimator:
         v_at_max = float(theta[0]) * delta_max + float(theta[1])
         bound = v_now * math.sqrt(d_now / delta_max) + self.settings.rls_max_std_v
         return v_at_max <= bound
+
+    @property
+    def e_p_ahead_window_s(self) -> float:
+        """The window of :attr:`OnlineState.e_p_ahead_w` (s of the sample clock)."""
+        return self._ep_ahead.window_s
 
     def observe_mission_item(self, time_s: float, item_index: int) -> None:
         """The vehicle is flying to mission item ``item_index`` (``source_index``) now."""

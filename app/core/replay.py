@@ -443,8 +443,7 @@ def replay_flight(
     if mission is None and wp.size * t.size > DIRECT_ENERGY_LIMIT:
         # the online e_p ahead (OnlineState.e_p_ahead_w) vectorised, only to place the grid
         model = vehicle.power_model
-        ahead_s = online.settings.e_p_ahead_s or model.maf_window * model.sample_period_s
-        window = max(1, round(ahead_s / dt))
+        window = max(1, round(online.e_p_ahead_window_s / dt))
         e_s = moving_average(power - model.power_now_w(v_v, v_h), window)[wp]
         to_end = EnergyToEnd.build(
             model, v_v[:-1], v_h[:-1], seg_dt, wp, (float(e_s.min()), float(e_s.max()))

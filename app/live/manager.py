@@ -15,7 +15,6 @@ from typing import Any
 from fastapi import FastAPI
 from starlette.concurrency import run_in_threadpool
 
-from app.core.mission.parse import mission_to_native
 from app.core.vehicle import VehicleProfile
 from app.db import repositories as repo
 from app.live.hub import Hub
@@ -138,9 +137,7 @@ class LiveManager:
                 rec.set_meta(soc0=est.soc0, sample_period_s=est.sample_period_s)
             if est.mission is not mission_seen[0]:
                 mission_seen[0] = est.mission
-                rec.set_meta(
-                    mission=None if est.mission is None else mission_to_native(est.mission)
-                )
+                rec.set_meta(mission=est.mission_native)
             rec.add_estimate(msg)
 
         return on_estimate

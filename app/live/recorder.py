@@ -72,15 +72,6 @@ class FlightStore:
             s.flush()
             return int(row.id)
 
-    def write(
-        self,
-        flight_id: int,
-        samples: list[dict[str, Any]],
-        estimates: list[dict[str, Any]],
-        meta: dict[str, Any],
-    ) -> None:
-        self.write_batches([Batch(flight_id, samples, estimates, meta)])
-
     def write_batches(self, batches: list[Batch]) -> None:
         """Several flights' batches in one transaction.
 
@@ -300,7 +291,7 @@ class FlightRecorder:
         writer: BatchWriter | None = None,
     ):
         self.store = store
-        self.writer = writer
+        self.writer = writer or BatchWriter(store)  # alone, a writer of its own
         self.flight_id = flight_id
         self.flush_interval_s = flush_interval_s
         self.owner = owner
@@ -363,11 +354,7 @@ class FlightRecorder:
                 except Exception:  # never lose a batch for it; the last saved state stands
                     log.exception("flight %d: estimator state not saved", self.flight_id)
             try:
-                batch = Batch(self.flight_id, samples, estimates, meta)
-                if self.writer is not None:
-                    await self.writer.write(batch)
-                else:
-                    await asyncio.to_thread(self.store.write_batches, [batch])
+                await self.writer.write(Batch(self.flight_id, samples, estimates, meta))
             except BaseException:
                 # put the batch back in front, to be retried with the next one
                 self._samples = samples + self._samples

@@ -139,7 +139,7 @@ class LiveEstimator:
         self.soc0: float | None = None
         self.soc_cc = math.nan
         self.mission: Mission | None = None
-        self._mission_native: dict[str, Any] | None = None
+        self.mission_native: dict[str, Any] | None = None  # the mission, JSON-safe
         self.ahead: MissionAhead | None = None
         self.mission_items = 0
         self.n_samples = 0
@@ -157,7 +157,7 @@ class LiveEstimator:
         self.mission = mission
         self.mission_items = n_items
         # saved with the state every batch: converted once
-        self._mission_native = None if mission is None else json_safe(mission_to_native(mission))
+        self.mission_native = None if mission is None else json_safe(mission_to_native(mission))
         self.ahead = None if mission is None else mission_ahead(mission, self.vehicle)
         if self.online is not None:
             self.online.timing = self._timing()
@@ -266,7 +266,7 @@ class LiveEstimator:
                 "seq_changes": [[t, q] for t, q in self._seq_changes],
             }
         )
-        state["mission"] = self._mission_native  # JSON-safe already (set_mission)
+        state["mission"] = self.mission_native  # JSON-safe already (set_mission)
         return state
 
     @classmethod

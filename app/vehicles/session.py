@@ -290,19 +290,24 @@ class _SharedConnection:
         self.users = 0
         self._lock = threading.Lock()
         self._waiters: dict[int, Callable[[Any], None]] = {}
+        self._claimed: set[int] = set()  # system ids a session holds (waiting or attached)
         self._new_system = mav.subscribe_on_new_system(lambda _ud: self._match())
 
     def wait_for(self, system_id: int, callback: Callable[[Any], None]) -> None:
         """``callback(system)`` once, on a MAVSDK or this thread, when ``system_id`` is seen."""
         with self._lock:
-            if system_id in self._waiters:
-                raise VehicleLinkError(f"system {system_id} on {self.url} is watched already")
+            if system_id in self._claimed:
+                raise VehicleLinkError(
+                    f"system {system_id} on {self.url} is another vehicle's session already"
+                )
+            self._claimed.add(system_id)
             self._waiters[system_id] = callback
         self._match()
 
     def cancel(self, system_id: int) -> None:
         with self._lock:
             self._waiters.pop(system_id, None)
+            self._claimed.discard(system_id)
 
     def _match(self) -> None:
         with self._lock:
@@ -318,31 +323,42 @@ class _SharedConnection:
 
     def destroy(self) -> None:
         self.mav.unsubscribe_on_new_system(self._new_system)
-        self.mav.destroy()
+        _close_mavsdk(self.mav)
 
 
 _shared_lock = threading.Lock()
 _shared: dict[str, _SharedConnection] = {}
 
 
-def _acquire_shared(url: str) -> _SharedConnection:
+def _open_mavsdk(url: str) -> Any:
+    """A ground-station MAVSDK instance listening on ``url``, holding one link slot."""
     from mavsdk import ComponentType, Configuration, Mavsdk
 
+    _take_link_slot(url)
+    mav = None
+    try:
+        mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        result = mav.add_any_connection(url)
+        if getattr(result, "name", "SUCCESS") != "SUCCESS":
+            raise VehicleLinkError(f"cannot listen on {url}: {result.name}")
+    except BaseException:
+        if mav is not None:
+            mav.destroy()
+        _give_link_slot()
+        raise
+    return mav
+
+
+def _close_mavsdk(mav: Any) -> None:
+    mav.destroy()
+    _give_link_slot()
+
+
+def _acquire_shared(url: str) -> _SharedConnection:
     with _shared_lock:
         conn = _shared.get(url)
         if conn is None:
-            _take_link_slot(url)
-            try:
-                mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-            except BaseException:
-                _give_link_slot()
-                raise
-            result = mav.add_any_connection(url)
-            if getattr(result, "name", "SUCCESS") != "SUCCESS":
-                mav.destroy()
-                _give_link_slot()
-                raise VehicleLinkError(f"cannot listen on {url}: {result.name}")
-            conn = _SharedConnection(url, mav)
+            conn = _SharedConnection(url, _open_mavsdk(url))
             _shared[url] = conn
         conn.users += 1
         return conn
@@ -355,7 +371,6 @@ def _release_shared(conn: _SharedConnection) -> None:
             return
         del _shared[conn.url]
     conn.destroy()
-    _give_link_slot()
 
 
 class MavsdkLink:
@@ -403,8 +418,6 @@ class MavsdkLink:
 
     def open(self) -> None:
         """Listen on the URL and wait for the autopilot without blocking (thread-safe)."""
-        from mavsdk import ComponentType, Configuration, Mavsdk
-
         route_mavsdk_logging()
         if self.system_id is not None:
             conn = _acquire_shared(self.listen_url)
@@ -416,19 +429,7 @@ class MavsdkLink:
                 _release_shared(conn)
                 raise
             return
-        _take_link_slot(self.url)
-        try:
-            mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        except BaseException:
-            _give_link_slot()
-            raise
-        self._mav = mav
-        result = mav.add_any_connection(self.url)
-        if getattr(result, "name", "SUCCESS") != "SUCCESS":
-            mav.destroy()
-            self._mav = None
-            _give_link_slot()
-            raise VehicleLinkError(f"cannot listen on {self.url}: {result.name}")
+        self._mav = _open_mavsdk(self.url)
         self._wait = self._mav.first_autopilot_async(-1.0, self._on_system)
 
     def _on_system(self, system: Any) -> None:
@@ -535,9 +536,8 @@ class MavsdkLink:
             self._shared = None
             _release_shared(shared)
             return
-        self._mav.destroy()
+        _close_mavsdk(self._mav)
         self._mav = None
-        _give_link_slot()
 
 
 def record_samples(r: FlightRecord) -> list[Sample]:

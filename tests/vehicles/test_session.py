@@ -15,19 +15,16 @@ import pytest
 from app.profiles import load_vehicle
 from app.vehicles.session import SessionSettings, VehicleSession, check_vehicle_url
 from tests.live_replay import assert_matches_replay, estimate_keys, replay_samples
-from tests.sim_link import VehicleRunner, free_port, run_async, validation_vehicle
+from tests.sim_link import (
+    VehicleRunner,
+    free_port,
+    run_async,
+    validation_vehicle,
+    wait_until,
+)
 
 SPEEDUP = 10.0
 VEHICLE = load_vehicle("paper-hexarotor")
-
-
-async def _wait(pred, timeout_s, what):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return
-        await asyncio.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
 
 
 def _run(coro):
@@ -46,8 +43,8 @@ def test_live_estimates_equal_a_replay_of_the_samples_fed():
         with VehicleRunner([veh]):
             t0 = time.monotonic()
             await session.start()
-            await _wait(lambda: session.estimator.mission_items, 15, "the mission download")
-            await _wait(lambda: len(samples) >= 60, 20, "60 telemetry samples")
+            await wait_until(lambda: session.estimator.mission_items, 15, "the mission download")
+            await wait_until(lambda: len(samples) >= 60, 20, "60 telemetry samples")
             await asyncio.sleep(2.0)
             wall = time.monotonic() - t0
             await session.stop()
@@ -96,18 +93,18 @@ def test_link_loss_is_stale_within_3_s_and_the_estimate_resumes():
         runner = VehicleRunner([validation_vehicle(port, speedup=SPEEDUP)])
         runner.__enter__()
         await session.start()
-        await _wait(lambda: session.estimator.online is not None, 20, "the first estimates")
+        await wait_until(lambda: session.estimator.online is not None, 20, "the first estimates")
         await asyncio.sleep(1.0)
         runner.__exit__(None, None, None)  # the vehicle is gone: socket closed, no ticks
         killed = time.monotonic()
-        await _wait(lambda: session.link == "stale", 3.0, "the link to be marked stale")
+        await wait_until(lambda: session.link == "stale", 3.0, "the link to be marked stale")
         stale_after = time.monotonic() - killed
-        await _wait(lambda: estimates[-1]["link"] == "stale", 1.0, "a stale estimate")
+        await wait_until(lambda: estimates[-1]["link"] == "stale", 1.0, "a stale estimate")
         stale_msg = estimates[-1]
         n_before = session.estimator.n_samples
         with VehicleRunner([validation_vehicle(port, seed=3, speedup=SPEEDUP)]):
             back = time.monotonic()
-            await _wait(
+            await wait_until(
                 lambda: session.link == "live" and session.estimator.n_samples > n_before + 10,
                 15, "the estimate to resume",
             )  # fmt: skip
@@ -149,9 +146,11 @@ def test_a_telemetry_dropout_is_predicted_through_and_marked_degraded():
                 times = [m["time_s"] for m in estimates if m["time_s"] is not None]
                 return any(b - a >= 10.0 for a, b in itertools.pairwise(times))
 
-            await _wait(bridged, 20, "samples after the dropout")
+            await wait_until(bridged, 20, "samples after the dropout")
             n = session.estimator.n_samples
-            await _wait(lambda: session.estimator.n_samples > n + 10, 10, "samples after the gap")
+            await wait_until(
+                lambda: session.estimator.n_samples > n + 10, 10, "samples after the gap"
+            )
             await asyncio.sleep(1.0)
         await session.stop()
         return estimates
@@ -186,7 +185,7 @@ def test_replaying_a_recorded_flight_at_accelerated_time():
         )  # fmt: skip
         t0 = time.monotonic()
         await session.start()
-        await _wait(lambda: session.replay_finished, 30, "the replay to finish")
+        await wait_until(lambda: session.replay_finished, 30, "the replay to finish")
         await asyncio.sleep(0.3)
         await session.stop()
         return estimates, samples, time.monotonic() - t0, session

@@ -9,26 +9,29 @@ must cost one link of :data:`app.vehicles.session.MAX_MAVLINK_LINKS`.
 from __future__ import annotations
 
 import asyncio
-import time
 
 import pytest
 
 from app.profiles import load_vehicle
 from app.vehicles import session as session_mod
-from app.vehicles.session import VehicleSession, check_vehicle_url, split_system_id
+from app.vehicles.bridge import ThreadBridge
+from app.vehicles.session import (
+    MavsdkLink,
+    VehicleLinkError,
+    VehicleSession,
+    check_vehicle_url,
+    split_system_id,
+)
 from tests.live_replay import assert_matches_replay, estimate_keys, replay_samples
-from tests.sim_link import VehicleRunner, free_port, run_async, validation_vehicle
+from tests.sim_link import (
+    VehicleRunner,
+    free_port,
+    run_async,
+    validation_vehicle,
+    wait_until,
+)
 
 VEHICLE = load_vehicle("paper-hexarotor")
-
-
-async def _wait(pred, timeout_s, what):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return
-        await asyncio.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
 
 
 def test_the_system_id_in_the_url():
@@ -64,14 +67,23 @@ def test_two_vehicles_on_one_port_each_get_their_own_estimate():
                 await s.start()
             links_while = session_mod.mavlink_links_open()
             for sysid, s in sessions.items():
-                await _wait(lambda s=s: s.estimator.mission_items, 20, f"mission of {sysid}")
-                await _wait(lambda sysid=sysid: len(out[sysid][1]) >= 60, 30, "60 samples")
+                await wait_until(lambda s=s: s.estimator.mission_items, 20, f"mission of {sysid}")
+                await wait_until(lambda sysid=sysid: len(out[sysid][1]) >= 60, 30, "60 samples")
             await asyncio.sleep(1.0)
+            # a system taken by a running session is refused to another, not shared
+            loop = asyncio.get_running_loop()
+            third = MavsdkLink(
+                f"udpin://127.0.0.1:{port}?sysid=1", loop=loop, bridge=ThreadBridge(loop, 16),
+                on_event=lambda *_: None, rate_hz=10.0,
+            )  # fmt: skip
+            with pytest.raises(VehicleLinkError, match="another vehicle's session"):
+                third.open()
+            third.close()
             for s in sessions.values():
                 await s.stop()
-        return sessions, out, links_while, vehicles
+        return sessions, out, links_while
 
-    sessions, out, links_while, vehicles = run_async(asyncio.wait_for(main(), 120))
+    sessions, out, links_while = run_async(asyncio.wait_for(main(), 120))
     assert links_while == base_links + 1  # one link for both
     assert session_mod.mavlink_links_open() == base_links  # released with the last user
     first = {}
@@ -89,5 +101,30 @@ def test_two_vehicles_on_one_port_each_get_their_own_estimate():
         first[sysid] = [(x.time_s, x.v_h_mps, x.voltage_v) for x in samples[:40]]
     # each session saw its own vehicle: their telemetry differs (other seeds and speeds)
     assert first[1] != first[2]
-    for sysid, veh in zip((1, 2), vehicles, strict=True):
-        assert veh.sysid == sysid
+
+
+def test_one_session_per_system_of_a_shared_port():
+    url = f"udpin://127.0.0.1:{free_port()}?sysid=3"
+
+    async def run() -> None:
+        loop = asyncio.get_running_loop()
+        links = [
+            MavsdkLink(url, loop=loop, bridge=ThreadBridge(loop, 16),
+                       on_event=lambda *_: None, rate_hz=10.0)
+            for _ in range(3)
+        ]  # fmt: skip
+        a, b, c = links
+        a.open()
+        try:
+            with pytest.raises(VehicleLinkError, match=r"system 3 .* another vehicle's session"):
+                b.open()
+            a.close()  # the system is free again, and the shared instance gone
+            assert session_mod.mavlink_links_open() == base
+            c.open()
+        finally:
+            for link in links:
+                link.close()
+
+    base = session_mod.mavlink_links_open()
+    run_async(run())
+    assert session_mod.mavlink_links_open() == base
