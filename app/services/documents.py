@@ -312,6 +312,7 @@ class FlightModelDoc(_Doc):
     corner_speed_cap_mps: list[Finite] | None = Field(default=None, min_length=2, max_length=64)
     waypoint_overhead_s: Finite = 0.0
     time_error_rel: Finite = 0.1
+    vertical_speed_commands: bool = True
     residuals: dict[str, Any] = Field(default_factory=dict)
     source: dict[str, Any] = Field(default_factory=dict)
 

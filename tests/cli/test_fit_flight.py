@@ -48,7 +48,11 @@ def test_fit_make_vehicle_evaluate(ardupilot_logs: list[Path], tmp_path: Path) -
     assert "flight model from 2 flight(s) (2 with their mission)" in out
     d = json.loads(model.read_text())
     assert d["kind"] == "flightmargin.flight_model/1"
-    assert d["land_speed_mps"] == pytest.approx(0.5, rel=0.05)  # ArduCopter LAND_SPEED
+    # ArduCopter's LAND_SPEED, measured; the refinement may trade it for the time of the
+    # whole landing leg (its deceleration), within the bounds
+    assert d["source"]["first_estimates"]["land_speed_mps"] == pytest.approx(0.5, rel=0.05)
+    assert 0.3 < d["land_speed_mps"] < 0.7
+    assert d["source"]["refined"]["refined"]
     vehicle = tmp_path / "ardu.json"
     status, out, _ = _run(["make-vehicle", "--out", str(vehicle), "--flight-model", str(model)])
     assert status == 0 and "flight model: fitted on 2 flight(s)" in out

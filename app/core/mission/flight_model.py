@@ -92,6 +92,8 @@ class FlightModel:
     ``None`` for a rate means "not seen in the logs: keep the profile's navigation limit".
     ``time_error_rel`` is the relative error of a flight's time the model claims (the RMS
     of ``flight_time_rel_errors``, at least :data:`TIME_ERROR_FLOOR_REL`).
+    ``vertical_speed_commands`` is False for a vehicle seen to climb and descend at its
+    own rates whatever a DO_CHANGE_SPEED (types 2 and 3) asked for.
     """
 
     speed_ratio: float = 1.0
@@ -106,6 +108,7 @@ class FlightModel:
     corner_speed_cap_mps: tuple[float, ...] | None = None
     waypoint_overhead_s: float = 0.0
     time_error_rel: float = 0.1
+    vertical_speed_commands: bool = True
     residuals: dict[str, Any] = field(default_factory=dict)
     source: dict[str, Any] = field(default_factory=dict)
 
@@ -166,6 +169,7 @@ class FlightModel:
             ),
             "waypoint_overhead_s": self.waypoint_overhead_s,
             "time_error_rel": self.time_error_rel,
+            "vertical_speed_commands": self.vertical_speed_commands,
             "residuals": dict(self.residuals),
             "source": dict(self.source),
         }
@@ -199,6 +203,7 @@ class FlightModel:
             corner_speed_cap_mps=None if cap is None else tuple(float(x) for x in cap),
             waypoint_overhead_s=float(data.get("waypoint_overhead_s", 0.0)),
             time_error_rel=float(data.get("time_error_rel", 0.1)),
+            vertical_speed_commands=bool(data.get("vertical_speed_commands", True)),
             residuals=dict(data.get("residuals") or {}),
             source=dict(data.get("source") or {}),
         )
@@ -212,13 +217,16 @@ def apply_flight_model(
     Horizontal speeds scale by ``speed_ratio``; takeoff legs climb at the fitted takeoff
     rate; landing legs descend at the fitted descent rate, their slow part (commanded at
     the profile's land speed) at the fitted land rate; other vertical limits scale by the
-    fitted rate over the profile's default (so a DO_CHANGE_SPEED keeps its proportion).
-    Rates the model lacks keep the profile's.
+    fitted rate over the profile's default (so a DO_CHANGE_SPEED keeps its proportion),
+    or are the fitted rates themselves for a vehicle that does not follow vertical speed
+    commands (``vertical_speed_commands``). Rates the model lacks keep the profile's.
     """
     if model is None:
         return tuple(legs), nav
 
     def scaled(value: float, fitted: float | None, default: float) -> float:
+        if not model.vertical_speed_commands:
+            return fitted or default
         return value if fitted is None else value * fitted / default
 
     out = []
@@ -526,6 +534,55 @@ def _fit_corners(
     )
 
 
+VERTICAL_COMMAND_MIN_M = 8.0
+"""Vertical legs at least this long reach their rate; shorter ones say little about it."""
+
+
+def _follows_vertical_commands(
+    observed: Sequence[tuple[FlightLog, ObservedLegs]],
+) -> bool | None:
+    """Whether the vehicle climbs and descends at the speed each leg commands.
+
+    Over the long vertical legs of flights with their missions, the peak vertical speed
+    is compared with the leg's commanded climb or descent rate (which DO_CHANGE_SPEED
+    types 2 and 3 set, :func:`app.core.mission.legs.plan_legs`). A vehicle that follows
+    them keeps ``peak / commanded`` steady; one that flies its own rates (ArduCopter's
+    WPNAV_SPEED_UP / _DN in the project's simulator) keeps ``peak`` steady. The smaller
+    spread (log scale, about each direction's median) decides. None (not seen) when
+    fewer than 4 such legs or commands that vary by less than 15 %.
+    """
+    peak: dict[bool, list[float]] = {True: [], False: []}  # climbing?
+    cmd: dict[bool, list[float]] = {True: [], False: []}
+    for f, ob in observed:
+        if not f.legs:
+            continue
+        by_item = {lg.item_index: lg for lg in f.legs if lg.kind == "waypoint"}
+        h, v = ob.horizontal_m, ob.vertical_m
+        for j in range(ob.seq.size):
+            lg = by_item.get(int(ob.seq[j]) + f.seq_offset)
+            if lg is None or abs(v[j]) < VERTICAL_COMMAND_MIN_M or h[j] > 2.0 + 0.2 * abs(v[j]):
+                continue
+            up = bool(v[j] < 0)
+            peak[up].append(float(ob.peak_speed_mps[j]))
+            cmd[up].append(lg.climb_speed_mps if up else lg.descent_speed_mps)
+    n = len(peak[True]) + len(peak[False])
+    if n < 4:
+        return None
+    spread_follow, spread_own, spread_cmd = [], [], []
+    for up in (True, False):
+        if not peak[up]:
+            continue
+        lp, lc = np.log(np.maximum(peak[up], 1e-3)), np.log(np.maximum(cmd[up], 1e-3))
+        spread_follow.append((lp - lc) - np.median(lp - lc))
+        spread_own.append(lp - np.median(lp))
+        spread_cmd.append(lc - np.median(lc))
+    if float(np.std(np.concatenate(spread_cmd))) < 0.15:
+        return None
+    follow = float(np.sum(np.concatenate(spread_follow) ** 2))
+    own = float(np.sum(np.concatenate(spread_own) ** 2))
+    return follow <= own
+
+
 ACCEL_GRID = np.geomspace(0.2, 10.0, 60)
 
 
@@ -628,7 +685,7 @@ def _time_lost_x(v_p: FloatArray, v_a: FloatArray, v_b: FloatArray) -> FloatArra
 
 
 def fit_flight_model(
-    flights: Sequence[FlightLog], nav: NavigationLimits | None = None
+    flights: Sequence[FlightLog], nav: NavigationLimits | None = None, *, refine: bool = True
 ) -> FlightModel:
     """Fit a :class:`FlightModel` to flights with mission progress (module notes).
 
@@ -637,6 +694,10 @@ def fit_flight_model(
     flights : sequence of FlightLog
     nav : NavigationLimits, optional
         The profile's limits (recorded in ``source`` for reference).
+    refine : bool
+        Tune the first estimates on the flights' item times (:func:`refine_on_missions`);
+        False keeps the first estimates, each measured on its own (they are also in
+        ``source["first_estimates"]``).
 
     Raises
     ------
@@ -708,12 +769,13 @@ def fit_flight_model(
             return float(np.clip(np.median(peaks[which]), 0.05, 20.0))
         return None
 
+    follows = _follows_vertical_commands(observed)
     # --- accelerations and overhead: the profile's trapezoid fitted to the leg times
     a_h, a_v, overhead, n_accel_legs = _fit_accelerations(
         observed, speed_ratio, rate("takeoff"), rate("climb"), rate("descent"), nav
     )
 
-    model = FlightModel(
+    piecewise = FlightModel(
         speed_ratio=speed_ratio,
         takeoff_speed_mps=rate("takeoff"),
         climb_speed_mps=rate("climb"),
@@ -725,7 +787,27 @@ def fit_flight_model(
         corner_speed_ratio=None if table is None else table[1],
         corner_speed_cap_mps=None if table is None else table[2],
         waypoint_overhead_s=overhead,
+        vertical_speed_commands=follows is not False,
     )
+    # The fastest vertical flight of each kind the logs show: a rate tuned on leg times
+    # never goes beyond it (otherwise a low acceleration and an unreached rate can trade
+    # off, which times short legs and misses long ones).
+    seen_max = {
+        k: max([float(np.max(v)) for v in rates[k] if v.size] + peaks[k], default=0.0)
+        for k in rates
+    }
+    model, refined = (
+        refine_on_missions(
+            piecewise,
+            observed,
+            nav,
+            rate_max_mps={f"{k}_speed_mps": v for k, v in seen_max.items() if v > 0},
+        )
+        if refine
+        else (piecewise, {"refined": False})
+    )
+    first = {k: v for k, v in piecewise.to_dict().items() if k not in ("kind", "residuals")}
+    first.pop("source")
     res = _residuals(model, observed, nav)
     errs = np.asarray(res["flight_time_rel_errors"], dtype=float)
     time_err = max(float(np.sqrt(np.mean(errs**2))) if errs.size else 0.1, TIME_ERROR_FLOOR_REL)
@@ -741,6 +823,9 @@ def fit_flight_model(
             "n_corners": len(corners),
             "n_legs_for_accel": n_accel_legs,
             "n_vertical_samples": {k: int(sum(v.size for v in vs)) for k, vs in rates.items()},
+            "refined": refined,
+            "first_estimates": first,
+            "vertical_speed_commands_seen": follows is not None,
             "profile_navigation": {
                 "cruise_speed_mps": nav.cruise_speed_mps,
                 "climb_speed_mps": nav.climb_speed_mps,
@@ -749,6 +834,170 @@ def fit_flight_model(
             },
         },
     )
+
+
+REFINE_SCALE_S = 1.0
+"""Soft-L1 scale of the item-time residuals (s): beyond about a second an item's error
+counts linearly, so one odd item (a gust, a late switch) does not pull every parameter."""
+REFINE_MIN_ITEMS = 8
+_RATES = ("takeoff_speed_mps", "climb_speed_mps", "descent_speed_mps", "land_speed_mps")
+_CORNER_SCALE_BOUNDS = (0.2, 5.0)
+
+
+def _item_ends(
+    legs: Sequence[Leg], nav: NavigationLimits, model: FlightModel, items: NDArray[np.int64]
+) -> FloatArray:
+    """Time from takeoff at which the velocity profile finishes each of ``items`` (s)."""
+    from app.core.mission.profile import velocity_profile  # profile imports this module
+
+    prof = velocity_profile(legs, nav, model)
+    cum = np.cumsum(prof.duration_s)
+    order = np.maximum.accumulate(prof.item_index) if prof.item_index.size else prof.item_index
+    k = np.searchsorted(order, items, side="right") - 1
+    return np.asarray(np.where(k >= 0, cum[np.maximum(k, 0)], 0.0))
+
+
+def refine_on_missions(
+    model: FlightModel,
+    observed: Sequence[tuple[FlightLog, ObservedLegs]],
+    nav: NavigationLimits,
+    rate_max_mps: dict[str, float] | None = None,
+) -> tuple[FlightModel, dict[str, Any]]:
+    """Tune the model's numbers so that the velocity profile times each flown item.
+
+    The first estimates above come one piece at a time (a median speed, the slowest
+    speed near a switch point, a trapezoid fitted to each leg's own entry and exit
+    speeds), and their small biases add up when ``evaluate`` flies a whole mission with
+    them: on simulated PX4-like vehicles every training flight was predicted 4-10 % long
+    in-sample. Here the numbers are fitted to what ``evaluate`` actually computes: for
+    every flight with its mission's legs, the time at which the velocity profile
+    (:func:`app.core.mission.profile.velocity_profile`) finishes each mission item
+    against the time the log shows (residuals in seconds, soft-L1 beyond
+    :data:`REFINE_SCALE_S`). Free: the speed ratio, the rates the logs showed, both
+    accelerations, the waypoint overhead and one scale each on the corner ratios and caps
+    (the table's shape is kept); every value stays inside :data:`BOUNDS`, and a rate
+    within 5 % of the fastest the logs show of its kind (``rate_max_mps``). Two starts, the
+    first estimates and the profile's own navigation limits (PX4-like corners), and the
+    better end is kept; nothing changes with fewer than two flights with legs or
+    :data:`REFINE_MIN_ITEMS` items.
+
+    Returns
+    -------
+    (model, summary) : the refined model, and ``{"refined", "items", "rms_s_before",
+    "rms_s_after", "start"}`` for its ``source``.
+    """
+    from scipy.optimize import least_squares
+
+    flights = []
+    for f, ob in observed:
+        if not f.legs:
+            continue
+        items = ob.seq + f.seq_offset
+        keep = np.concatenate([[True], items[1:] > items[:-1]])  # one end per item
+        items, ends = items[keep], (ob.t1_s - ob.t0_s[0])[keep]
+        flights.append((tuple(f.legs), items, np.diff(ends, prepend=0.0)))
+    n_items = sum(fl[1].size for fl in flights)
+    summary: dict[str, Any] = {"refined": False, "items": n_items}
+    if len(flights) < 2 or n_items < REFINE_MIN_ITEMS:
+        return model, summary
+
+    names = ["speed_ratio", *(r for r in _RATES if getattr(model, r) is not None)]
+    names += [a for a in ("horizontal_accel_mps2", "vertical_accel_mps2") if getattr(model, a)]
+    corners = model.corner_speed_ratio is not None
+    base_ratio = np.asarray(model.corner_speed_ratio or (), dtype=float)
+    base_cap = np.asarray(model.corner_speed_cap_mps or (), dtype=float)
+    lo = [math.log(BOUNDS[n][0]) for n in names] + [BOUNDS["waypoint_overhead_s"][0]]
+    caps = rate_max_mps or {}
+    hi = [
+        math.log(min(BOUNDS[n][1], max(1.05 * caps.get(n, math.inf), 1.001 * getattr(model, n))))
+        for n in names
+    ] + [BOUNDS["waypoint_overhead_s"][1]]
+    if corners:
+        lo += [math.log(_CORNER_SCALE_BOUNDS[0])] * 2
+        hi += [math.log(_CORNER_SCALE_BOUNDS[1])] * 2
+    lo_a, hi_a = np.array(lo), np.array(hi)
+
+    def build(x: FloatArray, ratio: FloatArray, cap: FloatArray) -> FlightModel:
+        fields: dict[str, Any] = {n: float(math.exp(v)) for n, v in zip(names, x, strict=False)}
+        fields["waypoint_overhead_s"] = float(x[len(names)])
+        if corners:
+            k_r, k_c = math.exp(x[-2]), math.exp(x[-1])
+            fields["corner_speed_ratio"] = tuple(float(v) for v in np.clip(ratio * k_r, 0, 1))
+            fields["corner_speed_cap_mps"] = tuple(
+                float(v) for v in np.where(cap >= 100.0, 100.0, np.clip(cap * k_c, 0, 100))
+            )
+        return replace(model, **fields)
+
+    def residuals(x: FloatArray, ratio: FloatArray, cap: FloatArray) -> FloatArray:
+        m = build(np.clip(x, lo_a, hi_a), ratio, cap)
+        out = [
+            np.diff(_item_ends(legs, nav, m, items), prepend=0.0) - obs
+            for legs, items, obs in flights
+        ]
+        return np.concatenate(out)
+
+    def start(values: dict[str, float], overhead: float) -> FloatArray:
+        x = [math.log(values[n]) for n in names] + [overhead] + ([0.0, 0.0] if corners else [])
+        eps = 1e-6
+        return np.clip(np.array(x), lo_a + eps, hi_a - eps)
+
+    fitted = {n: float(getattr(model, n)) for n in names}
+    profile = {
+        "speed_ratio": 1.0,
+        "takeoff_speed_mps": nav.takeoff_speed_mps,
+        "climb_speed_mps": nav.climb_speed_mps,
+        "descent_speed_mps": nav.descent_speed_mps,
+        "land_speed_mps": nav.land_speed_mps,
+        "horizontal_accel_mps2": nav.horizontal_accel_mps2,
+        "vertical_accel_mps2": nav.up_accel_mps2,
+    }
+    px4_ratio = np.clip(np.cos(np.radians(np.asarray(model.corner_angle_deg))), 0.0, 1.0)
+    starts = {
+        "first estimates": (start(fitted, model.waypoint_overhead_s), base_ratio, base_cap),
+        "profile": (
+            start({n: profile[n] for n in names}, 0.0),
+            px4_ratio if corners else base_ratio,
+            np.full_like(base_cap, 100.0),
+        ),
+    }
+
+    def cost(r: FloatArray) -> float:
+        z = (r / REFINE_SCALE_S) ** 2
+        return float(np.sum(np.log1p(z)))  # least_squares' cauchy rho
+
+    before = residuals(starts["first estimates"][0], base_ratio, base_cap)
+    best: tuple[float, str, FloatArray, FloatArray, FloatArray] | None = None
+    for label, (x0, ratio, cap) in starts.items():
+        sol = least_squares(
+            residuals,
+            x0,
+            bounds=(lo_a, hi_a),
+            loss="cauchy",
+            f_scale=REFINE_SCALE_S,
+            diff_step=0.02,
+            max_nfev=60 * x0.size,
+            args=(ratio, cap),
+        )
+        c = cost(residuals(sol.x, ratio, cap))
+        if best is None or c < best[0]:
+            best = (c, label, sol.x, ratio, cap)
+    assert best is not None
+    _, label, x, ratio, cap = best
+    if cost(before) <= best[0]:
+        return model, {**summary, "rms_s_before": _rms_s(before), "rms_s_after": _rms_s(before)}
+    refined = build(np.clip(x, lo_a, hi_a), ratio, cap)
+    after = residuals(x, ratio, cap)
+    return refined, {
+        **summary,
+        "refined": True,
+        "start": label,
+        "rms_s_before": _rms_s(before),
+        "rms_s_after": _rms_s(after),
+    }
+
+
+def _rms_s(r: FloatArray) -> float:
+    return float(np.sqrt(np.mean(r**2))) if r.size else 0.0
 
 
 def predict_leg_times(model: FlightModel, ob: ObservedLegs, nav: NavigationLimits) -> FloatArray:

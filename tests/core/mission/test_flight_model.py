@@ -22,6 +22,7 @@ from app.profiles import load_vehicle
 from app.sim.navigator_ardupilot import ArduPilotParams, corner_speed_mps
 from app.sim.simulator import SimConfig, Simulator
 from app.sim.survey import corner_mission
+from app.sim.training import training_mission
 from app.sim.vehicle import TruthVehicle
 from app.sim.wind import WindSettings
 
@@ -60,8 +61,14 @@ def px4() -> tuple[FlightModel, list[tuple[FlightLog, object, float]]]:
     return fit_flight_model([f[0] for f in flights[:5]], NAV), flights[5:]
 
 
+def _first_estimates(fitted: FlightModel) -> FlightModel:
+    """The model before refinement, as the fit recorded it in its source."""
+    return FlightModel.from_dict(fitted.source["first_estimates"])
+
+
 def test_recovers_the_ardupilot_navigators_parameters(ardupilot) -> None:
-    model, _ = ardupilot
+    # Each first estimate is measured on its own; the refinement then trades them for time.
+    model = _first_estimates(ardupilot[0])
     par = ArduPilotParams()
     # Rates within 5 % (wind and sensor noise move them a little); speed within 3 %.
     assert model.speed_ratio == pytest.approx(1.0, abs=0.03)
@@ -79,7 +86,7 @@ def test_recovers_the_ardupilot_navigators_parameters(ardupilot) -> None:
 
 
 def test_recovers_the_px4_navigators_rates(px4) -> None:
-    model, _ = px4
+    model = _first_estimates(px4[0])
     assert model.takeoff_speed_mps == pytest.approx(NAV.takeoff_speed_mps, rel=0.05)
     assert model.climb_speed_mps == pytest.approx(NAV.climb_speed_mps, rel=0.05)
     assert model.descent_speed_mps == pytest.approx(NAV.descent_speed_mps, rel=0.05)
@@ -103,6 +110,68 @@ def test_fitted_model_predicts_held_out_mission_times(which, request) -> None:
         assert np.mean(err_default) < -0.02
     # its claimed time error is its own residuals' RMS, at least the floor
     assert 0.03 <= model.time_error_rel < 0.1
+
+
+@pytest.mark.parametrize("which", ["ardupilot", "px4"])
+def test_refinement_times_held_out_flights_better_than_the_first_estimates(which, request) -> None:
+    model, held_out = request.getfixturevalue(which)
+    first = _first_estimates(model)
+    assert model.source["refined"]["refined"]
+    assert model.source["refined"]["rms_s_after"] < model.source["refined"]["rms_s_before"]
+    for m in (model, first):  # both inside the bounds the profile validator uses
+        assert 0.2 <= m.speed_ratio <= 2.0
+    err = {"refined": [], "first": []}
+    for log, _mission, flown in held_out:
+        assert log.legs is not None
+        for name, m in (("refined", model), ("first", first)):
+            err[name].append(abs(velocity_profile(log.legs, NAV, m).total_time_s - flown) / flown)
+    assert np.mean(err["refined"]) <= np.mean(err["first"])
+    assert np.max(err["refined"]) < 0.05
+
+
+def _vertical_flights(navigator: str, seeds: range) -> list[FlightLog]:
+    """Flights of the vertical training pattern: climbs and descents at DO_CHANGE_SPEED rates."""
+    out = []
+    for seed in seeds:
+        mission = training_mission(np.random.default_rng(300 + seed), "vertical", duration_s=240.0)
+        sim = Simulator(
+            mission,
+            vehicle=TruthVehicle(),
+            nav=NAV,
+            wind=WindSettings(mean_kmh=5.0, gust_kmh=10.0),
+            rng=np.random.default_rng(seed),
+            config=SimConfig(compute_margin=False),
+            navigator=navigator,
+        )
+        res = sim.run()
+        assert res.end_reason == "mission_complete"
+        out.append(FlightLog(res.record, plan_legs(mission, NAV), 1))
+    return out
+
+
+@pytest.mark.parametrize(("navigator", "follows"), [("ardupilot", False), ("px4", True)])
+def test_whether_vertical_speed_commands_are_followed_is_seen(navigator, follows) -> None:
+    # ArduPilot-like: WPNAV_SPEED_UP/_DN whatever DO_CHANGE_SPEED says; PX4-like follows it.
+    logs = _vertical_flights(navigator, range(3))
+    model = fit_flight_model(logs[:2], NAV)
+    assert model.source["vertical_speed_commands_seen"]
+    assert model.vertical_speed_commands is follows
+    # and the held-out vertical flight is timed within 5 % (assuming the other way: not)
+    flown = float(np.ptp(logs[2].record["time_s"][logs[2].record["in_air"] == 1]))
+    assert logs[2].legs is not None
+    right = velocity_profile(logs[2].legs, NAV, model).total_time_s
+    wrong = velocity_profile(
+        logs[2].legs, NAV, replace(model, vertical_speed_commands=not follows)
+    ).total_time_s
+    assert abs(right - flown) / flown < 0.05
+    assert abs(right - flown) < abs(wrong - flown)
+
+
+def test_corner_missions_say_nothing_about_vertical_commands(ardupilot, px4) -> None:
+    # No DO_CHANGE_SPEED of a vertical rate: not seen (None), and the default (follows) kept.
+    for model, _ in (ardupilot, px4):
+        assert model.vertical_speed_commands
+        assert model.source["vertical_speed_commands_seen"] is False
 
 
 def test_round_trip_and_profile_section(ardupilot) -> None:
