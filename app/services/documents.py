@@ -313,6 +313,7 @@ class FlightModelDoc(_Doc):
     waypoint_overhead_s: Finite = 0.0
     time_error_rel: Finite = 0.1
     vertical_speed_commands: bool = True
+    jerk_mps3: Finite | None = None
     residuals: dict[str, Any] = Field(default_factory=dict)
     source: dict[str, Any] = Field(default_factory=dict)
 

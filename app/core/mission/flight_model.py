@@ -81,6 +81,7 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "horizontal_accel_mps2": (0.05, 20.0),
     "vertical_accel_mps2": (0.05, 20.0),
     "waypoint_overhead_s": (0.0, 30.0),
+    "jerk_mps3": (0.2, 100.0),
     "time_error_rel": (0.0, 1.0),
 }
 
@@ -109,6 +110,7 @@ class FlightModel:
     waypoint_overhead_s: float = 0.0
     time_error_rel: float = 0.1
     vertical_speed_commands: bool = True
+    jerk_mps3: float | None = None
     residuals: dict[str, Any] = field(default_factory=dict)
     source: dict[str, Any] = field(default_factory=dict)
 
@@ -170,6 +172,7 @@ class FlightModel:
             "waypoint_overhead_s": self.waypoint_overhead_s,
             "time_error_rel": self.time_error_rel,
             "vertical_speed_commands": self.vertical_speed_commands,
+            "jerk_mps3": self.jerk_mps3,
             "residuals": dict(self.residuals),
             "source": dict(self.source),
         }
@@ -204,6 +207,7 @@ class FlightModel:
             waypoint_overhead_s=float(data.get("waypoint_overhead_s", 0.0)),
             time_error_rel=float(data.get("time_error_rel", 0.1)),
             vertical_speed_commands=bool(data.get("vertical_speed_commands", True)),
+            jerk_mps3=opt("jerk_mps3"),
             residuals=dict(data.get("residuals") or {}),
             source=dict(data.get("source") or {}),
         )
@@ -840,6 +844,8 @@ REFINE_SCALE_S = 1.0
 """Soft-L1 scale of the item-time residuals (s): beyond about a second an item's error
 counts linearly, so one odd item (a gust, a late switch) does not pull every parameter."""
 REFINE_MIN_ITEMS = 8
+JERK_START_MPS3 = 2.0
+"""Where the jerk-limited starts begin (between ArduCopter's 1 and PX4's 4 m/s^3)."""
 _RATES = ("takeoff_speed_mps", "climb_speed_mps", "descent_speed_mps", "land_speed_mps")
 _CORNER_SCALE_BOUNDS = (0.2, 5.0)
 
@@ -915,13 +921,16 @@ def refine_on_missions(
     if corners:
         lo += [math.log(_CORNER_SCALE_BOUNDS[0])] * 2
         hi += [math.log(_CORNER_SCALE_BOUNDS[1])] * 2
+    lo += [math.log(BOUNDS["jerk_mps3"][0])]
+    hi += [math.log(BOUNDS["jerk_mps3"][1])]
     lo_a, hi_a = np.array(lo), np.array(hi)
 
     def build(x: FloatArray, ratio: FloatArray, cap: FloatArray) -> FlightModel:
         fields: dict[str, Any] = {n: float(math.exp(v)) for n, v in zip(names, x, strict=False)}
         fields["waypoint_overhead_s"] = float(x[len(names)])
+        fields["jerk_mps3"] = float(math.exp(x[-1]))
         if corners:
-            k_r, k_c = math.exp(x[-2]), math.exp(x[-1])
+            k_r, k_c = math.exp(x[-3]), math.exp(x[-2])
             fields["corner_speed_ratio"] = tuple(float(v) for v in np.clip(ratio * k_r, 0, 1))
             fields["corner_speed_cap_mps"] = tuple(
                 float(v) for v in np.where(cap >= 100.0, 100.0, np.clip(cap * k_c, 0, 100))
@@ -936,8 +945,9 @@ def refine_on_missions(
         ]
         return np.concatenate(out)
 
-    def start(values: dict[str, float], overhead: float) -> FloatArray:
+    def start(values: dict[str, float], overhead: float, jerk: float) -> FloatArray:
         x = [math.log(values[n]) for n in names] + [overhead] + ([0.0, 0.0] if corners else [])
+        x.append(math.log(jerk))
         eps = 1e-6
         return np.clip(np.array(x), lo_a + eps, hi_a - eps)
 
@@ -952,20 +962,26 @@ def refine_on_missions(
         "vertical_accel_mps2": nav.up_accel_mps2,
     }
     px4_ratio = np.clip(np.cos(np.radians(np.asarray(model.corner_angle_deg))), 0.0, 1.0)
-    starts = {
-        "first estimates": (start(fitted, model.waypoint_overhead_s), base_ratio, base_cap),
-        "profile": (
-            start({n: profile[n] for n in names}, 0.0),
+    no_jerk = BOUNDS["jerk_mps3"][1]  # a / J negligible: constant accelerations
+    first_start = start(fitted, model.waypoint_overhead_s, no_jerk)
+    starts = {}
+    for jerk, name in ((no_jerk, ""), (JERK_START_MPS3, ", jerk-limited")):
+        starts["first estimates" + name] = (
+            start(fitted, model.waypoint_overhead_s, jerk),
+            base_ratio,
+            base_cap,
+        )
+        starts["profile" + name] = (
+            start({n: profile[n] for n in names}, 0.0, jerk),
             px4_ratio if corners else base_ratio,
             np.full_like(base_cap, 100.0),
-        ),
-    }
+        )
 
     def cost(r: FloatArray) -> float:
         z = (r / REFINE_SCALE_S) ** 2
         return float(np.sum(np.log1p(z)))  # least_squares' cauchy rho
 
-    before = residuals(starts["first estimates"][0], base_ratio, base_cap)
+    before = residuals(first_start, base_ratio, base_cap)
     best: tuple[float, str, FloatArray, FloatArray, FloatArray] | None = None
     for label, (x0, ratio, cap) in starts.items():
         sol = least_squares(
@@ -986,6 +1002,8 @@ def refine_on_missions(
     if cost(before) <= best[0]:
         return model, {**summary, "rms_s_before": _rms_s(before), "rms_s_after": _rms_s(before)}
     refined = build(np.clip(x, lo_a, hi_a), ratio, cap)
+    if (refined.jerk_mps3 or 0.0) >= no_jerk / 2:
+        refined = replace(refined, jerk_mps3=None)  # no jerk limit found
     after = residuals(x, ratio, cap)
     return refined, {
         **summary,

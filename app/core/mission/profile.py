@@ -131,12 +131,27 @@ def path_limits(
     return length, cos_phi, sin_s, v_max, acc
 
 
+def speed_change_s(dv_mps: FloatArray, accel_mps2: FloatArray, jerk_mps3: float) -> FloatArray:
+    """Time of a jerk-limited (S-curve) speed change by ``dv`` at most ``a``, shape of ``dv``.
+
+    ``dv / a + a / J`` when the acceleration limit is reached (``dv >= a^2 / J``), else
+    ``2 sqrt(dv / J)``; the profile is symmetric, so the distance flown is the mean of the
+    two speeds times this time, as for a constant acceleration.
+    """
+    dv = np.maximum(dv_mps, 0.0)
+    a = accel_mps2
+    return np.asarray(
+        np.where(dv >= a * a / jerk_mps3, dv / a + a / jerk_mps3, 2 * np.sqrt(dv / jerk_mps3))
+    )
+
+
 def trapezoid(
     length_m: FloatArray,
     v_max_mps: FloatArray,
     accel_mps2: FloatArray,
     v_a: FloatArray,
     v_b: FloatArray,
+    jerk_mps3: float | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Peak speed, phase durations and phase lengths of a trapezoidal speed profile.
 
@@ -145,6 +160,10 @@ def trapezoid(
     length_m, v_max_mps, accel_mps2, v_a, v_b : ndarray, shape (L,)
         Path length, speed limit, acceleration limit, entry and exit speeds. Requires
         ``|v_a^2 - v_b^2| <= 2 a L`` (guaranteed by the junction-speed cap).
+    jerk_mps3 : float, optional
+        A jerk limit: each speed change is an S-curve (:func:`speed_change_s`) and the peak
+        speed of a leg too short for its limit is found by bisection. None: constant
+        accelerations (the PX4-like default).
 
     Returns
     -------
@@ -152,6 +171,8 @@ def trapezoid(
     duration_s, phase_length_m : ndarray, shape (L, 3)
         Accel, cruise, decel.
     """
+    if jerk_mps3 is not None:
+        return _s_curve(length_m, v_max_mps, accel_mps2, v_a, v_b, jerk_mps3)
     a = accel_mps2
     d_acc = (v_max_mps**2 - v_a**2) / (2 * a)
     d_dec = (v_max_mps**2 - v_b**2) / (2 * a)
@@ -164,6 +185,44 @@ def trapezoid(
     l_cru = np.maximum(length_m - l_acc - l_dec, 0.0)
     t_acc = (v_p - v_a) / a
     t_dec = (v_p - v_b) / a
+    t_cru = np.where(v_p > _EPS, l_cru / np.where(v_p > _EPS, v_p, 1.0), 0.0)
+    return v_p, np.column_stack([t_acc, t_cru, t_dec]), np.column_stack([l_acc, l_cru, l_dec])
+
+
+def _s_curve(
+    length_m: FloatArray,
+    v_max_mps: FloatArray,
+    accel_mps2: FloatArray,
+    v_a: FloatArray,
+    v_b: FloatArray,
+    jerk_mps3: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`trapezoid` with jerk-limited speed changes (same returns)."""
+    a = np.broadcast_to(accel_mps2, np.shape(length_m))
+    v_a, v_b = np.broadcast_to(v_a, a.shape), np.broadcast_to(v_b, a.shape)
+
+    def phases(v_p: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        t_acc = speed_change_s(v_p - v_a, a, jerk_mps3)
+        t_dec = speed_change_s(v_p - v_b, a, jerk_mps3)
+        return t_acc, t_dec, (v_a + v_p) / 2 * t_acc, (v_p + v_b) / 2 * t_dec
+
+    lo = np.maximum(v_a, v_b)
+    hi = np.maximum(v_max_mps, lo)
+    _, _, la, ld = phases(hi)
+    full = la + ld <= length_m
+    for _ in range(30):  # the distance grows with the peak: bisection on it (1e-9 of it)
+        mid = (lo + hi) / 2
+        _, _, la, ld = phases(mid)
+        over = la + ld > length_m
+        hi = np.where(over, mid, hi)
+        lo = np.where(over, lo, mid)
+    v_p = np.where(full, np.maximum(v_max_mps, np.maximum(v_a, v_b)), lo)
+    t_acc, t_dec, l_acc, l_dec = phases(v_p)
+    # A leg too short even for the entry-to-exit change (the junction cap is a constant-
+    # acceleration one): the phases keep their mean speeds and shrink to the leg.
+    squeeze = np.where(l_acc + l_dec > length_m, length_m / np.maximum(l_acc + l_dec, _EPS), 1.0)
+    t_acc, t_dec, l_acc, l_dec = t_acc * squeeze, t_dec * squeeze, l_acc * squeeze, l_dec * squeeze
+    l_cru = np.maximum(length_m - l_acc - l_dec, 0.0)
     t_cru = np.where(v_p > _EPS, l_cru / np.where(v_p > _EPS, v_p, 1.0), 0.0)
     return v_p, np.column_stack([t_acc, t_cru, t_dec]), np.column_stack([l_acc, l_cru, l_dec])
 
@@ -210,7 +269,8 @@ def leg_kinematics(
     v_entry = np.concatenate([[0.0], v_exit[:-1]])
     safe_acc = np.where(np.isfinite(acc), acc, 1.0)
     safe_vmax = np.where(np.isfinite(v_max), v_max, 0.0)
-    v_p, t, ln = trapezoid(length, safe_vmax, safe_acc, v_entry, v_exit)
+    jerk = None if flight is None else flight.jerk_mps3
+    v_p, t, ln = trapezoid(length, safe_vmax, safe_acc, v_entry, v_exit, jerk)
     t = np.where(moving[:, None], t, 0.0)
     ln = np.where(moving[:, None], ln, 0.0)
     return LegKinematics(v_entry, v_p, v_exit, cos_phi, sin_s, t, ln)

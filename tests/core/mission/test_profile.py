@@ -146,3 +146,48 @@ def test_implicit_takeoff_and_do_jump_legs() -> None:
     )  # climbs to the first waypoint's altitude
     assert [lg.item_index for lg in legs if lg.kind == "waypoint"] == [1, 2, 1, 2, 1, 2]
     assert m.jumps_unrolled == 2
+
+
+def _fly_jerk_schedule(v_peak: float, a_max: float, jerk: float, cruise_s: float) -> tuple:
+    """Rest to ``v_peak``, cruise, rest again, flown by integrating the jerk phase by phase.
+
+    An independent check of the S-curve formulas: the textbook schedule (jerk +J, 0, -J
+    to reach the peak, the mirror image to stop; the constant-acceleration part only when
+    ``a_max`` is reached), integrated with fine steps. Returns (time s, distance m).
+    """
+    if v_peak >= a_max**2 / jerk:
+        t_j, t_a = a_max / jerk, (v_peak - a_max**2 / jerk) / a_max
+    else:
+        t_j, t_a = math.sqrt(v_peak / jerk), 0.0
+    phases = [(jerk, t_j), (0.0, t_a), (-jerk, t_j), (0.0, cruise_s),
+              (-jerk, t_j), (0.0, t_a), (jerk, t_j)]  # fmt: skip
+    x = v = a = t = 0.0
+    dt = 1e-4
+    for j, duration in phases:
+        n = round(duration / dt)
+        for _ in range(n):
+            a_next = a + j * dt
+            v_next = v + (a + a_next) / 2 * dt
+            x += (v + v_next) / 2 * dt
+            a, v, t = a_next, v_next, t + dt
+    return t, x
+
+
+@pytest.mark.parametrize(("length_m", "v_max"), [(30.0, 10.0), (30.0, 4.0), (120.0, 8.0)])
+def test_jerk_limited_leg_time_against_integration(length_m: float, v_max: float) -> None:
+    from app.core.mission.profile import trapezoid
+
+    a_max, jerk = 2.5, 1.0  # ArduCopter's WPNAV_ACCEL and WPNAV_JERK
+    z = np.zeros(1)
+    v_p, t, ln = trapezoid(np.array([length_m]), np.array([v_max]), np.array([a_max]), z, z, jerk)
+    assert float(ln.sum()) == pytest.approx(length_m, rel=1e-9)
+    assert v_p[0] <= v_max + 1e-9
+    # the S-curve with this peak and cruise, integrated: the same time and the leg's length
+    t_int, x_int = _fly_jerk_schedule(float(v_p[0]), a_max, jerk, float(t[0, 1]))
+    assert t_int == pytest.approx(float(t.sum()), abs=1e-3)
+    assert x_int == pytest.approx(length_m, rel=1e-3)
+    # longer than the constant-acceleration trapezoid, which it tends to for a large jerk
+    _, t0, _ = trapezoid(np.array([length_m]), np.array([v_max]), np.array([a_max]), z, z)
+    _, t_big, _ = trapezoid(np.array([length_m]), np.array([v_max]), np.array([a_max]), z, z, 1e4)
+    assert float(t.sum()) > float(t0.sum()) + 0.5
+    assert float(t_big.sum()) == pytest.approx(float(t0.sum()), rel=1e-3)
