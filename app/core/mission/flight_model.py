@@ -206,11 +206,19 @@ class FlightModel:
             corner_speed_cap_mps=None if cap is None else tuple(float(x) for x in cap),
             waypoint_overhead_s=float(data.get("waypoint_overhead_s", 0.0)),
             time_error_rel=float(data.get("time_error_rel", 0.1)),
-            vertical_speed_commands=bool(data.get("vertical_speed_commands", True)),
+            vertical_speed_commands=_flag(data.get("vertical_speed_commands", True)),
             jerk_mps3=opt("jerk_mps3"),
             residuals=dict(data.get("residuals") or {}),
             source=dict(data.get("source") or {}),
         )
+
+
+def _flag(value: Any) -> bool:
+    if not isinstance(value, bool):  # "false" is truthy: refuse, do not guess
+        raise ValueError(
+            f"flight model: vertical_speed_commands must be true or false, got {value!r}"
+        )
+    return value
 
 
 def apply_flight_model(

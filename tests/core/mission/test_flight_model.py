@@ -188,9 +188,16 @@ def test_round_trip_and_profile_section(ardupilot) -> None:
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("speed_ratio", 5.0), ("climb_speed_mps", -1.0), ("waypoint_overhead_s", float("nan"))],
+    [
+        ("speed_ratio", 5.0),
+        ("climb_speed_mps", -1.0),
+        ("waypoint_overhead_s", float("nan")),
+        ("jerk_mps3", 0.0),
+        ("jerk_mps3", float("inf")),
+        ("vertical_speed_commands", "false"),
+    ],
 )
-def test_bounds_are_enforced(field: str, value: float) -> None:
+def test_bounds_are_enforced(field: str, value: object) -> None:
     d = FlightModel().to_dict()
     d[field] = value
     with pytest.raises(ValueError, match=field):
