@@ -887,13 +887,18 @@ def refine_on_missions(
     every flight with its mission's legs, the time at which the velocity profile
     (:func:`app.core.mission.profile.velocity_profile`) finishes each mission item
     against the time the log shows (residuals in seconds, soft-L1 beyond
-    :data:`REFINE_SCALE_S`). Free: the speed ratio, the rates the logs showed, both
-    accelerations, the waypoint overhead and one scale each on the corner ratios and caps
-    (the table's shape is kept); every value stays inside :data:`BOUNDS`, and a rate
-    within 5 % of the fastest the logs show of its kind (``rate_max_mps``). Two starts, the
-    first estimates and the profile's own navigation limits (PX4-like corners), and the
-    better end is kept; nothing changes with fewer than two flights with legs or
-    :data:`REFINE_MIN_ITEMS` items.
+    :data:`REFINE_SCALE_S`; a Cauchy loss and plain least squares, also tried, timed the
+    held-out missions of ``bench/bench_flight_time.py`` no better).
+
+    Free: the speed ratio, the rates the logs showed, both accelerations, the waypoint
+    overhead, a jerk limit (:func:`app.core.mission.profile.trapezoid`), a scale on the
+    corner ratios' angle (so 0 degrees stays unslowed) and one on the caps (the table's
+    shape is kept). Every value stays inside :data:`BOUNDS`, and a rate within 5 % of the
+    fastest the logs show of its kind (``rate_max_mps``). Four starts, the first
+    estimates and the profile's own navigation limits (PX4-like corners), each with
+    constant accelerations and with :data:`JERK_START_MPS3`; the best end is kept.
+    Nothing changes with fewer than two flights with legs or :data:`REFINE_MIN_ITEMS`
+    items.
 
     Returns
     -------
@@ -919,6 +924,7 @@ def refine_on_missions(
     names += [a for a in ("horizontal_accel_mps2", "vertical_accel_mps2") if getattr(model, a)]
     corners = model.corner_speed_ratio is not None
     base_ratio = np.asarray(model.corner_speed_ratio or (), dtype=float)
+    angles = np.asarray(model.corner_angle_deg, dtype=float)
     base_cap = np.asarray(model.corner_speed_cap_mps or (), dtype=float)
     lo = [math.log(BOUNDS[n][0]) for n in names] + [BOUNDS["waypoint_overhead_s"][0]]
     caps = rate_max_mps or {}
@@ -938,8 +944,12 @@ def refine_on_missions(
         fields["waypoint_overhead_s"] = float(x[len(names)])
         fields["jerk_mps3"] = float(math.exp(x[-1]))
         if corners:
-            k_r, k_c = math.exp(x[-3]), math.exp(x[-2])
-            fields["corner_speed_ratio"] = tuple(float(v) for v in np.clip(ratio * k_r, 0, 1))
+            # The ratio's angle is scaled, not its value: a waypoint straight ahead
+            # (0 degrees) is never slowed for, and the table keeps its shape.
+            k_a, k_c = math.exp(x[-3]), math.exp(x[-2])
+            fields["corner_speed_ratio"] = tuple(
+                float(v) for v in np.interp(np.minimum(angles * k_a, 180.0), angles, ratio)
+            )
             fields["corner_speed_cap_mps"] = tuple(
                 float(v) for v in np.where(cap >= 100.0, 100.0, np.clip(cap * k_c, 0, 100))
             )
@@ -987,7 +997,7 @@ def refine_on_missions(
 
     def cost(r: FloatArray) -> float:
         z = (r / REFINE_SCALE_S) ** 2
-        return float(np.sum(np.log1p(z)))  # least_squares' cauchy rho
+        return float(np.sum(2 * (np.sqrt(1 + z) - 1)))  # least_squares' soft_l1 rho
 
     before = residuals(first_start, base_ratio, base_cap)
     best: tuple[float, str, FloatArray, FloatArray, FloatArray] | None = None
@@ -996,7 +1006,7 @@ def refine_on_missions(
             residuals,
             x0,
             bounds=(lo_a, hi_a),
-            loss="cauchy",
+            loss="soft_l1",
             f_scale=REFINE_SCALE_S,
             diff_step=0.02,
             max_nfev=60 * x0.size,
