@@ -29,23 +29,29 @@ from app.sim.wind import WindSettings
 NAV = NavigationLimits()
 
 
+def _fly(navigator: str, mission, seed: int) -> tuple[FlightLog, float]:
+    """One simulated flight of ``mission`` and its airborne time, s."""
+    sim = Simulator(
+        mission,
+        vehicle=TruthVehicle(),
+        nav=NAV,
+        wind=WindSettings(mean_kmh=5.0, gust_kmh=10.0),
+        rng=np.random.default_rng(seed),
+        config=SimConfig(compute_margin=False),
+        navigator=navigator,
+    )
+    res = sim.run()
+    assert res.end_reason == "mission_complete"
+    air = res.record["time_s"][res.record["in_air"] == 1]
+    return FlightLog(res.record, plan_legs(mission, NAV), 1), float(air[-1] - air[0])
+
+
 def _flights(navigator: str, seeds: range) -> list[tuple[FlightLog, object, float]]:
     out = []
     for seed in seeds:
         mission = corner_mission(np.random.default_rng(100 + seed))
-        sim = Simulator(
-            mission,
-            vehicle=TruthVehicle(),
-            nav=NAV,
-            wind=WindSettings(mean_kmh=5.0, gust_kmh=10.0),
-            rng=np.random.default_rng(seed),
-            config=SimConfig(compute_margin=False),
-            navigator=navigator,
-        )
-        res = sim.run()
-        assert res.end_reason == "mission_complete"
-        air = res.record["time_s"][res.record["in_air"] == 1]
-        out.append((FlightLog(res.record, plan_legs(mission, NAV), 1), mission, air[-1] - air[0]))
+        log, flown = _fly(navigator, mission, seed)
+        out.append((log, mission, flown))
     return out
 
 
@@ -129,39 +135,31 @@ def test_refinement_times_held_out_flights_better_than_the_first_estimates(which
     assert np.max(err["refined"]) < 0.05
 
 
-def _vertical_flights(navigator: str, seeds: range) -> list[FlightLog]:
+def _vertical_flights(navigator: str, seeds: range) -> list[tuple[FlightLog, float]]:
     """Flights of the vertical training pattern: climbs and descents at DO_CHANGE_SPEED rates."""
-    out = []
-    for seed in seeds:
-        mission = training_mission(np.random.default_rng(300 + seed), "vertical", duration_s=240.0)
-        sim = Simulator(
-            mission,
-            vehicle=TruthVehicle(),
-            nav=NAV,
-            wind=WindSettings(mean_kmh=5.0, gust_kmh=10.0),
-            rng=np.random.default_rng(seed),
-            config=SimConfig(compute_margin=False),
-            navigator=navigator,
+    return [
+        _fly(
+            navigator,
+            training_mission(np.random.default_rng(300 + s), "vertical", duration_s=240.0),
+            s,
         )
-        res = sim.run()
-        assert res.end_reason == "mission_complete"
-        out.append(FlightLog(res.record, plan_legs(mission, NAV), 1))
-    return out
+        for s in seeds
+    ]
 
 
 @pytest.mark.parametrize(("navigator", "follows"), [("ardupilot", False), ("px4", True)])
 def test_whether_vertical_speed_commands_are_followed_is_seen(navigator, follows) -> None:
     # ArduPilot-like: WPNAV_SPEED_UP/_DN whatever DO_CHANGE_SPEED says; PX4-like follows it.
-    logs = _vertical_flights(navigator, range(3))
-    model = fit_flight_model(logs[:2], NAV)
+    flights = _vertical_flights(navigator, range(3))
+    model = fit_flight_model([log for log, _ in flights[:2]], NAV)
     assert model.source["vertical_speed_commands_seen"]
     assert model.vertical_speed_commands is follows
     # and the held-out vertical flight is timed within 5 % (assuming the other way: not)
-    flown = float(np.ptp(logs[2].record["time_s"][logs[2].record["in_air"] == 1]))
-    assert logs[2].legs is not None
-    right = velocity_profile(logs[2].legs, NAV, model).total_time_s
+    held_out, flown = flights[2]
+    assert held_out.legs is not None
+    right = velocity_profile(held_out.legs, NAV, model).total_time_s
     wrong = velocity_profile(
-        logs[2].legs, NAV, replace(model, vertical_speed_commands=not follows)
+        held_out.legs, NAV, replace(model, vertical_speed_commands=not follows)
     ).total_time_s
     assert abs(right - flown) / flown < 0.05
     assert abs(right - flown) < abs(wrong - flown)
