@@ -123,6 +123,8 @@ def format_model(m: FlightModel, out: str | None) -> str:
         f"  horizontal acceleration    {rate(m.horizontal_accel_mps2, 'm/s^2')} (effective)",
         f"  vertical acceleration      {rate(m.vertical_accel_mps2, 'm/s^2')} (effective)",
         f"  waypoint overhead          {m.waypoint_overhead_s:.2f} s per stop",
+        "  jerk limit                 "
+        + ("none (constant accelerations)" if m.jerk_mps3 is None else f"{m.jerk_mps3:.2f} m/s^3"),
         "  vertical speed commands    "
         + ("followed" if m.vertical_speed_commands else "ignored (climbs at its own rates)")
         + ("" if src.get("vertical_speed_commands_seen") else " (not seen: assumed followed)"),
@@ -130,7 +132,7 @@ def format_model(m: FlightModel, out: str | None) -> str:
     ref = src.get("refined") or {}
     if ref.get("refined"):
         lines.append(
-            f"  tuned on {ref.get('items')} items' times (from the {ref.get('start')}): "
+            f"  tuned on {ref.get('items')} items' times (best start: {ref.get('start')}): "
             f"RMS item-time error {ref.get('rms_s_before', 0):.2f} s -> "
             f"{ref.get('rms_s_after', 0):.2f} s"
         )

@@ -858,6 +858,19 @@ _RATES = ("takeoff_speed_mps", "climb_speed_mps", "descent_speed_mps", "land_spe
 _CORNER_SCALE_BOUNDS = (0.2, 5.0)
 
 
+def _observed_items(f: FlightLog, ob: ObservedLegs) -> tuple[NDArray[np.int64], FloatArray]:
+    """Mission items in the order flown and the seconds each took in the log.
+
+    An item is over when the autopilot switches away from it. After a jump back (DO_JUMP)
+    the items flown again are not counted on their own: their time goes to the first item
+    beyond the furthest one reached, as :func:`_item_ends` counts it in the prediction.
+    """
+    items = ob.seq + f.seq_offset
+    reached = np.maximum.accumulate(np.concatenate([[np.iinfo(np.int64).min], items[:-1]]))
+    keep = items > reached  # one end per item, in increasing order
+    return items[keep], np.diff((ob.t1_s - ob.t0_s[0])[keep], prepend=0.0)
+
+
 def _item_ends(
     legs: Sequence[Leg], nav: NavigationLimits, model: FlightModel, items: NDArray[np.int64]
 ) -> FloatArray:
@@ -911,10 +924,8 @@ def refine_on_missions(
     for f, ob in observed:
         if not f.legs:
             continue
-        items = ob.seq + f.seq_offset
-        keep = np.concatenate([[True], items[1:] > items[:-1]])  # one end per item
-        items, ends = items[keep], (ob.t1_s - ob.t0_s[0])[keep]
-        flights.append((tuple(f.legs), items, np.diff(ends, prepend=0.0)))
+        items, durations = _observed_items(f, ob)
+        flights.append((tuple(f.legs), items, durations))
     n_items = sum(fl[1].size for fl in flights)
     summary: dict[str, Any] = {"refined": False, "items": n_items}
     if len(flights) < 2 or n_items < REFINE_MIN_ITEMS:
@@ -1065,7 +1076,9 @@ def _residuals(
     """Leg-time residuals, and each flight's time error.
 
     A flight with its mission's legs is predicted whole, by the velocity profile with this
-    model (what ``evaluate`` will do), against its airborne time; without them, the sum of
+    model (what ``evaluate`` will do): each item's time against the log's, and the
+    airborne time. Without them, each observed leg by its own trapezoid
+    (:func:`predict_leg_times`, from its observed entry and exit speeds), and the sum of
     its observed legs except the first and last (which may hold several planned legs).
     """
     from app.core.mission.profile import velocity_profile  # profile imports this module
@@ -1073,8 +1086,12 @@ def _residuals(
     rel: list[float] = []
     flight_err: list[float] = []
     for f, ob in observed:
-        pred = predict_leg_times(model, ob, nav)
-        obs = ob.duration_s
+        if f.legs:
+            items, obs = _observed_items(f, ob)
+            pred = np.diff(_item_ends(f.legs, nav, model, items), prepend=0.0)
+        else:
+            pred = predict_leg_times(model, ob, nav)
+            obs = ob.duration_s
         ok = obs > MIN_PIECE_S
         rel += list((obs[ok] - pred[ok]) / obs[ok])
         if f.legs:

@@ -16,7 +16,10 @@ weights come out as ``P / (P + tau_0)`` with ``tau_0 = s^2 / sigma_p^2``. So:
 
 * ``s^2`` (``LEG_NOISE_S2``, 0.5 s): the per-leg relative time error of a fitted model on
   the project's two navigators was 18 % RMS over legs of ~15 s (``fit-flight``'s
-  ``leg_time_rel_std``), ``0.18^2 x 15 s = 0.49 s``.
+  ``leg_time_rel_std``), ``0.18^2 x 15 s = 0.49 s``. That was before ``fit-flight`` tuned
+  its model on the items' times (now ~6 % per item); the value is kept: a smaller ``s^2``
+  follows the first legs more, and with a tuned model the correction already barely
+  moves the population bench (docs/population-bench.md).
 * ``sigma_p``: how wrong the prediction may be before take-off. Without a flight model,
   ``DEFAULT_PRIOR_SIGMA`` = 0.15: the PX4-like profile was 12 % short on an unseen
   ArduCopter (issue 9) and 3-18 % short on the project's ArduPilot-like navigator. With
