@@ -98,3 +98,22 @@ def assert_matches_replay(estimates, expected, *, rel=1e-9, abs_=1e-9):
             )
         checked += 1
     return checked
+
+
+_SESSION_MISSION = object()
+
+
+def session_matches_replay(estimates, samples, vehicle, estimator, *, mission=_SESSION_MISSION):
+    """How many of a session's ``estimates`` equal a replay of its ``samples``.
+
+    ``samples``: dicts or :class:`app.vehicles.telemetry.Sample`. The replay starts as
+    the session's :class:`app.vehicles.estimate.LiveEstimator` did (its SoC_0 and sample
+    period) and flies ``mission`` (by default the estimator's own).
+    """
+    rows = [x if isinstance(x, dict) else x.to_dict() for x in samples]
+    expected = replay_samples(
+        rows, vehicle, soc0=estimator.soc0, sample_period_s=estimator.sample_period_s,
+        mission=estimator.mission if mission is _SESSION_MISSION else mission,
+        at=estimate_keys(estimates),
+    )  # fmt: skip
+    return assert_matches_replay(estimates, expected)

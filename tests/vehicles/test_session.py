@@ -14,7 +14,7 @@ import pytest
 
 from app.profiles import load_vehicle
 from app.vehicles.session import SessionSettings, VehicleSession, check_vehicle_url
-from tests.live_replay import assert_matches_replay, estimate_keys, replay_samples
+from tests.live_replay import session_matches_replay
 from tests.sim_link import (
     VehicleRunner,
     free_port,
@@ -74,13 +74,9 @@ def test_live_estimates_equal_a_replay_of_the_samples_fed():
     assert all(m["verdict"] in ("GO", "CAUTION", "NO-GO") for m in live)
     lo, hi = live[-1]["flight_time_margin_band_s"]
     assert lo <= live[-1]["flight_time_margin_s"] <= hi
-    rows = [s.to_dict() for _, s in samples]
-    expected = replay_samples(
-        rows, VEHICLE, soc0=session.estimator.soc0,
-        sample_period_s=session.estimator.sample_period_s, mission=mission,
-        at=estimate_keys(live),
-    )  # fmt: skip
-    assert assert_matches_replay(live, expected) == len(live)
+    rows = [s for _, s in samples]
+    n = session_matches_replay(live, rows, VEHICLE, session.estimator, mission=mission)
+    assert n == len(live)
 
 
 def test_link_loss_is_stale_within_3_s_and_the_estimate_resumes():
@@ -196,12 +192,7 @@ def test_replaying_a_recorded_flight_at_accelerated_time():
     assert wall < duration / 200.0 + 5.0
     live = [m for m in estimates if m["soc_ekf"] is not None]
     assert len(live) >= 10
-    expected = replay_samples(
-        [s.to_dict() for s in samples], VEHICLE, soc0=session.estimator.soc0,
-        sample_period_s=session.estimator.sample_period_s, mission=session.estimator.mission,
-        at=estimate_keys(live),
-    )  # fmt: skip
-    assert assert_matches_replay(live, expected) == len(live)
+    assert session_matches_replay(live, samples, VEHICLE, session.estimator) == len(live)
     assert math.isfinite(live[-1]["flight_time_margin_s"])
 
 

@@ -22,7 +22,7 @@ from app.vehicles.session import (
     check_vehicle_url,
     split_system_id,
 )
-from tests.live_replay import assert_matches_replay, estimate_keys, replay_samples
+from tests.live_replay import session_matches_replay
 from tests.sim_link import (
     VehicleRunner,
     free_port,
@@ -92,12 +92,7 @@ def test_two_vehicles_on_one_port_each_get_their_own_estimate():
         assert s.estimator.mission_items == 50
         live = [m for m in est if m["soc_ekf"] is not None]
         assert len(live) >= 5
-        expected = replay_samples(
-            [x.to_dict() for x in samples], VEHICLE, soc0=s.estimator.soc0,
-            sample_period_s=s.estimator.sample_period_s, mission=s.estimator.mission,
-            at=estimate_keys(live),
-        )  # fmt: skip
-        assert assert_matches_replay(live, expected) == len(live)
+        assert session_matches_replay(live, samples, VEHICLE, s.estimator) == len(live)
         first[sysid] = [(x.time_s, x.v_h_mps, x.voltage_v) for x in samples[:40]]
     # each session saw its own vehicle: their telemetry differs (other seeds and speeds)
     assert first[1] != first[2]

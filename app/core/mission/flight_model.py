@@ -818,8 +818,9 @@ def fit_flight_model(
         if refine
         else (piecewise, {"refined": False})
     )
-    first = {k: v for k, v in piecewise.to_dict().items() if k not in ("kind", "residuals")}
-    first.pop("source")
+    first = {
+        k: v for k, v in piecewise.to_dict().items() if k not in ("kind", "residuals", "source")
+    }
     res = _residuals(model, observed, nav)
     errs = np.asarray(res["flight_time_rel_errors"], dtype=float)
     time_err = max(float(np.sqrt(np.mean(errs**2))) if errs.size else 0.1, TIME_ERROR_FLOOR_REL)
@@ -992,7 +993,6 @@ def refine_on_missions(
     }
     px4_ratio = np.clip(np.cos(np.radians(np.asarray(model.corner_angle_deg))), 0.0, 1.0)
     no_jerk = BOUNDS["jerk_mps3"][1]  # a / J negligible: constant accelerations
-    first_start = start(fitted, model.waypoint_overhead_s, no_jerk)
     starts = {}
     for jerk, name in ((no_jerk, ""), (JERK_START_MPS3, ", jerk-limited")):
         starts["first estimates" + name] = (
@@ -1010,8 +1010,8 @@ def refine_on_missions(
         z = (r / REFINE_SCALE_S) ** 2
         return float(np.sum(2 * (np.sqrt(1 + z) - 1)))  # least_squares' soft_l1 rho
 
-    before = residuals(first_start, base_ratio, base_cap)
-    best: tuple[float, str, FloatArray, FloatArray, FloatArray] | None = None
+    before = residuals(*starts["first estimates"])
+    best: tuple[float, str, FloatArray, FloatArray, FloatArray, FloatArray] | None = None
     for label, (x0, ratio, cap) in starts.items():
         sol = least_squares(
             residuals,
@@ -1023,17 +1023,16 @@ def refine_on_missions(
             max_nfev=60 * x0.size,
             args=(ratio, cap),
         )
-        c = cost(residuals(sol.x, ratio, cap))
+        c = cost(sol.fun)  # sol.fun: the residuals at sol.x, inside the bounds
         if best is None or c < best[0]:
-            best = (c, label, sol.x, ratio, cap)
+            best = (c, label, sol.x, ratio, cap, sol.fun)
     assert best is not None
-    _, label, x, ratio, cap = best
+    _, label, x, ratio, cap, after = best
     if cost(before) <= best[0]:
         return model, {**summary, "rms_s_before": _rms_s(before), "rms_s_after": _rms_s(before)}
     refined = build(np.clip(x, lo_a, hi_a), ratio, cap)
     if (refined.jerk_mps3 or 0.0) >= no_jerk / 2:
         refined = replace(refined, jerk_mps3=None)  # no jerk limit found
-    after = residuals(x, ratio, cap)
     return refined, {
         **summary,
         "refined": True,

@@ -207,8 +207,8 @@ def _s_curve(
         return t_acc, t_dec, (v_a + v_p) / 2 * t_acc, (v_p + v_b) / 2 * t_dec
 
     lo = np.maximum(v_a, v_b)
-    hi = np.maximum(v_max_mps, lo)
-    _, _, la, ld = phases(hi)
+    top = hi = np.maximum(v_max_mps, lo)
+    _, _, la, ld = phases(top)
     full = la + ld <= length_m
     for _ in range(30):  # the distance grows with the peak: bisection on it (1e-9 of it)
         mid = (lo + hi) / 2
@@ -216,7 +216,7 @@ def _s_curve(
         over = la + ld > length_m
         hi = np.where(over, mid, hi)
         lo = np.where(over, lo, mid)
-    v_p = np.where(full, np.maximum(v_max_mps, np.maximum(v_a, v_b)), lo)
+    v_p = np.where(full, top, lo)
     t_acc, t_dec, l_acc, l_dec = phases(v_p)
     # A leg too short even for the entry-to-exit change (the junction cap is a constant-
     # acceleration one): the phases keep their mean speeds and shrink to the leg.
