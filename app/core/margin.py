@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from app.core.battery.ecm import linear_recursion
 from app.core.battery.model import BatteryModel
 
 FloatArray = NDArray[np.float64]
@@ -306,49 +307,84 @@ def _discharge_time_curve(
     power_w: FloatArray,
     v_b_min_v: FloatArray,
     n_grid: int,
-) -> tuple[FloatArray, FloatArray]:
-    """SoC grid and cumulative time of a constant-power discharge on the 1-RC circuit.
+    v_d0_v: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """SoC grid, cumulative time and V_d of a constant-power discharge on the 1-RC circuit.
 
     Rows are instances (1-D inputs of one length K), columns the SoC grid from
     ``soc_start`` down to SoC_s (G = ``n_grid`` points). At each SoC the current solves
-    ``P = (V_oc(SoC) - I (R_i + R_d)) I`` (Eqs. (21)-(23) at steady state, ``V_d = I R_d``);
-    the discharge is alive while the terminal voltage stays at or above ``V_b,min``
-    (Eq. (34)) and ``dt = C_T / I dSoC`` (Eq. (20)). After the first failure the time stays
-    constant. Returns ``(soc, t_cum)``, both (K, G), ``t_cum[:, 0] = 0``.
+    ``P = (V_oc(SoC) - V_d - I R_i) I`` (Eq. (23)); the discharge is alive while the
+    terminal voltage stays at or above ``V_b,min`` (Eq. (34)) and ``dt = C_T / I dSoC``
+    (Eq. (20)). After the first failure the time stays constant.
+
+    V_d follows Eq. (22) in time, from ``v_d0_v`` (0: a rested pack): over a grid step of
+    ``dt`` it moves toward ``I R_d`` by ``1 - exp(-dt / (R_d C_d))``. Holding it at that
+    steady state from the start, as the circuit margin did first, sags a pack that has
+    just left its rest by the whole ``I R_d`` at once: on packs whose slow polarisation
+    takes minutes, a margin ending at V_b,s came out 20-25 % short. The current and V_d
+    depend on each other; two passes (the current of the previous V_d, then V_d of that
+    current) settle them to well within the grid's own error. With a
+    :class:`app.core.battery.model.ResistanceScale`, R_i and R_d are those of each SoC.
+
+    Returns ``(soc, t_cum, v_d)``, each (K, G), ``t_cum[:, 0] = 0``.
     """
     if np.any(~(power_w > 0)):
         raise ValueError("power must be positive")
-    r = battery.ecm.r_i_ohm + battery.ecm.r_d_ohm
+    ecm = battery.ecm
     lo = settings.soc_s
     frac = np.linspace(1.0, 0.0, n_grid)  # from soc_start down to SoC_s
     span = np.maximum(soc_start - lo, 0.0)
     soc = lo + span[:, None] * frac[None, :]  # (K, G), decreasing along axis 1
     voc = _ocv_on_grid(battery, soc)
-    disc = voc * voc - 4.0 * r * power_w[:, None]
+    scale = battery.resistance_factor(soc)
+    r_i, r_d = ecm.r_i_ohm * scale, ecm.r_d_ohm * scale
+    p = power_w[:, None]
+    d_soc = span[:, None] / (n_grid - 1)
+    v_d0 = np.zeros(soc.shape[0]) if v_d0_v is None else np.asarray(v_d0_v, dtype=float)
+
+    def current_for(v_d: FloatArray) -> tuple[FloatArray, FloatArray]:
+        emf = voc - v_d
+        disc = emf * emf - 4.0 * r_i * p
+        with np.errstate(invalid="ignore"):
+            return (emf - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r_i), disc
+
+    # start from the steady state's current (V_d = I R_d), then two passes
+    disc_ss = voc * voc - 4.0 * (r_i + r_d) * p
     with np.errstate(invalid="ignore"):
-        current = (voc - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r)
-    headroom = voc - current * r - v_b_min_v[:, None]  # terminal voltage above V_b,min
+        current = (voc - np.sqrt(np.maximum(disc_ss, 0.0))) / (2.0 * (r_i + r_d))
+    v_d = np.zeros_like(soc)
+    for _ in range(2):
+        i_pos = np.where(current > 0, current, np.nan)
+        dt = ecm.c_t_f * d_soc / (0.5 * (i_pos[:, 1:] + i_pos[:, :-1]))
+        decay = np.exp(-np.nan_to_num(dt, nan=0.0) / ecm.tau_s)
+        target = 0.5 * (i_pos[:, 1:] * r_d[:, 1:] + i_pos[:, :-1] * r_d[:, :-1])
+        for k in range(soc.shape[0]):  # K instances; each a linear recursion along the grid
+            f = np.concatenate([[0.0], (1.0 - decay[k]) * np.nan_to_num(target[k], nan=0.0)])
+            a = np.concatenate([[1.0], decay[k]])
+            v_d[k] = linear_recursion(a, f, float(v_d0[k]))
+        current, disc = current_for(v_d)
+    headroom = voc - v_d - current * r_i - v_b_min_v[:, None]  # terminal voltage above V_b,min
     ok = (disc > 0) & (headroom >= 0)
     alive = np.logical_and.accumulate(ok, axis=1)  # the first failure ends the flight
-    rate = np.where(alive, battery.ecm.c_t_f / np.where(current > 0, current, np.inf), 0.0)
-    d_soc = span[:, None] / (n_grid - 1)
+    rate = np.where(alive, ecm.c_t_f / np.where(current > 0, current, np.inf), 0.0)
     both = alive[:, 1:] & alive[:, :-1]
     step = np.where(both, 0.5 * (rate[:, 1:] + rate[:, :-1]), 0.0) * d_soc
     # The limit falls between the last alive grid point and the first dead one: add the
     # part of that step flown before the terminal voltage reaches V_b,min (linear in the
-    # headroom; beyond the power the circuit can give, the headroom at its peak, V_oc / 2),
-    # so that a coarse grid places the end within a small part of one step.
+    # headroom; beyond the power the circuit can give, the headroom at its peak,
+    # (V_oc - V_d) / 2), so that a coarse grid places the end within a small part of one step.
     n_alive = alive.sum(axis=1)
     cut = (n_alive > 0) & (n_alive < n_grid)
     if np.any(cut):
         rows = np.flatnonzero(cut)
         j = n_alive[rows]  # the first dead point
         h0 = headroom[rows, j - 1]
-        h1 = np.where(disc[rows, j] > 0, headroom[rows, j], 0.5 * voc[rows, j] - v_b_min_v[rows])
+        peak = 0.5 * (voc[rows, j] - v_d[rows, j]) - v_b_min_v[rows]
+        h1 = np.where(disc[rows, j] > 0, headroom[rows, j], peak)
         frac_cut = np.clip(h0 / np.where(h0 > h1, h0 - h1, np.inf), 0.0, 1.0)
         step[rows, j - 1] = rate[rows, j - 1] * frac_cut * d_soc[rows, 0]
     t_cum = np.concatenate([np.zeros((soc.shape[0], 1)), np.cumsum(step, axis=1)], axis=1)
-    return soc, t_cum
+    return soc, t_cum, v_d
 
 
 def hover_time_to_limit_s(
@@ -358,22 +394,24 @@ def hover_time_to_limit_s(
     soc_start: ArrayLike,
     power_w: ArrayLike,
     v_b_min_v: ArrayLike,
+    v_d0_v: ArrayLike = 0.0,
     n_grid: int = CIRCUIT_GRID_POINTS,
 ) -> FloatArray:
     """Time to draw ``power_w`` from ``soc_start`` until a limit, from the circuit itself.
 
     Beyond the paper (ERRATA 8 asks how far Eqs. (35)-(39) are from a direct
     simulation): instead of ``E_T = Q_B V_nom`` (Eq. (38)) and the current
-    ``P_m / V_b,min`` (Eq. (35)), the 1-RC circuit (Eqs. (21)-(23), at steady state
-    ``V_d = I R_d``) is discharged at constant power. At each SoC the current solves
-    ``P = (V_oc(SoC) - I (R_i + R_d)) I``; the flight goes on while the terminal voltage
+    ``P_m / V_b,min`` (Eq. (35)), the 1-RC circuit (Eqs. (21)-(23)) is discharged at
+    constant power, its V_d starting from ``v_d0_v`` (0: rested) and building up over
+    ``R_d C_d``. At each SoC the current solves
+    ``P = (V_oc(SoC) - V_d - I R_i) I``; the flight goes on while the terminal voltage
     stays at or above ``V_b,min`` (Eq. (34)) and SoC above SoC_s, and the time is
     ``int C_T / I dSoC``. The power should be the power of what is flown in the margin
     (hover, for an extra-hover figure).
 
     Parameters
     ----------
-    soc_start, power_w, v_b_min_v : array_like, broadcastable
+    soc_start, power_w, v_b_min_v, v_d0_v : array_like, broadcastable
     n_grid : int
         SoC grid points per instance.
 
@@ -382,14 +420,15 @@ def hover_time_to_limit_s(
     ndarray
         Seconds (0 when already at a limit), shape of the broadcast inputs.
     """
-    soc0, p, vmin = np.broadcast_arrays(
+    soc0, p, vmin, vd0 = np.broadcast_arrays(
         np.asarray(soc_start, dtype=float),
         np.asarray(power_w, dtype=float),
         np.asarray(v_b_min_v, dtype=float),
+        np.asarray(v_d0_v, dtype=float),
     )
     shape = soc0.shape
-    _, t_cum = _discharge_time_curve(
-        battery, settings, soc0.ravel(), p.ravel(), vmin.ravel(), n_grid
+    _, t_cum, _ = _discharge_time_curve(
+        battery, settings, soc0.ravel(), p.ravel(), vmin.ravel(), n_grid, vd0.ravel()
     )
     t = np.where(soc0.ravel() > settings.soc_s, t_cum[:, -1], 0.0)
     return t.reshape(shape)
@@ -427,6 +466,7 @@ def circuit_flight_time_margin(
     mean_power_w: ArrayLike,
     hover_power_w: ArrayLike,
     v_b_min_v: ArrayLike,
+    v_d0_v: ArrayLike = 0.0,
     n_grid: int = CIRCUIT_GRID_POINTS,
 ) -> CircuitMarginResult:
     """The flight-time margin of Eqs. (37)-(39) with the battery flown on its circuit.
@@ -438,27 +478,28 @@ def circuit_flight_time_margin(
     empties and under load (``R_i + R_d``), so Eqs. (37)-(39) are optimistic, most of all
     from a partly charged pack; and the margin is flown as a hover, not at P_m. Here:
 
-    1. the mission: the 1-RC circuit (Eqs. (21)-(23), steady-state ``V_d = I R_d``) is
+    1. the mission: the 1-RC circuit (Eqs. (21)-(23), V_d from ``v_d0_v``: 0 for a rested
+       pack, the filter's V_d in flight) is
        discharged at the mission's mean power P_m from SoC_0; the cumulative energy
        ``int C_T V_b dSoC`` down to the first limit (terminal voltage V_b,min of Eq. (34),
        SoC_s) is ``energy_available_j``, and SoC_f is where it equals E_R (Eq. (17));
-    2. the margin: a hover at ``hover_power_w`` from SoC_f on the same circuit until the
-       first limit (:func:`hover_time_to_limit_s`).
+    2. the margin: a hover at ``hover_power_w`` from SoC_f, and the V_d the mission left
+       there, on the same circuit until the first limit (:func:`hover_time_to_limit_s`).
 
     Parameters
     ----------
-    soc0, energy_required_j, mean_power_w, hover_power_w, v_b_min_v : array_like
-        Broadcastable; powers in W (> 0), energy in J, V_b,min in V (Eq. (34)).
+    soc0, energy_required_j, mean_power_w, hover_power_w, v_b_min_v, v_d0_v : array_like
+        Broadcastable; powers in W (> 0), energy in J, V_b,min and V_d in V (Eq. (34)).
     n_grid : int
         SoC grid points per instance and discharge.
     """
     arrays = np.broadcast_arrays(
         *(np.asarray(x, dtype=float)
-          for x in (soc0, energy_required_j, mean_power_w, hover_power_w, v_b_min_v))
+          for x in (soc0, energy_required_j, mean_power_w, hover_power_w, v_b_min_v, v_d0_v))
     )  # fmt: skip
     shape = arrays[0].shape
-    s0, e_r, p_m, p_h, vmin = (a.ravel() for a in arrays)
-    soc, t_cum = _discharge_time_curve(battery, settings, s0, p_m, vmin, n_grid)
+    s0, e_r, p_m, p_h, vmin, vd0 = (a.ravel() for a in arrays)
+    soc, t_cum, v_d = _discharge_time_curve(battery, settings, s0, p_m, vmin, n_grid, vd0)
     e_cum = p_m[:, None] * t_cum  # delivered energy, J, non-decreasing along the grid
     e_avail = np.where(s0 > settings.soc_s, e_cum[:, -1], 0.0)
     feasible = e_r <= e_avail
@@ -469,6 +510,7 @@ def circuit_flight_time_margin(
     w = np.clip((e_r - e_a) / np.where(e_b > e_a, e_b - e_a, np.inf), 0.0, 1.0)
     soc_in = soc[rows, j - 1] + w * (soc[rows, j] - soc[rows, j - 1])
     soc_in = np.where(e_r <= 0, s0, soc_in)
+    v_d_end = np.where(e_r <= 0, vd0, v_d[rows, j - 1] + w * (v_d[rows, j] - v_d[rows, j - 1]))
     # Beyond the limit the SoC is only indicative: the energy missing at E_T's rate.
     alive_end = soc[rows, np.sum(e_cum < e_avail[:, None], axis=1).clip(0, n_grid - 1)]
     soc_out = alive_end - (e_r - e_avail) / battery.energy_total_j
@@ -481,6 +523,7 @@ def circuit_flight_time_margin(
             soc_start=np.where(feasible, soc_f, settings.soc_s),
             power_w=p_h,
             v_b_min_v=vmin,
+            v_d0_v=v_d_end,
             n_grid=n_grid,
         ),
         0.0,

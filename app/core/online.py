@@ -514,6 +514,7 @@ class OnlineEstimator:
             battery=self.vehicle.battery, settings=self.vehicle.margin, soc0=self.soc,
             energy_required_j=max(e_r, 0.0), mean_power_w=p_m,
             hover_power_w=hover_w if hover_w > 0 else p_m, v_b_min_v=float(m.v_b_min_v),
+            v_d0_v=max(self._ekf.v_d_v, 0.0),  # the pack's polarisation now, from the filter
         )  # fmt: skip
         return Prediction(
             hover_after_s=float(c.hover_time_s),

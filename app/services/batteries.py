@@ -269,15 +269,7 @@ def fit_battery(
             "worst_rmse_v": max(v.rmse_v for v in done),
             "discharges": [c.to_stats() for c in checks],
         }
-        cell = BatteryModel(
-            name=cell.name,
-            capacity_ah=cell.capacity_ah,
-            nominal_voltage_v=cell.nominal_voltage_v,
-            ecm=cell.ecm,
-            ocv_of_soc=cell.ocv_of_soc,
-            soc_of_ocv=cell.soc_of_ocv,
-            fit_stats=stats,
-        )
+        cell = dataclasses.replace(cell, fit_stats=stats)
     battery = cell
     s_out = cell.cells_series if cells_series is None else cells_series
     p_out = cell.cells_parallel if cells_parallel is None else cells_parallel

@@ -39,9 +39,9 @@ from collections.abc import Mapping
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from app.core.battery.model import BatteryModel, EcmParameters
+from app.core.battery.model import BatteryModel, EcmParameters, ResistanceScale
 from app.core.fuzzy import TrapezoidTS
 from app.core.margin import MarginSettings
 from app.core.power import FuzzySubsystem, PowerModel
@@ -216,6 +216,23 @@ class EcmDoc(_Doc):
     c_t_f: Annotated[float, Field(gt=0, le=1e10, allow_inf_nan=False)]
 
 
+class ResistanceScaleDoc(_Doc):
+    soc: list[Annotated[float, Field(ge=-0.5, le=1.5, allow_inf_nan=False)]] = Field(
+        min_length=2, max_length=200
+    )
+    factor: list[Annotated[float, Field(gt=0, le=20.0, allow_inf_nan=False)]] = Field(
+        min_length=2, max_length=200
+    )
+
+    @model_validator(mode="after")
+    def _table(self) -> ResistanceScaleDoc:
+        if len(self.soc) != len(self.factor):
+            raise ValueError("soc and factor must have the same length")
+        if any(b <= a for a, b in zip(self.soc, self.soc[1:], strict=False)):
+            raise ValueError("soc points must be strictly increasing")
+        return self
+
+
 class BatteryDoc(_Doc):
     kind: str | None = None
     version: int | None = None
@@ -228,6 +245,7 @@ class BatteryDoc(_Doc):
     ocv_of_soc: TrapezoidTSDoc
     soc_of_ocv: TrapezoidTSDoc
     fit_stats: dict[str, Any] = Field(default_factory=dict)
+    resistance_scale: ResistanceScaleDoc | None = None
     # The paper's published inverse table, kept beside the fitted one in the built-in profile.
     soc_of_ocv_published: TrapezoidTSDoc | None = None
 
@@ -483,6 +501,11 @@ def _battery_from_doc(doc: BatteryDoc) -> BatteryModel:
         ocv_of_soc=TrapezoidTS.from_dict(doc.ocv_of_soc.model_dump()),
         soc_of_ocv=TrapezoidTS.from_dict(doc.soc_of_ocv.model_dump()),
         fit_stats=dict(doc.fit_stats),
+        resistance_scale=(
+            None
+            if doc.resistance_scale is None
+            else ResistanceScale.from_dict(doc.resistance_scale.model_dump())
+        ),
     )
 
 

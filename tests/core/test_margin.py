@@ -1,7 +1,9 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
-from app.core.battery.model import BatteryModel, EcmParameters
+from app.core.battery.model import BatteryModel, EcmParameters, ResistanceScale
 from app.core.fuzzy import TrapezoidTS
 from app.core.margin import (
     MarginSettings,
@@ -159,13 +161,67 @@ def flat_battery(ocv_v: float = 12.0) -> BatteryModel:
     )  # fmt: skip
 
 
+def step_circuit(
+    b: BatteryModel, soc0: float, v_d0_v: float, power_w: float, *, soc_s: float,
+    v_b_min_v: float, dt_s: float = 0.05, max_s: float = 20_000.0,
+) -> float:  # fmt: skip
+    """The 1-RC circuit (Eqs. (21)-(23)) stepped in time at constant power: seconds to a limit.
+
+    An independent reference for the grid of app.core.margin: small explicit steps in
+    time, the current solved each step from P = (V_oc - V_d - I R_i) I.
+    """
+    e = b.ecm
+    soc, v_d, t = soc0, v_d0_v, 0.0
+    decay = float(np.exp(-dt_s / e.tau_s))
+    while t < max_s:
+        f = float(b.resistance_factor(soc))
+        r_i, r_d = e.r_i_ohm * f, e.r_d_ohm * f
+        emf = float(b.ocv_of_soc([soc])[0]) - v_d
+        disc = emf * emf - 4 * r_i * power_w
+        if disc < 0:
+            return t
+        i = (emf - np.sqrt(disc)) / (2 * r_i)
+        if emf - i * r_i < v_b_min_v or soc <= soc_s:
+            return t
+        soc -= i * dt_s / e.c_t_f
+        v_d = decay * v_d + (1 - decay) * i * r_d
+        t += dt_s
+    return t
+
+
+def test_polarisation_builds_up_from_rest_as_the_circuit_stepped_in_time():
+    # A rested pack sags by R_i I at once and by R_d I only over R_d C_d: from rest the
+    # hover lasts longer than from the steady state, and as long as the circuit stepped in
+    # time says, with and without a resistance that rises toward empty.
+    lin = linear_battery()
+    scaled = dataclasses.replace(
+        lin, resistance_scale=ResistanceScale(soc=(0.0, 0.1, 0.3), factor=(2.0, 1.3, 1.0))
+    )
+    for b in (lin, scaled):
+        for v_d0, v_min in ((0.0, 10.0), (0.15, 10.0), (0.0, 9.0)):
+            t = float(hover_time_to_limit_s(
+                battery=b, settings=MarginSettings(soc_s=0.05), soc_start=0.6, power_w=200.0,
+                v_b_min_v=v_min, v_d0_v=v_d0,
+            ))  # fmt: skip
+            ref = step_circuit(b, 0.6, v_d0, 200.0, soc_s=0.05, v_b_min_v=v_min)
+            assert ref > 60.0
+            assert t == pytest.approx(ref, rel=5e-3), (b.resistance_scale, v_d0, v_min)
+    # the rising resistance ends a voltage-limited hover sooner
+    kw = {"settings": MarginSettings(soc_s=0.0), "soc_start": 0.6, "power_w": 200.0,
+          "v_b_min_v": 9.3}  # fmt: skip
+    assert float(hover_time_to_limit_s(battery=scaled, **kw)) < float(
+        hover_time_to_limit_s(battery=lin, **kw)
+    )
+
+
 def test_hover_time_on_a_flat_ocv_is_charge_over_the_constant_power_current():
     b = flat_battery(12.0)
     r = b.ecm.r_i_ohm + b.ecm.r_d_ohm
     current = (12.0 - np.sqrt(144.0 - 4 * r * 250.0)) / (2 * r)  # P = (V_oc - I R) I
+    # polarised at the steady state of this current already (V_d = I R_d): it stays there
     t = hover_time_to_limit_s(
         battery=b, settings=MarginSettings(soc_s=0.1), soc_start=[0.9, 0.1, 0.05],
-        power_w=250.0, v_b_min_v=9.6,
+        power_w=250.0, v_b_min_v=9.6, v_d0_v=current * b.ecm.r_d_ohm,
     )  # fmt: skip
     assert t[0] == pytest.approx(0.8 * b.ecm.c_t_f / current, rel=1e-9)
     assert t[1] == 0.0 and t[2] == 0.0  # already at SoC_s
@@ -181,9 +237,11 @@ def test_hover_time_stops_where_the_terminal_voltage_reaches_v_b_min():
     i = (voc - np.sqrt(voc**2 - 4 * r * 250.0)) / (2 * r)
     above = (voc - i * r >= 10.0) & (s <= 0.9)
     expected = np.trapezoid(b.ecm.c_t_f / i[above], s[above])
+    # from the steady state of the first current: V_d then follows I R_d within a part
+    # in a thousand (the current changes over minutes, R_d C_d is 100 s)
     t = hover_time_to_limit_s(
         battery=b, settings=MarginSettings(soc_s=0.0), soc_start=0.9, power_w=250.0,
-        v_b_min_v=10.0, n_grid=20001,
+        v_b_min_v=10.0, n_grid=20001, v_d0_v=float(i[s <= 0.9][-1]) * b.ecm.r_d_ohm,
     )  # fmt: skip
     assert 100.0 < expected < 0.9 * b.ecm.c_t_f / i[0]  # the voltage limit ends it first
     assert float(t) == pytest.approx(expected, rel=2e-3)
@@ -199,7 +257,8 @@ def test_hover_time_stops_where_the_terminal_voltage_reaches_v_b_min():
     )  # fmt: skip
     flown = fine > 0
     assert flown.sum() >= 8
-    assert np.max(np.abs(coarse[flown] / fine[flown] - 1.0)) < 1e-4
+    # (1e-3: the polarisation's recursion on 1.4 s grid steps against R_d C_d = 9.8 s)
+    assert np.max(np.abs(coarse[flown] / fine[flown] - 1.0)) < 1e-3
     with pytest.raises(ValueError, match="positive"):
         hover_time_to_limit_s(battery=b, settings=MarginSettings(), soc_start=0.9,
                               power_w=0.0, v_b_min_v=9.6)  # fmt: skip
@@ -215,18 +274,22 @@ def test_circuit_margin_on_a_flat_ocv_by_hand():
         return float((12.0 - np.sqrt(144.0 - 4 * r * p)) / (2 * r))
 
     p_m, p_h, e_r = 200.0, 250.0, 60e3
+    # the mission from the steady state of its own current (V_d = I R_d stays there)
     res = circuit_flight_time_margin(
         battery=b, settings=MarginSettings(soc_s=0.1), soc0=[0.9, 0.4], energy_required_j=e_r,
         mean_power_w=p_m, hover_power_w=p_h, v_b_min_v=9.6,
+        v_d0_v=current(p_m) * b.ecm.r_d_ohm,
     )  # fmt: skip
     j_per_soc = b.ecm.c_t_f * p_m / current(p_m)
     soc_f = 0.9 - e_r / j_per_soc
     assert res.soc_final[0] == pytest.approx(soc_f, rel=1e-9)
     assert res.energy_available_j[0] == pytest.approx(0.8 * j_per_soc, rel=1e-9)
     assert res.feasible[0]
-    assert res.flight_time_margin_s[0] == pytest.approx(
-        (soc_f - 0.1) * b.ecm.c_t_f / current(p_h), rel=1e-9
-    )
+    # the hover's V_d moves from the mission's I R_d to the hover's over R_d C_d: the
+    # circuit stepped in time says how long it lasts
+    hover = step_circuit(b, soc_f, current(p_m) * b.ecm.r_d_ohm, p_h, soc_s=0.1, v_b_min_v=9.6)
+    assert res.flight_time_margin_s[0] == pytest.approx(hover, rel=2e-3)
+    assert res.flight_time_margin_s[0] > (soc_f - 0.1) * b.ecm.c_t_f / current(p_h)
     assert res.hover_time_s[0] == res.flight_time_margin_s[0]
     # from SoC 0.4 the 60 kJ are more than the 0.3 * j_per_soc the pack gives: the time
     # missing is the energy short at the mission's mean power

@@ -39,7 +39,12 @@ from scipy.interpolate import PchipInterpolator
 from scipy.optimize import least_squares
 
 from app.core.battery.ecm import Hold, coulomb_count, simulate_ecm, simulate_ecm_parameters
-from app.core.battery.model import SECONDS_PER_HOUR, BatteryModel, EcmParameters
+from app.core.battery.model import (
+    SECONDS_PER_HOUR,
+    BatteryModel,
+    EcmParameters,
+    ResistanceScale,
+)
 from app.core.battery.ocv import fit_ocv_models
 
 FloatArray = NDArray[np.float64]
@@ -293,6 +298,39 @@ def _initial_r_i(t: FloatArray, i: FloatArray, v: FloatArray) -> float:
     return float(max(np.ptp(v), 0.01) / (10.0 * max(float(np.max(np.abs(i))), 1e-3)))
 
 
+def resistance_scale_from_steps(
+    time_s: FloatArray, current_a: FloatArray, voltage_v: FloatArray, soc: FloatArray,
+    *, bin_soc: float = 0.05, min_levels: int = 3,
+) -> ResistanceScale | None:  # fmt: skip
+    """The SoC dependence of the resistance, from the test's own current steps.
+
+    Every step of the current sampled within a second (a pulse or a discharge starting or
+    ending) gives the ohmic resistance ``-dV/dI`` at its SoC. Their median per SoC bin of
+    ``bin_soc``, over the median of all of them, is the factor on R_i and R_d
+    (:class:`ResistanceScale`). None with fewer than ``min_levels`` bins, or when the steps
+    do not give positive resistances.
+    """
+    di, dv, dt = np.diff(current_a), np.diff(voltage_v), np.diff(time_s)
+    step = (np.abs(di) > 0.1 * max(float(np.max(np.abs(current_a))), 1e-9)) & (dt <= 1.0)
+    r = -dv[step] / di[step]
+    # the SoC where the step happened: the sample before it (a step's charge is negligible)
+    at = soc[:-1][step]
+    keep = (r > 0) & np.isfinite(r) & np.isfinite(at)
+    r, at = r[keep], at[keep]
+    if r.size == 0:
+        return None
+    level = np.round(at / bin_soc) * bin_soc
+    levels = np.unique(level)
+    if levels.size < min_levels:
+        return None
+    median_r = np.array([np.median(r[level == x]) for x in levels])
+    factor = np.clip(median_r / float(np.median(r)), 0.25, 10.0)
+    return ResistanceScale(
+        soc=tuple(round(float(x), 6) + 0.0 for x in levels),  # + 0.0: no -0.0 in the file
+        factor=tuple(float(x) for x in factor),
+    )
+
+
 def identify_battery(
     time_s: ArrayLike,
     current_a: ArrayLike,
@@ -475,6 +513,12 @@ def identify_battery(
         "discretisation": "exact zero-order hold",
         "fit_time_s": float(_time.perf_counter() - started),
     }
+    scale = resistance_scale_from_steps(t, i, v, soc)
+    if scale is not None:
+        stats["resistance_scale_method"] = (
+            "ohmic step -dV/dI of every current step sampled within 1 s, median per 5 % of "
+            "SoC over the median of all steps"
+        )
     battery = BatteryModel(
         name=name,
         capacity_ah=capacity,
@@ -483,6 +527,7 @@ def identify_battery(
         ocv_of_soc=ocv_fit.ocv_of_soc,
         soc_of_ocv=ocv_fit.soc_of_ocv,
         fit_stats=stats,
+        resistance_scale=scale,
     )
     return BatteryIdentification(
         battery=battery,

@@ -10,6 +10,9 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
 from app.core.fuzzy import TrapezoidTS
 
 SECONDS_PER_HOUR = 3600.0
@@ -48,6 +51,53 @@ class EcmParameters:
         return self.c_t_f / SECONDS_PER_HOUR
 
 
+@dataclass(frozen=True)
+class ResistanceScale:
+    """R_i and R_d as functions of SoC: factors on the resistances of :class:`EcmParameters`.
+
+    Beyond the paper, whose circuit has constant resistances (Eqs. (21)-(23)): a lithium
+    cell's resistance rises toward empty, by half or more below 10 % (its ohmic step in a
+    pulse test, :func:`app.core.battery.identify.resistance_scale_from_steps`), and that
+    is where a margin ending at V_b,s is decided. The factor is interpolated linearly in
+    SoC between the points and held beyond the ends; the same factor multiplies R_i and
+    R_d (the time constant ``R_d C_d`` stays fixed).
+
+    Attributes
+    ----------
+    soc : tuple of float
+        Strictly increasing SoC points, at least two.
+    factor : tuple of float
+        Positive factors at those points (1 where the test's median resistance is).
+    """
+
+    soc: tuple[float, ...]
+    factor: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        soc = np.asarray(self.soc, dtype=float)
+        fac = np.asarray(self.factor, dtype=float)
+        if soc.ndim != 1 or soc.size < 2 or fac.shape != soc.shape:
+            raise ValueError("a resistance scale needs at least two (soc, factor) points")
+        if not (np.all(np.isfinite(soc)) and np.all(np.diff(soc) > 0)):
+            raise ValueError("resistance scale: soc points must be finite and increasing")
+        if not (np.all(np.isfinite(fac)) and np.all(fac > 0)):
+            raise ValueError("resistance scale: factors must be positive and finite")
+
+    def __call__(self, soc: ArrayLike) -> NDArray[np.float64]:
+        """The factor at ``soc`` (any shape), held constant beyond the table."""
+        return np.interp(np.asarray(soc, dtype=float), self.soc, self.factor)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"soc": [float(x) for x in self.soc], "factor": [float(x) for x in self.factor]}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ResistanceScale:
+        return cls(
+            soc=tuple(float(x) for x in data["soc"]),
+            factor=tuple(float(x) for x in data["factor"]),
+        )
+
+
 @dataclass(frozen=True, eq=False)
 class BatteryModel:
     """A battery (cell or pack) as the estimator sees it.
@@ -55,7 +105,9 @@ class BatteryModel:
     ``ocv_of_soc`` is the forward model V_oc(SoC) (the paper's Table 3);
     ``soc_of_ocv`` its inverse SoC(V_oc) (Table 4), used by Eq. (36).
     ``fit_stats`` holds identification statistics when the model was fitted from a test
-    (``rmse_v``, ``max_abs_error_v``, ...), else is empty.
+    (``rmse_v``, ``max_abs_error_v``, ...), else is empty. ``resistance_scale``, when
+    given, makes R_i and R_d functions of SoC (:class:`ResistanceScale`); without it they
+    are constant, as in the paper.
     """
 
     name: str
@@ -67,6 +119,7 @@ class BatteryModel:
     cells_series: int = 1
     cells_parallel: int = 1
     fit_stats: dict[str, Any] = field(default_factory=dict)
+    resistance_scale: ResistanceScale | None = None
 
     def __post_init__(self) -> None:
         for name in ("capacity_ah", "nominal_voltage_v"):
@@ -83,8 +136,14 @@ class BatteryModel:
         """E_T = Q_B V_b,nom, Eq. (38), in joules."""
         return self.capacity_ah * self.nominal_voltage_v * SECONDS_PER_HOUR
 
+    def resistance_factor(self, soc: ArrayLike) -> NDArray[np.float64]:
+        """The factor on R_i and R_d at ``soc`` (ones without a resistance scale)."""
+        if self.resistance_scale is None:
+            return np.ones_like(np.asarray(soc, dtype=float))
+        return self.resistance_scale(soc)
+
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "name": self.name,
             "capacity_ah": self.capacity_ah,
             "nominal_voltage_v": self.nominal_voltage_v,
@@ -95,6 +154,9 @@ class BatteryModel:
             "soc_of_ocv": self.soc_of_ocv.to_dict(),
             "fit_stats": dict(self.fit_stats),
         }
+        if self.resistance_scale is not None:
+            out["resistance_scale"] = self.resistance_scale.to_dict()
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> BatteryModel:
@@ -108,4 +170,9 @@ class BatteryModel:
             ocv_of_soc=TrapezoidTS.from_dict(data["ocv_of_soc"]),
             soc_of_ocv=TrapezoidTS.from_dict(data["soc_of_ocv"]),
             fit_stats=dict(data.get("fit_stats", {})),
+            resistance_scale=(
+                None
+                if data.get("resistance_scale") is None
+                else ResistanceScale.from_dict(data["resistance_scale"])
+            ),
         )

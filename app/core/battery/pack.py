@@ -76,6 +76,7 @@ def scale_to_pack(
         cells_series=cell.cells_series * s,
         cells_parallel=cell.cells_parallel * p,
         fit_stats=stats,
+        resistance_scale=cell.resistance_scale,
     )
 
 
@@ -134,6 +135,7 @@ def cell_of_pack(pack: BatteryModel, name: str | None = None) -> BatteryModel:
         cells_series=1,
         cells_parallel=1,
         fit_stats=stats,
+        resistance_scale=pack.resistance_scale,
     )
 
 

@@ -121,3 +121,28 @@ def test_identification_rejects_a_test_without_rests() -> None:
         identify_battery(t, np.full(t.size, 10.0), np.linspace(4.1, 3.5, t.size))
     with pytest.raises(ValueError, match="samples"):
         identify_battery(t, t[:-1], t)
+
+
+def test_resistance_rise_toward_empty_is_read_from_the_current_steps() -> None:
+    # The simulator's pack multiplies every resistance by 1 + exp(-SoC / 0.08); its pulse
+    # test's current steps must give that shape (over its median), and the real cell's a
+    # nearly flat one that rises only at the bottom.
+    import math
+
+    from app.sim.hppc import simulate_hppc
+    from app.sim.vehicle import TruthBatteryParams
+
+    prm = TruthBatteryParams(cells_series=1, capacity_ah=4.0, nominal_voltage_v=3.7)
+    test = simulate_hppc(prm, rng=np.random.default_rng(0))
+    scale = identify_battery(test.time_s, test.current_a, test.voltage_v, hold="next").battery
+    assert scale.resistance_scale is not None
+    shape = [1 + math.exp(-s / prm.low_soc_scale) for s in np.linspace(0.0, 1.0, 21)]
+    for soc in (0.0, 0.1, 0.2, 0.6):
+        truth = (1 + math.exp(-soc / prm.low_soc_scale)) / float(np.median(shape))
+        assert float(scale.resistance_factor(soc)) == pytest.approx(truth, rel=0.04), soc
+    real = read_battery_test_csv(HPPC_CSV)
+    cell = identify_battery(real.time_s, real.current_a, real.voltage_v).battery
+    assert cell.resistance_scale is not None
+    factors = np.asarray(cell.resistance_scale.factor)
+    assert np.all((factors > 0.9) & (factors < 1.15))
+    assert float(cell.resistance_factor(0.05)) > float(cell.resistance_factor(0.5))

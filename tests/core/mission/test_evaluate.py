@@ -114,13 +114,19 @@ def test_box_mission_feasible_with_plausible_margin() -> None:
     assert r.flight_time_margin_eq39_s == pytest.approx(
         (r.soc_final - r.soc_min) * r.energy_total_j / r.mean_power_w
     )
+
     # t_m: the hover on the battery circuit from the circuit's SoC at mission end, down to
-    # SoC_s (V_b,min = V_b,s without an Eq. (33) fit); several minutes, below Eq. (39)
-    hover = hover_time_to_limit_s(
-        battery=VEHICLE.battery, settings=VEHICLE.margin, soc_start=r.soc_final_circuit,
-        power_w=r.hover_power_w, v_b_min_v=VEHICLE.margin.v_b_s_v,
-    )  # fmt: skip
-    assert r.flight_time_margin_s == pytest.approx(float(hover), rel=1e-6)
+    # SoC_s (V_b,min = V_b,s without an Eq. (33) fit); several minutes, below Eq. (39). The
+    # hover starts with the polarisation the mission left: between none (a rested pack,
+    # the longest hover) and more than the hover current's steady state I R_d (shorter).
+    def hover(v_d0_v: float) -> float:
+        return float(hover_time_to_limit_s(
+            battery=VEHICLE.battery, settings=VEHICLE.margin, soc_start=r.soc_final_circuit,
+            power_w=r.hover_power_w, v_b_min_v=VEHICLE.margin.v_b_s_v, v_d0_v=v_d0_v,
+        ))  # fmt: skip
+
+    over_steady_v = r.hover_power_w / VEHICLE.margin.v_b_s_v * VEHICLE.battery.ecm.r_d_ohm
+    assert hover(over_steady_v) < r.flight_time_margin_s < hover(0.0)
     assert 400 < r.flight_time_margin_s < 0.95 * r.flight_time_margin_eq39_s
     # Eq. (37) draws E_R at V_nom: a full pack's terminal voltage is above it (the circuit's
     # SoC at the end is higher), a pack at 40 % below it (lower)
@@ -330,17 +336,15 @@ def test_extra_hover_on_the_battery_circuit_is_below_the_linear_energy_estimate(
 
 def test_go_no_go_is_taken_at_the_pessimistic_edge_of_the_band() -> None:
     box = read_mission_file(DATA / "PX4-Autopilot__MC_mission_box.plan")
-    full = evaluate_mission(box, VEHICLE, 1.0)
-    width = full.flight_time_margin_s - full.flight_time_margin_band_s[0]
-    # Bisect the start charge where the central t_m is half the band's pessimistic width:
-    # the central estimate alone says GO, its pessimistic edge does not.
+    # Bisect the start charge where the band's pessimistic edge crosses 0: just below it,
+    # the central estimate alone says GO (the band has width there), its edge does not.
     lo_s, hi_s = 0.1, 1.0
     for _ in range(40):
         mid = 0.5 * (lo_s + hi_s)
         r = evaluate_mission(box, VEHICLE, mid)
-        lo_s, hi_s = (mid, hi_s) if r.flight_time_margin_s < 0.5 * width else (lo_s, mid)
-    r = evaluate_mission(box, VEHICLE, hi_s)
-    assert r.flight_time_margin_s > 0 and r.feasible_central
+        lo_s, hi_s = (mid, hi_s) if r.flight_time_margin_band_s[0] < 0 else (lo_s, mid)
+    r = evaluate_mission(box, VEHICLE, lo_s)
+    assert r.flight_time_margin_s > 10.0 and r.feasible_central
     assert r.flight_time_margin_band_s[0] < 0
     assert not r.feasible and "pessimistic edge" in r.reason
     # well above it, GO
