@@ -32,6 +32,10 @@ def test_json_profile_with_validation(capsys) -> None:
     assert stats["validation"]["max_abs_error_v"] < 0.080
     assert len(profile["ocv_of_soc"]["rules"]) == 8
     assert len(profile["soc_of_ocv"]["rules"]) == 8
+    # the resistance table is in the file and read back with it
+    scale = profile["resistance_scale"]
+    assert len(scale["soc"]) == len(scale["factor"]) >= 10 and max(scale["factor"]) < 1.15
+    assert battery.resistance_scale is not None and battery.resistance_scale.soc[0] == 0.05
 
 
 def test_summary_rules_and_pack(capsys) -> None:
@@ -39,6 +43,7 @@ def test_summary_rules_and_pack(capsys) -> None:
     out = capsys.readouterr().out
     assert "R_i                   1.7" in out or "R_i                   1.8" in out
     assert "rest (OCV) points     10" in out
+    assert "R_i, R_d x factor     1.05 at 5 %" in out  # the real cell's rise toward empty
     assert "6 rules each" in out
     assert "RMSE" in out and "mV" in out
     assert "pack 3S2P" in out

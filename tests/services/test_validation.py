@@ -397,3 +397,20 @@ def test_compose_refuses_a_v_b_s_no_cell_has() -> None:
 def test_power_model_type_is_checked() -> None:
     pm = builtin_vehicle("paper-hexarotor").power_model
     assert isinstance(parse_power_model(dump_power_model(pm), source="p"), PowerModel)
+
+
+def test_a_battery_resistance_table_is_read_back_and_a_bad_one_refused() -> None:
+    battery = builtin_vehicle("paper-hexarotor").battery
+    doc = dump_battery(battery)
+    doc["resistance_scale"] = {"soc": [0.0, 0.1, 0.3], "factor": [2.0, 1.3, 1.0]}
+    back = parse_battery(copy.deepcopy(doc), source="scale.json")
+    assert back.resistance_scale is not None and back.resistance_scale.factor == (2.0, 1.3, 1.0)
+    assert dump_battery(back)["resistance_scale"] == doc["resistance_scale"]
+    for bad in (
+        {"soc": [0.3, 0.1], "factor": [1.0, 1.2]},
+        {"soc": [0.0, 0.5], "factor": [1.0, 0.0]},
+        {"soc": [0.0, 0.5, 0.9], "factor": [1.0, 1.2]},
+    ):
+        doc["resistance_scale"] = bad
+        with pytest.raises(InvalidInput):
+            parse_battery(copy.deepcopy(doc), source="bad-scale.json")
