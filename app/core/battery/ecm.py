@@ -239,22 +239,26 @@ def simulate_ecm_parameters(
     *,
     hold: Hold = "previous",
     method: Method = "exact",
+    resistance_scale: Callable[[FloatArray], ArrayLike] | None = None,
 ) -> EcmTrace:
     """:func:`simulate_ecm` for bare parameters and any callable ``ocv_of_soc``.
 
     Used by the identification, which evaluates trial parameters and an interpolated
-    OCV curve before a :class:`BatteryModel` exists.
+    OCV curve before a :class:`BatteryModel` exists. ``resistance_scale(soc)``, when given,
+    multiplies R_i and R_d (:class:`app.core.battery.model.ResistanceScale`): R_d at the SoC
+    an interval starts from, R_i at each sample's.
     """
     t, dt, u = _intervals(time_s, current_a, hold)
     i = np.asarray(current_a, dtype=float).ravel()
     soc = np.empty(t.size)
     soc[0] = soc0
     soc[1:] = soc0 - np.cumsum(u * dt) / ecm.c_t_f  # Eq. (21)
+    g = np.ones(t.size) if resistance_scale is None else np.asarray(resistance_scale(soc), float)
     a, b = _decay_and_gain(ecm, dt, method)
-    f = np.concatenate([[0.0], b * u])
+    f = np.concatenate([[0.0], b * u * g[:-1]])
     v_d = linear_recursion(np.concatenate([[1.0], a]), f, v_d0)  # Eq. (22) discretised
     ocv = np.asarray(ocv_of_soc(soc), dtype=float)
-    voltage = ocv - ecm.r_i_ohm * i - v_d  # Eq. (23)
+    voltage = ocv - ecm.r_i_ohm * g * i - v_d  # Eq. (23)
     return EcmTrace(soc=soc, v_d_v=v_d, voltage_v=voltage)
 
 
@@ -292,5 +296,6 @@ def simulate_ecm(
     EcmTrace
     """
     return simulate_ecm_parameters(
-        battery.ecm, battery.ocv_of_soc, time_s, current_a, soc0, v_d0, hold=hold, method=method
-    )
+        battery.ecm, battery.ocv_of_soc, time_s, current_a, soc0, v_d0, hold=hold,
+        method=method, resistance_scale=battery.resistance_scale,
+    )  # fmt: skip

@@ -286,6 +286,9 @@ class SocEkf:
         self._p = p
         self._discrete: DiscreteEcm | None = None  # cached for the last dt (constant live)
         self._ocv_rules = _rules(battery.ocv_of_soc)
+        scale = battery.resistance_scale
+        self._r_soc = None if scale is None else np.asarray(scale.soc, dtype=float)
+        self._r_factor = None if scale is None else np.asarray(scale.factor, dtype=float)
         self._innovation_var = 0.0  # adaptive R: weighted mean of nu^2
         self._n_updates = 0
         self._counted_soc = 0.0  # |charge| moved since the start over C_T
@@ -314,17 +317,42 @@ class SocEkf:
             d = self._discrete = discretise(self.battery.ecm, dt_s)
         return d
 
+    def _resistance_factor(self, soc: float) -> tuple[float, float]:
+        """The factor on R_i and R_d at ``soc`` and its slope d/dSoC (1, 0 without a table).
+
+        The table is piecewise linear and held beyond its ends (ResistanceScale).
+        """
+        if self._r_soc is None or self._r_factor is None:
+            return 1.0, 0.0
+        xs, fs = self._r_soc, self._r_factor
+        j = int(np.searchsorted(xs, soc, side="right"))
+        if j == 0 or j == xs.size:
+            return float(fs[0] if j == 0 else fs[-1]), 0.0
+        w = (soc - xs[j - 1]) / (xs[j] - xs[j - 1])
+        slope = (fs[j] - fs[j - 1]) / (xs[j] - xs[j - 1])
+        return float(fs[j - 1] + w * (fs[j] - fs[j - 1])), float(slope)
+
     def predict(self, input_current_a: float, dt_s: float) -> None:
-        """Eqs. (26)-(27): propagate over ``dt_s`` with the held current."""
+        """Eqs. (26)-(27): propagate over ``dt_s`` with the held current.
+
+        With a resistance table R_d is the one of the present SoC, and the transition's
+        Jacobian has the term ``d(b_d g(SoC) I)/dSoC`` in its V_d row.
+        """
         if dt_s == 0:
             return
         d = self._discretised(dt_s)
-        b = d.B
+        b, a = d.B, d.A
+        if self._r_soc is not None:
+            g, dg = self._resistance_factor(float(self._x[0]))
+            gain = float(d.B[1])
+            b = np.array([d.B[0], gain * g])
+            a = d.A.copy()
+            a[1, 0] += gain * dg * input_current_a
         q = self.noise.current_variance(input_current_a) * np.outer(b, b)
         q[0, 0] += self.noise.process_soc_std**2 * dt_s
         q[1, 1] += self.noise.process_vd_std_v**2 * dt_s
         self._x = d.A @ self._x + b * input_current_a  # Eq. (26)
-        self._p = d.A @ self._p @ d.A.T + q  # Eq. (27)
+        self._p = a @ self._p @ a.T + q  # Eq. (27)
         self._counted_soc += abs(b[0] * input_current_a)
         n = self.noise
         if n.soc_std_floor > 0 or n.capacity_rel_std > 0:
@@ -345,10 +373,12 @@ class SocEkf:
         """
         soc, v_d = float(self._x[0]), float(self._x[1])
         ocv, slope = _ocv_and_slope(self._ocv_rules, soc)
-        r_i = self.battery.ecm.r_i_ohm
+        g, dg = self._resistance_factor(soc)
+        r_i = self.battery.ecm.r_i_ohm * g
         n = self.noise
         predicted = ocv - r_i * current_a - v_d  # y(x^-[k], u), nonlinear Eq. (23)
-        c = np.array([slope, -1.0])  # Eq. (25)
+        # Eq. (25), with the slope of R_i(SoC) I when the resistance has a table
+        c = np.array([slope - self.battery.ecm.r_i_ohm * dg * current_a, -1.0])
         r_white = (r_i**2) * n.current_variance(current_a) + n.voltage_std_v**2
         r_model = n.model_voltage_std_v**2
         pc = self._p @ c

@@ -432,9 +432,14 @@ def identify_battery(
         r_i, r_d, tau = np.exp(p[:3])
         return EcmParameters(float(r_i), float(r_d), float(tau / r_d), c_t), p[3:]
 
+    # R_i, R_d are fitted as the values at the test's median step resistance, scaled by SoC
+    scale = resistance_scale_from_steps(t, i, v, soc)
+
     def residual(p: FloatArray) -> FloatArray:
         ecm, tail = unpack(p)
-        trace = simulate_ecm_parameters(ecm, ocv_curve(tail), t, i, soc_start, 0.0, hold=hold)
+        trace = simulate_ecm_parameters(
+            ecm, ocv_curve(tail), t, i, soc_start, 0.0, hold=hold, resistance_scale=scale
+        )
         return trace.voltage_v - v
 
     r_i0 = _initial_r_i(t, i, v)
@@ -466,6 +471,7 @@ def identify_battery(
         ecm=ecm,
         ocv_of_soc=ocv_fit.ocv_of_soc,
         soc_of_ocv=ocv_fit.soc_of_ocv,
+        resistance_scale=scale,
     )
     final = simulate_ecm(provisional, t, i, soc_start, 0.0, hold=hold)
     err = final.voltage_v - v
@@ -513,7 +519,6 @@ def identify_battery(
         "discretisation": "exact zero-order hold",
         "fit_time_s": float(_time.perf_counter() - started),
     }
-    scale = resistance_scale_from_steps(t, i, v, soc)
     if scale is not None:
         stats["resistance_scale_method"] = (
             "ohmic step -dV/dI of every current step sampled within 1 s, median per 5 % of "

@@ -166,3 +166,34 @@ def test_discretisation_is_cached_per_dt_and_rebuilt_when_dt_changes(paper) -> N
     ekf.predict(20.0, 0.5)
     assert ekf._discrete is not first and ekf._discrete.dt_s == 0.5
     np.testing.assert_array_equal(ekf._discrete.A, discretise(paper.ecm, 0.5).A)
+
+
+def test_a_resistance_that_rises_toward_empty_is_followed(paper) -> None:
+    # A pack whose resistance triples toward empty, flown from 40 % down to a few per cent:
+    # the filter that knows the table tracks the SoC and keeps a symmetric PSD covariance;
+    # the same filter with constant resistances reads the extra sag as charge gone.
+    import dataclasses
+
+    from app.core.battery.model import ResistanceScale
+
+    scaled = dataclasses.replace(
+        paper, resistance_scale=ResistanceScale(soc=(0.0, 0.1, 0.3), factor=(3.0, 1.6, 1.0))
+    )
+    t = np.arange(0.0, DURATION_S, DT_S)
+    i_true = 15 + 5 * np.sin(2 * np.pi * t / 40) + 3 * (np.floor(t / 25) % 2)
+    truth = simulate_ecm(scaled, t, i_true, 0.4)
+    assert truth.soc[-1] < 0.06
+    rng = np.random.default_rng(11)
+    i = i_true * (1 + 0.02 * rng.standard_normal(t.size)) + 0.05 * rng.standard_normal(t.size)
+    v = truth.voltage_v + 0.01 * rng.standard_normal(t.size)
+    knows = run_soc_ekf(scaled, t, i, v, soc0=0.4, noise=NOISE)
+    blind = run_soc_ekf(paper, t, i, v, soc0=0.4, noise=NOISE)
+    late = truth.soc < 0.12
+    err_knows = np.max(np.abs(knows.soc[late] - truth.soc[late]))
+    err_blind = np.max(np.abs(blind.soc[late] - truth.soc[late]))
+    assert err_knows < 0.02
+    assert err_knows < 0.5 * err_blind
+    assert np.all(blind.soc[late] < truth.soc[late])  # the blind filter errs low
+    cov = knows.covariance
+    np.testing.assert_array_equal(cov, np.transpose(cov, (0, 2, 1)))
+    assert np.linalg.eigvalsh(cov).min() >= -1e-12
