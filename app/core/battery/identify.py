@@ -432,14 +432,15 @@ def identify_battery(
         r_i, r_d, tau = np.exp(p[:3])
         return EcmParameters(float(r_i), float(r_d), float(tau / r_d), c_t), p[3:]
 
-    # R_i, R_d are fitted as the values at the test's median step resistance, scaled by SoC
+    # The resistance's SoC table scales the fitted R_i, R_d (1 at the test's median step).
+    # It is not in the fit itself: below the lowest rests the OCV is an extrapolated tail, and
+    # with the table in, least squares traded R_d and tau against that tail (simulated packs:
+    # 8.7 -> 12.8 mV RMSE, tau 210 -> 296 s, margins 7.5 -> 13 % off at p90).
     scale = resistance_scale_from_steps(t, i, v, soc)
 
     def residual(p: FloatArray) -> FloatArray:
         ecm, tail = unpack(p)
-        trace = simulate_ecm_parameters(
-            ecm, ocv_curve(tail), t, i, soc_start, 0.0, hold=hold, resistance_scale=scale
-        )
+        trace = simulate_ecm_parameters(ecm, ocv_curve(tail), t, i, soc_start, 0.0, hold=hold)
         return trace.voltage_v - v
 
     r_i0 = _initial_r_i(t, i, v)

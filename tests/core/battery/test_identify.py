@@ -1,7 +1,8 @@
 """Identification from the real ORNL HPPC test, validated on the 1C discharge.
 
-Measured (numpy 2.4, this commit): HPPC fit RMSE 9.0 mV, max 44.5 mV; 1C validation
-RMSE 21.9 mV, max 63.1 mV; R_i 1.795 mOhm, R_d 2.04 mOhm, tau 67 s, Q_B 30.51 Ah.
+Measured (numpy 2.4): R_i 1.795 mOhm, R_d 2.04 mOhm, tau 67 s, Q_B 30.51 Ah; with the SoC
+resistance table applied, HPPC fit RMSE 9.1 mV, max 45.5 mV, 1C validation RMSE 21.4 mV, max
+63.1 mV (without it 9.0 / 44.5 mV and 21.9 / 63.1 mV).
 """
 
 from __future__ import annotations
