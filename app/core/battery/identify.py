@@ -287,11 +287,22 @@ def _check_trace(
     return t, i, v
 
 
+def _step_resistances(
+    t: FloatArray, i: FloatArray, v: FloatArray
+) -> tuple[NDArray[np.intp], FloatArray]:
+    """``-dV/dI`` over every current step sampled within a second, and the sample before it.
+
+    A step is a change of more than a tenth of the test's largest current; within a second
+    the polarisation has hardly moved, so the ratio is the ohmic resistance.
+    """
+    di, dv, dt = np.diff(i), np.diff(v), np.diff(t)
+    step = np.flatnonzero((np.abs(di) > 0.1 * max(float(np.max(np.abs(i))), 1e-9)) & (dt <= 1.0))
+    return step, -dv[step] / di[step]
+
+
 def _initial_r_i(t: FloatArray, i: FloatArray, v: FloatArray) -> float:
     """Median ``-dV/dI`` over current steps sampled within a second: R_i's first guess."""
-    di, dv, dt = np.diff(i), np.diff(v), np.diff(t)
-    step = (np.abs(di) > 0.1 * max(float(np.max(np.abs(i))), 1e-9)) & (dt <= 1.0)
-    r = -dv[step] / di[step]
+    _, r = _step_resistances(t, i, v)
     r = r[r > 0]
     if r.size:
         return float(np.median(r))
@@ -310,11 +321,8 @@ def resistance_scale_from_steps(
     (:class:`ResistanceScale`). None with fewer than ``min_levels`` bins, or when the steps
     do not give positive resistances.
     """
-    di, dv, dt = np.diff(current_a), np.diff(voltage_v), np.diff(time_s)
-    step = (np.abs(di) > 0.1 * max(float(np.max(np.abs(current_a))), 1e-9)) & (dt <= 1.0)
-    r = -dv[step] / di[step]
-    # the SoC where the step happened: the sample before it (a step's charge is negligible)
-    at = soc[:-1][step]
+    step, r = _step_resistances(time_s, current_a, voltage_v)
+    at = soc[step]  # the SoC where the step happened (a step's charge is negligible)
     keep = (r > 0) & np.isfinite(r) & np.isfinite(at)
     r, at = r[keep], at[keep]
     if r.size == 0:
