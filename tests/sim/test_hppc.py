@@ -96,8 +96,16 @@ def test_csv_round_trip_and_identification(test_run: HppcTest, tmp_path: Path) -
     assert b.fit_stats["n_rest_points"] == 11
     # A 1-RC model of a 2-RC pack: its voltage error is the 220 s pair it cannot follow,
     # about R2 I (1 - e^(-t/220)) ~ 7.5 mOhm * 4 A = 30 mV at most in a 1 C step. Measured
-    # 25.7 mV RMSE; the bound is that worst case plus the cycler's 0.5 mV noise.
+    # 14.3 mV RMSE (25.7 mV before the OCV inside the last step to empty was fitted, 42.4 mV
+    # with the resistance table and without that fit); the bound is that worst case plus the
+    # cycler's 0.5 mV noise.
     assert b.fit_stats["rmse_v"] < 0.035
+    # Inside the last step to empty no rest measures the OCV: it is fitted to the discharge
+    # (the interpolation between the rests at 0 and 10 % was 220 mV under the truth at 5 %).
+    from app.sim.battery import TruthBattery
+
+    knee = TruthBattery(TRUTH, soc0=0.05).ocv_v()
+    assert abs(float(b.ocv_of_soc([0.05])[0]) - knee) < 0.06
     # Rest points: the truth's OCV chart (3 cells) at SoC 1.0, 0.9, ..., 0: the relaxed end of
     # each 900 s rest, where the 220 s polarisation has decayed to e^(-900/220) = 1.7 % of
     # R2 I = 30 mV (0.5 mV), plus the cycler's 0.5 mV noise and 1 mV quantum: 5 mV bound.
