@@ -339,41 +339,6 @@ def resistance_scale_from_steps(
     )
 
 
-def _knee_fitted(
-    curve: PchipInterpolator, ecm: EcmParameters, scale: ResistanceScale, t: FloatArray,
-    i: FloatArray, v: FloatArray, soc_start: float, hold: Hold, tail_soc: FloatArray,
-    tail: FloatArray, k_soc: FloatArray, k_ocv: FloatArray, n_knots: int = 2,
-) -> PchipInterpolator:  # fmt: skip
-    """The OCV between the two lowest rests, fitted to the discharge between them.
-
-    For a test that discharges to empty and rests there (no tail of knots below the
-    lowest rest). No rest measures the OCV inside that last step, and a lithium cell's knee
-    is in it: the interpolation between the two rests lies under the knee (the simulated
-    pack: 220 mV at 5 %), and the resistance's rise toward empty (``scale``) then adds to
-    that error (terminal-voltage RMSE 25.7 -> 42.4 mV). With R_i, R_d, tau and the table
-    kept, ``n_knots`` OCV values inside the step are fitted to the terminal voltage,
-    bounded by the two rests' OCV so the curve stays monotone (14.3 mV, the OCV at 5 %
-    within 20 mV of the truth). Returns ``curve`` if the fit fails.
-    """
-    lo, hi = float(k_ocv[0]), float(k_ocv[1])
-    knee_soc = np.linspace(k_soc[0], k_soc[1], n_knots + 2)[1:-1]
-    xs = np.concatenate([tail_soc, k_soc[:1], knee_soc, k_soc[1:]])
-
-    def with_knee(knee: FloatArray) -> PchipInterpolator:
-        ys = np.concatenate([tail, k_ocv[:1], np.sort(knee), k_ocv[1:]])
-        return PchipInterpolator(xs, ys, extrapolate=True)
-
-    def residual(knee: FloatArray) -> FloatArray:
-        trace = simulate_ecm_parameters(
-            ecm, with_knee(knee), t, i, soc_start, 0.0, hold=hold, resistance_scale=scale
-        )
-        return trace.voltage_v - v
-
-    start = np.clip(curve(knee_soc), lo + 1e-6, hi - 1e-6)
-    fit = least_squares(residual, start, bounds=(np.full(n_knots, lo), np.full(n_knots, hi)))
-    return with_knee(fit.x) if fit.success else curve
-
-
 def identify_battery(
     time_s: ArrayLike,
     current_a: ArrayLike,
@@ -495,12 +460,9 @@ def identify_battery(
     if not fit.success:
         raise ValueError(f"the least-squares fit did not converge: {fit.message}")
     ecm, tail = unpack(fit.x)
-    curve = ocv_curve(tail)
-    if scale is not None and n_tail == 0:  # the test ends in a rest at empty: no tail below
-        curve = _knee_fitted(curve, ecm, scale, t, i, v, soc_start, hold, tail_soc, tail,
-                             k_soc, k_ocv)  # fmt: skip
 
     curve_soc = np.linspace(soc_low, max(1.0, float(k_soc[-1])), 1001)
+    curve = ocv_curve(tail)
     curve_v = curve(curve_soc)
     ocv_fit = fit_ocv_models(curve_soc, curve_v, n_rules)
     grid = np.linspace(0.0, 1.0, 1001)
