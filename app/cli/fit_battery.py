@@ -105,6 +105,16 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _resistance_line(cell: BatteryModel) -> str:
+    """The resistance table toward empty (up to 30 % of SoC), or why there is none."""
+    scale = cell.resistance_scale
+    if scale is None:
+        return "none (too few current steps): constant"
+    low = [f"{f:.2f} at {100 * x:.0f} %" for x, f in zip(scale.soc, scale.factor, strict=True)
+           if x <= 0.3 + 1e-9]  # fmt: skip
+    return ", ".join(low) + " of SoC (from the test's current steps; 1 = their median)"
+
+
 def _summary(
     source: str,
     ident: BatteryIdentification,
@@ -134,17 +144,7 @@ def _summary(
         f"  C_d                   {e.c_d_f:.0f} F   (tau = R_d C_d = {e.tau_s:.1f} s)",
         f"  C_T                   {e.c_t_f:.0f} F   (Q_B = {cell.capacity_ah:.2f} Ah, eta = 1)",
         f"  nominal voltage       {cell.nominal_voltage_v:.3f} V (mean OCV over SoC 0-1)",
-        "  R_i, R_d x factor     "
-        + (
-            ", ".join(
-                f"{f:.2f} at {100 * soc:.0f} %"
-                for soc, f in zip(sc.soc, sc.factor, strict=True)
-                if soc <= 0.3 + 1e-9
-            )
-            + " of SoC (from the test's current steps; 1 = their median)"
-            if (sc := cell.resistance_scale) is not None
-            else "none (too few current steps): constant"
-        ),
+        f"  R_i, R_d x factor     {_resistance_line(cell)}",
         f"fuzzy OCV models: {s['ocv_rules']} rules each, OCV fit error "
         f"{s['ocv_fuzzy_max_abs_error_v'] * 1e3:.1f} mV max, "
         f"round trip SoC(OCV(s)) within {s['round_trip_max_abs_soc']:.3f}, "

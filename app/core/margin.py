@@ -342,27 +342,21 @@ def _discharge_time_curve(
     d_soc = span[:, None] / (n_grid - 1)
     v_d0 = np.zeros(soc.shape[0]) if v_d0_v is None else np.asarray(v_d0_v, dtype=float)
 
-    def current_for(v_d: FloatArray) -> tuple[FloatArray, FloatArray]:
-        emf = voc - v_d
-        disc = emf * emf - 4.0 * r_i * p
-        with np.errstate(invalid="ignore"):
-            return (emf - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r_i), disc
+    def current_for(emf: FloatArray, r: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The current of ``P = (emf - I r) I`` (the smaller root) and the discriminant."""
+        disc = emf * emf - 4.0 * r * p
+        return (emf - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r), disc
 
-    # start from the steady state's current (V_d = I R_d), then two passes
-    disc_ss = voc * voc - 4.0 * (r_i + r_d) * p
-    with np.errstate(invalid="ignore"):
-        current = (voc - np.sqrt(np.maximum(disc_ss, 0.0))) / (2.0 * (r_i + r_d))
-    v_d = np.zeros_like(soc)
+    current, _ = current_for(voc, r_i + r_d)  # the steady state's (V_d = I R_d) to start
     for _ in range(2):
-        i_pos = np.where(current > 0, current, np.nan)
-        dt = ecm.c_t_f * d_soc / (0.5 * (i_pos[:, 1:] + i_pos[:, :-1]))
-        decay = np.exp(-np.nan_to_num(dt, nan=0.0) / ecm.tau_s)
-        target = 0.5 * (i_pos[:, 1:] * r_d[:, 1:] + i_pos[:, :-1] * r_d[:, :-1])
-        for k in range(soc.shape[0]):  # K instances; each a linear recursion along the grid
-            f = np.concatenate([[0.0], (1.0 - decay[k]) * np.nan_to_num(target[k], nan=0.0)])
-            a = np.concatenate([[1.0], decay[k]])
-            v_d[k] = linear_recursion(a, f, float(v_d0[k]))
-        current, disc = current_for(v_d)
+        # (the current is finite everywhere: past the circuit's peak power it is the peak's)
+        i_mid = np.maximum(0.5 * (current[:, 1:] + current[:, :-1]), 1e-12)
+        decay = np.exp(-ecm.c_t_f * d_soc / (i_mid * ecm.tau_s))  # over dt = C_T dSoC / I
+        i_r = current * r_d
+        first = np.zeros((soc.shape[0], 1))
+        gain = np.concatenate([first, (1.0 - decay) * 0.5 * (i_r[:, 1:] + i_r[:, :-1])], axis=1)
+        v_d = linear_recursion(np.concatenate([first + 1.0, decay], axis=1), gain, v_d0)
+        current, disc = current_for(voc - v_d, r_i)
     headroom = voc - v_d - current * r_i - v_b_min_v[:, None]  # terminal voltage above V_b,min
     ok = (disc > 0) & (headroom >= 0)
     alive = np.logical_and.accumulate(ok, axis=1)  # the first failure ends the flight

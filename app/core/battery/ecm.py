@@ -97,54 +97,62 @@ def discretise(ecm: EcmParameters, dt_s: float, *, method: Method = "exact") -> 
     )
 
 
-def linear_recursion(a: ArrayLike, f: ArrayLike, x0: float) -> FloatArray:
+def linear_recursion(a: ArrayLike, f: ArrayLike, x0: ArrayLike) -> FloatArray:
     """Solve ``x[k] = a[k] x[k-1] + f[k]`` for k >= 1 with ``x[0] = x0``, vectorised.
 
-    Uses ``scipy.signal.lfilter`` when ``a`` is constant. Otherwise, for positive ``a``
-    (the exact discretisation), it works in the log domain:
+    Along the last axis; the rows of 2-D inputs are independent recursions, ``x0`` one per
+    row (the margins' instances). Uses ``scipy.signal.lfilter`` when ``a`` is constant.
+    Otherwise, for positive ``a`` (the exact discretisation), it works in the log domain:
     ``x[k] = e^{l_k} (x[s-1] + sum_{j=s..k} f_j e^{-l_j})`` with ``l_k = sum log a``
-    over a chunk that starts at ``s``; chunks end before the accumulated decay exceeds
-    ``e^-500`` so nothing overflows, and the state is carried between chunks. Negative
-    ``a`` (Euler with ``dt > tau``, an unstable discretisation) falls back to a loop.
+    over a chunk that starts at ``s``; chunks end before the accumulated decay of the
+    fastest-decaying row exceeds ``e^-500`` so nothing overflows, and the state is carried
+    between chunks. Negative ``a`` (Euler with ``dt > tau``, an unstable discretisation)
+    falls back to a loop over k.
 
     Parameters
     ----------
-    a, f : array_like, shape (N,)
-        ``a[0]`` and ``f[0]`` are ignored.
-    x0 : float
+    a, f : array_like, shape (N,) or (K, N)
+        ``a[..., 0]`` and ``f[..., 0]`` are ignored.
+    x0 : float or array_like, shape (K,)
 
     Returns
     -------
-    ndarray, shape (N,)
+    ndarray, the shape of ``a``
     """
     av = np.asarray(a, dtype=float)
     fv = np.asarray(f, dtype=float)
-    n = av.size
-    x = np.empty(n)
+    lead, n = av.shape[:-1], av.shape[-1]
+    x = np.empty(av.shape)
     if n == 0:
         return x
-    x[0] = x0
+    start_x = np.broadcast_to(np.asarray(x0, dtype=float), lead)
+    x[..., 0] = start_x
     if n == 1:
         return x
-    a1, f1 = av[1:], fv[1:]
-    if np.all(a1 == a1[0]):
-        out, _ = lfilter([1.0], [1.0, -a1[0]], f1, zi=np.array([a1[0] * x0]))
-        x[1:] = out
+    a1, f1 = av[..., 1:], fv[..., 1:]
+    if np.all(a1 == a1.flat[0]):
+        c = float(a1.flat[0])
+        out, _ = lfilter([1.0], [1.0, -c], f1, axis=-1, zi=(c * start_x)[..., None])
+        x[..., 1:] = out
         return x
     if np.any(a1 <= 0):
         for k in range(1, n):  # recursive by nature; only reached for unstable Euler steps
-            x[k] = av[k] * x[k - 1] + fv[k]
+            x[..., k] = av[..., k] * x[..., k - 1] + fv[..., k]
         return x
-    g = np.cumsum(-np.log(a1))  # total decay up to each sample, non-decreasing
-    start, prev = 0, float(x0)
-    while start < a1.size:
-        base = g[start - 1] if start > 0 else 0.0
-        stop = int(np.searchsorted(g, base + _CHUNK_LOG_DECAY, side="right"))
+    decay = -np.log(a1)
+    g = np.cumsum(decay, axis=-1)  # each row's total decay up to each sample
+    # no row decays faster over any span than the per-sample maximum summed over it
+    g_max = np.cumsum(decay.reshape(-1, n - 1).max(axis=0))
+    start, prev = 0, np.array(start_x, dtype=float)
+    while start < n - 1:
+        base_max = g_max[start - 1] if start > 0 else 0.0
+        stop = int(np.searchsorted(g_max, base_max + _CHUNK_LOG_DECAY, side="right"))
         stop = max(stop, start + 1)
-        lk = -(g[start:stop] - base)
-        seg = np.exp(lk) * (prev + np.cumsum(f1[start:stop] * np.exp(-lk)))
-        x[1 + start : 1 + stop] = seg
-        prev = float(seg[-1])
+        base = g[..., start - 1 : start] if start > 0 else np.zeros((*lead, 1))
+        lk = -(g[..., start:stop] - base)
+        seg = np.exp(lk) * (prev[..., None] + np.cumsum(f1[..., start:stop] * np.exp(-lk), axis=-1))
+        x[..., 1 + start : 1 + stop] = seg
+        prev = seg[..., -1]
         start = stop
     return x
 

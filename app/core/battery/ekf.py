@@ -286,9 +286,6 @@ class SocEkf:
         self._p = p
         self._discrete: DiscreteEcm | None = None  # cached for the last dt (constant live)
         self._ocv_rules = _rules(battery.ocv_of_soc)
-        scale = battery.resistance_scale
-        self._r_soc = None if scale is None else np.asarray(scale.soc, dtype=float)
-        self._r_factor = None if scale is None else np.asarray(scale.factor, dtype=float)
         self._innovation_var = 0.0  # adaptive R: weighted mean of nu^2
         self._n_updates = 0
         self._counted_soc = 0.0  # |charge| moved since the start over C_T
@@ -318,19 +315,9 @@ class SocEkf:
         return d
 
     def _resistance_factor(self, soc: float) -> tuple[float, float]:
-        """The factor on R_i and R_d at ``soc`` and its slope d/dSoC (1, 0 without a table).
-
-        The table is piecewise linear and held beyond its ends (ResistanceScale).
-        """
-        if self._r_soc is None or self._r_factor is None:
-            return 1.0, 0.0
-        xs, fs = self._r_soc, self._r_factor
-        j = int(np.searchsorted(xs, soc, side="right"))
-        if j == 0 or j == xs.size:
-            return float(fs[0] if j == 0 else fs[-1]), 0.0
-        w = (soc - xs[j - 1]) / (xs[j] - xs[j - 1])
-        slope = (fs[j] - fs[j - 1]) / (xs[j] - xs[j - 1])
-        return float(fs[j - 1] + w * (fs[j] - fs[j - 1])), float(slope)
+        """The factor on R_i and R_d at ``soc`` and its slope (1, 0 without a table)."""
+        scale = self.battery.resistance_scale
+        return (1.0, 0.0) if scale is None else scale.factor_and_slope(soc)
 
     def predict(self, input_current_a: float, dt_s: float) -> None:
         """Eqs. (26)-(27): propagate over ``dt_s`` with the held current.
@@ -342,7 +329,7 @@ class SocEkf:
             return
         d = self._discretised(dt_s)
         b, a = d.B, d.A
-        if self._r_soc is not None:
+        if self.battery.resistance_scale is not None:
             g, dg = self._resistance_factor(float(self._x[0]))
             gain = float(d.B[1])
             b = np.array([d.B[0], gain * g])

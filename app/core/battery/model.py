@@ -72,6 +72,8 @@ class ResistanceScale:
 
     soc: tuple[float, ...]
     factor: tuple[float, ...]
+    _soc: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _factor: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         soc = np.asarray(self.soc, dtype=float)
@@ -82,10 +84,22 @@ class ResistanceScale:
             raise ValueError("resistance scale: soc points must be finite and increasing")
         if not (np.all(np.isfinite(fac)) and np.all(fac > 0)):
             raise ValueError("resistance scale: factors must be positive and finite")
+        # the arrays, once: the filter evaluates the table at every sample
+        object.__setattr__(self, "_soc", soc)
+        object.__setattr__(self, "_factor", fac)
 
     def __call__(self, soc: ArrayLike) -> NDArray[np.float64]:
         """The factor at ``soc`` (any shape), held constant beyond the table."""
-        return np.interp(np.asarray(soc, dtype=float), self.soc, self.factor)
+        return np.interp(np.asarray(soc, dtype=float), self._soc, self._factor)
+
+    def factor_and_slope(self, soc: float) -> tuple[float, float]:
+        """The factor at one ``soc`` and its slope d/dSoC (0 beyond the table's ends)."""
+        xs, fs = self._soc, self._factor
+        j = int(np.searchsorted(xs, soc, side="right"))
+        if j == 0 or j == xs.size:
+            return float(fs[0] if j == 0 else fs[-1]), 0.0
+        slope = (fs[j] - fs[j - 1]) / (xs[j] - xs[j - 1])
+        return float(fs[j - 1] + (soc - xs[j - 1]) * slope), float(slope)
 
     def to_dict(self) -> dict[str, Any]:
         return {"soc": [float(x) for x in self.soc], "factor": [float(x) for x in self.factor]}

@@ -97,6 +97,30 @@ def test_linear_recursion_matches_a_loop_over_long_irregular_traces() -> None:
     np.testing.assert_allclose(linear_recursion(const, f, -1.0), ref2, atol=1e-10)
 
 
+def test_linear_recursion_rows_are_independent_recursions() -> None:
+    # The margins solve one recursion per instance at once: each row must be its own
+    # loop, with its own start, also when one row decays fast enough to need chunks and
+    # the others hardly decay.
+    rng = np.random.default_rng(1)
+    n = 5_000
+    a = np.exp(-np.vstack([rng.uniform(0, 1e-3, n), rng.uniform(0, 3, n), rng.uniform(0, 0.1, n)]))
+    f = rng.normal(size=(3, n))
+    x0 = np.array([0.3, -2.0, 5.0])
+    ref = np.empty((3, n))
+    ref[:, 0] = x0
+    for k in range(1, n):
+        ref[:, k] = a[:, k] * ref[:, k - 1] + f[:, k]
+    np.testing.assert_allclose(linear_recursion(a, f, x0), ref, rtol=1e-9, atol=1e-9)
+    for row in range(3):  # and the same as the 1-D call
+        np.testing.assert_allclose(linear_recursion(a[row], f[row], x0[row]), ref[row], atol=1e-9)
+    const = np.full((3, n), 0.97)
+    ref2 = np.empty((3, n))
+    ref2[:, 0] = x0
+    for k in range(1, n):
+        ref2[:, k] = 0.97 * ref2[:, k - 1] + f[:, k]
+    np.testing.assert_allclose(linear_recursion(const, f, x0), ref2, atol=1e-10)
+
+
 def test_euler_and_exact_agree_for_small_steps(paper) -> None:
     t = np.arange(0, 60, 0.01)
     i = 15 + 5 * np.sin(t)

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from app.core.battery.ecm import coulomb_count, simulate_ecm
 from app.core.battery.ekf import EkfNoise, SocEkf, run_soc_ekf
+from app.core.battery.model import ResistanceScale
 
 DT_S = 0.1
 DURATION_S = 300.0
@@ -172,10 +175,6 @@ def test_a_resistance_that_rises_toward_empty_is_followed(paper) -> None:
     # A pack whose resistance triples toward empty, flown from 40 % down to a few per cent:
     # the filter that knows the table tracks the SoC and keeps a symmetric PSD covariance;
     # the same filter with constant resistances reads the extra sag as charge gone.
-    import dataclasses
-
-    from app.core.battery.model import ResistanceScale
-
     scaled = dataclasses.replace(
         paper, resistance_scale=ResistanceScale(soc=(0.0, 0.1, 0.3), factor=(3.0, 1.6, 1.0))
     )

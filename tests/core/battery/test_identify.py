@@ -7,6 +7,8 @@ resistance table applied, HPPC fit RMSE 9.1 mV, max 45.5 mV, 1C validation RMSE 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -15,9 +17,12 @@ from app.core.battery.identify import (
     discharge_window,
     find_rests,
     identify_battery,
+    resistance_scale_from_steps,
     validate_battery,
 )
 from app.logs.battery_test_csv import read_battery_test_csv
+from app.sim.hppc import simulate_hppc
+from app.sim.vehicle import TruthBatteryParams
 from tests.core.battery.conftest import DISCHARGE_CSV, HPPC_CSV
 
 
@@ -128,11 +133,6 @@ def test_resistance_rise_toward_empty_is_read_from_the_current_steps() -> None:
     # The simulator's pack multiplies every resistance by 1 + exp(-SoC / 0.08); its pulse
     # test's current steps must give that shape (over its median), and the real cell's a
     # nearly flat one that rises only at the bottom.
-    import math
-
-    from app.sim.hppc import simulate_hppc
-    from app.sim.vehicle import TruthBatteryParams
-
     prm = TruthBatteryParams(cells_series=1, capacity_ah=4.0, nominal_voltage_v=3.7)
     test = simulate_hppc(prm, rng=np.random.default_rng(0))
     scale = identify_battery(test.time_s, test.current_a, test.voltage_v, hold="next").battery
@@ -147,3 +147,18 @@ def test_resistance_rise_toward_empty_is_read_from_the_current_steps() -> None:
     factors = np.asarray(cell.resistance_scale.factor)
     assert np.all((factors > 0.9) & (factors < 1.15))
     assert float(cell.resistance_factor(0.05)) > float(cell.resistance_factor(0.5))
+
+
+def test_resistance_table_needs_steps_at_three_charge_levels() -> None:
+    # Steps of 4 A on a cell whose ohmic resistance is 10, 12 and 20 mOhm at SoC 0.9, 0.5
+    # and 0.1: the factors are those over their median; steps at one level give no table.
+    t = np.arange(60.0)
+    i = np.zeros(60)
+    soc = np.repeat([0.9, 0.5, 0.1], 20)
+    i[[5, 25, 45]] = 4.0  # a one-second pulse at each level
+    r = np.repeat([0.010, 0.012, 0.020], 20)
+    v = 3.7 - r * i
+    scale = resistance_scale_from_steps(t, i, v, soc)
+    assert scale is not None and scale.soc == (0.1, 0.5, 0.9)
+    np.testing.assert_allclose(scale.factor, [20 / 12, 1.0, 10 / 12])
+    assert resistance_scale_from_steps(t[:20], i[:20], v[:20], soc[:20]) is None

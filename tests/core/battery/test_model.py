@@ -1,6 +1,9 @@
+import dataclasses
+
+import numpy as np
 import pytest
 
-from app.core.battery.model import BatteryModel, EcmParameters
+from app.core.battery.model import BatteryModel, EcmParameters, ResistanceScale
 from app.profiles import load_vehicle
 
 PAPER = load_vehicle("paper-hexarotor").battery
@@ -32,12 +35,6 @@ def test_ecm_rejects_infinite_parameters():
 
 
 def test_resistance_scale_round_trips_and_refuses_bad_tables() -> None:
-    import dataclasses
-
-    import numpy as np
-
-    from app.core.battery.model import BatteryModel, ResistanceScale
-
     scale = ResistanceScale(soc=(0.0, 0.1, 0.5), factor=(2.0, 1.25, 1.0))
     assert float(scale(-0.2)) == 2.0 and float(scale(0.05)) == pytest.approx(1.625)
     assert float(scale(0.9)) == 1.0  # held beyond the table
