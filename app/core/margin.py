@@ -439,6 +439,8 @@ class CircuitMarginResult:
         (V_b,min of Eq. (34), SoC_s): Eq. (38)'s E_T (SoC_0 - SoC_min) without the linear
         energy and Eq. (35)'s current.
     feasible : ``E_R <= energy_available_j``: the mission ends within the limits.
+    v_d_final_v : V_d (Eq. (22)) the mission leaves at ``soc_final``, from which the hover
+        starts; the start's ``v_d0_v`` when E_R <= 0.
     hover_time_s : hover at P_hover from ``soc_final`` to the first limit; 0 if infeasible.
     flight_time_margin_s : t_m (Eq. (39)'s role): ``hover_time_s`` when feasible, else
         ``-(E_R - energy_available_j) / P_m``, the flight time missing (negative).
@@ -447,6 +449,7 @@ class CircuitMarginResult:
     soc_final: FloatArray
     energy_available_j: FloatArray
     feasible: NDArray[np.bool_]
+    v_d_final_v: FloatArray
     hover_time_s: FloatArray
     flight_time_margin_s: FloatArray
 
@@ -527,6 +530,7 @@ def circuit_flight_time_margin(
         soc_final=soc_f.reshape(shape),
         energy_available_j=e_avail.reshape(shape),
         feasible=feasible.reshape(shape),
+        v_d_final_v=v_d_end.reshape(shape),
         hover_time_s=hover.reshape(shape),
         flight_time_margin_s=t_m.reshape(shape),
     )

@@ -634,6 +634,8 @@ def evaluate_mission(
                 soc_start=soc_f,
                 power_w=hover_w,
                 v_b_min_v=v_b_min,
+                # the polarisation the mission left, not a rested pack (optimistic)
+                v_d0_v=float(circuit.v_d_final_v[0]),
             )
         )
         if hover_w > 0 and soc_f > vehicle.margin.soc_s

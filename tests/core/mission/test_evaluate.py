@@ -332,6 +332,19 @@ def test_extra_hover_on_the_battery_circuit_is_below_the_linear_energy_estimate(
     # pays R I^2: the circuit gives less time than (SoC_f - SoC_min) E_T / P_hover.
     assert 0.8 * r.extra_hover_time_s < r.extra_hover_time_direct_s < r.extra_hover_time_s
     assert r.to_dict()["extra_hover_time_direct_s"] == pytest.approx(r.extra_hover_time_direct_s)
+    # It starts with the polarisation the mission left (the circuit's V_d at its end, a
+    # few tens of mV after a minute at P_m), not from a rested pack, which hovers longer.
+    v_d_end = float(r.circuit.v_d_final_v[0])
+    assert v_d_end > 0.01
+
+    def hover(v_d0_v: float) -> float:
+        return float(hover_time_to_limit_s(
+            battery=VEHICLE.battery, settings=VEHICLE.margin, soc_start=r.soc_final,
+            power_w=r.hover_power_w, v_b_min_v=VEHICLE.margin.v_b_s_v, v_d0_v=v_d0_v,
+        ))  # fmt: skip
+
+    assert r.extra_hover_time_direct_s == pytest.approx(hover(v_d_end), rel=1e-9)
+    assert r.extra_hover_time_direct_s < hover(0.0)
 
 
 def test_go_no_go_is_taken_at_the_pessimistic_edge_of_the_band() -> None:
