@@ -386,7 +386,8 @@ def structure_scan_path(item: Mapping[str, Any], *, first_seq: int) -> Structure
     if version == 3.0:
         top = _number(item, "StructureHeight", "StructureHeight")
         bottom = _number(item, "ScanBottomAlt", "ScanBottomAlt")
-        entrance: float | None = _number(item, "EntranceAltitude", "EntranceAltitude")
+        entrance_alt = _number(item, "EntranceAltitude", "EntranceAltitude")
+        entrance: float | None = entrance_alt
         from_top = item.get("StartFromTop", False)
         if not isinstance(from_top, bool):
             raise StructureScanError(f"expected true or false, got {from_top!r}", "StartFromTop")
@@ -401,7 +402,7 @@ def structure_scan_path(item: Mapping[str, Any], *, first_seq: int) -> Structure
             top - spacing / 2 - k * spacing if from_top else bottom + spacing / 2 + k * spacing
         )
         frame = cmd.FRAME_GLOBAL_RELATIVE_ALT
-        lowest = float(min(layer_alt.min(), entrance))
+        lowest = min(float(layer_alt.min()), entrance_alt)
         if lowest < 0:
             raise StructureScanError(
                 f"a StructureScan altitude of {lowest:.1f} m is below home (ScanBottomAlt "
