@@ -149,6 +149,30 @@ def _log_inputs(args_logs: list[str]) -> list[Any]:
     return out
 
 
+def _wind_lines(logs: list[dict[str, Any]]) -> list[str]:
+    """The wind each training flight was flown in (the logs' own estimate), or that the
+    logs do not say: the model takes ground speed, so its power holds for winds like these."""
+    winds = [(d["name"], d.get("wind")) for d in logs if d["role"] == "training"]
+    known = [(name, w) for name, w in winds if w is not None]
+    if not known:
+        return [
+            "wind: none of the training logs has a wind estimate; the model takes ground "
+            "speed, so a mission flown in another wind than theirs draws differently"
+        ]
+    speeds = [w["mean_speed_mps"] for _, w in known]
+    out = [
+        f"wind in the training flights ({len(known)} of {len(winds)} logs with an estimate): "
+        f"{min(speeds):.1f} to {max(speeds):.1f} m/s; the model takes ground speed, so its "
+        "power holds for winds like these"
+    ]
+    out += [
+        f"  {name}: {w['mean_speed_mps']:.1f} m/s from {w['from_deg']:.0f} deg, "
+        f"up to {w['max_speed_mps']:.1f} m/s"
+        for name, w in known
+    ]
+    return out
+
+
 def _baseline_lines(b: dict[str, Any]) -> list[str]:
     """The held-out errors beside the baselines, and which model was written."""
     t1, t2 = b["subsystem1_targets"], b["subsystem2_targets"]
@@ -241,6 +265,7 @@ def run(args: argparse.Namespace) -> int:
             f"max {s1['max_abs_error_w']:.2f} W"
         )
     lines += _baseline_lines(model.training["baselines"])
+    lines += _wind_lines(model.training["provenance"]["logs"])
     lines.append(f"trained in {time.perf_counter() - started:.1f} s; wrote {args.out}")
     emit("\n".join(lines))
     return 0

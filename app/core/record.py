@@ -40,6 +40,16 @@ COLUMNS: tuple[str, ...] = (
 )
 """Standard columns, in CSV order."""
 
+OPTIONAL_COLUMNS: tuple[str, ...] = (
+    "v_n_mps",  # ground velocity, north (NED)
+    "v_e_mps",  # ground velocity, east
+    "wind_n_mps",  # the autopilot's wind estimate: velocity of the air, north
+    "wind_e_mps",  # and east (air moving east has wind_e_mps > 0)
+)
+"""Columns an importer adds when the log has them (absent otherwise, never NaN-filled):
+the ground velocity's components and the wind, so that a record says in what wind it was
+flown (:func:`wind_summary`)."""
+
 
 @dataclass(frozen=True, eq=False)
 class FlightRecord:
@@ -85,3 +95,40 @@ class FlightRecord:
     def duration_s(self) -> float:
         t = self.data["time_s"]
         return float(t[-1] - t[0]) if len(t) > 1 else 0.0
+
+
+@dataclass(frozen=True)
+class WindSummary:
+    """The wind a record was flown in, from its ``wind_n_mps``/``wind_e_mps`` columns.
+
+    Attributes
+    ----------
+    mean_speed_mps : speed of the mean wind vector over the airborne samples.
+    from_deg : where that mean wind blows FROM, degrees clockwise from north (meteorological).
+    max_speed_mps : the largest estimated wind speed in the air.
+    samples : airborne samples with a wind estimate.
+    """
+
+    mean_speed_mps: float
+    from_deg: float
+    max_speed_mps: float
+    samples: int
+
+
+def wind_summary(record: FlightRecord) -> WindSummary | None:
+    """The airborne wind of ``record``; None without a wind estimate in the air."""
+    if "wind_n_mps" not in record.data or "wind_e_mps" not in record.data:
+        return None
+    w_n, w_e = record["wind_n_mps"], record["wind_e_mps"]
+    keep = (record["in_air"] == 1) & np.isfinite(w_n) & np.isfinite(w_e)
+    if not keep.any():
+        return None
+    mean_n, mean_e = float(np.mean(w_n[keep])), float(np.mean(w_e[keep]))
+    # the air moves toward (mean_n, mean_e): it comes from the opposite direction
+    from_deg = float(np.degrees(np.arctan2(-mean_e, -mean_n)) % 360.0)
+    return WindSummary(
+        mean_speed_mps=float(np.hypot(mean_n, mean_e)),
+        from_deg=from_deg,
+        max_speed_mps=float(np.max(np.hypot(w_n[keep], w_e[keep]))),
+        samples=int(np.count_nonzero(keep)),
+    )

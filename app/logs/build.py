@@ -3,6 +3,8 @@
 Derived columns and fallbacks, the same for every log format:
 
 * ``power_w = voltage_v * current_a``; valid where both are.
+* Columns of :data:`app.core.record.OPTIONAL_COLUMNS` (ground velocity components, wind)
+  are kept when the importer found them, and left out otherwise.
 * ``mission_seq`` is -1 where unknown (no mission message yet, or no mission at all).
 * ``armed``: when the log has no arming state at an instant but the vehicle is in the air,
   it is armed (1) there.
@@ -18,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from app.core.record import COLUMNS, FlightRecord
+from app.core.record import COLUMNS, OPTIONAL_COLUMNS, FlightRecord
 from app.logs.errors import LogError
 from app.logs.resample import DEFAULT_RATE_HZ, RawSignal, clock, resample
 
@@ -59,6 +61,9 @@ def build_record(
             data[name], valid[name] = resample(signals[name], grid)
         else:
             data[name], valid[name] = np.full(n, np.nan), np.zeros(n, dtype=bool)
+    for name in OPTIONAL_COLUMNS:
+        if name in signals and signals[name].time_s.size:
+            data[name], valid[name] = resample(signals[name], grid)
 
     if not np.any(np.isfinite(data["current_a"])):
         where = metadata.get("origins", {}).get("current_a")

@@ -24,6 +24,9 @@ logged.
 * Velocity: ``XKF1``/``NKF1``/``EKF1`` ``VN, VE, VD`` (core 0), else GPS ``Spd`` and
   ``VZ`` (down positive, m/s), else for the vertical CTUN ``CRate``/``CRt`` (climb rate,
   cm/s up, so ``v_v = -CRate / 100``).
+  The EKF's ``VN, VE`` are also kept as ``v_n_mps, v_e_mps``, and its wind estimate
+  ``XKF2``/``NKF2``/``EKF2`` ``VWN, VWE`` (core 0, m/s, the velocity of the air) as
+  ``wind_n_mps, wind_e_mps``.
 * Thrust: CTUN ``ThO`` (0..1) or ``ThrOut`` (0..1000 in 3.x; divided by 1000 when its
   maximum exceeds 1.5).
 * Altitude: ``POS.RelHomeAlt``, else GPS ``RelAlt``, else CTUN ``BAlt``/``BarAlt``.
@@ -54,8 +57,8 @@ from app.logs.resample import RawSignal
 
 EV_ARMED, EV_DISARMED, EV_TAKEOFF, EV_LAND_COMPLETE, EV_NOT_LANDED = 10, 11, 16, 18, 28
 WANTED = {
-    "BAT", "CURR", "XKF1", "NKF1", "EKF1", "GPS", "CTUN", "POS", "ATT", "EV", "ARM",
-    "MISE", "CMD", "MSG", "VER", "MODE",
+    "BAT", "CURR", "XKF1", "NKF1", "EKF1", "XKF2", "NKF2", "EKF2", "GPS", "CTUN", "POS",
+    "ATT", "EV", "ARM", "MISE", "CMD", "MSG", "VER", "MODE",
 }  # fmt: skip
 INT_FORMATS = set("bBhHiI")
 
@@ -209,6 +212,14 @@ def load_dataflash(path: str, *, binary: bool, require_current: bool = True) -> 
         _, vd = col(ekf, "VD", where=core0)
         put("v_h_mps", t, np.hypot(vn, ve), "linear", f"{ekf}.VN,VE")
         put("v_v_mps", t, vd, "linear", f"{ekf}.VD")
+        put("v_n_mps", t, vn, "linear", f"{ekf}.VN")
+        put("v_e_mps", t, ve, "linear", f"{ekf}.VE")
+        wind = next((e for e in ("XKF2", "NKF2", "EKF2") if has(e, "VWN")), None)
+        if wind is not None:
+            t_w, w_n = col(wind, "VWN", where=core0)
+            _, w_e = col(wind, "VWE", where=core0)
+            put("wind_n_mps", t_w, w_n, "linear", f"{wind}.VWN")
+            put("wind_e_mps", t_w, w_e, "linear", f"{wind}.VWE")
     elif has("GPS", "Spd"):
         t, spd = col("GPS", "Spd")
         put("v_h_mps", t, spd, "linear", "GPS.Spd")

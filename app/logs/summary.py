@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.core.record import FlightRecord
+from app.core.record import FlightRecord, WindSummary, wind_summary
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,7 @@ class RecordSummary:
     ranges: tuple[ColumnRange, ...]
     sample_rates_hz: tuple[tuple[str, float], ...]
     warnings: tuple[str, ...]
+    wind: WindSummary | None = None
 
     def range_of(self, name: str) -> ColumnRange:
         return next(r for r in self.ranges if r.name == name)
@@ -69,6 +70,7 @@ def summarize(record: FlightRecord) -> RecordSummary:
         ranges=tuple(ranges),
         sample_rates_hz=tuple((k, float(v)) for k, v in rates.items()),
         warnings=record.warnings,
+        wind=wind_summary(record),
     )
 
 
@@ -88,6 +90,14 @@ def format_summary(s: RecordSummary) -> str:
                 f"{r.name + ':':<14} {r.minimum:.2f} .. {r.maximum:.2f} {r.unit} "
                 f"({r.measured_samples} measured samples)"
             )
+    if s.wind is not None:
+        w = s.wind
+        lines.append(
+            f"{'wind:':<14} {w.mean_speed_mps:.1f} m/s from {w.from_deg:.0f} deg (mean in the "
+            f"air, the autopilot's estimate), up to {w.max_speed_mps:.1f} m/s"
+        )
+    else:
+        lines.append(f"{'wind:':<14} not in the log")
     if s.sample_rates_hz:
         lines.append("raw sample rates:")
         lines.extend(f"  {k:<12} {v:.1f} Hz" for k, v in s.sample_rates_hz)

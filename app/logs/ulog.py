@@ -9,7 +9,10 @@ Topics and fields used (log clock = ``timestamp`` in µs; samples stamped 0 are 
 * ``vehicle_local_position``: ``vx, vy, vz`` (NED, m/s) give ``v_h_mps = hypot(vx, vy)``
   and ``v_v_mps = vz``; ``-z`` is ``alt_m`` (above the EKF origin, normally the take-off
   point).
+  ``vx, vy`` are also kept as ``v_n_mps, v_e_mps``.
 * ``vehicle_global_position``: ``lat``, ``lon``.
+* ``wind`` (PX4 1.13 on) or ``wind_estimate`` (older): ``windspeed_north, windspeed_east``
+  (m/s, the velocity of the air) as ``wind_n_mps, wind_e_mps``, when the EKF logged them.
 * ``vehicle_thrust_setpoint``: ``|xyz[2]|``; older logs: ``actuator_controls_0``
   ``control[3]`` (both 0..1).
 * ``vehicle_attitude``: quaternion ``q[0..3]`` (w, x, y, z) to roll, pitch, yaw (ZYX).
@@ -39,6 +42,8 @@ TOPICS = [
     "vehicle_status",
     "vehicle_land_detected",
     "mission_result",
+    "wind",
+    "wind_estimate",
 ]
 ARMING_STATE_ARMED = 2
 
@@ -131,6 +136,8 @@ def load_ulog(path: str, *, require_current: bool = True) -> FlightRecord:
         vx, vy, vz = (np.asarray(lp[k], dtype=float) for k in ("vx", "vy", "vz"))
         put("v_h_mps", lp["_t"], np.hypot(vx, vy), "linear", "vehicle_local_position.vx,vy")
         put("v_v_mps", lp["_t"], vz, "linear", "vehicle_local_position.vz")
+        put("v_n_mps", lp["_t"], vx, "linear", "vehicle_local_position.vx")
+        put("v_e_mps", lp["_t"], vy, "linear", "vehicle_local_position.vy")
         put(
             "alt_m",
             lp["_t"],
@@ -143,6 +150,14 @@ def load_ulog(path: str, *, require_current: bool = True) -> FlightRecord:
     if gp is not None:
         put("lat_deg", gp["_t"], gp["lat"], "linear", "vehicle_global_position.lat")
         put("lon_deg", gp["_t"], gp["lon"], "linear", "vehicle_global_position.lon")
+
+    for topic in ("wind", "wind_estimate"):
+        wind = series(topic)
+        if wind is not None and wind["_t"].size and "windspeed_north" in wind:
+            for col, field in (("wind_n_mps", "windspeed_north"), ("wind_e_mps", "windspeed_east")):
+                y = np.asarray(wind[field], dtype=float)
+                put(col, wind["_t"], y, "linear", f"{topic}.{field}")
+            break
 
     th = series("vehicle_thrust_setpoint")
     if th is not None and "xyz[2]" in th:

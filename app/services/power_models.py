@@ -26,7 +26,7 @@ import numpy as np
 
 from app.core.power import PowerModel
 from app.core.power_training import TrainingSettings, train_power_model
-from app.core.record import FlightRecord
+from app.core.record import FlightRecord, wind_summary
 from app.logs import LogError
 from app.logs.loader import load_flight_log
 from app.logs.training import SampleSelection, power_samples, slice_record
@@ -231,18 +231,21 @@ def train_power(
         raise InvalidInput(f"training failed: {exc}", location=("logs",)) from None
     seconds = time.perf_counter() - started
 
-    def describe(x: LogInput, role: str) -> dict[str, Any]:
+    def describe(x: LogInput, record: FlightRecord, role: str) -> dict[str, Any]:
         sha, size = _digest(x.data)
+        wind = wind_summary(record)
         return {
             "name": x.name,
             "role": role,
             "bytes": size,
             "sha256": sha,
             "window_s": [x.start_s, x.end_s],
+            # the model takes ground speed: the wind it was trained in is part of its scope
+            "wind": None if wind is None else dataclasses.asdict(wind),
         }
 
-    described = [describe(x, "training") for x in items] + [
-        describe(x, "validation") for x in vitems
+    described = [describe(x, r, "training") for x, r in zip(items, records, strict=True)] + [
+        describe(x, r, "validation") for x, r in zip(vitems, vrecords, strict=True)
     ]
     for d, sel in zip(described, selections, strict=True):  # one selection per record
         d["selection"] = dataclasses.asdict(sel)

@@ -1,10 +1,13 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from app.cli import main
 from app.core.power import PowerModel
+from app.logs.csv_record import write_record_csv
+from app.sim.training import training_flights
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "logs"
 MECH = str(DATA / "ardupilot-copter-mechanical_fail.log")
@@ -50,6 +53,33 @@ def test_train_power_prints_choice_and_validation(tmp_path: Path, capsys) -> Non
     assert f"subsystem 2 targets   {t2['fuzzy_w']:7.2f}  {t2['constant_w']:8.2f}" in cap.out
     assert "model written: fuzzy (as asked by --model)" in cap.out
     assert ("does NOT beat" in cap.out) == (not b["fuzzy_beats_linear"])
+    # this old DataFlash log has no wind estimate (no XKF2/NKF2): stored and said as such
+    assert [d["wind"] for d in data["training"]["provenance"]["logs"]] == [None, None]
+    assert "wind: none of the training logs has a wind estimate" in cap.out
+
+
+def test_train_power_states_the_wind_of_its_training_flights(tmp_path: Path, capsys) -> None:
+    # two simulated flights in known winds (the record CSV's wind columns); the printed
+    # and stored figures are the logs' own: mean vector over the airborne samples
+    logs = []
+    flights = training_flights(2, np.random.default_rng(3), duration_s=120.0)
+    for k, (w_n, w_e) in enumerate(((-2.0, 0.0), (0.0, 3.0))):
+        rec = flights[k].record
+        n = len(rec)
+        rec.data["wind_n_mps"], rec.data["wind_e_mps"] = np.full(n, w_n), np.full(n, w_e)
+        logs.append(tmp_path / f"f{k}.csv")
+        write_record_csv(rec, logs[-1])
+    out = tmp_path / "m.json"
+    argv = ["train-power", *map(str, logs), "--particles", "4", "--iterations", "2"]
+    status = main([*argv, "--no-progress", "--out", str(out)])
+    cap = capsys.readouterr()
+    assert status == 0, cap.err
+    winds = [d["wind"] for d in json.loads(out.read_text())["training"]["provenance"]["logs"]]
+    assert [w["mean_speed_mps"] for w in winds] == pytest.approx([2.0, 3.0])
+    # air moving south comes from the north (0 deg), air moving east from the west (270 deg)
+    assert [w["from_deg"] for w in winds] == pytest.approx([0.0, 270.0])
+    assert "wind in the training flights (2 of 2 logs with an estimate): 2.0 to 3.0 m/s" in cap.out
+    assert "f1.csv: 3.0 m/s from 270 deg, up to 3.0 m/s" in cap.out
 
 
 def test_train_power_refuses_a_linear_model_with_negative_hover_power(

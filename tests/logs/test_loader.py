@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.core.record import wind_summary
 from app.logs import LogError, detect_format, load_flight_log
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "logs"
@@ -21,18 +22,24 @@ def _msg(type_id: int, fmt: str, *values: float) -> bytes:
     return b"\xa3\x95" + bytes([type_id]) + struct.pack("<" + fmt, *values)
 
 
-def write_bin(path: Path, n: int = 300, truncate: int = 0) -> None:
-    """A modern-style .bin: BAT, XKF1, CTUN (ThO), EV, at 10-20 Hz for n/10 s."""
+def write_bin(path: Path, n: int = 300, truncate: int = 0, wind: bool = False) -> None:
+    """A modern-style .bin: BAT, XKF1, CTUN (ThO), EV, at 10-20 Hz for n/10 s; with
+    ``wind``, XKF2 at 5 Hz: core 0 (-0.5, -1.7) m/s, core 1 a different (9, 9)."""
     out = bytearray()
     out += _fmt(129, "BAT", "QBff", "TimeUS,Inst,Volt,Curr")
     out += _fmt(130, "XKF1", "QBfff", "TimeUS,C,VN,VE,VD")
     out += _fmt(131, "CTUN", "Qf", "TimeUS,ThO")
     out += _fmt(132, "EV", "QB", "TimeUS,Id")
+    if wind:
+        out += _fmt(133, "XKF2", "QBff", "TimeUS,C,VWN,VWE")
     out += _msg(132, "QB", 1_000_000, 10)  # armed
     out += _msg(132, "QB", 2_000_000, 16)  # take-off
     for k in range(n):
         t = 1_000_000 + k * 100_000
         out += _msg(130, "QBfff", t, 0, 3.0, 4.0, -0.5)
+        if wind and k % 2 == 0:
+            out += _msg(133, "QBff", t + 40, 0, -0.5, -1.7)
+            out += _msg(133, "QBff", t + 50, 1, 9.0, 9.0)
         out += _msg(131, "Qf", t + 10, 0.45)
         if k % 2 == 0:
             out += _msg(129, "QBff", t + 20, 0, 16.0 - k * 0.001, 20.0)
@@ -57,6 +64,25 @@ def test_binary_dataflash(tmp_path: Path) -> None:
     air = rec["time_s"][rec["in_air"] == 1]
     assert air[0] == pytest.approx(1.0, abs=0.06) and air[-1] == pytest.approx(29.4, abs=0.06)
     assert np.nanmax(rec["power_w"]) == pytest.approx(320.0, abs=0.1)
+
+
+def test_binary_dataflash_keeps_velocity_components_and_the_ekf_wind(tmp_path: Path) -> None:
+    p = tmp_path / "windy.bin"
+    write_bin(p, wind=True)
+    rec = load_flight_log(p)
+    air = rec["in_air"] == 1
+    np.testing.assert_allclose(rec["v_n_mps"][air], 3.0, atol=1e-6)
+    np.testing.assert_allclose(rec["v_e_mps"][air], 4.0, atol=1e-6)
+    np.testing.assert_allclose(rec["wind_n_mps"][air], -0.5, atol=1e-6)  # core 0 only
+    np.testing.assert_allclose(rec["wind_e_mps"][air], -1.7, atol=1e-6)
+    assert rec.metadata["origins"]["wind_e_mps"] == "XKF2.VWE"
+    w = wind_summary(rec)
+    assert w is not None and w.mean_speed_mps == pytest.approx(np.hypot(0.5, 1.7), abs=1e-6)
+    assert w.from_deg == pytest.approx(np.degrees(np.arctan2(1.7, 0.5)), abs=1e-6)  # 73.6
+    # without XKF2 the wind columns are absent, not NaN-filled
+    write_bin(tmp_path / "calm.bin")
+    calm = load_flight_log(tmp_path / "calm.bin")
+    assert "wind_n_mps" not in calm.data and "v_n_mps" in calm.data
 
 
 def test_truncated_binary_dataflash_still_loads(tmp_path: Path) -> None:

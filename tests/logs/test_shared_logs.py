@@ -19,9 +19,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pyulog import ULog
 
+from app.core.record import wind_summary
 from app.logs import LogError, load_flight_log
-from app.logs.summary import summarize
+from app.logs.summary import format_summary, summarize
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "logs"
 
@@ -39,6 +41,36 @@ def test_every_shared_log_is_covered() -> None:
         "ardupilot-copter-mechanical_fail.log",
         "ardupilot-octo-power-module.log",
     }
+
+
+def test_px4_real_flight_keeps_its_wind_estimate_and_velocity_components() -> None:
+    rec = load_flight_log(DATA / "px4-real-esc_status_log.ulg")
+    assert rec.metadata["origins"]["wind_n_mps"] == "wind_estimate.windspeed_north"
+    # independently: pyulog's own samples of the topic, averaged over the airborne span
+    raw = next(d for d in ULog(str(DATA / "px4-real-esc_status_log.ulg")).data_list
+               if d.name == "wind_estimate")  # fmt: skip
+    t_raw = raw.data["timestamp"] * 1e-6 - rec.metadata["log_time_offset_s"]
+    air_t = rec["time_s"][rec["in_air"] == 1]
+    in_air = (t_raw >= air_t[0]) & (t_raw <= air_t[-1])
+    mean_n = float(np.mean(raw.data["windspeed_north"][in_air]))
+    mean_e = float(np.mean(raw.data["windspeed_east"][in_air]))
+    w = wind_summary(rec)
+    assert w is not None
+    assert w.mean_speed_mps == pytest.approx(np.hypot(mean_n, mean_e), abs=0.05)  # ~1.8 m/s
+    assert w.from_deg == pytest.approx(np.degrees(np.arctan2(-mean_e, -mean_n)) % 360, abs=2.0)
+    assert 60 < w.from_deg < 85  # air moving west-south-west: an east-north-east wind
+    assert "wind:          1.8 m/s from 73 deg" in format_summary(summarize(rec))
+    # the velocity's components agree with its magnitude (one source, one clock)
+    speed = np.hypot(rec["v_n_mps"], rec["v_e_mps"])
+    np.testing.assert_allclose(speed[np.isfinite(speed)], rec["v_h_mps"][np.isfinite(speed)],
+                               atol=0.1)  # fmt: skip
+
+
+def test_logs_without_a_wind_estimate_say_so() -> None:
+    for name in ("ardupilot-copter-mechanical_fail.log", "ardupilot-octo-power-module.log"):
+        rec = load_flight_log(DATA / name)
+        assert "wind_n_mps" not in rec.data and wind_summary(rec) is None
+        assert "wind:          not in the log" in format_summary(summarize(rec))
 
 
 def test_px4_real_flight() -> None:
