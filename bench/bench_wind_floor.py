@@ -26,7 +26,14 @@ seconds, for
 
 Beside them it runs ``flightmargin replay FLIGHT`` without ``--mission`` (the estimator
 predicting from the flight's own velocities) and with it, for the whole in-flight maximum.
-It measures; nothing is fitted to the simulator beyond the per-vehicle regressions above.
+
+**Before take-off, on the planned segments** (``flightmargin evaluate --json``: its segments,
+and its legs for each segment's heading), what a wind-aware model would give the go/no-go:
+the linear regression on ground speed, the one on airspeed with the flight's true mean wind
+as the forecast (the simulator's ``wind_mean_kmh`` and ``wind_from_deg``), the same with a
+forecast error (speed x (1 + 0.3 z), direction + 9 z degrees, z standard normal, seeded),
+and the airspeed model with no wind given (calm assumed). It measures; nothing is fitted to
+the simulator beyond the per-vehicle regressions above.
 """
 
 from __future__ import annotations
@@ -84,18 +91,42 @@ def in_flight(record: FlightRecord) -> dict[str, np.ndarray]:
     }
 
 
+def _json(argv: list[str]) -> dict[str, Any]:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        flightmargin(argv)  # exit 1 is a NO-GO, still a report
+    result: dict[str, Any] = json.loads(out.getvalue())
+    return result
+
+
+def planned_airspeed_mps(report: dict[str, Any], wind_n_mps: float, wind_e_mps: float) -> Any:
+    """Horizontal airspeed of each planned segment: its leg's heading at its ground speed,
+    against a steady wind (vertical segments and holds fly in the wind itself)."""
+    legs = report["legs"]
+    north = np.diff([0.0, *(lg["north_m"] for lg in legs)])
+    east = np.diff([0.0, *(lg["east_m"] for lg in legs)])
+    length = np.hypot(north, east)
+    moving = length > 0.5
+    u_n = np.where(moving, north / np.where(moving, length, 1.0), 0.0)
+    u_e = np.where(moving, east / np.where(moving, length, 1.0), 0.0)
+    leg = np.array([seg["leg"] for seg in report["segments"]])
+    v_h = np.array([seg["v_h_mps"] for seg in report["segments"]])
+    return np.hypot(v_h * u_n[leg] - wind_n_mps, v_h * u_e[leg] - wind_e_mps)
+
+
 def _features(v_v: np.ndarray, v_h: np.ndarray) -> np.ndarray:
     return np.column_stack([np.ones_like(v_h), v_v, v_h, v_h * v_h])
 
 
-def _completed(path: Path) -> bool:
+def _metadata(path: Path) -> dict[str, Any]:
     for line in path.open(encoding="utf-8"):
         if line.startswith("# metadata:"):
-            return bool(json.loads(line.split(":", 1)[1])["end_reason"] == "mission_complete")
-    return False
+            meta: dict[str, Any] = json.loads(line.split(":", 1)[1])
+            return meta
+    return {}
 
 
-def vehicle_floor(vdir: Path) -> list[dict[str, float]]:
+def vehicle_floor(vdir: Path, rng: np.random.Generator) -> list[dict[str, float]]:
     """Per completed held-out flight of one kept vehicle: the floor of each method, in s."""
     profile = vdir / "vehicle-flight.json"
     if not profile.exists():
@@ -108,7 +139,8 @@ def vehicle_floor(vdir: Path) -> list[dict[str, float]]:
     p_const = float(np.mean(cat["power"]))
     rows = []
     for path in sorted(vdir.glob("val-*.csv")):
-        if not _completed(path):
+        meta = _metadata(path)
+        if meta.get("end_reason") != "mission_complete":
             continue  # the battery ended it: there is no mission energy to compare
         record = load_flight_log(path)
         s = in_flight(record)
@@ -131,6 +163,29 @@ def vehicle_floor(vdir: Path) -> list[dict[str, float]]:
         )
         row["replay, own velocities"] = float(own["max_abs_error_s"])
         row["replay, --mission"] = float(flown["max_abs_error_s"])
+        # before take-off, on evaluate's planned segments
+        report = _json(["evaluate", str(mission), "--vehicle", str(profile), "--json"])
+        seg = report["segments"]
+        v_v = np.array([x["v_v_mps"] for x in seg])
+        v_h = np.array([x["v_h_mps"] for x in seg])
+        dur = np.array([x["duration_s"] for x in seg])
+        energy_j = float(np.sum(s["power"]) * dt)
+
+        speed, toward = meta["wind_mean_kmh"] / 3.6, np.radians(meta["wind_from_deg"] + 180.0)
+        noisy_speed = speed * max(0.0, 1.0 + 0.3 * rng.standard_normal())
+        noisy_toward = toward + np.radians(9.0) * rng.standard_normal()
+        exact = planned_airspeed_mps(report, speed * np.cos(toward), speed * np.sin(toward))
+        rough = planned_airspeed_mps(
+            report, noisy_speed * np.cos(noisy_toward), noisy_speed * np.sin(noisy_toward)
+        )
+        planned_w = {
+            "pre: linear, ground speed": _features(v_v, v_h) @ coef_ground,
+            "pre: airspeed, exact forecast": _features(v_v, exact) @ coef_air,
+            "pre: airspeed, rough forecast": _features(v_v, rough) @ coef_air,
+            "pre: airspeed, no wind given": _features(v_v, v_h) @ coef_air,
+        }
+        for name, power_w in planned_w.items():
+            row[name] = abs(energy_j - float(np.sum(power_w * dur))) / p_meas
         rows.append(row)
     return rows
 
@@ -138,19 +193,24 @@ def vehicle_floor(vdir: Path) -> list[dict[str, float]]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("keep_dirs", nargs="+", type=Path, help="bench_population --keep-dir")
+    parser.add_argument("--seed", type=int, default=0, help="of the forecast errors")
     args = parser.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
     rows: list[dict[str, float]] = []
     for keep in args.keep_dirs:
         for vdir in sorted(keep.glob("vehicle-*")):
-            rows += vehicle_floor(vdir)
+            rows += vehicle_floor(vdir, rng)
     if not rows:
         print("no completed held-out flights in " + ", ".join(map(str, args.keep_dirs)))
         return 1
     print(f"{len(rows)} completed held-out flights")
     print("take-off floor |E_R - E^_R| / P_m with the velocities known, s (med / p90 / max):")
-    for name in (*METHODS, "replay, own velocities", "replay, --mission"):
+    pre = [k for k in rows[0] if k.startswith("pre: ")]
+    for name in (*METHODS, "replay, own velocities", "replay, --mission", *pre):
         if name == "replay, own velocities":
             print("whole-flight max |E_R - E^_R| / P_m, s (med / p90 / max):")
+        if name == pre[0]:
+            print("before take-off, evaluate's planned segments, |E_R - E^_R| / P_m, s:")
         v = np.array([r[name] for r in rows])
         print(f"  {name:32s} {np.median(v):5.1f} / {np.percentile(v, 90):5.1f} / {v.max():5.1f}")
     print("aims (bench_population, in flight): median <= 3.5 s, p90 <= 7 s")

@@ -236,6 +236,13 @@ class EvaluationCreate(Request):
     extra_hover_s: float = Field(
         default=0.0, ge=0, le=86_400, description="extra hover time to plan for, s"
     )
+    wind_mps: float | None = Field(
+        default=None,
+        ge=0,
+        le=60,
+        description="forecast mean wind, m/s: checked against the power model's training "
+        "flights (a warning when it has not seen such wind); not an input to E_R",
+    )
 
     @model_validator(mode="after")
     def _one_charge(self) -> EvaluationCreate:

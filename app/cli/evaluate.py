@@ -18,6 +18,7 @@ FLAGS = {
     "soc0": "--soc0",
     "rested_voltage_v": "--rested-voltage",
     "extra_hover_s": "--extra-hover-s",
+    "wind_mps": "--wind-mps",
 }
 
 
@@ -55,6 +56,14 @@ def register(subparsers: Any) -> None:
         metavar="S",
         help="hover this long at the last waypoint before landing (default 0)",
     )
+    p.add_argument(
+        "--wind-mps",
+        type=float,
+        default=None,
+        metavar="M_S",
+        help="forecast mean wind, m/s: checked against the power model's training flights "
+        "(a warning when it has not seen such wind; it does not change E_R)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.add_argument(
         "--plot",
@@ -79,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
         soc0=args.soc0,
         rested_voltage_v=args.rested_voltage,
         extra_hover_s=args.extra_hover_s,
+        wind_mps=args.wind_mps,
     )
     if args.plot:
         plot_evaluation(report.evaluation, args.plot, vehicle_name=vehicle.name)

@@ -35,6 +35,63 @@ from app.services.errors import InvalidInput, located
 
 REPORT_SCHEMA_VERSION = 1
 MAX_EXTRA_HOVER_S = 24 * 3600.0
+MAX_WIND_MPS = 60.0
+"""A forecast wind above this (216 km/h) is a typing error, not a flying day."""
+WIND_MARGIN_MPS = 2.0
+"""How far a forecast may lie outside the training flights' mean winds before the report
+says the power model is extrapolating (a flight's mean wind already moves by about this
+much with its gusts)."""
+
+
+@dataclass(frozen=True)
+class TrainingWind:
+    """The mean winds of the flights a power model was trained on (its provenance).
+
+    ``logs`` training logs, ``with_estimate`` of them with a wind estimate; ``low_mps`` and
+    ``high_mps`` the weakest and strongest of their mean winds (None without any)."""
+
+    logs: int
+    with_estimate: int
+    low_mps: float | None
+    high_mps: float | None
+
+
+def training_wind(vehicle: VehicleProfile) -> TrainingWind:
+    """What the vehicle's power model says of its training flights' wind (``train-power``
+    stores each log's in ``training.provenance.logs[].wind``; older models have none)."""
+    logs = vehicle.power_model.training.get("provenance", {}).get("logs", [])
+    rows = [d for d in logs if isinstance(d, dict) and d.get("role") == "training"]
+    winds = [d.get("wind") for d in rows]
+    speeds = [
+        float(w["mean_speed_mps"])
+        for w in winds
+        if isinstance(w, dict) and isinstance(w.get("mean_speed_mps"), int | float)
+    ]
+    return TrainingWind(
+        logs=len(rows),
+        with_estimate=len(speeds),
+        low_mps=min(speeds) if speeds else None,
+        high_mps=max(speeds) if speeds else None,
+    )
+
+
+def wind_warning(wind_mps: float, trained: TrainingWind) -> str | None:
+    """A sentence when the forecast wind is outside what the power model has seen."""
+    if trained.low_mps is None or trained.high_mps is None:
+        return (
+            f"forecast wind {wind_mps:.1f} m/s: the power model's training flights carry no "
+            "wind estimate, so whether it has seen such wind is unknown (its power is for "
+            "ground speed in the winds it was trained in)"
+        )
+    if trained.low_mps - WIND_MARGIN_MPS <= wind_mps <= trained.high_mps + WIND_MARGIN_MPS:
+        return None
+    side = "stronger" if wind_mps > trained.high_mps else "calmer"
+    return (
+        f"forecast wind {wind_mps:.1f} m/s is {side} than the {trained.low_mps:.1f}-"
+        f"{trained.high_mps:.1f} m/s of the {trained.with_estimate} training flights with a "
+        "wind estimate: the power model (on ground speed) is extrapolating, so E_R and t_m "
+        "may be off by more than their band; train it on flights in such wind"
+    )
 
 
 def check_soc0(soc0: float, *, name: str = "soc0") -> float:
@@ -98,6 +155,9 @@ class EvaluationReport:
         ``"given"``, ``"default (full pack)"`` or ``"rested voltage 12.35 V"``.
     rested_voltage_v : float or None
     extra_hover_s : float
+    wind_mps : float or None
+        The forecast mean wind the operator gave (m/s), checked against the training
+        flights' (:class:`TrainingWind`); it does not enter E_R or t_m.
     """
 
     evaluation: MissionEvaluation
@@ -106,6 +166,7 @@ class EvaluationReport:
     soc0_source: str
     rested_voltage_v: float | None
     extra_hover_s: float
+    wind_mps: float | None = None
 
     @property
     def feasible(self) -> bool:
@@ -140,6 +201,7 @@ class EvaluationReport:
             )
             prev = (lg.lat_deg, lg.lon_deg, lg.alt_rel_m)
         pnr_leg = ev.point_of_no_return_leg
+        trained = training_wind(self.vehicle)
         out.update(
             {
                 "schema_version": REPORT_SCHEMA_VERSION,
@@ -147,6 +209,10 @@ class EvaluationReport:
                 "soc0_source": self.soc0_source,
                 "rested_voltage_v": self.rested_voltage_v,
                 "extra_hover_s": self.extra_hover_s,
+                "wind_mps": self.wind_mps,
+                "training_wind_mps": (
+                    None if trained.low_mps is None else [trained.low_mps, trained.high_mps]
+                ),
                 "mission_native": mission_to_native(ev.mission),
                 "home": {
                     "lat_deg": home.lat_deg,
@@ -185,6 +251,7 @@ def evaluate(
     soc0: float | None = None,
     rested_voltage_v: float | None = None,
     extra_hover_s: float = 0.0,
+    wind_mps: float | None = None,
 ) -> EvaluationReport:
     """Is there enough battery for ``mission`` on ``vehicle``?
 
@@ -201,6 +268,10 @@ def evaluate(
     extra_hover_s : float >= 0
         Hover time added at the last waypoint before landing (a reserve the operator
         wants to keep, or a planned wait).
+    wind_mps : float in [0, 60], optional
+        The forecast mean wind, m/s. The power model takes ground speed, so it is not an
+        input to E_R; the report warns when it lies outside the winds of the power model's
+        training flights (:func:`wind_warning`).
 
     Raises
     ------
@@ -235,6 +306,16 @@ def evaluate(
             f"extra hover time must be 0-{MAX_EXTRA_HOVER_S:.0f} s, got {extra_hover_s!r}",
             location=("extra_hover_s",),
         )
+    if wind_mps is not None:
+        if isinstance(wind_mps, bool) or not isinstance(wind_mps, int | float):
+            raise InvalidInput(
+                f"wind must be a number of m/s, got {wind_mps!r}", location=("wind_mps",)
+            )
+        if not (math.isfinite(wind_mps) and 0.0 <= wind_mps <= MAX_WIND_MPS):
+            raise InvalidInput(
+                f"wind must be 0-{MAX_WIND_MPS:.0f} m/s (a mean wind speed), got {wind_mps!r}",
+                location=("wind_mps",),
+            )
     try:
         legs = plan_legs(mission, vehicle.navigation)
         if legs and extra_hover_s > 0:
@@ -275,6 +356,10 @@ def evaluate(
             "and margin limits); no verdict",
             location=(f"vehicle {vehicle.name!r}",),
         )
+    if wind_mps is not None:
+        warning = wind_warning(float(wind_mps), training_wind(vehicle))
+        if warning is not None:
+            ev = dataclasses.replace(ev, warnings=(*ev.warnings, warning))
     return EvaluationReport(
         evaluation=ev,
         vehicle=vehicle,
@@ -282,4 +367,5 @@ def evaluate(
         soc0_source=source,
         rested_voltage_v=None if rested_voltage_v is None else float(rested_voltage_v),
         extra_hover_s=float(extra_hover_s),
+        wind_mps=None if wind_mps is None else float(wind_mps),
     )

@@ -288,6 +288,9 @@ BAD_EVALUATIONS: list[tuple[str, dict[str, Any], str]] = [
     ("rested voltage 1000 V", {"rested_voltage_v": 1000.0}, "rested_voltage"),
     ("negative extra hover", {"soc0": 1.0, "extra_hover_s": -10}, "extra_hover_s"),
     ("unknown field", {"soc0": 1.0, "wind": 3}, "wind"),
+    ("negative wind", {"soc0": 1.0, "wind_mps": -1.0}, "wind_mps"),
+    ("a wind of 100 m/s", {"soc0": 1.0, "wind_mps": 100.0}, "wind_mps"),
+    ("wind as a string", {"soc0": 1.0, "wind_mps": "calm"}, "wind_mps"),
     ("soc0 as a string", {"soc0": "full"}, "soc0"),
 ]
 

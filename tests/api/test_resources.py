@@ -205,3 +205,11 @@ def test_rested_voltage_and_extra_hover(client: TestClient, builtin_vehicle_id: 
     ).json()
     assert hover["energy_required_j"] > full["energy_required_j"]
     assert hover["mission_time_s"] > full["mission_time_s"]
+    # a forecast wind is checked against the power model's training flights, and stored
+    windy = client.post(url, json={"vehicle_id": builtin_vehicle_id, "soc0": 1.0, "wind_mps": 12})
+    assert windy.status_code == 201, windy.text
+    w = windy.json()
+    assert w["wind_mps"] == 12.0 and w["training_wind_mps"] is None
+    assert w["energy_required_j"] == full["energy_required_j"]  # not an input to E_R
+    assert any("forecast wind 12.0 m/s" in x for x in w["warnings"])
+    assert client.get(f"/api/evaluations/{w['id']}").json()["wind_mps"] == 12.0

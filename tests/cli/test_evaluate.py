@@ -92,6 +92,20 @@ def test_bad_input_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert "no-such-vehicle" in capsys.readouterr().err
     assert main(["evaluate", BOX, "--soc0", "1.7"]) == 2
     assert "--soc0" in capsys.readouterr().err
+    assert main(["evaluate", BOX, "--wind-mps", "-3"]) == 2
+    assert "--wind-mps" in capsys.readouterr().err
+
+
+def test_a_forecast_wind_is_checked_against_the_training_flights(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # the published paper model says nothing of its training flights' wind
+    assert main(["evaluate", BOX, "--wind-mps", "8"]) == 0
+    out = capsys.readouterr().out
+    assert "warning: forecast wind 8.0 m/s: the power model's training flights carry no" in out
+    assert main(["evaluate", BOX, "--wind-mps", "8", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["wind_mps"] == 8.0 and report["training_wind_mps"] is None
 
 
 def test_vehicle_profile_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

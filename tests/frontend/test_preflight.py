@@ -22,13 +22,17 @@ MISSIONS = REPO / "tests" / "data" / "missions"
 PYRAMIDS = MISSIONS / "ardupilot__mission_pyramids.plan"
 
 
-def _evaluate_in_page(page, mission: Path, *, soc_pct: float | None = None) -> dict:
+def _evaluate_in_page(
+    page, mission: Path, *, soc_pct: float | None = None, wind_mps: float | None = None
+) -> dict:
     page.goto("/#/preflight")
     page.wait_for_selector("#pf-vehicle option", state="attached")
     page.select_option("#pf-vehicle", label="paper-hexarotor")
     page.set_input_files("#pf-file", str(mission))
     if soc_pct is not None:
         page.fill("#pf-soc0", str(soc_pct))
+    if wind_mps is not None:
+        page.fill("#pf-wind", str(wind_mps))
     with page.expect_response(
         lambda r: r.request.method == "POST" and r.url.endswith("/evaluations")
     ) as answer:
@@ -36,6 +40,25 @@ def _evaluate_in_page(page, mission: Path, *, soc_pct: float | None = None) -> d
     assert answer.value.status == 201, answer.value.text()
     page.wait_for_selector("#pf-banner")
     return answer.value.json()
+
+
+@pytest.mark.slow
+def test_a_forecast_wind_is_sent_shown_and_checked(page, server):
+    report = _evaluate_in_page(page, PYRAMIDS, wind_mps=9.5)
+    assert report["wind_mps"] == 9.5
+    assert page.inner_text("#pf-wind-fig .v") == "9.5 m/s"
+    assert page.inner_text("#pf-wind-fig .b") == "training winds unknown"
+    assert "forecast wind 9.5 m/s" in page.inner_text("#pf-result")
+    # with the field emptied the request carries none and the figure is not drawn
+    page.fill("#pf-wind", "")
+    with page.expect_response(
+        lambda r: r.request.method == "POST" and r.url.endswith("/evaluations")
+    ) as answer:
+        page.click("#pf-submit")
+    assert answer.value.status == 201, answer.value.text()
+    assert "wind_mps" not in (answer.value.request.post_data_json or {})
+    assert answer.value.json()["wind_mps"] is None
+    page.wait_for_function("!document.querySelector('#pf-wind-fig')")
 
 
 @pytest.mark.slow

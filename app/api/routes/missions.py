@@ -109,6 +109,7 @@ def create_evaluation(
         soc0=body.soc0,
         rested_voltage_v=body.rested_voltage_v,
         extra_hover_s=body.extra_hover_s,
+        wind_mps=body.wind_mps,
     )
     row = repo.create_evaluation(
         session,

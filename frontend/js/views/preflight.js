@@ -3,7 +3,7 @@
 // of no return on the map, and energy and SoC at every waypoint (table and charts).
 //
 // API: GET /api/vehicles, GET /api/missions, POST /api/missions (multipart `file`),
-// POST /api/missions/{id}/evaluations {"vehicle_id", "soc0" | "rested_voltage_v", "extra_hover_s"}.
+// POST /api/missions/{id}/evaluations {"vehicle_id", "soc0" | "rested_voltage_v", "extra_hover_s", "wind_mps"}.
 
 import * as api from "../api.js";
 import { showError } from "../errors.js";
@@ -30,6 +30,8 @@ export async function mount(el) {
           <input type="number" id="pf-volt" min="0" step="0.01" style="width:7em"><span class="unit">V</span></div>
         <div class="field"><label for="pf-hover">Extra hover</label>
           <input type="number" id="pf-hover" min="0" step="1" value="0" style="width:6em"><span class="unit">s</span></div>
+        <div class="field"><label for="pf-wind" title="checked against the winds the power model was trained in">Forecast wind (optional)</label>
+          <input type="number" id="pf-wind" min="0" max="60" step="0.1" style="width:6em"><span class="unit">m/s</span></div>
         <button class="primary" type="submit" id="pf-submit">Evaluate</button>
       </div>
     </form>
@@ -97,6 +99,7 @@ export async function mount(el) {
         socPct: parseFloat($("#pf-soc0").value),
         voltage: parseFloat($("#pf-volt").value),
         hoverS: parseFloat($("#pf-hover").value),
+        windMps: $("#pf-wind").value === "" ? null : parseFloat($("#pf-wind").value),
       });
       renderReport($("#pf-result"), report);
       history();
@@ -111,7 +114,7 @@ export async function mount(el) {
   return () => {};
 }
 
-async function evaluate({ file, missionId, vehicleId, mode, socPct, voltage, hoverS }) {
+async function evaluate({ file, missionId, vehicleId, mode, socPct, voltage, hoverS, windMps }) {
   if (!vehicleId) throw new Error("pick a vehicle (none is defined: add one on the Profiles page)");
   let id = missionId;
   if (file) {
@@ -126,6 +129,8 @@ async function evaluate({ file, missionId, vehicleId, mode, socPct, voltage, hov
   if (mode === "voltage") body.rested_voltage_v = Number.isFinite(voltage) ? voltage : null;
   else body.soc0 = Number.isFinite(socPct) ? socPct / 100 : null;
   if (Number.isFinite(hoverS) && hoverS !== 0) body.extra_hover_s = hoverS;
+  // an empty wind field is "not given"; anything typed is sent and validated by the server
+  if (windMps !== null) body.wind_mps = Number.isFinite(windMps) ? windMps : null;
   return api.post(`/api/missions/${encodeURIComponent(id)}/evaluations`, { json: body });
 }
 
@@ -164,6 +169,7 @@ export function renderReport(out, r) {
       ${fig("Mean power P_m", watts(r.mean_power_w), `hover ${watts(r.hover_power_w)}`)}
       ${fig("Extra hover time", r.feasible ? mmss(r.extra_hover_time_s) : DASH, r.feasible ? `on the battery circuit ${mmss(r.extra_hover_time_direct_s)}` : "the mission does not fit")}
       ${fig("Point of no return", esc(pnrText), "")}
+      ${r.wind_mps == null ? "" : fig("Forecast wind", `${Number(r.wind_mps).toFixed(1)} m/s`, Array.isArray(r.training_wind_mps) ? `trained in ${r.training_wind_mps.map((x) => Number(x).toFixed(1)).join("–")} m/s` : "training winds unknown", "pf-wind-fig")}
     </div>
     ${Array.isArray(r.warnings) && r.warnings.length ? `<div class="card" style="margin-bottom:0.7rem"><b>Warnings</b><ul>${r.warnings.map((w) => `<li>${esc(w)}</li>`).join("")}</ul></div>` : ""}
     <div class="split">
