@@ -32,8 +32,10 @@ and its legs for each segment's heading), what a wind-aware model would give the
 the linear regression on ground speed, the one on airspeed with the flight's true mean wind
 as the forecast (the simulator's ``wind_mean_kmh`` and ``wind_from_deg``), the same with a
 forecast error (speed x (1 + 0.3 z), direction + 9 z degrees, z standard normal, seeded),
-and the airspeed model with no wind given (calm assumed). It measures; nothing is fitted to
-the simulator beyond the per-vehicle regressions above.
+and the airspeed model with no wind given (calm assumed); and the ground-speed plan's mean
+power over the time the flight really took (what a perfect time model would give). Energy
+here is from take-off to landing (``in_air``), as the plan covers it. It measures; nothing
+is fitted to the simulator beyond the per-vehicle regressions above.
 """
 
 from __future__ import annotations
@@ -169,7 +171,11 @@ def vehicle_floor(vdir: Path, rng: np.random.Generator) -> list[dict[str, float]
         v_v = np.array([x["v_v_mps"] for x in seg])
         v_h = np.array([x["v_h_mps"] for x in seg])
         dur = np.array([x["duration_s"] for x in seg])
-        energy_j = float(np.sum(s["power"]) * dt)
+        # the mission's energy from take-off to landing, as the plan covers it (the
+        # in-flight selection above leaves out the take-off's and landing's transients)
+        airborne = record["in_air"] == 1
+        energy_j = float(np.sum(record["power_w"][airborne]) * dt)
+        p_air = float(np.mean(record["power_w"][airborne]))
 
         speed, toward = meta["wind_mean_kmh"] / 3.6, np.radians(meta["wind_from_deg"] + 180.0)
         noisy_speed = speed * max(0.0, 1.0 + 0.3 * rng.standard_normal())
@@ -178,14 +184,19 @@ def vehicle_floor(vdir: Path, rng: np.random.Generator) -> list[dict[str, float]
         rough = planned_airspeed_mps(
             report, noisy_speed * np.cos(noisy_toward), noisy_speed * np.sin(noisy_toward)
         )
+        ground_w = _features(v_v, v_h) @ coef_ground
+        flown_s = float(np.count_nonzero(airborne)) * dt
+        row["pre: linear, ground speed, flown time"] = (
+            abs(energy_j - float(np.sum(ground_w * dur)) / float(np.sum(dur)) * flown_s) / p_air
+        )
         planned_w = {
-            "pre: linear, ground speed": _features(v_v, v_h) @ coef_ground,
+            "pre: linear, ground speed": ground_w,
             "pre: airspeed, exact forecast": _features(v_v, exact) @ coef_air,
             "pre: airspeed, rough forecast": _features(v_v, rough) @ coef_air,
             "pre: airspeed, no wind given": _features(v_v, v_h) @ coef_air,
         }
         for name, power_w in planned_w.items():
-            row[name] = abs(energy_j - float(np.sum(power_w * dur))) / p_meas
+            row[name] = abs(energy_j - float(np.sum(power_w * dur))) / p_air
         rows.append(row)
     return rows
 
