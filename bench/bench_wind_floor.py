@@ -33,9 +33,8 @@ the linear regression on ground speed, the one on airspeed with the flight's tru
 as the forecast (the simulator's ``wind_mean_kmh`` and ``wind_from_deg``), the same with a
 forecast error (speed x (1 + 0.3 z), direction + 9 z degrees, z standard normal, seeded),
 and the airspeed model with no wind given (calm assumed); and the ground-speed plan's mean
-power over the time the flight really took (what a perfect time model would give). Energy
-here is from take-off to landing (``in_air``), as the plan covers it. It measures; nothing
-is fitted to the simulator beyond the per-vehicle regressions above.
+power over the time the flight really took (what a perfect time model would give). It measures;
+nothing is fitted to the simulator beyond the per-vehicle regressions above.
 """
 
 from __future__ import annotations
@@ -77,9 +76,11 @@ def _replay(argv: list[str]) -> dict[str, Any]:
     return result
 
 
-def in_flight(record: FlightRecord) -> dict[str, np.ndarray]:
-    """In-flight samples: v_v, ground and air horizontal speed (m/s), power (W)."""
-    keep, _ = in_flight_mask(record)
+def in_flight(record: FlightRecord, *, whole_flight: bool = False) -> dict[str, np.ndarray]:
+    """v_v, ground and air horizontal speed (m/s) and power (W) of the samples training
+    selects (:func:`app.logs.training.in_flight_mask`), or with ``whole_flight`` of every
+    airborne sample (take-off to landing, what a mission's energy covers)."""
+    keep = (record["in_air"] == 1) if whole_flight else in_flight_mask(record)[0]
     t = record["time_s"]
     lat = np.radians(record["lat_deg"])
     v_n = np.gradient(lat, t) * EARTH_RADIUS_M
@@ -145,7 +146,7 @@ def vehicle_floor(vdir: Path, rng: np.random.Generator) -> list[dict[str, float]
         if meta.get("end_reason") != "mission_complete":
             continue  # the battery ended it: there is no mission energy to compare
         record = load_flight_log(path)
-        s = in_flight(record)
+        s = in_flight(record, whole_flight=True)
         dt = float(np.median(np.diff(record["time_s"])))
         flight_s = s["power"].size * dt
         p_meas = float(np.mean(s["power"]))
@@ -171,11 +172,7 @@ def vehicle_floor(vdir: Path, rng: np.random.Generator) -> list[dict[str, float]
         v_v = np.array([x["v_v_mps"] for x in seg])
         v_h = np.array([x["v_h_mps"] for x in seg])
         dur = np.array([x["duration_s"] for x in seg])
-        # the mission's energy from take-off to landing, as the plan covers it (the
-        # in-flight selection above leaves out the take-off's and landing's transients)
-        airborne = record["in_air"] == 1
-        energy_j = float(np.sum(record["power_w"][airborne]) * dt)
-        p_air = float(np.mean(record["power_w"][airborne]))
+        energy_j = float(np.sum(s["power"]) * dt)  # take-off to landing, as the plan
 
         speed, toward = meta["wind_mean_kmh"] / 3.6, np.radians(meta["wind_from_deg"] + 180.0)
         noisy_speed = speed * max(0.0, 1.0 + 0.3 * rng.standard_normal())
@@ -185,9 +182,8 @@ def vehicle_floor(vdir: Path, rng: np.random.Generator) -> list[dict[str, float]
             report, noisy_speed * np.cos(noisy_toward), noisy_speed * np.sin(noisy_toward)
         )
         ground_w = _features(v_v, v_h) @ coef_ground
-        flown_s = float(np.count_nonzero(airborne)) * dt
         row["pre: linear, ground speed, flown time"] = (
-            abs(energy_j - float(np.sum(ground_w * dur)) / float(np.sum(dur)) * flown_s) / p_air
+            abs(energy_j - float(np.sum(ground_w * dur)) / float(np.sum(dur)) * flight_s) / p_meas
         )
         planned_w = {
             "pre: linear, ground speed": ground_w,
@@ -196,7 +192,7 @@ def vehicle_floor(vdir: Path, rng: np.random.Generator) -> list[dict[str, float]
             "pre: airspeed, no wind given": _features(v_v, v_h) @ coef_air,
         }
         for name, power_w in planned_w.items():
-            row[name] = abs(energy_j - float(np.sum(power_w * dur))) / p_air
+            row[name] = abs(energy_j - float(np.sum(power_w * dur))) / p_meas
         rows.append(row)
     return rows
 
