@@ -66,11 +66,13 @@ METHODS = (
 )
 
 
-def _replay(argv: list[str]) -> dict[str, Any]:
+def cli_json(argv: list[str], *, ok: tuple[int, ...] = (0,)) -> dict[str, Any]:
+    """``flightmargin ARGV --json`` in this process; ``ok`` the exit statuses that still
+    carry a report (``evaluate`` exits 1 for a NO-GO)."""
     out = io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
         status = flightmargin(argv)
-    if status != 0:
+    if status not in ok:
         raise RuntimeError(f"flightmargin {' '.join(argv)} exited {status}")
     result: dict[str, Any] = json.loads(out.getvalue())
     return result
@@ -92,14 +94,6 @@ def in_flight(record: FlightRecord, *, whole_flight: bool = False) -> dict[str, 
         "v_air": v_air[keep],
         "power": record["power_w"][keep],
     }
-
-
-def _json(argv: list[str]) -> dict[str, Any]:
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
-        flightmargin(argv)  # exit 1 is a NO-GO, still a report
-    result: dict[str, Any] = json.loads(out.getvalue())
-    return result
 
 
 def planned_airspeed_mps(report: dict[str, Any], wind_n_mps: float, wind_e_mps: float) -> Any:
@@ -160,14 +154,16 @@ def vehicle_floor(vdir: Path, rng: np.random.Generator) -> list[dict[str, float]
         }
         row = {m: abs(p_meas - p) / p_meas * flight_s for m, p in predicted.items()}
         mission = next(vdir.glob(f"{path.stem}-*"))
-        own = _replay(["replay", str(path), "--vehicle", str(profile), "--json"])
-        flown = _replay(
+        own = cli_json(["replay", str(path), "--vehicle", str(profile), "--json"])
+        flown = cli_json(
             ["replay", str(path), "--vehicle", str(profile), "--mission", str(mission), "--json"]
         )
         row["replay, own velocities"] = float(own["max_abs_error_s"])
         row["replay, --mission"] = float(flown["max_abs_error_s"])
         # before take-off, on evaluate's planned segments
-        report = _json(["evaluate", str(mission), "--vehicle", str(profile), "--json"])
+        report = cli_json(
+            ["evaluate", str(mission), "--vehicle", str(profile), "--json"], ok=(0, 1)
+        )
         seg = report["segments"]
         v_v = np.array([x["v_v_mps"] for x in seg])
         v_h = np.array([x["v_h_mps"] for x in seg])

@@ -14,6 +14,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from app.core.vehicle import NavigationLimits
+from app.services.evaluation import MAX_EXTRA_HOVER_S, MAX_WIND_MPS
 
 MAX_ID = 2**31 - 1
 
@@ -234,12 +235,12 @@ class EvaluationCreate(Request):
         default=None, description="rested pack voltage (V), turned into SoC by SoC(OCV)"
     )
     extra_hover_s: float = Field(
-        default=0.0, ge=0, le=86_400, description="extra hover time to plan for, s"
+        default=0.0, ge=0, le=MAX_EXTRA_HOVER_S, description="extra hover time to plan for, s"
     )
     wind_mps: float | None = Field(
         default=None,
         ge=0,
-        le=60,
+        le=MAX_WIND_MPS,
         description="forecast mean wind, m/s: checked against the power model's training "
         "flights (a warning when it has not seen such wind); not an input to E_R",
     )

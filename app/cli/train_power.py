@@ -10,9 +10,12 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from app.cli import emit, emit_json
+
+if TYPE_CHECKING:
+    from app.core.power import PowerModel
 
 FLAGS = {
     "n_particles": "--particles",
@@ -149,26 +152,28 @@ def _log_inputs(args_logs: list[str]) -> list[Any]:
     return out
 
 
-def _wind_lines(logs: list[dict[str, Any]]) -> list[str]:
+def _wind_lines(model: PowerModel) -> list[str]:
     """The wind each training flight was flown in (the logs' own estimate), or that the
     logs do not say: the model takes ground speed, so its power holds for winds like these."""
-    winds = [(d["name"], d.get("wind")) for d in logs if d["role"] == "training"]
-    known = [(name, w) for name, w in winds if w is not None]
-    if not known:
+    from app.services.documents import training_wind
+
+    trained = training_wind(model)
+    if trained.low_mps is None:
         return [
             "wind: none of the training logs has a wind estimate; the model takes ground "
             "speed, so a mission flown in another wind than theirs draws differently"
         ]
-    speeds = [w["mean_speed_mps"] for _, w in known]
     out = [
-        f"wind in the training flights ({len(known)} of {len(winds)} logs with an estimate): "
-        f"{min(speeds):.1f} to {max(speeds):.1f} m/s; the model takes ground speed, so its "
-        "power holds for winds like these"
+        f"wind in the training flights ({trained.with_estimate} of {trained.logs} logs with an "
+        f"estimate): {trained.low_mps:.1f} to {trained.high_mps:.1f} m/s; the model takes "
+        "ground speed, so its power holds for winds like these"
     ]
+    logs = model.training["provenance"]["logs"]
+    known = [d for d in logs if d["role"] == "training" and d.get("wind") is not None]
     out += [
-        f"  {name}: {w['mean_speed_mps']:.1f} m/s from {w['from_deg']:.0f} deg, "
-        f"up to {w['max_speed_mps']:.1f} m/s"
-        for name, w in known
+        f"  {d['name']}: {d['wind']['mean_speed_mps']:.1f} m/s from "
+        f"{d['wind']['from_deg']:.0f} deg, up to {d['wind']['max_speed_mps']:.1f} m/s"
+        for d in known
     ]
     return out
 
@@ -265,7 +270,7 @@ def run(args: argparse.Namespace) -> int:
             f"max {s1['max_abs_error_w']:.2f} W"
         )
     lines += _baseline_lines(model.training["baselines"])
-    lines += _wind_lines(model.training["provenance"]["logs"])
+    lines += _wind_lines(model)
     lines.append(f"trained in {time.perf_counter() - started:.1f} s; wrote {args.out}")
     emit("\n".join(lines))
     return 0

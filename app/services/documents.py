@@ -36,6 +36,7 @@ import json
 import math
 import re
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Annotated, Any
 
 import numpy as np
@@ -104,6 +105,7 @@ __all__ = [
     "parse_battery",
     "parse_power_model",
     "parse_vehicle",
+    "training_wind",
 ]
 
 
@@ -776,3 +778,35 @@ def dump_vehicle(v: VehicleProfile) -> dict[str, Any]:
     d["battery"] = dump_battery(v.battery)
     d["power_model"] = dump_power_model(v.power_model)
     return json_safe({"version": SCHEMA_VERSION, **d})
+
+
+@dataclass(frozen=True)
+class TrainingWind:
+    """The mean winds of the flights a power model was trained on (its provenance).
+
+    ``logs`` training logs, ``with_estimate`` of them with a wind estimate; ``low_mps`` and
+    ``high_mps`` the weakest and strongest of their mean winds (None without any)."""
+
+    logs: int
+    with_estimate: int
+    low_mps: float | None
+    high_mps: float | None
+
+
+def training_wind(model: PowerModel) -> TrainingWind:
+    """What a power model says of its training flights' wind (:func:`train_power` stores
+    each log's in ``training.provenance.logs[].wind``; older models have none)."""
+    logs = model.training.get("provenance", {}).get("logs", [])
+    rows = [d for d in logs if isinstance(d, dict) and d.get("role") == "training"]
+    winds = [d.get("wind") for d in rows]
+    speeds = [
+        float(w["mean_speed_mps"])
+        for w in winds
+        if isinstance(w, dict) and isinstance(w.get("mean_speed_mps"), int | float)
+    ]
+    return TrainingWind(
+        logs=len(rows),
+        with_estimate=len(speeds),
+        low_mps=min(speeds) if speeds else None,
+        high_mps=max(speeds) if speeds else None,
+    )

@@ -30,7 +30,7 @@ from app.core.mission.model import Mission
 from app.core.mission.parse import MissionError, mission_to_native
 from app.core.mission.profile import velocity_profile
 from app.core.vehicle import VehicleProfile
-from app.services.documents import json_safe
+from app.services.documents import TrainingWind, json_safe, training_wind
 from app.services.errors import InvalidInput, located
 
 REPORT_SCHEMA_VERSION = 1
@@ -41,38 +41,6 @@ WIND_MARGIN_MPS = 2.0
 """How far a forecast may lie outside the training flights' mean winds before the report
 says the power model is extrapolating (a flight's mean wind already moves by about this
 much with its gusts)."""
-
-
-@dataclass(frozen=True)
-class TrainingWind:
-    """The mean winds of the flights a power model was trained on (its provenance).
-
-    ``logs`` training logs, ``with_estimate`` of them with a wind estimate; ``low_mps`` and
-    ``high_mps`` the weakest and strongest of their mean winds (None without any)."""
-
-    logs: int
-    with_estimate: int
-    low_mps: float | None
-    high_mps: float | None
-
-
-def training_wind(vehicle: VehicleProfile) -> TrainingWind:
-    """What the vehicle's power model says of its training flights' wind (``train-power``
-    stores each log's in ``training.provenance.logs[].wind``; older models have none)."""
-    logs = vehicle.power_model.training.get("provenance", {}).get("logs", [])
-    rows = [d for d in logs if isinstance(d, dict) and d.get("role") == "training"]
-    winds = [d.get("wind") for d in rows]
-    speeds = [
-        float(w["mean_speed_mps"])
-        for w in winds
-        if isinstance(w, dict) and isinstance(w.get("mean_speed_mps"), int | float)
-    ]
-    return TrainingWind(
-        logs=len(rows),
-        with_estimate=len(speeds),
-        low_mps=min(speeds) if speeds else None,
-        high_mps=max(speeds) if speeds else None,
-    )
 
 
 def wind_warning(wind_mps: float, trained: TrainingWind) -> str | None:
@@ -92,6 +60,18 @@ def wind_warning(wind_mps: float, trained: TrainingWind) -> str | None:
         "wind estimate: the power model (on ground speed) is extrapolating, so E_R and t_m "
         "may be off by more than their band; train it on flights in such wind"
     )
+
+
+def _check_range(
+    value: object, name: str, what: str, *, units: str, unit: str, high: float, note: str = ""
+) -> None:
+    """``value`` is a finite number in [0, high], else an InvalidInput located at ``name``."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InvalidInput(f"{what} must be a number of {units}, got {value!r}", location=(name,))
+    if not (math.isfinite(value) and 0.0 <= value <= high):
+        raise InvalidInput(
+            f"{what} must be 0-{high:.0f} {unit}{note}, got {value!r}", location=(name,)
+        )
 
 
 def check_soc0(soc0: float, *, name: str = "soc0") -> float:
@@ -201,7 +181,7 @@ class EvaluationReport:
             )
             prev = (lg.lat_deg, lg.lon_deg, lg.alt_rel_m)
         pnr_leg = ev.point_of_no_return_leg
-        trained = training_wind(self.vehicle)
+        trained = training_wind(self.vehicle.power_model)
         out.update(
             {
                 "schema_version": REPORT_SCHEMA_VERSION,
@@ -296,26 +276,11 @@ def evaluate(
         source = "given"
     else:
         start, source = 1.0, "default (full pack)"
-    if isinstance(extra_hover_s, bool) or not isinstance(extra_hover_s, int | float):
-        raise InvalidInput(
-            f"extra hover time must be a number of seconds, got {extra_hover_s!r}",
-            location=("extra_hover_s",),
-        )
-    if not (math.isfinite(extra_hover_s) and 0.0 <= extra_hover_s <= MAX_EXTRA_HOVER_S):
-        raise InvalidInput(
-            f"extra hover time must be 0-{MAX_EXTRA_HOVER_S:.0f} s, got {extra_hover_s!r}",
-            location=("extra_hover_s",),
-        )
+    _check_range(extra_hover_s, "extra_hover_s", "extra hover time",
+                 units="seconds", unit="s", high=MAX_EXTRA_HOVER_S)  # fmt: skip
     if wind_mps is not None:
-        if isinstance(wind_mps, bool) or not isinstance(wind_mps, int | float):
-            raise InvalidInput(
-                f"wind must be a number of m/s, got {wind_mps!r}", location=("wind_mps",)
-            )
-        if not (math.isfinite(wind_mps) and 0.0 <= wind_mps <= MAX_WIND_MPS):
-            raise InvalidInput(
-                f"wind must be 0-{MAX_WIND_MPS:.0f} m/s (a mean wind speed), got {wind_mps!r}",
-                location=("wind_mps",),
-            )
+        _check_range(wind_mps, "wind_mps", "wind", units="m/s", unit="m/s",
+                     high=MAX_WIND_MPS, note=" (a mean wind speed)")  # fmt: skip
     try:
         legs = plan_legs(mission, vehicle.navigation)
         if legs and extra_hover_s > 0:
@@ -357,7 +322,7 @@ def evaluate(
             location=(f"vehicle {vehicle.name!r}",),
         )
     if wind_mps is not None:
-        warning = wind_warning(float(wind_mps), training_wind(vehicle))
+        warning = wind_warning(float(wind_mps), training_wind(vehicle.power_model))
         if warning is not None:
             ev = dataclasses.replace(ev, warnings=(*ev.warnings, warning))
     return EvaluationReport(

@@ -39,6 +39,8 @@ def _evaluate_in_page(
         page.click("#pf-submit")
     assert answer.value.status == 201, answer.value.text()
     page.wait_for_selector("#pf-banner")
+    # the submit handler has finished (its button is back), so the next action is the user's
+    page.wait_for_function("document.querySelector('#pf-submit').textContent === 'Evaluate'")
     return answer.value.json()
 
 
@@ -59,6 +61,16 @@ def test_a_forecast_wind_is_sent_shown_and_checked(page, server):
     assert "wind_mps" not in (answer.value.request.post_data_json or {})
     assert answer.value.json()["wind_mps"] is None
     page.wait_for_function("!document.querySelector('#pf-wind-fig')")
+    # a wind beyond 60 m/s is stopped by the form itself (the server's limit, as the
+    # field's max): no request goes out and the field says why
+    posts: list[str] = []
+    page.on("request", lambda r: posts.append(r.url) if r.method == "POST" else None)
+    page.fill("#pf-wind", "100")
+    page.click("#pf-submit")
+    page.wait_for_timeout(500)
+    assert posts == []
+    assert page.eval_on_selector("#pf-wind", "e => e.validity.rangeOverflow") is True
+    assert page.eval_on_selector("#pf-wind", "e => e.validationMessage") != ""
 
 
 @pytest.mark.slow

@@ -9,15 +9,9 @@ from typing import Any
 
 import pytest
 
+from app.services.documents import TrainingWind, training_wind
 from app.services.errors import InvalidInput
-from app.services.evaluation import (
-    MAX_WIND_MPS,
-    WIND_MARGIN_MPS,
-    TrainingWind,
-    evaluate,
-    training_wind,
-    wind_warning,
-)
+from app.services.evaluation import MAX_WIND_MPS, WIND_MARGIN_MPS, evaluate, wind_warning
 from app.services.missions import parse_mission
 from app.services.vehicles import builtin_vehicle
 
@@ -47,10 +41,10 @@ def _trained_in(*winds: float | None) -> Any:
 
 
 def test_training_wind_reads_the_training_logs_only() -> None:
-    tw = training_wind(_trained_in(2.5, None, 4.0))
+    tw = training_wind(_trained_in(2.5, None, 4.0).power_model)
     assert tw == TrainingWind(logs=3, with_estimate=2, low_mps=2.5, high_mps=4.0)
     # the paper's published model has no provenance of its logs at all
-    assert training_wind(PAPER) == TrainingWind(0, 0, None, None)
+    assert training_wind(PAPER.power_model) == TrainingWind(0, 0, None, None)
 
 
 def test_the_warning_says_when_the_model_extrapolates_and_which_way() -> None:

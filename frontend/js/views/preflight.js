@@ -99,7 +99,7 @@ export async function mount(el) {
         socPct: parseFloat($("#pf-soc0").value),
         voltage: parseFloat($("#pf-volt").value),
         hoverS: parseFloat($("#pf-hover").value),
-        windMps: $("#pf-wind").value === "" ? null : parseFloat($("#pf-wind").value),
+        wind: $("#pf-wind").value,
       });
       renderReport($("#pf-result"), report);
       history();
@@ -114,7 +114,7 @@ export async function mount(el) {
   return () => {};
 }
 
-async function evaluate({ file, missionId, vehicleId, mode, socPct, voltage, hoverS, windMps }) {
+async function evaluate({ file, missionId, vehicleId, mode, socPct, voltage, hoverS, wind }) {
   if (!vehicleId) throw new Error("pick a vehicle (none is defined: add one on the Profiles page)");
   let id = missionId;
   if (file) {
@@ -129,8 +129,9 @@ async function evaluate({ file, missionId, vehicleId, mode, socPct, voltage, hov
   if (mode === "voltage") body.rested_voltage_v = Number.isFinite(voltage) ? voltage : null;
   else body.soc0 = Number.isFinite(socPct) ? socPct / 100 : null;
   if (Number.isFinite(hoverS) && hoverS !== 0) body.extra_hover_s = hoverS;
-  // an empty wind field is "not given"; anything typed is sent and validated by the server
-  if (windMps !== null) body.wind_mps = Number.isFinite(windMps) ? windMps : null;
+  // a number field's value is "" (empty, or not a number: "not given") or a valid number,
+  // which is sent whatever its range; the server refuses one outside 0-60 m/s
+  if (wind !== "") body.wind_mps = Number(wind);
   return api.post(`/api/missions/${encodeURIComponent(id)}/evaluations`, { json: body });
 }
 
