@@ -18,7 +18,8 @@ Exit status:
 * 130 interrupted.
 
 A closed stdout (``flightmargin evaluate --json m.plan | head -c 10``) does not change
-the answer: output goes through :func:`emit`, which drops what cannot be written.
+the answer: output goes through :func:`emit`, which drops what cannot be written. A stdout
+that cannot take the output (a full disk) is exit 2 with one line, never 0 with half a file.
 """
 
 from __future__ import annotations
@@ -80,6 +81,30 @@ def emit(text: str) -> None:
             sys.stdout.flush()
     except BrokenPipeError:
         _drop_stdout()
+    except OSError as exc:  # a full disk (ENOSPC), a quota, an I/O error: not a GO
+        raise OutputError(exc) from None
+
+
+class OutputError(UserError):
+    """stdout could not take the whole output (exit 2: for ``evaluate`` 0 would mean GO)."""
+
+    def __init__(self, exc: OSError) -> None:
+        super().__init__(
+            f"cannot write the output to stdout ({exc.strerror or exc}): what was written is "
+            "incomplete and must not be used"
+        )
+
+
+def _flush_stdout() -> None:
+    """The last buffered output (``print``) is written before the exit status is given."""
+    if _stdout_closed:
+        return
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _drop_stdout()
+    except OSError as exc:
+        raise OutputError(exc) from None
 
 
 def emit_json(obj: Any) -> None:
@@ -155,6 +180,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     name = f"flightmargin {args.command}"
     try:
         status: int = args.func(args)
+        _flush_stdout()
     except UserError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -35,7 +35,7 @@ import codecs
 import json
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Annotated, Any
 
@@ -79,11 +79,17 @@ MIN_CELL_R_I_OHM = 5e-5  # 0.05 mOhm: below any real cell's internal resistance
 MAX_CELL_R_I_OHM = 2.0
 MIN_CELL_OCV_SPAN_V = 0.1  # full to empty changes a lithium cell's OCV by > 0.5 V
 CELL_OCV_RANGE_V = (1.0, 5.0)
+MAX_CELL_OCV_DIP_V = 0.02  # OCV(SoC) may wiggle (fuzzy rules overlap) but never falls by more
+MAX_CELL_OCV_SLOPE_V = 50.0  # per unit SoC: a cell's steepest knee (3.0 -> 3.4 V in 5 %) is ~8
+MAX_SOC_OF_OCV_DIP = 0.02  # SoC(OCV) may wiggle by this much, no more
+MAX_SOC_ROUND_TRIP = 0.1  # |SoC(OCV(s)) - s|: the paper's own pair is within 0.05
 CELL_V_B_S_RANGE_V = (1.8, 4.5)  # cut-off voltages of Li-ion, LiPo, LiFePO4, LTO cells
 ETA_RANGE = (0.5, 1.1)  # C_T / (3600 Q_B), Eq. (20)
 MAX_MASS_KG = 1000.0
 MAX_ROTORS = 64
 MAX_POWER_W = 1e6
+MIN_HOVER_POWER_W = 1.0  # a 30 g micro quadcopter hovers on ~7 W; below 1 W nothing flies
+MIN_SPEED_MPS = 0.1  # slower than any navigator holds a path: a speed this low is a typo
 MAX_RULES = 200
 MAX_CLUSTERS = 200
 SUBSYSTEM_INPUTS = (("v_v_mps", "v_h_mps"), ("v_v_mps", "v_h_mps", "e_p_w"))
@@ -294,8 +300,8 @@ class MarginDoc(_Doc):
     soc_s: Annotated[float, Field(ge=0, lt=1.0, allow_inf_nan=False)]
 
 
-def _speed(default: float, hi: float = 100.0) -> Any:
-    return Field(default=default, gt=0, le=hi, allow_inf_nan=False)
+def _speed(default: float, hi: float = 100.0, lo: float = MIN_SPEED_MPS) -> Any:
+    return Field(default=default, ge=lo, le=hi, allow_inf_nan=False)
 
 
 class NavigationDoc(_Doc):
@@ -551,6 +557,7 @@ def check_battery(battery: BatteryModel, *, source: str, prefix: str = "") -> No
         )
     if not np.all(np.isfinite(soc_back)):
         raise bad("soc_of_ocv", "SoC(OCV) is not finite inside the OCV range")
+    _check_monotone_pair(battery, bad)
     if not 0.9 * lo <= battery.nominal_voltage_v <= 1.1 * hi:
         raise bad(
             "nominal_voltage_v",
@@ -565,12 +572,80 @@ def check_battery(battery: BatteryModel, *, source: str, prefix: str = "") -> No
             f"({s}S{p}P), outside {MIN_CELL_R_I_OHM * 1e3:g}-{MAX_CELL_R_I_OHM * 1e3:g} mOhm: "
             "not a real cell's internal resistance",
         )
+    if not (math.isfinite(battery.capacity_ah) and 0 < battery.capacity_ah <= MAX_CAPACITY_AH):
+        raise bad(
+            "capacity_ah",
+            f"capacity {battery.capacity_ah:.6g} Ah is not a pack's (0-{MAX_CAPACITY_AH:g} Ah)",
+        )
     eta = battery.ecm.c_t_f / (3600.0 * battery.capacity_ah)
     if not ETA_RANGE[0] <= eta <= ETA_RANGE[1]:
         raise bad(
             "ecm.c_t_f",
             f"C_T {battery.ecm.c_t_f:g} F is {eta:.3g} x 3600 Q_B (Eq. 20); with capacity "
             f"{battery.capacity_ah:g} Ah it should be {ETA_RANGE[0]:g}-{ETA_RANGE[1]:g} x",
+        )
+
+
+def _largest_dip(values: np.ndarray) -> tuple[float, int]:
+    """The largest fall below the running maximum, and where it is deepest."""
+    dip = np.maximum.accumulate(values) - values
+    k = int(np.argmax(dip))
+    return float(dip[k]), k
+
+
+def _check_monotone_pair(battery: BatteryModel, bad: Callable[[str, str], InvalidInput]) -> None:
+    """OCV(SoC) and SoC(OCV) rise (small wiggles allowed), within a real cell's slope, and
+    each inverts the other: a curve that falls, or one inverse that disagrees with the other,
+    gives the EKF (Eq. (23)) and the SoC of a rested voltage the wrong sign or the wrong pack."""
+    s = battery.cells_series
+    grid = np.linspace(0.0, 1.0, 201)
+    with np.errstate(all="ignore"):
+        ocv = np.asarray(battery.ocv_of_soc(grid), dtype=float)
+        volts = np.linspace(float(ocv[0]), float(ocv[-1]), 201)
+        soc_of_v = np.asarray(battery.soc_of_ocv(volts), dtype=float)
+        round_trip = np.asarray(battery.soc_of_ocv(ocv), dtype=float) - grid
+    if not np.all(np.isfinite(ocv)):
+        k = int(np.argmin(np.isfinite(ocv)))
+        raise bad("ocv_of_soc", f"OCV(SoC) is not finite at SoC {grid[k]:.3f}")
+    outside = (ocv / s < CELL_OCV_RANGE_V[0]) | (ocv / s > CELL_OCV_RANGE_V[1])
+    if np.any(outside):
+        k = int(np.argmax(outside))
+        raise bad(
+            "ocv_of_soc",
+            f"OCV(SoC) is {ocv[k] / s:.4g} V per cell at SoC {grid[k]:.3f}, outside a lithium "
+            f"cell's {CELL_OCV_RANGE_V[0]:g}-{CELL_OCV_RANGE_V[1]:g} V",
+        )
+    dip_v, k = _largest_dip(ocv / s)
+    if dip_v > MAX_CELL_OCV_DIP_V:
+        raise bad(
+            "ocv_of_soc",
+            f"OCV(SoC) falls by {1000 * dip_v:.0f} mV per cell up to SoC {grid[k]:.3f} (more than "
+            f"{1000 * MAX_CELL_OCV_DIP_V:g} mV): a cell's OCV rises with its charge",
+        )
+    slope = np.diff(ocv / s) / np.diff(grid)
+    if float(np.max(slope)) > MAX_CELL_OCV_SLOPE_V:
+        k = int(np.argmax(slope))
+        raise bad(
+            "ocv_of_soc",
+            f"OCV(SoC) rises by {slope[k]:.4g} V per cell per unit SoC at SoC {grid[k]:.3f}: "
+            f"no cell is that steep (at most {MAX_CELL_OCV_SLOPE_V:g})",
+        )
+    if not np.all(np.isfinite(soc_of_v)):
+        raise bad("soc_of_ocv", "SoC(OCV) is not finite inside the OCV range")
+    dip_soc, k = _largest_dip(soc_of_v)
+    if dip_soc > MAX_SOC_OF_OCV_DIP:
+        raise bad(
+            "soc_of_ocv",
+            f"SoC(OCV) falls by {dip_soc:.3f} up to {volts[k]:.3f} V (more than "
+            f"{MAX_SOC_OF_OCV_DIP:g}): the charge rises with the open-circuit voltage",
+        )
+    worst = float(np.max(np.abs(round_trip)))
+    if not worst <= MAX_SOC_ROUND_TRIP:
+        k = int(np.nanargmax(np.abs(round_trip)))
+        raise bad(
+            "soc_of_ocv",
+            f"SoC(OCV) does not invert OCV(SoC): SoC {grid[k]:.2f} comes back as "
+            f"{grid[k] + round_trip[k]:.3f} (more than {MAX_SOC_ROUND_TRIP:g} off)",
         )
 
 
@@ -644,10 +719,10 @@ def check_power_model(model: PowerModel, *, source: str, prefix: str = "") -> No
         at2 = model.power_ahead_w(c2[:, 0], c2[:, 1], 0.0)
     for k, value, at in ((1, hover_now, at1), (2, hover_ahead, at2)):
         where = (source, f"field {prefix}subsystem{k}")
-        if not (math.isfinite(value) and 0 < value <= MAX_POWER_W):
+        if not (math.isfinite(value) and MIN_HOVER_POWER_W <= value <= MAX_POWER_W):
             raise InvalidInput(
                 f"hover power (v_v = v_h = 0{', e_p = 0' if k == 2 else ''}) is {value:.6g} W: "
-                f"a multirotor's hover power is positive (at most {MAX_POWER_W:g} W)",
+                f"a multirotor hovers on {MIN_HOVER_POWER_W:g} W to {MAX_POWER_W:g} W",
                 location=where,
             )
         if not (np.all(np.isfinite(at)) and np.all(at > 0)):

@@ -174,6 +174,21 @@ def test_closed_pipe_in_a_real_shell() -> None:
     assert "Traceback" not in err and "error" not in err
 
 
+@pytest.mark.parametrize("json_flag", [["--json"], []])
+def test_a_full_stdout_is_exit_2_never_go(json_flag: list[str]) -> None:
+    """``evaluate --json > file`` on a full disk exited 0 (GO) with the JSON cut; the
+    text report on /dev/full was exit 3, "a bug". Both are now exit 2 with one line."""
+    with open("/dev/full", "wb") as full:
+        proc = subprocess.run(
+            [sys.executable, "-m", "app", "evaluate", BOX, *json_flag],
+            cwd=REPO, env=ENV, stdout=full, stderr=subprocess.PIPE, timeout=120,
+        )  # fmt: skip
+    err = proc.stderr.decode()
+    assert proc.returncode == 2, err
+    assert "cannot write the output to stdout (No space left on device)" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
 def test_json_is_written_in_one_call(
     capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:

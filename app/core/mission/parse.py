@@ -45,6 +45,17 @@ MAX_UNROLLED_ITEMS = 200_000
 
 NATIVE_KIND = "flightmargin.mission/1"
 
+MIN_SPEED_MPS = 0.1
+"""Slowest positive speed a plan may ask for: below it no navigator holds a path, and the
+mission time is the speed's typo, not a plan."""
+MAX_SPEED_MPS = 1000.0
+MAX_ITEM_TIME_S = 86_400.0
+"""Longest hold, loiter or delay of one item (a day): no multirotor hovers longer."""
+MAX_ALT_REL_M = 10_000.0
+"""Highest altitude above home of a multirotor mission item."""
+MAX_LOITER_TURNS = 1000.0
+MAX_LOITER_RADIUS_M = 10_000.0
+
 _ALT_TOLERANCE_M = 0.01
 _QGC_FIRMWARE = {12: "px4", 3: "ardupilot"}
 # QGroundControl AltitudeMode values (QGroundControlQmlGlobal::AltMode).
@@ -347,6 +358,14 @@ def mission_from_items(
                         item=where,
                         field="altitude",
                     )
+                if alt > MAX_ALT_REL_M:
+                    raise MissionError(
+                        f"altitude {alt:.6g} m above home is beyond a multirotor's "
+                        f"{MAX_ALT_REL_M:g} m",
+                        source=source,
+                        item=where,
+                        field="altitude",
+                    )
         checked.append(
             replace(it, command=command, frame=frame, lat_deg=lat, lon_deg=lon, alt_rel_m=alt)
         )
@@ -375,9 +394,14 @@ def mission_from_items(
     flown = _fill_positions(flown, home)
 
     for name, speed in (("cruise speed", cruise_speed_mps), ("hover speed", hover_speed_mps)):
-        if speed is not None and not (math.isfinite(speed) and speed > 0):
+        if speed is not None and not (
+            math.isfinite(speed) and MIN_SPEED_MPS <= speed <= MAX_SPEED_MPS
+        ):
             raise MissionError(
-                f"{name} {speed!r} m/s must be a positive number", source=source, field=name
+                f"{name} {speed!r} m/s must be a number from {MIN_SPEED_MPS:g} to "
+                f"{MAX_SPEED_MPS:g} m/s",
+                source=source,
+                field=name,
             )
 
     return Mission(
@@ -441,12 +465,30 @@ def _check_times_and_speeds(it: MissionItem, command: int, source: str, where: s
                 f"{value:g} s is not a time: it must be >= 0", source=source, item=where,
                 field=field,
             )  # fmt: skip
+        if value > MAX_ITEM_TIME_S:
+            raise MissionError(
+                f"{value:g} s is longer than any multirotor hovers (at most {MAX_ITEM_TIME_S:g} s)",
+                source=source, item=where, field=field,
+            )  # fmt: skip
     if command == cmd.NAV_DELAY:
         value = it.params[0]
-        if math.isinf(value) or (value < 0 and value != -1):
+        if math.isinf(value) or (value < 0 and value != -1) or value > MAX_ITEM_TIME_S:
             raise MissionError(
-                f"delay {value:g} s must be >= 0 (or -1 for a time of day)",
+                f"delay {value:g} s must be 0-{MAX_ITEM_TIME_S:g} s (or -1 for a time of day)",
                 source=source, item=where, field="param1 (delay, s)",
+            )  # fmt: skip
+    if command == cmd.NAV_LOITER_TURNS:
+        turns, radius = it.params[0], it.params[2]
+        # NaN is MAVLink's "unset"; the legs fly an unset count as none.
+        if not math.isnan(turns) and not 0 <= turns <= MAX_LOITER_TURNS:
+            raise MissionError(
+                f"{turns:g} turns must be 0-{MAX_LOITER_TURNS:g}", source=source, item=where,
+                field="param1 (turns)",
+            )  # fmt: skip
+        if not math.isnan(radius) and not abs(radius) <= MAX_LOITER_RADIUS_M:
+            raise MissionError(
+                f"loiter radius {radius:g} m is beyond {MAX_LOITER_RADIUS_M:g} m",
+                source=source, item=where, field="param3 (radius, m)",
             )  # fmt: skip
     if command == cmd.DO_CHANGE_SPEED:
         value = it.params[1]
@@ -456,9 +498,10 @@ def _check_times_and_speeds(it: MissionItem, command: int, source: str, where: s
                 f"speed {value:g} m/s must be >= 0 (or -1 for no change, -2 for the default)",
                 source=source, item=where, field="param2 (speed, m/s)",
             )  # fmt: skip
-        if value > 1000:
+        if value > MAX_SPEED_MPS or 0 < value < MIN_SPEED_MPS:
             raise MissionError(
-                f"speed {value:g} m/s is not a multirotor's", source=source, item=where,
+                f"speed {value:g} m/s is not a multirotor's ({MIN_SPEED_MPS:g}-{MAX_SPEED_MPS:g} "
+                "m/s, 0 or -2 for the default, -1 for no change)", source=source, item=where,
                 field="param2 (speed, m/s)",
             )  # fmt: skip
 

@@ -185,7 +185,9 @@ def trapezoid(
     l_cru = np.maximum(length_m - l_acc - l_dec, 0.0)
     t_acc = (v_p - v_a) / a
     t_dec = (v_p - v_b) / a
-    t_cru = np.where(v_p > _EPS, l_cru / np.where(v_p > _EPS, v_p, 1.0), 0.0)
+    # A cruise at (near) zero speed takes (near) forever, never no time: a leg's time is
+    # only zero when it has no length left to cruise.
+    t_cru = np.where(l_cru > 0, l_cru / np.maximum(v_p, _EPS), 0.0)
     return v_p, np.column_stack([t_acc, t_cru, t_dec]), np.column_stack([l_acc, l_cru, l_dec])
 
 
@@ -223,7 +225,9 @@ def _s_curve(
     squeeze = np.where(l_acc + l_dec > length_m, length_m / np.maximum(l_acc + l_dec, _EPS), 1.0)
     t_acc, t_dec, l_acc, l_dec = t_acc * squeeze, t_dec * squeeze, l_acc * squeeze, l_dec * squeeze
     l_cru = np.maximum(length_m - l_acc - l_dec, 0.0)
-    t_cru = np.where(v_p > _EPS, l_cru / np.where(v_p > _EPS, v_p, 1.0), 0.0)
+    # A cruise at (near) zero speed takes (near) forever, never no time: a leg's time is
+    # only zero when it has no length left to cruise.
+    t_cru = np.where(l_cru > 0, l_cru / np.maximum(v_p, _EPS), 0.0)
     return v_p, np.column_stack([t_acc, t_cru, t_dec]), np.column_stack([l_acc, l_cru, l_dec])
 
 
