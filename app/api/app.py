@@ -28,7 +28,12 @@ from app.api.routers import API_ROUTERS, LIFESPAN_HOOKS, WS_ROUTERS
 from app.api.settings import Settings
 from app.db import migrate
 from app.db import repositories as repo
-from app.db.engine import make_engine, make_session_factory, session_scope
+from app.db.engine import (
+    make_engine,
+    make_read_session_factory,
+    make_session_factory,
+    session_scope,
+)
 from app.jobs.runner import make_runner
 from app.services.errors import Conflict
 
@@ -81,6 +86,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     app.state.settings = settings
     app.state.engine = engine
     app.state.sessions = sessions
+    app.state.read_sessions = make_read_session_factory(engine)
     app.state.runner = runner
     try:
         async with AsyncExitStack() as stack:

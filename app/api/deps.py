@@ -29,6 +29,21 @@ def get_settings(request: Request) -> Settings:
 
 
 def get_session(request: Request) -> Iterator[Session]:
+    """A read session (no write lock) for GET and HEAD, a write session otherwise; a GET
+    that writes (a job's reconciliation) asks for :func:`get_write_session`."""
+    factory = (
+        request.app.state.read_sessions
+        if request.method in SAFE_METHODS
+        else request.app.state.sessions
+    )
+    session: Session = factory()
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def get_write_session(request: Request) -> Iterator[Session]:
     session: Session = request.app.state.sessions()
     try:
         yield session
@@ -43,6 +58,7 @@ def get_runner(request: Request) -> JobRunner:
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 SessionDep = Annotated[Session, Depends(get_session)]
+WriteSessionDep = Annotated[Session, Depends(get_write_session)]
 RunnerDep = Annotated[JobRunner, Depends(get_runner)]
 
 

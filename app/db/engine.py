@@ -1,7 +1,9 @@
 """Engines and sessions.
 
 SQLite gets WAL, foreign keys, a busy timeout, transactions that take the write lock
-up front (``BEGIN IMMEDIATE``: several processes write, the server and its job workers),
+up front (``BEGIN IMMEDIATE``: several processes write, the server and its job workers)
+except in read sessions (:func:`make_read_session_factory`: a deferred ``BEGIN`` reads a
+WAL snapshot and blocks no writer, however long it runs),
 and SQLAlchemy's recipe that lets pysqlite run real SAVEPOINTs (the tests wrap every case
 in a transaction with savepoints; pysqlite's own transaction handling would commit them).
 """
@@ -72,6 +74,11 @@ def _sqlite_pragmas(engine: Engine) -> None:
 
     @event.listens_for(engine, "begin")
     def _begin(conn: Any) -> None:
+        if conn.get_execution_options().get(READ_ONLY_OPTION):
+            # A reader takes no lock at BEGIN: under WAL it reads its snapshot while
+            # writers commit (a 1000-row list held the write lock for seconds).
+            conn.exec_driver_sql("BEGIN")
+            return
         # IMMEDIATE: take the write lock at BEGIN, waiting up to busy_timeout. A deferred
         # transaction that reads and then writes fails at once with "database is locked"
         # when a job worker has written in between (WAL's busy snapshot), so every
@@ -79,8 +86,20 @@ def _sqlite_pragmas(engine: Engine) -> None:
         conn.exec_driver_sql("BEGIN IMMEDIATE")
 
 
+READ_ONLY_OPTION = "flightmargin_read_only"
+
+
 def make_session_factory(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(bind=engine, expire_on_commit=False)
+
+
+def make_read_session_factory(engine: Engine) -> sessionmaker[Session]:
+    """Sessions for requests that only read: on SQLite a deferred transaction that takes no
+    write lock (a read-then-write in one would fail at once when a job worker wrote in
+    between, so writes never use these); elsewhere the same as :func:`make_session_factory`."""
+    return sessionmaker(
+        bind=engine.execution_options(**{READ_ONLY_OPTION: True}), expire_on_commit=False
+    )
 
 
 @contextmanager

@@ -25,7 +25,9 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 import threading
+import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Protocol
 
@@ -58,6 +60,25 @@ class JobRunner(Protocol):
     def shutdown(self) -> None: ...
 
 
+PARENT_POLL_S = 0.5
+
+
+def exit_with_parent(parent_pid: int) -> None:
+    """Pool initializer: a worker ends as soon as the server that spawned it is gone.
+
+    A SIGKILLed server left its workers running; the restarted server marked their jobs
+    failed ("submit it again") while the orphans finished them and flipped them to
+    succeeded. A daemon thread watches the parent pid (``PR_SET_PDEATHSIG`` would follow
+    the spawning *thread*, a short-lived one of the server's thread pool)."""
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)  # nothing of the job is committed after this: it stays as recovery says
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 class EmbeddedRunner:
     """A local pool of worker processes; no broker."""
 
@@ -75,7 +96,10 @@ class EmbeddedRunner:
             if self._pool is None:
                 # spawn, not fork: the server process has threads (uvicorn, the pool's own)
                 self._pool = ProcessPoolExecutor(
-                    max_workers=self.workers, mp_context=multiprocessing.get_context("spawn")
+                    max_workers=self.workers,
+                    mp_context=multiprocessing.get_context("spawn"),
+                    initializer=exit_with_parent,
+                    initargs=(os.getpid(),),
                 )
             return self._pool
 

@@ -144,6 +144,11 @@ def run_job(job_id: str, database_url: str) -> str:
                 return "missing"
             if job.cancel_requested:
                 raise JobCancelled
+            if job.state != "running":
+                # a restarted server failed it ("submit it again"): a job's state never lies,
+                # so a job said to be failed stays failed and stores nothing
+                log.warning("job %s: %s while it ran; its result is dropped", job_id, job.state)
+                return str(job.state)
             job.result = store(session, job_id)
             job.state = "succeeded"
             job.progress = {**(job.progress or {}), "stage": "done", "fraction": 1.0}

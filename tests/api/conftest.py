@@ -25,7 +25,7 @@ from sqlalchemy import Connection, Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.api.app import create_app
-from app.api.deps import get_session
+from app.api.deps import get_session, get_write_session
 from app.api.settings import Settings
 from app.db import migrate
 from app.db import repositories as repo
@@ -114,14 +114,15 @@ def client(
 ) -> Iterator[TestClient]:
     # the route dependency, and app.state.sessions for code that opens its own sessions
     app.dependency_overrides[get_session] = lambda: db_session
-    real_sessions = app.state.sessions
-    app.state.sessions = db_sessions
+    app.dependency_overrides[get_write_session] = lambda: db_session
+    real_sessions, real_read_sessions = app.state.sessions, app.state.read_sessions
+    app.state.sessions = app.state.read_sessions = db_sessions
     app.state.settings = settings
     try:
         yield TestClient(app, raise_server_exceptions=False)
     finally:
         app.dependency_overrides.clear()
-        app.state.sessions = real_sessions
+        app.state.sessions, app.state.read_sessions = real_sessions, real_read_sessions
         app.state.settings = settings
 
 

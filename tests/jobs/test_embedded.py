@@ -3,6 +3,8 @@ same seed; progress stored as it goes; cancel; unfinished jobs failed on restart
 
 from __future__ import annotations
 
+import signal
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -154,3 +156,66 @@ def test_restart_marks_unfinished_jobs_failed(
     assert "it was running" in running["error"]
     assert queued["state"] == "failed" and "it was queued" in queued["error"]
     assert done["state"] == "succeeded" and done["error"] is None
+
+
+def _children(pid: int) -> list[int]:
+    """Processes whose parent is ``pid`` (from /proc: Linux, as the CI machine)."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def test_a_killed_servers_workers_die_with_it_and_its_job_stays_failed(tmp_path: Path) -> None:
+    """SIGKILL the server while a training runs: its pool workers end within seconds (they
+    finished the jobs and flipped them failed -> succeeded), and the restarted server's
+    "failed" is the job's last state."""
+    from tests.live.procs import ServerProcess
+
+    env = {"DATABASE_URL": f"sqlite:///{tmp_path / 'kill.db'}", "REDIS_URL": "",
+           "FLIGHTMARGIN_API_TOKEN": "", "FLIGHTMARGIN_JOB_WORKERS": "2"}  # fmt: skip
+    first = ServerProcess(env, tmp_path / "first.log").wait_ready()
+    try:
+        with first.client() as http:
+            resp = http.post(
+                "/api/power-models/train",
+                files={"file": (LOG.name, LOG.read_bytes())},
+                data={"particles": "30", "iterations": "200", "seed": "1"},  # minutes of work
+            )
+            assert resp.status_code == 202, resp.text
+            job_id = resp.json()["id"]
+            deadline = time.monotonic() + 120
+            while http.get(f"/api/jobs/{job_id}").json()["state"] != "running":
+                assert time.monotonic() < deadline, "the job never started"
+                time.sleep(0.1)
+        workers = [p for p in _children(first.proc.pid) if _alive(p)]
+        assert workers, "no worker process under the server"
+        first.proc.send_signal(signal.SIGKILL)
+        first.proc.wait(timeout=10)
+        deadline = time.monotonic() + 15
+        while any(_alive(p) for p in workers):
+            assert time.monotonic() < deadline, f"orphaned workers still alive: {workers}"
+            time.sleep(0.1)
+    finally:
+        first.stop()
+    second = ServerProcess(env, tmp_path / "second.log").wait_ready()
+    try:
+        with second.client() as http:
+            job = http.get(f"/api/jobs/{job_id}").json()
+    finally:
+        second.stop()
+    assert job["state"] == "failed" and "it was running" in job["error"]

@@ -13,6 +13,7 @@ from app.api.routes.common import document_body
 from app.api.schemas import BatteryDetail, BatteryOut, JobOut
 from app.api.uploads import read_json_body, read_upload
 from app.db import repositories as repo
+from app.db.models import JobRow
 from app.jobs.tasks import FIT_BATTERY
 from app.services.batteries import read_test
 from app.services.documents import parse_battery
@@ -42,10 +43,14 @@ async def create_battery(
     request: Request, session: SessionDep, settings: SettingsDep
 ) -> BatteryDetail:
     data = await read_json_body(request, limit=settings.upload_limit_bytes, source="body")
-    battery = parse_battery(data, source="body")
-    row = repo.create_battery(session, battery=battery, source="uploaded document")
-    session.commit()
-    return BatteryDetail.model_validate(row)
+
+    def store() -> BatteryDetail:  # off the event loop, which also runs the live sessions
+        battery = parse_battery(data, source="body")
+        row = repo.create_battery(session, battery=battery, source="uploaded document")
+        session.commit()
+        return BatteryDetail.model_validate(row)
+
+    return await run_in_threadpool(store)
 
 
 @router.post(
@@ -77,22 +82,27 @@ async def fit_battery(
                 *await read_upload(validation, default_name="validation.csv", limit=limit),
             )
         )
-    # read every file now, so that a bad one is a 422 and no job is stored
-    for _role, fname, data in files:
-        await run_in_threadpool(read_test, data, source=fname)
-    job = repo.create_job(
-        session,
-        kind=FIT_BATTERY,
-        params={
-            "name": name,
-            "n_rules": rules,
-            "cells_series": cells_series,
-            "cells_parallel": cells_parallel,
-        },
-        files=files,
-        backend=runner.backend,
-    )
-    session.commit()
+
+    def store() -> JobRow:
+        # read every file now, so that a bad one is a 422 and no job is stored
+        for _role, fname, data in files:
+            read_test(data, source=fname)
+        job = repo.create_job(
+            session,
+            kind=FIT_BATTERY,
+            params={
+                "name": name,
+                "n_rules": rules,
+                "cells_series": cells_series,
+                "cells_parallel": cells_parallel,
+            },
+            files=files,
+            backend=runner.backend,
+        )
+        session.commit()
+        return job
+
+    job = await run_in_threadpool(store)
     runner.submit(job.id)
     response.headers["Location"] = f"/api/jobs/{job.id}"
     return JobOut.model_validate(job)
@@ -113,10 +123,14 @@ async def replace_battery(
     battery_id: PathId, request: Request, session: SessionDep, settings: SettingsDep
 ) -> BatteryDetail:
     data = await read_json_body(request, limit=settings.upload_limit_bytes, source="body")
-    battery = parse_battery(data, source="body")
-    row = repo.replace_battery(session, battery_id=battery_id, battery=battery)
-    session.commit()
-    return BatteryDetail.model_validate(row)
+
+    def store() -> BatteryDetail:
+        battery = parse_battery(data, source="body")
+        row = repo.replace_battery(session, battery_id=battery_id, battery=battery)
+        session.commit()
+        return BatteryDetail.model_validate(row)
+
+    return await run_in_threadpool(store)
 
 
 @router.delete(

@@ -6,7 +6,7 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Path, Query
 
-from app.api.deps import PageDep, RunnerDep, SessionDep
+from app.api.deps import PageDep, RunnerDep, SessionDep, WriteSessionDep
 from app.api.errors import CONFLICT, NOT_FOUND
 from app.api.schemas import JobOut
 from app.db import repositories as repo
@@ -29,7 +29,7 @@ def list_jobs(
 
 
 @router.get("/{job_id}", response_model=JobOut, responses=NOT_FOUND)
-def get_job(job_id: JobId, session: SessionDep, runner: RunnerDep) -> JobOut:
+def get_job(job_id: JobId, session: WriteSessionDep, runner: RunnerDep) -> JobOut:
     job = repo.get_job(session, job_id=job_id)
     runner.reconcile(session, job)
     session.commit()

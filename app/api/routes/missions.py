@@ -41,12 +41,16 @@ async def upload_mission(
     filename, content = await read_upload(
         file, default_name="mission", limit=settings.upload_limit_bytes
     )
-    mission = await run_in_threadpool(parse_mission, content, filename=filename)
-    row = repo.create_mission(
-        session, filename=filename, content=content, mission=mission, name=name
-    )
-    session.commit()
-    return MissionDetail.model_validate(row)
+
+    def store() -> MissionDetail:  # off the event loop, which also runs the live sessions
+        mission = parse_mission(content, filename=filename)
+        row = repo.create_mission(
+            session, filename=filename, content=content, mission=mission, name=name
+        )
+        session.commit()
+        return MissionDetail.model_validate(row)
+
+    return await run_in_threadpool(store)
 
 
 @router.get("/{mission_id}", response_model=MissionDetail, responses=NOT_FOUND)

@@ -13,6 +13,7 @@ from app.api.routes.common import document_body
 from app.api.schemas import JobOut, PowerModelDetail, PowerModelOut
 from app.api.uploads import read_json_body, read_upload
 from app.db import repositories as repo
+from app.db.models import JobRow
 from app.jobs.tasks import TRAIN_POWER, training_settings
 from app.services.documents import parse_power_model
 from app.services.errors import InvalidInput
@@ -45,10 +46,14 @@ async def create_power_model(
     request: Request, session: SessionDep, settings: SettingsDep, name: Name = "uploaded"
 ) -> PowerModelDetail:
     data = await read_json_body(request, limit=settings.upload_limit_bytes, source="body")
-    model = parse_power_model(data, source="body")
-    row = repo.create_power_model(session, name=name, model=model, source="uploaded document")
-    session.commit()
-    return PowerModelDetail.model_validate(row)
+
+    def store() -> PowerModelDetail:  # off the event loop, which also runs the live sessions
+        model = parse_power_model(data, source="body")
+        row = repo.create_power_model(session, name=name, model=model, source="uploaded document")
+        session.commit()
+        return PowerModelDetail.model_validate(row)
+
+    return await run_in_threadpool(store)
 
 
 @router.post(
@@ -96,17 +101,22 @@ async def train_power_model(
         "workers": workers,
     }
     training_settings(values)  # bounds checked now, not minutes later in the job
-    # read every log now, so that a bad one is a 422 and no job is stored
-    for _role, fname, data in files:
-        await run_in_threadpool(load_log, (fname, data))
-    job = repo.create_job(
-        session,
-        kind=TRAIN_POWER,
-        params={"name": name, "seed": seed, "settings": values},
-        files=files,
-        backend=runner.backend,
-    )
-    session.commit()
+
+    def store() -> JobRow:
+        # read every log now, so that a bad one is a 422 and no job is stored
+        for _role, fname, data in files:
+            load_log((fname, data))
+        job = repo.create_job(
+            session,
+            kind=TRAIN_POWER,
+            params={"name": name, "seed": seed, "settings": values},
+            files=files,
+            backend=runner.backend,
+        )
+        session.commit()
+        return job
+
+    job = await run_in_threadpool(store)
     runner.submit(job.id)
     response.headers["Location"] = f"/api/jobs/{job.id}"
     return JobOut.model_validate(job)
@@ -132,10 +142,16 @@ async def replace_power_model(
     name: Annotated[str | None, Query(min_length=1, max_length=200)] = None,
 ) -> PowerModelDetail:
     data = await read_json_body(request, limit=settings.upload_limit_bytes, source="body")
-    model = parse_power_model(data, source="body")
-    row = repo.replace_power_model(session, power_model_id=power_model_id, name=name, model=model)
-    session.commit()
-    return PowerModelDetail.model_validate(row)
+
+    def store() -> PowerModelDetail:
+        model = parse_power_model(data, source="body")
+        row = repo.replace_power_model(
+            session, power_model_id=power_model_id, name=name, model=model
+        )
+        session.commit()
+        return PowerModelDetail.model_validate(row)
+
+    return await run_in_threadpool(store)
 
 
 @router.delete(

@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from fastapi import APIRouter, Request, Response, status
+from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import PageDep, PathId, SessionDep, SettingsDep
 from app.api.errors import CONFLICT, NOT_FOUND
@@ -83,20 +84,24 @@ async def import_vehicle(
     request: Request, session: SessionDep, settings: SettingsDep
 ) -> VehicleDetail:
     data = await read_json_body(request, limit=settings.upload_limit_bytes, source="body")
-    profile = parse_vehicle(data, source="body")
-    source = f"imported with vehicle {profile.name!r}"
-    battery = repo.create_battery(session, battery=profile.battery, source=source)
-    model = repo.create_power_model(
-        session, name=profile.name, model=profile.power_model, source=source
-    )
-    row = repo.create_vehicle(
-        session,
-        fields=repo.VehicleFields.from_profile(profile, mavlink_url=None),
-        battery_id=battery.id,
-        power_model_id=model.id,
-    )
-    session.commit()
-    return detail(row)
+
+    def store() -> VehicleDetail:  # off the event loop, which also runs the live sessions
+        profile = parse_vehicle(data, source="body")
+        source = f"imported with vehicle {profile.name!r}"
+        battery = repo.create_battery(session, battery=profile.battery, source=source)
+        model = repo.create_power_model(
+            session, name=profile.name, model=profile.power_model, source=source
+        )
+        row = repo.create_vehicle(
+            session,
+            fields=repo.VehicleFields.from_profile(profile, mavlink_url=None),
+            battery_id=battery.id,
+            power_model_id=model.id,
+        )
+        session.commit()
+        return detail(row)
+
+    return await run_in_threadpool(store)
 
 
 @router.post(
