@@ -1,10 +1,12 @@
 # Production-shaped FlightMargin: API + dashboard, PostgreSQL, Redis, a job worker, one simulated vehicle.
-# Start: FLIGHTMARGIN_API_TOKEN=... docker compose up --build ; dashboard on http://localhost:8000/
+# Start: FLIGHTMARGIN_API_TOKEN=... POSTGRES_PASSWORD=... docker compose up --build ; dashboard on
+# http://localhost:8000/. Both are required: compose refuses to start without them (no default
+# token that leaves the API open, no default database password).
 
 x-app-env: &app-env
-  DATABASE_URL: postgresql+psycopg://flightmargin:${POSTGRES_PASSWORD:-flightmargin}@db:5432/flightmargin
+  DATABASE_URL: postgresql+psycopg://flightmargin:${POSTGRES_PASSWORD:?set POSTGRES_PASSWORD (the database password)}@db:5432/flightmargin
   REDIS_URL: redis://redis:6379/0
-  FLIGHTMARGIN_API_TOKEN: ${FLIGHTMARGIN_API_TOKEN:-}
+  FLIGHTMARGIN_API_TOKEN: ${FLIGHTMARGIN_API_TOKEN:?set FLIGHTMARGIN_API_TOKEN (the API token)}
   FLIGHTMARGIN_CORS_ORIGINS: ${FLIGHTMARGIN_CORS_ORIGINS:-}
   FLIGHTMARGIN_UPLOAD_LIMIT_BYTES: ${FLIGHTMARGIN_UPLOAD_LIMIT_BYTES:-67108864}
 
@@ -14,7 +16,7 @@ services:
     restart: unless-stopped
     environment:
       POSTGRES_USER: flightmargin
-      POSTGRES_PASSWORD: ${POSTGRES_PASSWORD:-flightmargin}
+      POSTGRES_PASSWORD: ${POSTGRES_PASSWORD:?set POSTGRES_PASSWORD (the database password)}
       POSTGRES_DB: flightmargin
     volumes:
       - pgdata:/var/lib/postgresql/data
@@ -52,6 +54,13 @@ services:
     restart: unless-stopped
     command: ["flightmargin", "worker"]
     environment: *app-env
+    # the image's check asks the API on :8000, which a worker does not serve: a worker is
+    # healthy while it reaches its queue
+    healthcheck:
+      test: ["CMD", "python", "-c", "import os, redis; redis.Redis.from_url(os.environ['REDIS_URL']).ping()"]
+      interval: 10s
+      timeout: 3s
+      retries: 3
     depends_on:
       app:
         condition: service_healthy
@@ -63,8 +72,10 @@ services:
     image: flightmargin:latest
     restart: unless-stopped
     network_mode: "service:app"
+    healthcheck:
+      disable: true  # a simulator serves nothing; the image's API check would never pass
     environment:
-      FLIGHTMARGIN_API_TOKEN: ${FLIGHTMARGIN_API_TOKEN:-}
+      FLIGHTMARGIN_API_TOKEN: ${FLIGHTMARGIN_API_TOKEN:?set FLIGHTMARGIN_API_TOKEN (the API token)}
     command:
       - sh
       - -c

@@ -14,9 +14,10 @@ import gc
 import logging
 from collections.abc import AsyncIterator
 from contextlib import AsyncExitStack, asynccontextmanager
-from pathlib import Path
 
 from fastapi import Depends, FastAPI
+from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
+from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import IntegrityError
 from starlette.concurrency import run_in_threadpool
@@ -35,11 +36,12 @@ from app.db.engine import (
     session_scope,
 )
 from app.jobs.runner import make_runner
+from app.paths import bundled_dir
 from app.services.errors import Conflict
 
 log = logging.getLogger("app.api")
 
-FRONTEND_DIR = Path(__file__).resolve().parents[2] / "frontend"
+FRONTEND_DIR = bundled_dir("frontend")
 
 DESCRIPTION = """
 Is there enough battery for this multirotor mission, and how much is left over?
@@ -104,6 +106,35 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.settings = None
 
 
+VENDOR_URL = "/vendor"
+
+
+def _documentation_pages(app: FastAPI) -> None:
+    """``/docs`` (Swagger UI) and ``/redoc`` from ``frontend/vendor/`` (FastAPI's defaults
+    load them from a CDN: a blank page on a network without internet)."""
+
+    @app.get("/docs", include_in_schema=False)
+    def swagger_ui() -> HTMLResponse:
+        return get_swagger_ui_html(
+            openapi_url="/openapi.json",
+            title="FlightMargin API",
+            swagger_js_url=f"{VENDOR_URL}/swagger-ui/swagger-ui-bundle.js",
+            swagger_css_url=f"{VENDOR_URL}/swagger-ui/swagger-ui.css",
+            swagger_favicon_url=f"{VENDOR_URL}/swagger-ui/favicon-32x32.png",
+            swagger_ui_parameters={"validatorUrl": None},  # no badge from an outside server
+        )
+
+    @app.get("/redoc", include_in_schema=False)
+    def redoc() -> HTMLResponse:
+        return get_redoc_html(
+            openapi_url="/openapi.json",
+            title="FlightMargin API",
+            redoc_js_url=f"{VENDOR_URL}/redoc/redoc.standalone.js",
+            redoc_favicon_url=f"{VENDOR_URL}/swagger-ui/favicon-32x32.png",
+            with_google_fonts=False,
+        )
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The app; ``settings`` default to the environment's, read when the server starts."""
     app = FastAPI(
@@ -111,9 +142,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         description=DESCRIPTION,
         version="1",
         lifespan=lifespan,
-        docs_url="/docs",
+        docs_url=None,  # served below from the vendored assets: no CDN, works offline
+        redoc_url=None,
         openapi_url="/openapi.json",
     )
+    _documentation_pages(app)
     app.state.configured_settings = settings
     app.state.settings = None
     errors.install(app)

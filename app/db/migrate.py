@@ -7,8 +7,6 @@ for the first's migration instead of racing it.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
@@ -16,8 +14,9 @@ from alembic.script import ScriptDirectory
 from sqlalchemy import Connection, text
 
 from app.db.engine import is_sqlite, make_engine, normalise_database_url
+from app.paths import bundled_dir
 
-MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"
+MIGRATIONS_DIR = bundled_dir("migrations")
 _LOCK_KEY = 0x466C_6D67  # "Flmg": any constant shared by every FlightMargin process
 
 

@@ -7,13 +7,18 @@ docker-compose ships), then for the wiring the schema cannot see.
 from __future__ import annotations
 
 import json
+import os
 import re
+import shutil
+import subprocess
 from pathlib import Path
 from typing import Any
 
 import jsonschema
 import pytest
 import yaml
+
+from tests.servers import missing
 
 ROOT = Path(__file__).resolve().parents[2]
 SCHEMA = Path(__file__).resolve().parents[1] / "data" / "deploy" / "compose_spec.json"
@@ -62,8 +67,52 @@ def test_services_are_wired(compose: dict[str, Any]) -> None:
 
 def test_dockerfile_copies_paths_that_exist() -> None:
     text = (ROOT / "Dockerfile").read_text()
-    copied = re.findall(r"^COPY\s+(.+?)\s+\S+$", text, flags=re.MULTILINE)
+    copied = re.findall(r"^COPY\s+(?!--from)(.+?)\s+\S+$", text, flags=re.MULTILINE)
     assert copied, "the Dockerfile copies nothing"
     for sources in copied:
         for src in sources.split():
             assert (ROOT / src).exists(), f"Dockerfile copies {src}, which is not in the repo"
+
+
+def test_dockerfile_pins_its_base_and_installs_the_lock() -> None:
+    text = (ROOT / "Dockerfile").read_text()
+    base = re.search(r"^ARG PYTHON_IMAGE=(\S+)$", text, flags=re.MULTILINE)
+    assert base is not None and re.fullmatch(r"python:\d+\.\d+\.\d+-slim-\w+", base.group(1))
+    assert "-r requirements.lock" in text and "--no-index" in text
+    lock = (ROOT / "requirements.lock").read_text().splitlines()
+    pins = [line for line in lock if line and not line.startswith("#")]
+    assert pins and all(re.fullmatch(r"[a-z0-9-]+==[\w.]+", p) for p in pins), pins
+    names = {p.split("==")[0] for p in pins}
+    assert {"fastapi", "numpy", "scikit-fuzzy", "mavsdk", "sqlalchemy", "uvicorn"} <= names
+    assert not names & {"pytest", "ruff", "mypy"}, "dev tools are not in the image"
+
+
+def test_every_service_has_a_health_check_it_can_pass(compose: dict[str, Any]) -> None:
+    """The worker inherited the image's HTTP check on :8000, which it never serves."""
+    services = compose["services"]
+    assert "redis" in " ".join(services["worker"]["healthcheck"]["test"])
+    assert services["vehicle"]["healthcheck"] == {"disable": True}
+    for name in ("db", "redis"):
+        assert services[name]["healthcheck"]["test"]
+
+
+def _compose_config(env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    exe = shutil.which("docker-compose")
+    if exe is None:
+        missing("docker-compose (Debian's package, for `docker-compose config`)")
+    clean = {k: v for k, v in os.environ.items() if k not in ("POSTGRES_PASSWORD",
+             "FLIGHTMARGIN_API_TOKEN")}  # fmt: skip
+    return subprocess.run(
+        [str(exe), "-f", str(ROOT / "docker-compose.yml"), "config", "-q"],
+        env={**clean, **env}, capture_output=True, text=True, timeout=60, cwd=ROOT,
+    )  # fmt: skip
+
+
+def test_compose_config_passes_with_the_secrets_and_refuses_without() -> None:
+    ok = _compose_config({"FLIGHTMARGIN_API_TOKEN": "t0ken", "POSTGRES_PASSWORD": "pw"})
+    assert ok.returncode == 0, ok.stderr
+    for absent in ("FLIGHTMARGIN_API_TOKEN", "POSTGRES_PASSWORD"):
+        env = {"FLIGHTMARGIN_API_TOKEN": "t0ken", "POSTGRES_PASSWORD": "pw"}
+        del env[absent]
+        refused = _compose_config(env)
+        assert refused.returncode != 0 and f"set {absent}" in refused.stderr, refused.stderr
