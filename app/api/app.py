@@ -23,7 +23,8 @@ from sqlalchemy.exc import IntegrityError
 from starlette.concurrency import run_in_threadpool
 
 from app.api import errors
-from app.api.deps import require_write_token
+from app.api.auth import startup_warnings
+from app.api.deps import require_credential
 from app.api.middleware import BodyLimitMiddleware, SettingsCORSMiddleware
 from app.api.routers import API_ROUTERS, LIFESPAN_HOOKS, WS_ROUTERS
 from app.api.settings import Settings
@@ -86,6 +87,8 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     if failed:
         log.warning("marked %d unfinished job(s) of the previous run as failed", failed)
     app.state.settings = settings
+    for warning in startup_warnings(settings):
+        log.warning("%s", warning)
     app.state.engine = engine
     app.state.sessions = sessions
     app.state.read_sessions = make_read_session_factory(engine)
@@ -153,7 +156,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for router in API_ROUTERS:
         app.include_router(
             router,
-            dependencies=[Depends(require_write_token)],
+            dependencies=[Depends(require_credential)],
             responses=errors.ERROR_RESPONSES,
         )
     for router in WS_ROUTERS:

@@ -7,7 +7,6 @@ transaction that is rolled back.
 
 from __future__ import annotations
 
-import hmac
 from collections.abc import Iterator
 from typing import Annotated
 
@@ -15,6 +14,7 @@ from fastapi import Depends, HTTPException, Path, Query, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
+from app.api.auth import Role, may_read, role_of
 from app.api.settings import Settings
 from app.jobs.runner import JobRunner
 
@@ -62,26 +62,33 @@ WriteSessionDep = Annotated[Session, Depends(get_write_session)]
 RunnerDep = Annotated[JobRunner, Depends(get_runner)]
 
 
-def require_write_token(
+def require_credential(
     request: Request,
     settings: SettingsDep,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> None:
-    """With ``FLIGHTMARGIN_API_TOKEN`` set, every write needs ``Authorization: Bearer``."""
-    token = settings.api_token
-    if not token or request.method in SAFE_METHODS:
+    """Every route: a read needs the viewer's or the operator's token (none with
+    ``FLIGHTMARGIN_PUBLIC_READ=1``), a write the operator's (:mod:`app.api.auth`)."""
+    if not settings.api_token:
         return
-    given = credentials.credentials if credentials is not None else ""
-    if credentials is None or credentials.scheme.lower() != "bearer":
-        raise HTTPException(
-            401,
-            "this server needs 'Authorization: Bearer TOKEN' for writes",
-            headers={"WWW-Authenticate": "Bearer"},
-        )
-    if not hmac.compare_digest(given.encode(), token.encode()):
-        raise HTTPException(
-            401, "the bearer token is not this server's", headers={"WWW-Authenticate": "Bearer"}
-        )
+    bearer = credentials is not None and credentials.scheme.lower() == "bearer"
+    given = credentials.credentials if bearer and credentials else None
+    role = role_of(given, settings)
+    reading = request.method in SAFE_METHODS
+    if role is Role.OPERATOR or (reading and may_read(given, settings)):
+        return
+    if role is Role.VIEWER and not reading:
+        raise HTTPException(403, "this token is read-only: writes need the operator's token")
+    what = "reads" if reading else "writes"
+    message = (
+        "the bearer token is not this server's"
+        if bearer
+        else f"this server needs 'Authorization: Bearer TOKEN' for {what}"
+    )
+    raise HTTPException(401, message, headers={"WWW-Authenticate": "Bearer"})
+
+
+require_write_token = require_credential  # the name before reads needed a token
 
 
 def page(

@@ -9,7 +9,10 @@ variable                           meaning
 ``DATABASE_URL``                   SQLAlchemy URL; default ``sqlite:///DATA_DIR/flightmargin.db``
                                    (WAL journal). PostgreSQL: ``postgresql+psycopg://...``
 ``FLIGHTMARGIN_DATA_DIR``          where the default SQLite file lives (default ``./data``)
-``FLIGHTMARGIN_API_TOKEN``         when set, every write needs ``Authorization: Bearer TOKEN``
+``FLIGHTMARGIN_API_TOKEN``         when set, every request needs ``Authorization: Bearer TOKEN``
+                                   (the operator's: reads and writes; see app.api.auth)
+``FLIGHTMARGIN_VIEWER_TOKEN``      a read-only token beside it
+``FLIGHTMARGIN_PUBLIC_READ``       reads need no token (default no; logged when set)
 ``FLIGHTMARGIN_UPLOAD_LIMIT_BYTES`` largest accepted upload or JSON body (default 64 MiB)
 ``FLIGHTMARGIN_CORS_ORIGINS``      comma-separated origins allowed by CORS (default none)
 ``FLIGHTMARGIN_JOB_WORKERS``       embedded job pool size (default 2: two jobs at once)
@@ -43,6 +46,8 @@ class Settings(BaseSettings):
         default=None, validation_alias=AliasChoices("DATABASE_URL", "FLIGHTMARGIN_DATABASE_URL")
     )
     api_token: str | None = None
+    viewer_token: str | None = None
+    public_read: bool = False
     upload_limit_bytes: int = Field(default=DEFAULT_UPLOAD_LIMIT_BYTES, gt=0)
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
     job_workers: int = Field(default=2, ge=1, le=64)
@@ -63,7 +68,7 @@ class Settings(BaseSettings):
             return [o.strip() for o in value.split(",") if o.strip()]
         return value
 
-    @field_validator("api_token", "redis_url", "database_url", mode="before")
+    @field_validator("api_token", "viewer_token", "redis_url", "database_url", mode="before")
     @classmethod
     def _empty_is_unset(cls, value: object) -> object:
         return None if isinstance(value, str) and not value.strip() else value

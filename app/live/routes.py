@@ -20,10 +20,11 @@ import contextlib
 import json
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Query, Request, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Query, Request, WebSocket, WebSocketDisconnect, status
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 
+from app.api.auth import may_read, origin_allowed
 from app.api.deps import MAX_ID, PageDep, PathId, SessionDep
 from app.api.errors import NOT_FOUND
 from app.core.serial import json_safe
@@ -180,7 +181,27 @@ def get_flight(
     return flight_detail(session, row, offset=offset, limit=limit, max_points=max_points)
 
 
+def _ws_refusal(websocket: WebSocket) -> str | None:
+    """Why this WebSocket may not stream (:mod:`app.api.auth`), or None."""
+    settings = websocket.app.state.settings
+    headers = websocket.headers
+    if not origin_allowed(headers.get("origin"), headers.get("host"), settings):
+        return "a page of another origin may not read this server's vehicles"
+    token = websocket.query_params.get("token")
+    scheme, _, value = (headers.get("authorization") or "").partition(" ")
+    if token is None and scheme.lower() == "bearer":
+        token = value
+    if not may_read(token, settings):
+        return "this server needs its token (?token=TOKEN or Authorization: Bearer TOKEN)"
+    return None
+
+
 async def _stream(websocket: WebSocket, vehicle_id: str | None) -> None:
+    refusal = _ws_refusal(websocket)
+    if refusal is not None:
+        # closed before the handshake completes: the client sees HTTP 403
+        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=refusal)
+        return
     await websocket.accept()
     manager: LiveManager | None = getattr(websocket.app.state, "live", None)
     if manager is None:

@@ -15,7 +15,9 @@ export class ApiError extends Error {
   }
 }
 
-/** The API token (FLIGHTMARGIN_API_TOKEN on the server), kept in this browser only. */
+/** The API token (FLIGHTMARGIN_API_TOKEN, or the read-only FLIGHTMARGIN_VIEWER_TOKEN on the
+ * server), kept in this browser only and sent with every request: with a token set, the server
+ * answers reads only to those who hold one. */
 export function getToken() {
   return localStorage.getItem(TOKEN_KEY) || "";
 }
@@ -31,7 +33,7 @@ export function setToken(token) {
 export async function request(method, path, { json, form, signal } = {}) {
   const headers = { Accept: "application/json" };
   const token = getToken();
-  if (token && method !== "GET") headers.Authorization = `Bearer ${token}`;
+  if (token) headers.Authorization = `Bearer ${token}`;
   let body;
   if (json !== undefined) {
     headers["Content-Type"] = "application/json";
@@ -77,5 +79,8 @@ export function items(data) {
 /** ws://host/path for a path on this server (the dashboard is served by the API itself). */
 export function wsUrl(path) {
   const proto = location.protocol === "https:" ? "wss:" : "ws:";
-  return `${proto}//${location.host}${path}`;
+  // a browser cannot put a header on a WebSocket: the token goes as a query parameter
+  const token = getToken();
+  const query = token ? `${path.includes("?") ? "&" : "?"}token=${encodeURIComponent(token)}` : "";
+  return `${proto}//${location.host}${path}${query}`;
 }

@@ -51,6 +51,9 @@ export function showError(err, context = "") {
   if (err instanceof ApiError) {
     head = `${context ? context + ": " : ""}${err.method} ${err.path} failed with ${err.status || "no answer"} ${err.statusText}`;
     list = problems(err.body);
+    if (err.status === 401 || err.status === 403) {
+      list.push({ what: "Set this server's token with the “API token” button at the top (the operator's to change things, a viewer's to read).", where: "" });
+    }
   } else {
     head = `${context ? context + ": " : ""}${err?.message ?? String(err)}`;
   }

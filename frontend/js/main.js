@@ -62,7 +62,7 @@ function tokenButton() {
   const label = () => (b.textContent = getToken() ? "API token ✓" : "API token");
   label();
   b.addEventListener("click", () => {
-    const t = prompt("API token for writes (empty to clear):", getToken());
+    const t = prompt("API token (the operator's for writes, or a viewer's to read; empty to clear):", getToken());
     if (t !== null) setToken(t.trim());
     label();
   });

@@ -455,8 +455,10 @@ def test_writes_need_the_token(
                 response = client.request(method, path, headers=headers, **kwargs)
                 assert_error(response, 401)
                 assert response.headers["www-authenticate"] == "Bearer"
-    # reads need no token, and the right token lets a write through
-    assert client.get("/api/vehicles").status_code == 200
+    # with a token set, reads need it too (tests/api/test_auth.py); the right one lets a
+    # write through
+    assert client.get("/api/vehicles").status_code == 401
+    assert client.get("/api/vehicles", headers={"Authorization": f"Bearer {token}"}).is_success
     ok = client.post(
         "/api/batteries", json=battery_document(), headers={"Authorization": f"Bearer {token}"}
     )
