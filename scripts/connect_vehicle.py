@@ -16,7 +16,8 @@ def main(server: str, name: str, url: str) -> int:
     headers = {"Content-Type": "application/json"}
     if token := os.environ.get("FLIGHTMARGIN_API_TOKEN"):
         headers["Authorization"] = f"Bearer {token}"
-    with urllib.request.urlopen(f"{server}/api/vehicles", timeout=10) as resp:
+    listing = urllib.request.Request(f"{server}/api/vehicles", headers=headers)
+    with urllib.request.urlopen(listing, timeout=10) as resp:
         vehicles = json.load(resp)
     matches = [v["id"] for v in vehicles if v["name"] == name]
     if not matches:

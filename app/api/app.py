@@ -26,7 +26,7 @@ from app.api import errors
 from app.api.auth import startup_warnings
 from app.api.deps import require_credential
 from app.api.middleware import BodyLimitMiddleware, SettingsCORSMiddleware
-from app.api.routers import API_ROUTERS, LIFESPAN_HOOKS, WS_ROUTERS
+from app.api.routers import API_ROUTERS, LIFESPAN_HOOKS, PUBLIC_ROUTERS, WS_ROUTERS
 from app.api.settings import Settings
 from app.db import migrate
 from app.db import repositories as repo
@@ -153,6 +153,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.configured_settings = settings
     app.state.settings = None
     errors.install(app)
+    for router in PUBLIC_ROUTERS:
+        app.include_router(router, responses=errors.ERROR_RESPONSES)
     for router in API_ROUTERS:
         app.include_router(
             router,

@@ -22,8 +22,10 @@ from app.api.routes import batteries, evaluations, health, jobs, missions, power
 from app.live import routes as live
 from app.live.manager import live_lifespan
 
+PUBLIC_ROUTERS: list[APIRouter] = [health.router]
+"""Answered without a token: health checks (compose, load balancers) carry none."""
+
 API_ROUTERS: list[APIRouter] = [
-    health.router,
     batteries.router,
     power_models.router,
     vehicles.router,

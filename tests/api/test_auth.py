@@ -40,8 +40,10 @@ def test_every_read_needs_a_credential(client: TestClient, secured: Settings) ->
             assert response.headers["www-authenticate"] == "Bearer"
         for token in (VIEWER, OPERATOR):
             assert client.get(path, headers=_auth(token)).status_code == 200, (path, token)
-    # the dashboard's static files carry no data and stay public (they ask for the token)
+    # the dashboard's static files carry no data and stay public (they ask for the token),
+    # and so does the health check (compose and load balancers carry no token)
     assert client.get("/").status_code == 200
+    assert client.get("/api/health").status_code == 200
 
 
 def test_a_viewer_reads_but_does_not_write(client: TestClient, secured: Settings) -> None:
