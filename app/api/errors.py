@@ -106,7 +106,8 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     status: {"model": ErrorBody, "description": text}
     for status, text in (
         (400, "a body that cannot be parsed at all"),
-        (401, "a write without the API token, when one is configured"),
+        (401, "no token, or not this server's, when one is configured"),
+        (403, "a write with the read-only viewer token"),
         (413, "the request body is larger than the upload limit"),
         (422, "invalid input: what and where (file, item, field)"),
         (500, "internal error: a generic message and an id for the server log"),
@@ -115,6 +116,9 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
 Responses = dict[int | str, dict[str, Any]]
 NOT_FOUND: Responses = {404: {"model": ErrorBody, "description": "no object with this id"}}
 CONFLICT: Responses = {409: {"model": ErrorBody, "description": "contradicts stored state"}}
+QUEUE_FULL: Responses = {
+    429: {"model": ErrorBody, "description": "the job queue is full: retry after Retry-After s"}
+}
 
 
 def _location_of(loc: tuple[Any, ...]) -> list[str]:
@@ -131,7 +135,9 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(ServiceError)
     async def _service_error(_request: Request, exc: ServiceError) -> JSONResponse:
         status = int(getattr(exc, "status_code", 400))
-        return JSONResponse(exc.to_dict(), status_code=status)
+        retry = getattr(exc, "retry_after_s", None)
+        headers = {"Retry-After": str(retry)} if retry is not None else None
+        return JSONResponse(exc.to_dict(), status_code=status, headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:

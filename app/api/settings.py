@@ -16,6 +16,8 @@ variable                           meaning
 ``FLIGHTMARGIN_UPLOAD_LIMIT_BYTES`` largest accepted upload or JSON body (default 64 MiB)
 ``FLIGHTMARGIN_CORS_ORIGINS``      comma-separated origins allowed by CORS (default none)
 ``FLIGHTMARGIN_JOB_WORKERS``       embedded job pool size (default 2: two jobs at once)
+``FLIGHTMARGIN_MAX_PENDING_JOBS``  jobs queued or running at most; a submission beyond is 429
+                                   with ``Retry-After`` (default 16)
 ``REDIS_URL``                      when set, jobs go through RQ to ``flightmargin worker``
                                    and live estimates are shared over Redis pub/sub
 ``FLIGHTMARGIN_LIVE_ALLOW_ALL_INTERFACES`` accept ``udpin://0.0.0.0`` vehicle URLs (default no)
@@ -51,6 +53,7 @@ class Settings(BaseSettings):
     upload_limit_bytes: int = Field(default=DEFAULT_UPLOAD_LIMIT_BYTES, gt=0)
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
     job_workers: int = Field(default=2, ge=1, le=64)
+    max_pending_jobs: int = Field(default=16, ge=1, le=10_000)
     redis_url: str | None = Field(
         default=None, validation_alias=AliasChoices("REDIS_URL", "FLIGHTMARGIN_REDIS_URL")
     )

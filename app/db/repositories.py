@@ -44,7 +44,7 @@ from app.services.documents import (
     parse_power_model,
     parse_vehicle,
 )
-from app.services.errors import Conflict, InvalidInput, NotFound
+from app.services.errors import Conflict, InvalidInput, NotFound, TooBusy
 
 BUILTIN_VEHICLE = "paper-hexarotor"
 
@@ -588,8 +588,26 @@ def create_job(
     params: dict[str, Any],
     files: Sequence[tuple[str, str, bytes]],
     backend: str,
+    max_unfinished: int | None = None,
 ) -> JobRow:
-    """A queued job with its input files ``(role, filename, content)``."""
+    """A queued job with its input files ``(role, filename, content)``.
+
+    Raises
+    ------
+    TooBusy
+        ``max_unfinished`` jobs are already queued or running (the queue is bounded: a
+        flood of submissions is refused at once rather than left waiting for hours).
+    """
+    if max_unfinished is not None:
+        waiting = session.scalar(
+            select(func.count()).select_from(JobRow).where(JobRow.state.in_(JOB_UNFINISHED))
+        )
+        if int(waiting or 0) >= max_unfinished:
+            raise TooBusy(
+                f"{waiting} jobs are already queued or running (the limit is {max_unfinished}): "
+                "submit it again when one has finished",
+                location=["jobs"],
+            )
     job = JobRow(
         id=uuid.uuid4().hex,
         kind=kind,

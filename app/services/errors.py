@@ -97,6 +97,13 @@ class Unavailable(ServiceError):
     status_code = 503
 
 
+class TooBusy(Unavailable):
+    """Too much work already waits (the job queue is full): try again later."""
+
+    status_code = 429
+    retry_after_s = 30
+
+
 def located(exc: Exception, *, source: str) -> InvalidInput:
     """An :class:`InvalidInput` from an adapter's ``ValueError`` that already names a place.
 

@@ -8,7 +8,7 @@ from fastapi import APIRouter, File, Form, Request, Response, UploadFile, status
 from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import PageDep, PathId, RunnerDep, SessionDep, SettingsDep
-from app.api.errors import CONFLICT, NOT_FOUND
+from app.api.errors import CONFLICT, NOT_FOUND, QUEUE_FULL
 from app.api.routes.common import document_body
 from app.api.schemas import BatteryDetail, BatteryOut, JobOut
 from app.api.uploads import read_json_body, read_upload
@@ -57,6 +57,7 @@ async def create_battery(
     "/fit",
     response_model=JobOut,
     status_code=status.HTTP_202_ACCEPTED,
+    responses=QUEUE_FULL,
     summary="Fit a battery model to a pulse-discharge (HPPC) test, as a job",
 )
 async def fit_battery(
@@ -98,6 +99,7 @@ async def fit_battery(
             },
             files=files,
             backend=runner.backend,
+            max_unfinished=settings.max_pending_jobs,
         )
         session.commit()
         return job

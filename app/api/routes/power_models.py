@@ -8,7 +8,7 @@ from fastapi import APIRouter, File, Form, Query, Request, Response, UploadFile,
 from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import PageDep, PathId, RunnerDep, SessionDep, SettingsDep
-from app.api.errors import CONFLICT, NOT_FOUND
+from app.api.errors import CONFLICT, NOT_FOUND, QUEUE_FULL
 from app.api.routes.common import document_body
 from app.api.schemas import JobOut, PowerModelDetail, PowerModelOut
 from app.api.uploads import read_json_body, read_upload
@@ -60,6 +60,7 @@ async def create_power_model(
     "/train",
     response_model=JobOut,
     status_code=status.HTTP_202_ACCEPTED,
+    responses=QUEUE_FULL,
     summary="Train the fuzzy power model (Section 3.2.2) on flight logs, as a job",
 )
 async def train_power_model(
@@ -112,6 +113,7 @@ async def train_power_model(
             params={"name": name, "seed": seed, "settings": values},
             files=files,
             backend=runner.backend,
+            max_unfinished=settings.max_pending_jobs,
         )
         session.commit()
         return job
