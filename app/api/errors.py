@@ -9,6 +9,7 @@ and an id; the traceback goes to the server log under that id.
 
 from __future__ import annotations
 
+import errno
 import logging
 import uuid
 from typing import Any
@@ -109,6 +110,7 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
         (401, "no token, or not this server's, when one is configured"),
         (403, "a write with the read-only viewer token"),
         (413, "the request body is larger than the upload limit"),
+        (507, "the server's storage is full: nothing was stored"),
         (422, "invalid input: what and where (file, item, field)"),
         (500, "internal error: a generic message and an id for the server log"),
     )
@@ -129,6 +131,23 @@ def _location_of(loc: tuple[Any, ...]) -> list[str]:
         else:
             out.append(str(part))
     return out
+
+
+def is_storage_full(exc: BaseException) -> bool:
+    """A full disk or database, from the OS (ENOSPC, EDQUOT), SQLite (SQLITE_FULL) or
+    PostgreSQL (SQLSTATE 53100 disk_full), raw or wrapped by SQLAlchemy."""
+    seen: set[int] = set()
+    current: BaseException | None = exc
+    while current is not None and id(current) not in seen:
+        seen.add(id(current))
+        if isinstance(current, OSError) and current.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+        if getattr(current, "sqlstate", None) == "53100":  # psycopg's DiskFull
+            return True
+        if "database or disk is full" in str(current):  # sqlite3.OperationalError
+            return True
+        current = getattr(current, "orig", None) or current.__cause__ or current.__context__
+    return False
 
 
 def install(app: FastAPI) -> None:
@@ -166,6 +185,14 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(Exception)
     async def _internal(request: Request, exc: Exception) -> JSONResponse:
+        if is_storage_full(exc):
+            log.error("storage full on %s %s: %s", request.method, request.url.path, exc)
+            return error_response(
+                507,
+                "the server's storage is full: nothing of this request was stored; free space "
+                "(or raise the database's quota) and send it again",
+                error="InsufficientStorage",
+            )
         error_id = uuid.uuid4().hex[:12]
         log.error(
             "internal error %s on %s %s", error_id, request.method, request.url.path, exc_info=exc
