@@ -7,16 +7,21 @@ transaction that is rolled back.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from typing import Annotated
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from typing import Annotated, TypeVar
+from urllib.parse import urlencode
 
-from fastapi import Depends, HTTPException, Path, Query, Request
+from fastapi import Depends, HTTPException, Path, Query, Request, Response
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
 from app.api.auth import Role, may_read, role_of
 from app.api.settings import Settings
+from app.db.repositories import Listing
 from app.jobs.runner import JobRunner
+
+RowT = TypeVar("RowT")
 
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
@@ -103,3 +108,47 @@ PageDep = Annotated[tuple[int, int], Depends(page)]
 
 MAX_ID = 2**31 - 1  # ids are 32-bit on every engine; a larger one cannot exist
 PathId = Annotated[int, Path(ge=1, le=MAX_ID, description="the object's id")]
+
+
+@dataclass(frozen=True)
+class ListQuery:
+    """A list request: a page of ``limit`` items, newest first, after ``offset`` of them
+    or below the id ``before`` (the cursor: stable while items are added)."""
+
+    limit: int
+    offset: int
+    before: int | None
+
+
+def list_query(
+    limit: Annotated[int, Query(ge=1, le=1000, description="at most this many")] = 100,
+    offset: Annotated[int, Query(ge=0, le=10_000_000, description="skip this many")] = 0,
+    before: Annotated[
+        int | None,
+        Query(ge=1, le=MAX_ID, description="only items with a lower id (the next page's cursor)"),
+    ] = None,
+) -> ListQuery:
+    return ListQuery(limit=limit, offset=offset, before=before)
+
+
+ListDep = Annotated[ListQuery, Depends(list_query)]
+
+
+def paged(
+    listing: Listing[RowT], query: ListQuery, request: Request, response: Response
+) -> Sequence[RowT]:
+    """The page's rows; ``X-Total-Count`` (items matching the filters) and, when a page may
+    follow, ``Link: <...>; rel="next"`` (RFC 8288) on the response. Rows with an integer
+    ``id`` get a ``before`` cursor, others (jobs) the next offset."""
+    response.headers["X-Total-Count"] = str(listing.total)
+    rows = listing.rows
+    if rows and len(rows) == query.limit and query.offset + len(rows) < listing.total:
+        params = dict(request.query_params)
+        last_id = getattr(rows[-1], "id", None)
+        if isinstance(last_id, int):
+            params.pop("offset", None)
+            params["before"] = str(last_id)
+        else:
+            params["offset"] = str(query.offset + len(rows))
+        response.headers["Link"] = f'<{request.url.path}?{urlencode(params)}>; rel="next"'
+    return rows

@@ -14,8 +14,9 @@ import dataclasses
 import hashlib
 import uuid
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import Any, TypeVar
+from typing import Any, Generic, TypeVar
 
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
@@ -76,6 +77,26 @@ def _page(stmt: Any, *, limit: int, offset: int) -> Any:
     return stmt.limit(limit).offset(offset)
 
 
+@dataclass(frozen=True)
+class Listing(Generic[RowT]):
+    """A page of a list, newest first, and how many rows match the filters in all."""
+
+    rows: Sequence[RowT]
+    total: int
+
+
+def _listing(
+    session: Session, stmt: Any, id_col: Any, *, limit: int, offset: int, before: int | None
+) -> Listing[Any]:
+    """Newest first (highest id); ``before``: only ids below it (the cursor of the page
+    after one ending at that id: stable while rows are added, unlike an offset)."""
+    total = int(session.scalar(select(func.count()).select_from(stmt.subquery())) or 0)
+    if before is not None:
+        stmt = stmt.where(id_col < before)
+    rows = session.scalars(_page(stmt.order_by(id_col.desc()), limit=limit, offset=offset))
+    return Listing(rows=rows.unique().all(), total=total)
+
+
 def _builtin_guard(row: BatteryRow | PowerModelRow | VehicleRow, what: str) -> None:
     if row.builtin:
         raise Conflict(
@@ -114,9 +135,12 @@ def get_battery(session: Session, *, battery_id: int) -> BatteryRow:
     return _get(session, BatteryRow, battery_id, "battery")
 
 
-def list_batteries(session: Session, *, limit: int = 100, offset: int = 0) -> Sequence[BatteryRow]:
-    stmt = _page(select(BatteryRow).order_by(BatteryRow.id), limit=limit, offset=offset)
-    return session.scalars(stmt).all()
+def list_batteries(
+    session: Session, *, limit: int = 100, offset: int = 0, before: int | None = None
+) -> Listing[BatteryRow]:
+    return _listing(
+        session, select(BatteryRow), BatteryRow.id, limit=limit, offset=offset, before=before
+    )
 
 
 def replace_battery(session: Session, *, battery_id: int, battery: BatteryModel) -> BatteryRow:
@@ -167,10 +191,11 @@ def get_power_model(session: Session, *, power_model_id: int) -> PowerModelRow:
 
 
 def list_power_models(
-    session: Session, *, limit: int = 100, offset: int = 0
-) -> Sequence[PowerModelRow]:
-    stmt = _page(select(PowerModelRow).order_by(PowerModelRow.id), limit=limit, offset=offset)
-    return session.scalars(stmt).all()
+    session: Session, *, limit: int = 100, offset: int = 0, before: int | None = None
+) -> Listing[PowerModelRow]:
+    return _listing(
+        session, select(PowerModelRow), PowerModelRow.id, limit=limit, offset=offset, before=before
+    )
 
 
 def replace_power_model(
@@ -368,9 +393,12 @@ def get_vehicle(session: Session, *, vehicle_id: int) -> VehicleRow:
     return _get(session, VehicleRow, vehicle_id, "vehicle")
 
 
-def list_vehicles(session: Session, *, limit: int = 100, offset: int = 0) -> Sequence[VehicleRow]:
-    stmt = _page(select(VehicleRow).order_by(VehicleRow.id), limit=limit, offset=offset)
-    return session.scalars(stmt).unique().all()
+def list_vehicles(
+    session: Session, *, limit: int = 100, offset: int = 0, before: int | None = None
+) -> Listing[VehicleRow]:
+    return _listing(
+        session, select(VehicleRow), VehicleRow.id, limit=limit, offset=offset, before=before
+    )
 
 
 def update_vehicle(
@@ -499,9 +527,12 @@ def get_mission(session: Session, *, mission_id: int) -> MissionRow:
     return _get(session, MissionRow, mission_id, "mission")
 
 
-def list_missions(session: Session, *, limit: int = 100, offset: int = 0) -> Sequence[MissionRow]:
-    stmt = _page(select(MissionRow).order_by(MissionRow.id), limit=limit, offset=offset)
-    return session.scalars(stmt).all()
+def list_missions(
+    session: Session, *, limit: int = 100, offset: int = 0, before: int | None = None
+) -> Listing[MissionRow]:
+    return _listing(
+        session, select(MissionRow), MissionRow.id, limit=limit, offset=offset, before=before
+    )
 
 
 def delete_mission(session: Session, *, mission_id: int) -> None:
@@ -564,13 +595,14 @@ def list_evaluations(
     vehicle_id: int | None = None,
     limit: int = 100,
     offset: int = 0,
-) -> Sequence[EvaluationRow]:
-    stmt = select(EvaluationRow).order_by(EvaluationRow.id)
+    before: int | None = None,
+) -> Listing[EvaluationRow]:
+    stmt = select(EvaluationRow)
     if mission_id is not None:
         stmt = stmt.where(EvaluationRow.mission_id == mission_id)
     if vehicle_id is not None:
         stmt = stmt.where(EvaluationRow.vehicle_id == vehicle_id)
-    return session.scalars(_page(stmt, limit=limit, offset=offset)).all()
+    return _listing(session, stmt, EvaluationRow.id, limit=limit, offset=offset, before=before)
 
 
 def delete_evaluation(session: Session, *, evaluation_id: int) -> None:
@@ -632,11 +664,14 @@ def get_job(session: Session, *, job_id: str) -> JobRow:
 
 def list_jobs(
     session: Session, *, state: str | None = None, limit: int = 100, offset: int = 0
-) -> Sequence[JobRow]:
-    stmt = select(JobRow).order_by(JobRow.created_at.desc(), JobRow.id)
+) -> Listing[JobRow]:
+    """Newest first by submission time (job ids are random: no id cursor, an offset)."""
+    stmt = select(JobRow)
     if state is not None:
         stmt = stmt.where(JobRow.state == state)
-    return session.scalars(_page(stmt, limit=limit, offset=offset)).all()
+    total = int(session.scalar(select(func.count()).select_from(stmt.subquery())) or 0)
+    stmt = _page(stmt.order_by(JobRow.created_at.desc(), JobRow.id), limit=limit, offset=offset)
+    return Listing(rows=session.scalars(stmt).all(), total=total)
 
 
 def request_cancel(session: Session, *, job_id: str) -> JobRow:

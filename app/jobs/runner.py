@@ -133,7 +133,7 @@ class EmbeddedRunner:
         with sessions() as session, session.begin():
             n = 0
             for state in repo.JOB_UNFINISHED:
-                ids = [j.id for j in repo.list_jobs(session, state=state, limit=10_000)]
+                ids = [j.id for j in repo.list_jobs(session, state=state, limit=10_000).rows]
                 if ids:
                     n += repo.fail_unfinished_jobs(
                         session, reason=RESTART_REASON.format(state=state), job_ids=ids
@@ -208,7 +208,7 @@ class RqRunner:
         n = 0
         with sessions() as session, session.begin():
             for state in repo.JOB_UNFINISHED:
-                for job in repo.list_jobs(session, state=state, limit=10_000):
+                for job in repo.list_jobs(session, state=state, limit=10_000).rows:
                     reason = self._lost(job)
                     if reason is not None:
                         n += repo.fail_unfinished_jobs(session, reason=reason, job_ids=[job.id])

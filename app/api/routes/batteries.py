@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, Request, Response, UploadFile, status
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import PageDep, PathId, RunnerDep, SessionDep, SettingsDep
+from app.api.deps import ListDep, PathId, RunnerDep, SessionDep, SettingsDep, paged
 from app.api.errors import CONFLICT, NOT_FOUND, QUEUE_FULL
 from app.api.routes.common import document_body
 from app.api.schemas import BatteryDetail, BatteryOut, JobOut
@@ -27,10 +27,11 @@ BATTERY_DOCUMENT = document_body(
 
 
 @router.get("", response_model=list[BatteryOut])
-def list_batteries(session: SessionDep, page: PageDep) -> list[BatteryOut]:
-    limit, offset = page
-    rows = repo.list_batteries(session, limit=limit, offset=offset)
-    return [BatteryOut.model_validate(r) for r in rows]
+def list_batteries(
+    session: SessionDep, q: ListDep, request: Request, response: Response
+) -> list[BatteryOut]:
+    listing = repo.list_batteries(session, limit=q.limit, offset=q.offset, before=q.before)
+    return [BatteryOut.model_validate(r) for r in paged(listing, q, request, response)]
 
 
 @router.post(

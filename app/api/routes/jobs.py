@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter, Path, Query, Request, Response
 
-from app.api.deps import PageDep, RunnerDep, SessionDep, WriteSessionDep
+from app.api.deps import ListDep, RunnerDep, SessionDep, WriteSessionDep, paged
 from app.api.errors import CONFLICT, NOT_FOUND
 from app.api.schemas import JobOut
 from app.db import repositories as repo
@@ -19,13 +19,15 @@ State = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
 @router.get("", response_model=list[JobOut])
 def list_jobs(
-    session: SessionDep, page: PageDep, state: Annotated[State | None, Query()] = None
+    session: SessionDep,
+    q: ListDep,
+    request: Request,
+    response: Response,
+    state: Annotated[State | None, Query()] = None,
 ) -> list[JobOut]:
-    limit, offset = page
-    return [
-        JobOut.model_validate(j)
-        for j in repo.list_jobs(session, state=state, limit=limit, offset=offset)
-    ]
+    """Newest first; ``before`` does not apply (job ids are random): page with ``offset``."""
+    listing = repo.list_jobs(session, state=state, limit=q.limit, offset=q.offset)
+    return [JobOut.model_validate(j) for j in paged(listing, q, request, response)]
 
 
 @router.get("/{job_id}", response_model=JobOut, responses=NOT_FOUND)

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, File, Form, Response, UploadFile, status
+from fastapi import APIRouter, File, Form, Request, Response, UploadFile, status
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import PageDep, PathId, SessionDep, SettingsDep
+from app.api.deps import ListDep, PathId, SessionDep, SettingsDep, paged
 from app.api.errors import CONFLICT, NOT_FOUND
-from app.api.routes.evaluations import evaluation_out
+from app.api.routes.evaluations import ViewDep, evaluation_item, evaluation_out
 from app.api.schemas import EvaluationCreate, EvaluationOut, MissionDetail, MissionOut
 from app.api.uploads import read_upload
 from app.db import repositories as repo
@@ -20,12 +20,11 @@ router = APIRouter(prefix="/api/missions", tags=["missions"])
 
 
 @router.get("", response_model=list[MissionOut])
-def list_missions(session: SessionDep, page: PageDep) -> list[MissionOut]:
-    limit, offset = page
-    return [
-        MissionOut.model_validate(r)
-        for r in repo.list_missions(session, limit=limit, offset=offset)
-    ]
+def list_missions(
+    session: SessionDep, q: ListDep, request: Request, response: Response
+) -> list[MissionOut]:
+    listing = repo.list_missions(session, limit=q.limit, offset=q.offset, before=q.before)
+    return [MissionOut.model_validate(r) for r in paged(listing, q, request, response)]
 
 
 @router.post("", response_model=MissionDetail, status_code=status.HTTP_201_CREATED)
@@ -131,9 +130,15 @@ def create_evaluation(
 
 @router.get("/{mission_id}/evaluations", response_model=list[EvaluationOut], responses=NOT_FOUND)
 def list_mission_evaluations(
-    mission_id: PathId, session: SessionDep, page: PageDep
+    mission_id: PathId,
+    session: SessionDep,
+    q: ListDep,
+    request: Request,
+    response: Response,
+    view: ViewDep = "summary",
 ) -> list[EvaluationOut]:
     repo.get_mission(session, mission_id=mission_id)
-    limit, offset = page
-    rows = repo.list_evaluations(session, mission_id=mission_id, limit=limit, offset=offset)
-    return [evaluation_out(r) for r in rows]
+    listing = repo.list_evaluations(
+        session, mission_id=mission_id, limit=q.limit, offset=q.offset, before=q.before
+    )
+    return [evaluation_item(r, view) for r in paged(listing, q, request, response)]

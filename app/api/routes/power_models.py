@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, File, Form, Query, Request, Response, UploadFile, status
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import PageDep, PathId, RunnerDep, SessionDep, SettingsDep
+from app.api.deps import ListDep, PathId, RunnerDep, SessionDep, SettingsDep, paged
 from app.api.errors import CONFLICT, NOT_FOUND, QUEUE_FULL
 from app.api.routes.common import document_body
 from app.api.schemas import JobOut, PowerModelDetail, PowerModelOut
@@ -30,10 +30,11 @@ Name = Annotated[str, Query(min_length=1, max_length=200, description="a name fo
 
 
 @router.get("", response_model=list[PowerModelOut])
-def list_power_models(session: SessionDep, page: PageDep) -> list[PowerModelOut]:
-    limit, offset = page
-    rows = repo.list_power_models(session, limit=limit, offset=offset)
-    return [PowerModelOut.model_validate(r) for r in rows]
+def list_power_models(
+    session: SessionDep, q: ListDep, request: Request, response: Response
+) -> list[PowerModelOut]:
+    listing = repo.list_power_models(session, limit=q.limit, offset=q.offset, before=q.before)
+    return [PowerModelOut.model_validate(r) for r in paged(listing, q, request, response)]
 
 
 @router.post(

@@ -8,10 +8,10 @@ from typing import Any
 from fastapi import APIRouter, Request, Response, status
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import PageDep, PathId, SessionDep, SettingsDep
+from app.api.deps import ListDep, PathId, SessionDep, SettingsDep, paged
 from app.api.errors import CONFLICT, NOT_FOUND
 from app.api.routes.common import document_body
-from app.api.routes.evaluations import evaluation_out
+from app.api.routes.evaluations import ViewDep, evaluation_item
 from app.api.schemas import (
     ComposedOut,
     EvaluationOut,
@@ -37,12 +37,11 @@ def detail(row: VehicleRow) -> VehicleDetail:
 
 
 @router.get("", response_model=list[VehicleOut])
-def list_vehicles(session: SessionDep, page: PageDep) -> list[VehicleOut]:
-    limit, offset = page
-    return [
-        VehicleOut.model_validate(r)
-        for r in repo.list_vehicles(session, limit=limit, offset=offset)
-    ]
+def list_vehicles(
+    session: SessionDep, q: ListDep, request: Request, response: Response
+) -> list[VehicleOut]:
+    listing = repo.list_vehicles(session, limit=q.limit, offset=q.offset, before=q.before)
+    return [VehicleOut.model_validate(r) for r in paged(listing, q, request, response)]
 
 
 @router.post(
@@ -201,9 +200,15 @@ def delete_vehicle(vehicle_id: PathId, session: SessionDep) -> Response:
 
 @router.get("/{vehicle_id}/evaluations", response_model=list[EvaluationOut], responses=NOT_FOUND)
 def list_vehicle_evaluations(
-    vehicle_id: PathId, session: SessionDep, page: PageDep
+    vehicle_id: PathId,
+    session: SessionDep,
+    q: ListDep,
+    request: Request,
+    response: Response,
+    view: ViewDep = "summary",
 ) -> list[EvaluationOut]:
     repo.get_vehicle(session, vehicle_id=vehicle_id)
-    limit, offset = page
-    rows = repo.list_evaluations(session, vehicle_id=vehicle_id, limit=limit, offset=offset)
-    return [evaluation_out(r) for r in rows]
+    listing = repo.list_evaluations(
+        session, vehicle_id=vehicle_id, limit=q.limit, offset=q.offset, before=q.before
+    )
+    return [evaluation_item(r, view) for r in paged(listing, q, request, response)]

@@ -63,7 +63,8 @@ export async function mount(el) {
   async function history() {
     const table = $("#pf-history");
     try {
-      const rows = api.items(await api.get("/api/evaluations?limit=1000")).sort((a, b) => b.id - a.id).slice(0, 50);
+      // newest first, as summaries (the whole reports load when one is shown)
+      const rows = api.items(await api.get("/api/evaluations?limit=50"));
       table.innerHTML = `<thead><tr><th class="r">#</th><th>when</th><th>mission</th><th>vehicle</th><th>verdict</th>
         <th class="r">t_m (mm:ss)</th><th class="r">Ê_R</th><th class="r">start SoC</th><th></th></tr></thead>
         <tbody>${rows.map((r) => `<tr><td class="r num">${esc(r.id)}</td><td class="num">${esc(new Date(r.created_at).toLocaleString())}</td>

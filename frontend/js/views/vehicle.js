@@ -146,7 +146,8 @@ export async function mount(el, [rawId]) {
     // mission on this vehicle: the live estimate does not carry one.
     let evals = [];
     try {
-      evals = api.items(await api.get(`/api/vehicles/${encodeURIComponent(id)}/evaluations?limit=1000`));
+      // whole reports (the route and its point of no return), the latest 200 of this vehicle
+      evals = api.items(await api.get(`/api/vehicles/${encodeURIComponent(id)}/evaluations?limit=200&view=full`));
     } catch (err) {
       showError(err, "pre-flight evaluations");
     }
