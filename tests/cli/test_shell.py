@@ -299,6 +299,22 @@ def test_subcommands_are_imported_lazily() -> None:
     assert proc.stdout.strip() == "[]"
 
 
+def test_evaluate_runs_without_scipy() -> None:
+    """A whole ``evaluate`` imports no scipy (``scipy.signal`` in the circuit's recursion
+    was 530 of its 988 modules and most of its 2.3 s; bench_cli_startup.py times it)."""
+    code = (
+        "import sys, io, contextlib\n"
+        "from app.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        f"    assert main(['evaluate', {BOX!r}, '--json']) == 0\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules if m.startswith('scipy')}))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=ENV,
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+
+
 def test_help_still_lists_every_command() -> None:
     out = io.StringIO()
     with contextlib.redirect_stdout(out), pytest.raises(SystemExit):

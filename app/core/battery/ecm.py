@@ -28,7 +28,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import lfilter
 
 from app.core.battery.model import SECONDS_PER_HOUR, BatteryModel, EcmParameters
 
@@ -131,6 +130,10 @@ def linear_recursion(a: ArrayLike, f: ArrayLike, x0: ArrayLike) -> FloatArray:
         return x
     a1, f1 = av[..., 1:], fv[..., 1:]
     if np.all(a1 == a1.flat[0]):
+        # imported here: scipy.signal pulls in 530 modules (stats, optimize, sparse), about
+        # 80 % of `flightmargin evaluate`'s start-up, for this one call
+        from scipy.signal import lfilter
+
         c = float(a1.flat[0])
         out, _ = lfilter([1.0], [1.0, -c], f1, axis=-1, zi=(c * start_x)[..., None])
         x[..., 1:] = out
