@@ -107,11 +107,39 @@ def _flush_stdout() -> None:
         raise OutputError(exc) from None
 
 
-def emit_json(obj: Any) -> None:
-    """``obj`` as indented JSON (NaN/inf as null, never NaN literals), written once."""
-    from app.services.documents import dumps
+MAX_INDENT = 8
 
-    emit(dumps(obj, indent=1))
+
+def add_json_flags(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """``--json`` (compact: one line) and ``--indent N`` (the same JSON, indented for people)."""
+    parser.add_argument("--json", action="store_true", help=help_text)
+    parser.add_argument(
+        "--indent",
+        type=int,
+        choices=range(1, MAX_INDENT + 1),
+        metavar="N",
+        default=None,
+        help=f"with --json: indent by N spaces (1-{MAX_INDENT}; default compact)",
+    )
+
+
+def _plain(value: Any) -> Any:
+    """What pydantic-core cannot encode itself: numpy arrays and scalars."""
+    import numpy as np
+
+    if isinstance(value, np.ndarray | np.generic):
+        return value.tolist()
+    raise TypeError(f"not JSON data: {type(value).__name__}")
+
+
+def emit_json(obj: Any, *, indent: int | None = None) -> None:
+    """``obj`` as JSON, compact unless ``indent``, written once: encoded in one pass by
+    pydantic-core (NaN and infinity as null, the project's one rule, never NaN literals);
+    the report is already JSON data, so no second walk in Python."""
+    import pydantic_core
+
+    text = pydantic_core.to_json(obj, indent=indent, inf_nan_mode="null", fallback=_plain)
+    emit(text.decode())
 
 
 def save_figure(fig: Any, path: str, *, flag: str = "--plot") -> None:

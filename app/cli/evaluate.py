@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING, Any
 
-from app.cli import check_png_path, emit, emit_json, save_figure
+from app.cli import add_json_flags, check_png_path, emit, emit_json, save_figure
 
 if TYPE_CHECKING:
     from app.core.mission.evaluate import MissionEvaluation
@@ -64,7 +64,7 @@ def register(subparsers: Any) -> None:
         help="forecast mean wind, m/s: checked against the power model's training flights "
         "(a warning when it has not seen such wind; it does not change E_R)",
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    add_json_flags(p, "print one JSON object instead of tables")
     p.add_argument(
         "--plot",
         metavar="PNG",
@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         plot_evaluation(report.evaluation, args.plot, vehicle_name=vehicle.name)
     if args.json:
-        emit_json(report.to_json())
+        emit_json(report.to_json(), indent=args.indent)
     else:
         emit(format_report(report.evaluation, vehicle_name=vehicle.name))
     return 0 if report.feasible else 1

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from app.cli import check_png_path, emit, emit_json, save_figure
+from app.cli import add_json_flags, check_png_path, emit, emit_json, save_figure
 
 if TYPE_CHECKING:
     from app.core.battery.identify import BatteryIdentification, DischargeCheck
@@ -33,7 +33,7 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "csv", metavar="CSV", help="cycler CSV (Time(s), Current(A), Voltage(V), Mode)"
     )
-    parser.add_argument("--json", action="store_true", help="print the battery profile as JSON")
+    add_json_flags(parser, "print the battery profile as JSON")
     parser.add_argument(
         "--rules",
         type=int,
@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         _plot(fit.identification, fit.discharges, args.plot)
     if args.json:
-        emit_json(fit.to_json())
+        emit_json(fit.to_json(), indent=args.indent)
     else:
         text = _summary(
             fit.source,

@@ -14,7 +14,7 @@ import argparse
 import json
 from typing import TYPE_CHECKING, Any
 
-from app.cli import UserError, emit, emit_json
+from app.cli import UserError, add_json_flags, emit, emit_json
 
 if TYPE_CHECKING:
     from app.core.mission.flight_model import FlightModel
@@ -44,7 +44,7 @@ def register(subparsers: Any) -> None:
         default="paper-hexarotor",
         help="profile whose navigation limits plan the missions (default paper-hexarotor)",
     )
-    p.add_argument("--json", action="store_true", help="print the model as JSON")
+    add_json_flags(p, "print the model as JSON")
     p.set_defaults(func=run)
 
 
@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
             args.out, json.dumps(model.to_dict(), indent=1) + "\n", label=f"--out {args.out}"
         )
     if args.json:
-        emit_json(model.to_dict())
+        emit_json(model.to_dict(), indent=args.indent)
         return 0
     emit("\n".join([format_model(model, args.out), *(f"note: {n}" for n in notes)]))
     return 0

@@ -13,7 +13,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from app.cli import emit, emit_json
+from app.cli import add_json_flags, emit, emit_json
 
 if TYPE_CHECKING:
     from app.services.vehicles import ComposedVehicle
@@ -80,9 +80,7 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--flight-model", metavar="FLIGHT.json", help="flight-time model from fit-flight"
     )
-    p.add_argument(
-        "--json", action="store_true", help="print the result as JSON instead of the summary"
-    )
+    add_json_flags(p, "print the result as JSON instead of the summary")
     p.set_defaults(func=run, flags=FLAGS)
 
 
@@ -146,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
     composed = compose(args)
     write_atomic(args.out, dumps(dump_vehicle(composed.vehicle)) + "\n", label=label)
     if args.json:
-        emit_json(composed.to_json())
+        emit_json(composed.to_json(), indent=args.indent)
     else:
         emit(format_summary(composed, str(args.out)))
     return 0

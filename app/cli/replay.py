@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING, Any
 
-from app.cli import check_png_path, emit, emit_json, save_figure
+from app.cli import add_json_flags, check_png_path, emit, emit_json, save_figure
 
 if TYPE_CHECKING:
     from app.core.replay import ReplayResult
@@ -45,7 +45,7 @@ def register(subparsers: Any) -> None:
         help="with --mission: predict the rest at the planned pace (no in-flight correction "
         "of the mission time by the items flown)",
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_flags(p, "print one JSON object")
     p.add_argument("--plot", help="write Fig. 14 / Fig. 17 counterparts to this PNG")
     p.set_defaults(func=run, flags=FLAGS)
 
@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         plot_replay(report.result, args.plot, title=record.source)
     if args.json:
-        emit_json(report.to_json())
+        emit_json(report.to_json(), indent=args.indent)
         return 0
     text = format_replay(report.result, record.source, report.vehicle.name)
     emit(text + (f"\nwrote {args.plot}" if args.plot else ""))

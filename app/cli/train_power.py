@@ -12,7 +12,7 @@ import os
 import sys
 from typing import TYPE_CHECKING, Any, TextIO
 
-from app.cli import emit, emit_json
+from app.cli import add_json_flags, emit, emit_json
 
 if TYPE_CHECKING:
     from app.core.power import PowerModel
@@ -73,9 +73,7 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--out", required=True, help="model JSON to write")
     p.add_argument("--no-progress", action="store_true", help="do not show progress")
-    p.add_argument(
-        "--json", action="store_true", help="print the training report as JSON (after training)"
-    )
+    add_json_flags(p, "print the training report as JSON (after training)")
     p.set_defaults(func=run, flags=FLAGS)
 
 
@@ -246,7 +244,7 @@ def run(args: argparse.Namespace) -> int:
             progress.close()
     write_atomic(args.out, dumps(report.model_document()) + "\n", label=label)
     if args.json:
-        emit_json(report.to_json())
+        emit_json(report.to_json(), indent=args.indent)
         return 0
     model = report.model
     lines = [

@@ -79,7 +79,9 @@ MIN_CELL_R_I_OHM = 5e-5  # 0.05 mOhm: below any real cell's internal resistance
 MAX_CELL_R_I_OHM = 2.0
 MIN_CELL_OCV_SPAN_V = 0.1  # full to empty changes a lithium cell's OCV by > 0.5 V
 CELL_OCV_RANGE_V = (1.0, 5.0)
-MAX_CELL_OCV_DIP_V = 0.02  # OCV(SoC) may wiggle (fuzzy rules overlap) but never falls by more
+MAX_CELL_OCV_DIP_V = 0.1  # OCV(SoC) may wiggle where fuzzy rules overlap (a 2-3 rule fit of
+# a real cell dips 40-90 mV; the EKF reads the curve through its running maximum) but no
+# real curve falls by more
 MAX_CELL_OCV_SLOPE_V = 50.0  # per unit SoC: a cell's steepest knee (3.0 -> 3.4 V in 5 %) is ~8
 MAX_SOC_OF_OCV_DIP = 0.02  # SoC(OCV) may wiggle by this much, no more
 MAX_SOC_ROUND_TRIP = 0.1  # |SoC(OCV(s)) - s|: the paper's own pair is within 0.05
