@@ -232,6 +232,8 @@ def fit_battery(
                 f" (a full OCV of {per_cell:.2f} V per cell: was the test of a pack? say how "
                 "many cells it had in series)"
             )
+        if not hint and exc.location[-1:] in (("field ocv_of_soc",), ("field soc_of_ocv",)):
+            hint = f" (with {n_rules} fuzzy rules; more rules follow the curve closer)"
         raise InvalidInput(
             f"the fitted model is not physical, so the test cannot be used: {exc.message}{hint}",
             location=exc.location,

@@ -161,11 +161,14 @@ def test_nonsense_ocv_curves_are_refused(name: str, edit, field: str, message: s
 
 def test_the_builtin_and_fitted_curves_pass() -> None:
     """The bounds leave room for real curves: the paper's pack (its fuzzy OCV dips by 3 mV
-    per cell, its inverse is 0.05 off) and a real cell fitted with 2 to 8 rules."""
+    per cell, its inverse is 0.05 off) and a real cell fitted with 3 or 8 rules."""
     parse_battery(dump_battery(builtin_vehicle("paper-hexarotor").battery), source="paper")
-    for rules in (2, 3, 8):  # coarse fits dip 40-90 mV per cell where their rules overlap
+    for rules in (3, 8):  # a 3-rule fit dips 40 mV per cell where its rules overlap
         fitted = fit_battery(HPPC.read_bytes(), source=HPPC.name, n_rules=rules)
         parse_battery(dump_battery(fitted.battery), source=f"fitted, {rules} rules")
+    # two rules: its SoC(OCV) reads a rested 30 % pack as 49 %, which a verdict must not use
+    with pytest.raises(InvalidInput, match=r"does not invert.*with 2 fuzzy rules; more rules"):
+        fit_battery(HPPC.read_bytes(), source=HPPC.name, n_rules=2)
 
 
 def test_a_power_model_of_a_microwatt_is_refused() -> None:
