@@ -34,7 +34,6 @@ from __future__ import annotations
 import codecs
 import json
 import math
-import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Annotated, Any
@@ -122,14 +121,31 @@ def dumps(obj: Any, *, indent: int | None = 1) -> str:
     return json.dumps(json_safe(obj), indent=indent, allow_nan=False)
 
 
-_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
+_OPEN, _CLOSE = np.array([ord("["), ord("{")]), np.array([ord("]"), ord("}")])
 
 
 def json_depth(raw: bytes) -> int:
-    """Deepest nesting of ``[``/``{`` in JSON text (strings ignored), without recursion."""
-    stripped = _STRING.sub(b'""', raw)
-    a = np.frombuffer(stripped, dtype=np.uint8)
-    step = (a == ord("[")).astype(np.int32) + (a == ord("{")) - (a == ord("]")) - (a == ord("}"))
+    """Deepest nesting of ``[``/``{`` in JSON text (brackets inside strings ignored),
+    without recursion and without building anything: vectorised over the bytes.
+
+    A quote opens or closes a string unless an odd run of backslashes precedes it; a
+    bracket counts when an even number of such quotes precede it.
+    """
+    a = np.frombuffer(raw, dtype=np.uint8)
+    brackets = np.flatnonzero(np.isin(a, _OPEN) | np.isin(a, _CLOSE))
+    if brackets.size == 0:
+        return 0
+    quotes = np.flatnonzero(a == ord('"'))
+    if quotes.size:
+        backslash = a == ord("\\")
+        if backslash.any():
+            run = np.cumsum(backslash)  # backslashes so far; minus those before the run:
+            run -= np.maximum.accumulate(np.where(backslash, 0, run))
+            before = np.where(quotes > 0, run[np.maximum(quotes - 1, 0)], 0)
+            quotes = quotes[before % 2 == 0]  # escaped quotes do not delimit strings
+        outside = np.searchsorted(quotes, brackets) % 2 == 0
+        brackets = brackets[outside]
+    step = np.where(np.isin(a[brackets], _OPEN), 1, -1)
     return int(np.cumsum(step).max(initial=0))
 
 
@@ -177,12 +193,18 @@ def load_json_bytes(raw: bytes, *, source: str, max_bytes: int = MAX_DOCUMENT_BY
     text = decode_text(raw, source=source)
     if not text.strip():
         raise InvalidInput("the file is empty", location=(source,))
-    depth = json_depth(text.encode("utf-8"))
+    depth = json_depth(raw)
     if depth > MAX_JSON_DEPTH:
         raise InvalidInput(
             f"JSON nested {depth} levels deep; at most {MAX_JSON_DEPTH} are accepted",
             location=(source,),
         )
+    return parse_json_text(text, source=source)
+
+
+def parse_json_text(text: str, *, source: str) -> object:
+    """``json.loads`` with the project's rules (no NaN literals; errors located): for text
+    already decoded and depth-checked (:func:`load_json_bytes` does both first)."""
     try:
         return json.loads(text, parse_constant=_refuse_constant)
     except json.JSONDecodeError as exc:

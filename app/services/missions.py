@@ -19,7 +19,7 @@ from app.core.mission.parse import (
     parse_qgc_plan,
     parse_wpl,
 )
-from app.services.documents import MAX_JSON_DEPTH, decode_text, json_depth, load_json_bytes
+from app.services.documents import MAX_JSON_DEPTH, decode_text, json_depth, parse_json_text
 from app.services.errors import InvalidInput, PayloadTooLarge, located
 
 MAX_MISSION_BYTES = 64_000_000
@@ -108,14 +108,14 @@ def parse_mission(
             if n > max_items + 1:  # + the home row
                 raise _too_many(n, max_items, filename)
             return parse_wpl(body, filename)
-        encoded = body.encode("utf-8")
-        if json_depth(encoded) > MAX_JSON_DEPTH:
+        # decoded once and scanned once: the raw bytes' nesting is the text's
+        if json_depth(raw) > MAX_JSON_DEPTH:
             raise InvalidInput(
                 f"JSON nested deeper than {MAX_JSON_DEPTH} levels: not a mission",
                 location=(filename,),
             )
         try:
-            data = load_json_bytes(encoded, source=filename, max_bytes=max_bytes)
+            data = parse_json_text(body, source=filename)
         except InvalidInput as exc:
             raise InvalidInput(
                 exc.message.replace("not valid JSON", "not JSON", 1)
