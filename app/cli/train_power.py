@@ -71,6 +71,13 @@ def register(subparsers: Any) -> None:
         "v_v, v_h, v_h^2, plus e~_p for subsystem 2), or auto: the one with the lower "
         "held-out error (default)",
     )
+    p.add_argument(
+        "--payload-kg",
+        type=float,
+        default=None,
+        help="payload carried in every training flight, kg (default: what each log or, for "
+        "DJI M100 CSVs, the parameters.csv beside them says)",
+    )
     p.add_argument("--out", required=True, help="model JSON to write")
     p.add_argument("--no-progress", action="store_true", help="do not show progress")
     p.add_argument(
@@ -131,7 +138,7 @@ class Progress:
             self.bar = None
 
 
-def _log_inputs(args_logs: list[str]) -> list[Any]:
+def _log_inputs(args_logs: list[str], payload_kg: float | None = None) -> list[Any]:
     from pathlib import Path
 
     from app.cli import UserError
@@ -148,7 +155,7 @@ def _log_inputs(args_logs: list[str]) -> list[Any]:
         if not Path(path).is_file():
             raise UserError(f"{path}: no such file" if not Path(path).exists() else
                             f"{path}: not a file")  # fmt: skip
-        out.append(LogInput(arg, Path(path), start, end))
+        out.append(LogInput(arg, Path(path), start, end, payload_kg))
     return out
 
 
@@ -232,8 +239,10 @@ def run(args: argparse.Namespace) -> int:
     check_settings(settings)
     label = f"--out {args.out}"
     check_writable(args.out, label=label)  # before minutes of training
-    logs = _log_inputs(args.logs)
-    validation = _log_inputs(args.validation or [])
+    if args.payload_kg is not None and not (0.0 <= args.payload_kg <= 1000.0):
+        raise UserError(f"--payload-kg must be 0-1000 kg, got {args.payload_kg}")
+    logs = _log_inputs(args.logs, args.payload_kg)
+    validation = _log_inputs(args.validation or [], args.payload_kg)
     progress = None if args.no_progress else Progress(sys.stderr)
     started = time.perf_counter()
     try:

@@ -45,10 +45,11 @@ OPTIONAL_COLUMNS: tuple[str, ...] = (
     "v_e_mps",  # ground velocity, east
     "wind_n_mps",  # the autopilot's wind estimate: velocity of the air, north
     "wind_e_mps",  # and east (air moving east has wind_e_mps > 0)
+    "airspeed_mps",  # measured airspeed (an anemometer or pitot on the vehicle), >= 0
 )
 """Columns an importer adds when the log has them (absent otherwise, never NaN-filled):
-the ground velocity's components and the wind, so that a record says in what wind it was
-flown (:func:`wind_summary`)."""
+the ground velocity's components, the wind and a measured airspeed, so that a record says
+in what wind it was flown (:func:`wind_summary`)."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -50,6 +50,8 @@ class LogInput:
     data: bytes | Path
     start_s: float | None = None
     end_s: float | None = None
+    payload_kg: float | None = None
+    """The payload carried (kg); None: what the log (or the M100 ``parameters.csv``) says."""
 
 
 def _digest(data: bytes | Path) -> tuple[str, int]:
@@ -95,7 +97,9 @@ def load_log(
         item = LogInput(item[0], item[1])
     with _as_path(item) as path:
         try:
-            record = load_flight_log(path, require_current=require_current)
+            record = load_flight_log(
+                path, require_current=require_current, payload_kg=item.payload_kg
+            )
         except LogError as exc:
             msg = str(exc)
             for prefix in (f"{path}: ", f"{path.name}: "):
@@ -240,6 +244,7 @@ def train_power(
             "bytes": size,
             "sha256": sha,
             "window_s": [x.start_s, x.end_s],
+            "payload_kg": record.metadata.get("payload_kg"),
             # the model takes ground speed: the wind it was trained in is part of its scope
             "wind": None if wind is None else dataclasses.asdict(wind),
         }
