@@ -15,6 +15,7 @@ from app.api.uploads import read_upload
 from app.db import repositories as repo
 from app.services.evaluation import evaluate
 from app.services.missions import parse_mission
+from app.services.plan_from_log import plan_from_log
 
 router = APIRouter(prefix="/api/missions", tags=["missions"])
 
@@ -45,6 +46,42 @@ async def upload_mission(
     row = repo.create_mission(
         session, filename=filename, content=content, mission=mission, name=name
     )
+    session.commit()
+    return MissionDetail.model_validate(row)
+
+
+@router.post(
+    "/from-log",
+    response_model=MissionDetail,
+    status_code=status.HTTP_201_CREATED,
+    summary="A mission from a recorded flight: turning points, altitudes, speeds of its track",
+)
+async def mission_from_log(
+    session: SessionDep,
+    settings: SettingsDep,
+    file: Annotated[
+        UploadFile,
+        File(description="a flight log: PX4 .ulg, ArduPilot .bin/.log, record CSV, DJI M100 CSV"),
+    ],
+    name: Annotated[str | None, Form(min_length=1, max_length=255)] = None,
+    tolerance_m: Annotated[
+        float, Form(gt=0, le=1000, allow_inf_nan=False, description="RDP tolerance, m")
+    ] = 5.0,
+    speed_mps: Annotated[
+        float | None,
+        Form(gt=0, le=100, allow_inf_nan=False, description="ground speed of every leg, m/s"),
+    ] = None,
+) -> MissionDetail:
+    filename, content = await read_upload(
+        file, default_name="flight-log", limit=settings.upload_limit_bytes
+    )
+    result = await run_in_threadpool(
+        plan_from_log, filename, content, tolerance_m=tolerance_m, speed_mps=speed_mps
+    )
+    row = repo.create_mission(
+        session, filename=result.filename, content=result.plan_bytes, mission=result.mission,
+        name=name,
+    )  # fmt: skip
     session.commit()
     return MissionDetail.model_validate(row)
 

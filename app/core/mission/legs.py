@@ -8,7 +8,8 @@ within its horizontal and vertical speed limits, then holds for ``hold_s``.
 How commands become legs (PX4 multicopter behaviour, which ArduPilot Copter matches
 closely enough for energy):
 
-* TAKEOFF (22): vertical climb at ``takeoff_speed_mps`` to ``max(item alt,
+* TAKEOFF (22): vertical climb at ``takeoff_speed_mps`` (or at the climb speed a
+  DO_CHANGE_SPEED type 2 set before it: the plan's own rate) to ``max(item alt,
   MIS_TAKEOFF_ALT)`` above the current position, then a waypoint leg to the item's
   position if it is farther than the acceptance radius. A mission that starts in the air
   with a waypoint gets the same implicit vertical takeoff to that waypoint's altitude
@@ -144,6 +145,7 @@ class _State:
     speed: float
     climb: float
     descent: float
+    climb_set: bool = False
 
 
 def plan_legs(mission: Mission, nav: NavigationLimits) -> tuple[Leg, ...]:
@@ -224,7 +226,7 @@ def plan_legs(mission: Mission, nav: NavigationLimits) -> tuple[Leg, ...]:
             st.lon,
             max(alt, nav.takeoff_alt_m),
             item,
-            climb=nav.takeoff_speed_mps,
+            climb=st.climb if st.climb_set else nav.takeoff_speed_mps,
         )
         st.airborne = True
 
@@ -303,6 +305,7 @@ def _change_speed(
         st.speed = default if value <= 0 else min(value, nav.max_horizontal_speed_mps)
     elif k == 2:
         st.climb = nav.climb_speed_mps if value <= 0 else value
+        st.climb_set = value > 0
     elif k == 3:
         st.descent = nav.descent_speed_mps if value <= 0 else value
 
