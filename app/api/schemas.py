@@ -244,6 +244,13 @@ class EvaluationCreate(Request):
         description="forecast mean wind, m/s: checked against the power model's training "
         "flights (a warning when it has not seen such wind); not an input to E_R",
     )
+    payload_kg: float | None = Field(
+        default=None,
+        ge=0,
+        le=1000,
+        description="payload carried, kg: an input of a power model trained with a vehicle "
+        "mass (a warning and a wider band outside its trained payloads)",
+    )
 
     @model_validator(mode="after")
     def _one_charge(self) -> EvaluationCreate:

@@ -19,6 +19,7 @@ FLAGS = {
     "rested_voltage_v": "--rested-voltage",
     "extra_hover_s": "--extra-hover-s",
     "wind_mps": "--wind-mps",
+    "payload_kg": "--payload-kg",
 }
 
 
@@ -64,6 +65,14 @@ def register(subparsers: Any) -> None:
         help="forecast mean wind, m/s: checked against the power model's training flights "
         "(a warning when it has not seen such wind; it does not change E_R)",
     )
+    p.add_argument(
+        "--payload-kg",
+        type=float,
+        default=None,
+        metavar="KG",
+        help="payload carried, kg: an input of a power model trained with --mass-kg "
+        "(flagged, with a wider band, outside the payloads it was trained on)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.add_argument(
         "--plot",
@@ -89,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
         rested_voltage_v=args.rested_voltage,
         extra_hover_s=args.extra_hover_s,
         wind_mps=args.wind_mps,
+        payload_kg=args.payload_kg,
     )
     if args.plot:
         plot_evaluation(report.evaluation, args.plot, vehicle_name=vehicle.name)

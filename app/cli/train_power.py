@@ -24,6 +24,7 @@ FLAGS = {
     "maf_window": "--maf-window",
     "e_p_lead_s": "--e-p-lead-s",
     "workers": "--workers",
+    "mass_kg": "--mass-kg",
 }
 
 
@@ -77,6 +78,14 @@ def register(subparsers: Any) -> None:
         default=None,
         help="payload carried in every training flight, kg (default: what each log or, for "
         "DJI M100 CSVs, the parameters.csv beside them says)",
+    )
+    p.add_argument(
+        "--mass-kg",
+        type=float,
+        default=None,
+        help="the vehicle's take-off mass without payload, kg: the model then takes the "
+        "payload as an input (power ~ ((m + payload) / m)^1.5, trained on the empty "
+        "vehicle's power); every log must say its payload",
     )
     p.add_argument("--out", required=True, help="model JSON to write")
     p.add_argument("--no-progress", action="store_true", help="do not show progress")
@@ -248,7 +257,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         report = train_power(
             logs, settings=settings, progress=progress, validation_logs=validation,
-            seed=args.seed,
+            seed=args.seed, vehicle_mass_kg=args.mass_kg,
         )  # fmt: skip
     finally:
         if progress is not None:
@@ -279,6 +288,12 @@ def run(args: argparse.Namespace) -> int:
             f"max {s1['max_abs_error_w']:.2f} W"
         )
     lines += _baseline_lines(model.training["baselines"])
+    if model.mass is not None:
+        trained = ", ".join(f"{p:g}" for p in model.mass.trained_payloads_kg)
+        lines.append(
+            f"mass: trained on the empty vehicle's power ({model.mass.vehicle_mass_kg:g} kg, "
+            f"payloads {trained} kg); predicts x ((m + payload) / m)^{model.mass.exponent:g}"
+        )
     lines += _wind_lines(model)
     lines.append(f"trained in {time.perf_counter() - started:.1f} s; wrote {args.out}")
     emit("\n".join(lines))

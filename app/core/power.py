@@ -11,11 +11,20 @@ membership of an input is Eq. (5) for the stored centres and exponent, and the o
 Eq. (2) (memberships sum to one).
 
 Velocities are NED: ``v_v_mps`` is positive DOWN; climbing has ``v_v_mps < 0``.
+
+Beyond the paper, the vehicle's mass (:class:`MassModel`): the subsystems are trained on
+the power normalised to the empty vehicle, ``P / f(payload)``, and predict
+``f(payload) x subsystem(v, e_p / f)``, with ``f = ((m_0 + payload) / m_0)^1.5``. Momentum
+theory gives the induced power at hover ``P_ind = (m g)^1.5 / sqrt(2 rho A)``, and a
+fixed-pitch rotor's profile power grows with thrust the same way (``T ~ Omega^2``,
+``P_0 ~ Omega^3``), so the rotor power scales as ``m^1.5``; the avionics do not, and in fast
+forward flight the parasitic power does not depend on the mass, which makes the form a
+little pessimistic for heavier payloads than trained.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -142,6 +151,81 @@ def moving_average(e_p_w: ArrayLike, window: int) -> FloatArray:
     return (c[k] - c[lo]) / (k - lo)
 
 
+MASS_EXPONENT = 1.5
+"""Power ~ mass^1.5 at hover (momentum theory; fixed-pitch rotor profile power alike)."""
+MASS_EXPONENT_RANGE = (1.0, 2.0)
+"""Physical bounds of the exponent beyond the trained payloads: 1 (power proportional to
+weight) to 2 (induced power in fast forward flight, ~ T^2 / (2 rho A V)); half their spread
+widens the band of a payload outside the trained ones."""
+
+
+@dataclass(frozen=True)
+class MassModel:
+    """How the power scales with the payload (see the module docstring).
+
+    Attributes
+    ----------
+    vehicle_mass_kg : float
+        Take-off mass without payload, m_0 (kg).
+    trained_payloads_kg : tuple of float
+        Payloads of the training flights (kg).
+    exponent : float
+    """
+
+    vehicle_mass_kg: float
+    trained_payloads_kg: tuple[float, ...] = ()
+    exponent: float = MASS_EXPONENT
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.vehicle_mass_kg) and self.vehicle_mass_kg > 0):
+            raise ValueError(f"vehicle mass must be > 0 kg, got {self.vehicle_mass_kg!r}")
+        if not (np.isfinite(self.exponent) and self.exponent > 0):
+            raise ValueError(f"mass exponent must be > 0, got {self.exponent!r}")
+        payloads = tuple(sorted({float(p) for p in self.trained_payloads_kg}))
+        if any(not (np.isfinite(p) and p >= 0) for p in payloads):
+            raise ValueError(f"trained payloads must be >= 0 kg, got {payloads}")
+        object.__setattr__(self, "trained_payloads_kg", payloads)
+
+    def factor(self, payload_kg: float, exponent: float | None = None) -> float:
+        """``((m_0 + payload) / m_0)^k``: the power at that payload over the empty vehicle's."""
+        k = self.exponent if exponent is None else exponent
+        return float(((self.vehicle_mass_kg + payload_kg) / self.vehicle_mass_kg) ** k)
+
+    def outside_kg(self, payload_kg: float) -> float:
+        """How far ``payload_kg`` lies outside the trained payloads (0 inside or at them)."""
+        if not self.trained_payloads_kg:
+            return float(payload_kg)
+        lo, hi = self.trained_payloads_kg[0], self.trained_payloads_kg[-1]
+        return float(max(lo - payload_kg, payload_kg - hi, 0.0))
+
+    def extrapolation_share(self, payload_kg: float) -> float:
+        """Half the spread of the power ratio to the nearest trained payload over the
+        exponent's physical range (:data:`MASS_EXPONENT_RANGE`); 0 inside the trained ones."""
+        if self.outside_kg(payload_kg) <= 0.0:
+            return 0.0
+        trained = self.trained_payloads_kg or (0.0,)
+        nearest = min(trained, key=lambda p: abs(p - payload_kg))
+        ratio = (self.vehicle_mass_kg + payload_kg) / (self.vehicle_mass_kg + nearest)
+        lo, hi = (ratio**k for k in MASS_EXPONENT_RANGE)
+        return float(abs(hi - lo) / 2.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "form": "P = ((m0 + payload) / m0)^exponent x P_empty",
+            "vehicle_mass_kg": float(self.vehicle_mass_kg),
+            "exponent": float(self.exponent),
+            "trained_payloads_kg": list(self.trained_payloads_kg),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> MassModel:
+        return cls(
+            vehicle_mass_kg=float(data["vehicle_mass_kg"]),
+            trained_payloads_kg=tuple(float(p) for p in data.get("trained_payloads_kg", ())),
+            exponent=float(data.get("exponent", MASS_EXPONENT)),
+        )
+
+
 @dataclass(frozen=True, eq=False)
 class PowerModel:
     """The two cascaded subsystems and what is known about their accuracy.
@@ -163,6 +247,11 @@ class PowerModel:
         Empty for a published model with no data.
     training : dict
         How it was trained (PSO settings, seed, chosen M and m, costs, timings, data).
+    mass : MassModel, optional
+        The subsystems predict the empty vehicle's power, scaled by ``mass.factor``; None:
+        they predict the power of the flights they were trained on, whatever they carried.
+    payload_kg : float
+        The payload the predictions are for (:meth:`for_payload`; not stored).
     """
 
     subsystem1: FuzzySubsystem
@@ -171,17 +260,41 @@ class PowerModel:
     sample_period_s: float = 0.1
     validation: dict[str, Any] = field(default_factory=dict)
     training: dict[str, Any] = field(default_factory=dict)
+    mass: MassModel | None = None
+    payload_kg: float = 0.0
+
+    @property
+    def mass_factor(self) -> float:
+        """Power at :attr:`payload_kg` over the subsystems' own (1 without a mass model)."""
+        return 1.0 if self.mass is None else self.mass.factor(self.payload_kg)
+
+    def for_payload(self, payload_kg: float) -> PowerModel:
+        """The same model predicting for ``payload_kg`` (kg, >= 0)."""
+        if not (np.isfinite(payload_kg) and payload_kg >= 0):
+            raise ValueError(f"payload must be >= 0 kg, got {payload_kg!r}")
+        return replace(self, payload_kg=float(payload_kg))
 
     def power_now_w(self, v_v_mps: ArrayLike, v_h_mps: ArrayLike) -> FloatArray:
         """Subsystem 1, Eq. (13): power for the present velocities, shape (N,)."""
-        return self.subsystem1.predict(input_matrix(self.subsystem1.inputs, v_v_mps, v_h_mps))
+        p = self.subsystem1.predict(input_matrix(self.subsystem1.inputs, v_v_mps, v_h_mps))
+        f = self.mass_factor
+        return p if f == 1.0 else p * f
 
     def power_ahead_w(
         self, v_v_mps: ArrayLike, v_h_mps: ArrayLike, e_p_w: ArrayLike = 0.0
     ) -> FloatArray:
-        """Subsystem 2, Eq. (16): power of future segments given the smoothed error."""
-        return self.subsystem2.predict(
-            input_matrix(self.subsystem2.inputs, v_v_mps, v_h_mps, e_p_w)
+        """Subsystem 2, Eq. (16): power of future segments given the smoothed error.
+
+        With a mass model the error is brought to the empty vehicle's scale (``e_p / f``)
+        and the output back to the payload's (``x f``)."""
+        f = self.mass_factor
+        if f == 1.0:
+            return self.subsystem2.predict(
+                input_matrix(self.subsystem2.inputs, v_v_mps, v_h_mps, e_p_w)
+            )
+        e = np.asarray(e_p_w, dtype=float) / f
+        return f * self.subsystem2.predict(
+            input_matrix(self.subsystem2.inputs, v_v_mps, v_h_mps, e)
         )
 
     def energy_required_j(
@@ -201,7 +314,7 @@ class PowerModel:
         return float(np.sum(self.power_ahead_w(v_v_mps, v_h_mps, e_p_w) * t))
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "kind": "flightmargin.power_model/1",
             "subsystem1": self.subsystem1.to_dict(),
             "subsystem2": self.subsystem2.to_dict(),
@@ -210,9 +323,13 @@ class PowerModel:
             "validation": self.validation,
             "training": self.training,
         }
+        if self.mass is not None:
+            out["mass_model"] = self.mass.to_dict()
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PowerModel:
+        mass = data.get("mass_model")
         return cls(
             subsystem1=FuzzySubsystem.from_dict(data["subsystem1"]),
             subsystem2=FuzzySubsystem.from_dict(data["subsystem2"]),
@@ -220,6 +337,7 @@ class PowerModel:
             sample_period_s=float(data.get("sample_period_s", 0.1)),
             validation=dict(data.get("validation", {})),
             training=dict(data.get("training", {})),
+            mass=None if mass is None else MassModel.from_dict(mass),
         )
 
 

@@ -45,7 +45,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from app.core.battery.model import BatteryModel, EcmParameters, ResistanceScale
 from app.core.fuzzy import TrapezoidTS
 from app.core.margin import MarginSettings
-from app.core.power import FuzzySubsystem, PowerModel
+from app.core.power import FuzzySubsystem, MassModel, PowerModel
 from app.core.serial import json_safe
 from app.core.vehicle import NavigationLimits, VehicleProfile
 from app.services.errors import InvalidInput, PayloadTooLarge
@@ -277,6 +277,15 @@ class PowerValidationDoc(BaseModel):
     window_mean_error: WindowErrorDoc | None = None
 
 
+class MassModelDoc(_Doc):
+    form: str | None = None
+    vehicle_mass_kg: Annotated[float, Field(gt=0, le=100_000, allow_inf_nan=False)]
+    exponent: Annotated[float, Field(gt=0, le=5.0, allow_inf_nan=False)] = 1.5
+    trained_payloads_kg: list[Annotated[float, Field(ge=0, le=100_000, allow_inf_nan=False)]] = (
+        Field(default_factory=list, max_length=10_000)
+    )
+
+
 class PowerModelDoc(_Doc):
     kind: str | None = None
     version: int | None = None
@@ -286,6 +295,8 @@ class PowerModelDoc(_Doc):
     sample_period_s: Annotated[float, Field(gt=0, le=60.0, allow_inf_nan=False)] = 0.1
     validation: PowerValidationDoc = Field(default_factory=PowerValidationDoc)
     training: dict[str, Any] = Field(default_factory=dict)
+    mass_model: MassModelDoc | None = None
+    """Absent in documents written before the mass model (they load as before: no mass)."""
 
 
 class MarginDoc(_Doc):
@@ -680,6 +691,13 @@ def _power_model_from_doc(doc: PowerModelDoc, *, source: str, prefix: str = "") 
         sample_period_s=doc.sample_period_s,
         validation=doc.validation.model_dump(exclude_none=True),
         training=dict(doc.training),
+        mass=None
+        if doc.mass_model is None
+        else MassModel(
+            vehicle_mass_kg=doc.mass_model.vehicle_mass_kg,
+            trained_payloads_kg=tuple(doc.mass_model.trained_payloads_kg),
+            exponent=doc.mass_model.exponent,
+        ),
     )
     check_power_model(model, source=source, prefix=prefix)
     return model

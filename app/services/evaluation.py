@@ -138,6 +138,8 @@ class EvaluationReport:
     wind_mps : float or None
         The forecast mean wind the operator gave (m/s), checked against the training
         flights' (:class:`TrainingWind`); it does not enter E_R or t_m.
+    payload_kg : float or None
+        The payload the operator gave (kg): an input of a power model with a mass model.
     """
 
     evaluation: MissionEvaluation
@@ -147,6 +149,7 @@ class EvaluationReport:
     rested_voltage_v: float | None
     extra_hover_s: float
     wind_mps: float | None = None
+    payload_kg: float | None = None
 
     @property
     def feasible(self) -> bool:
@@ -190,6 +193,12 @@ class EvaluationReport:
                 "rested_voltage_v": self.rested_voltage_v,
                 "extra_hover_s": self.extra_hover_s,
                 "wind_mps": self.wind_mps,
+                "payload_kg": self.payload_kg,
+                "training_payloads_kg": (
+                    None
+                    if self.vehicle.power_model.mass is None
+                    else list(self.vehicle.power_model.mass.trained_payloads_kg)
+                ),
                 "training_wind_mps": (
                     None if trained.low_mps is None else [trained.low_mps, trained.high_mps]
                 ),
@@ -232,6 +241,7 @@ def evaluate(
     rested_voltage_v: float | None = None,
     extra_hover_s: float = 0.0,
     wind_mps: float | None = None,
+    payload_kg: float | None = None,
 ) -> EvaluationReport:
     """Is there enough battery for ``mission`` on ``vehicle``?
 
@@ -252,6 +262,12 @@ def evaluate(
         The forecast mean wind, m/s. The power model takes ground speed, so it is not an
         input to E_R; the report warns when it lies outside the winds of the power model's
         training flights (:func:`wind_warning`).
+    payload_kg : float in [0, 1000], optional
+        The payload carried (kg). With a power model that has a mass model
+        (``train-power --mass-kg``) it scales the power by ``((m + payload) / m)^1.5``; a
+        payload outside the trained ones is flagged and widens the E_R band
+        (:meth:`app.core.power.MassModel.extrapolation_share`). Without a mass model the
+        model predicts the power of its training flights, and a warning says so.
 
     Raises
     ------
@@ -281,6 +297,11 @@ def evaluate(
     if wind_mps is not None:
         _check_range(wind_mps, "wind_mps", "wind", units="m/s", unit="m/s",
                      high=MAX_WIND_MPS, note=" (a mean wind speed)")  # fmt: skip
+    payload_notes: list[str] = []
+    if payload_kg is not None:
+        _check_range(payload_kg, "payload_kg", "payload", units="kg", unit="kg",
+                     high=MAX_PAYLOAD_KG, note="")  # fmt: skip
+        vehicle, payload_notes = _with_payload(vehicle, float(payload_kg))
     try:
         legs = plan_legs(mission, vehicle.navigation)
         if legs and extra_hover_s > 0:
@@ -325,6 +346,8 @@ def evaluate(
         warning = wind_warning(float(wind_mps), training_wind(vehicle.power_model))
         if warning is not None:
             ev = dataclasses.replace(ev, warnings=(*ev.warnings, warning))
+    if payload_notes:
+        ev = dataclasses.replace(ev, warnings=(*ev.warnings, *payload_notes))
     return EvaluationReport(
         evaluation=ev,
         vehicle=vehicle,
@@ -333,4 +356,30 @@ def evaluate(
         rested_voltage_v=None if rested_voltage_v is None else float(rested_voltage_v),
         extra_hover_s=float(extra_hover_s),
         wind_mps=None if wind_mps is None else float(wind_mps),
+        payload_kg=None if payload_kg is None else float(payload_kg),
     )
+
+
+MAX_PAYLOAD_KG = 1000.0
+
+
+def _with_payload(vehicle: VehicleProfile, payload_kg: float) -> tuple[VehicleProfile, list[str]]:
+    """The vehicle with its power model predicting for ``payload_kg``, and what to say."""
+    model = vehicle.power_model
+    if model.mass is None:
+        return vehicle, [
+            f"payload {payload_kg:g} kg given, but the power model takes no payload (trained "
+            "without train-power --mass-kg): it predicts the power of its training flights, "
+            "whatever they carried"
+        ]
+    notes = []
+    outside = model.mass.outside_kg(payload_kg)
+    if outside > 0:
+        trained = ", ".join(f"{p:g}" for p in model.mass.trained_payloads_kg)
+        share = model.mass.extrapolation_share(payload_kg)
+        notes.append(
+            f"payload {payload_kg:g} kg is {outside:g} kg outside the payloads the power "
+            f"model was trained on ({trained} kg): the mass law extrapolates, and the E_R band "
+            f"is widened by +/-{share:.1%} of the power (mass exponent 1 to 2)"
+        )
+    return dataclasses.replace(vehicle, power_model=model.for_payload(payload_kg)), notes

@@ -24,7 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from app.core.power import PowerModel
+from app.core.power import MassModel, PowerModel
+from app.core.power_samples import PowerSamples
 from app.core.power_training import TrainingSettings, train_power_model
 from app.core.record import FlightRecord, wind_summary
 from app.logs import LogError
@@ -180,6 +181,47 @@ class TrainingReport:
         )
 
 
+def _payloads(records: Sequence[FlightRecord], items: Sequence[LogInput]) -> list[float | None]:
+    out: list[float | None] = []
+    for r in records:
+        p = r.metadata.get("payload_kg")
+        out.append(None if p is None else float(p))
+    return out
+
+
+def normalise_to_empty(
+    samples: PowerSamples, payloads: Sequence[float], mass: MassModel, first_log_id: int = 0
+) -> PowerSamples:
+    """The samples' power divided by the mass factor of their flight's payload."""
+    factors = np.array([mass.factor(p) for p in payloads])
+    f = factors[samples.log_id - first_log_id]
+    return dataclasses.replace(samples, power_w=samples.power_w / f)
+
+
+def _mass_model(
+    vehicle_mass_kg: float | None,
+    payloads: list[float | None],
+    items: Sequence[LogInput],
+) -> MassModel | None:
+    if vehicle_mass_kg is None:
+        return None
+    if not (math.isfinite(vehicle_mass_kg) and 0 < vehicle_mass_kg <= 100_000):
+        raise InvalidInput(
+            f"must be a mass in (0, 100000] kg, got {vehicle_mass_kg!r}", location=("mass_kg",)
+        )
+    missing = [x.name for x, p in zip(items, payloads, strict=True) if p is None]
+    if missing:
+        raise InvalidInput(
+            "the vehicle mass is given but this log does not say its payload: give the "
+            "payload (train-power --payload-kg, or a parameters.csv beside an M100 CSV)",
+            location=(missing[0],),
+        )
+    return MassModel(
+        vehicle_mass_kg=float(vehicle_mass_kg),
+        trained_payloads_kg=tuple(float(p) for p in payloads if p is not None),
+    )
+
+
 def train_power(
     logs: Sequence[LogInput | tuple[str, bytes | Path]],
     *,
@@ -187,6 +229,7 @@ def train_power(
     progress: Callable[..., None] | None = None,
     validation_logs: Sequence[LogInput | tuple[str, bytes | Path]] = (),
     seed: int = 0,
+    vehicle_mass_kg: float | None = None,
 ) -> TrainingReport:
     """Train the power model on ``logs``.
 
@@ -202,6 +245,11 @@ def train_power(
         (:func:`app.core.power_samples.flight_folds`).
     seed : int
         Seed of the ``numpy`` generator: the same seed and logs give the same model.
+    vehicle_mass_kg : float, optional
+        Take-off mass without payload (kg). With it, every log must say its payload
+        (``metadata["payload_kg"]``) and the model takes the payload as an input
+        (:class:`app.core.power.MassModel`: trained on the power normalised to the empty
+        vehicle, predicting ``((m_0 + payload) / m_0)^1.5`` times it).
 
     Raises
     ------
@@ -217,6 +265,9 @@ def train_power(
     vitems = [x if isinstance(x, LogInput) else LogInput(x[0], x[1]) for x in validation_logs]
     records = [load_log(x) for x in items]
     vrecords = [load_log(x) for x in vitems]
+    payloads = _payloads(records, items)
+    vpayloads = _payloads(vrecords, vitems)
+    mass = _mass_model(vehicle_mass_kg, payloads + vpayloads, [*items, *vitems])
     try:
         samples, selections = power_samples(records)
         validation = None
@@ -225,6 +276,13 @@ def train_power(
             selections = [*selections, *vsel]
     except ValueError as exc:
         raise InvalidInput(str(exc), location=("logs",)) from None
+    if mass is not None:
+        # trained on the empty vehicle's power: each flight's by its payload's factor
+        samples = normalise_to_empty(samples, [p or 0.0 for p in payloads], mass)
+        if validation is not None:
+            validation = normalise_to_empty(
+                validation, [p or 0.0 for p in vpayloads], mass, first_log_id=10_000
+            )
     started = time.perf_counter()
     try:
         model = train_power_model(
@@ -269,7 +327,7 @@ def train_power(
     training["seed"] = seed
     training["selection_rule"] = SELECTION_RULE
     training["provenance"] = provenance
-    model = dataclasses.replace(model, training=json_safe(training))
+    model = dataclasses.replace(model, training=json_safe(training), mass=mass)
     return TrainingReport(
         model=model,
         selections=tuple(selections),

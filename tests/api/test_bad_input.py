@@ -291,6 +291,8 @@ BAD_EVALUATIONS: list[tuple[str, dict[str, Any], str]] = [
     ("negative wind", {"soc0": 1.0, "wind_mps": -1.0}, "wind_mps"),
     ("a wind of 100 m/s", {"soc0": 1.0, "wind_mps": 100.0}, "wind_mps"),
     ("wind as a string", {"soc0": 1.0, "wind_mps": "calm"}, "wind_mps"),
+    ("negative payload", {"soc0": 1.0, "payload_kg": -0.5}, "payload_kg"),
+    ("a payload of 2 t", {"soc0": 1.0, "payload_kg": 2000.0}, "payload_kg"),
     ("soc0 as a string", {"soc0": "full"}, "soc0"),
 ]
 

@@ -213,3 +213,9 @@ def test_rested_voltage_and_extra_hover(client: TestClient, builtin_vehicle_id: 
     assert w["energy_required_j"] == full["energy_required_j"]  # not an input to E_R
     assert any("forecast wind 12.0 m/s" in x for x in w["warnings"])
     assert client.get(f"/api/evaluations/{w['id']}").json()["wind_mps"] == 12.0
+    # a payload is taken and stored; the built-in model has no mass model and says so
+    loaded = client.post(url, json={"vehicle_id": builtin_vehicle_id, "soc0": 1.0,
+                                    "payload_kg": 0.4})  # fmt: skip
+    assert loaded.status_code == 201, loaded.text
+    assert loaded.json()["payload_kg"] == 0.4
+    assert any("takes no payload" in x for x in loaded.json()["warnings"])

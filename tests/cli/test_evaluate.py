@@ -108,6 +108,16 @@ def test_a_forecast_wind_is_checked_against_the_training_flights(
     assert report["wind_mps"] == 8.0 and report["training_wind_mps"] is None
 
 
+def test_a_payload_is_taken_and_checked(capsys: pytest.CaptureFixture[str]) -> None:
+    # the published paper model has no mass model: the payload is said not to be an input
+    assert main(["evaluate", BOX, "--payload-kg", "0.5", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["payload_kg"] == 0.5 and report["training_payloads_kg"] is None
+    assert any("takes no payload" in w for w in report["warnings"])
+    assert main(["evaluate", BOX, "--payload-kg", "-1"]) == 2
+    assert "--payload-kg payload must be 0-1000 kg" in capsys.readouterr().err
+
+
 def test_vehicle_profile_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     profile = tmp_path / "v.json"
     profile.write_text(json.dumps(load_vehicle("paper-hexarotor").to_dict()))

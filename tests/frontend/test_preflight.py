@@ -23,7 +23,12 @@ PYRAMIDS = MISSIONS / "ardupilot__mission_pyramids.plan"
 
 
 def _evaluate_in_page(
-    page, mission: Path, *, soc_pct: float | None = None, wind_mps: float | None = None
+    page,
+    mission: Path,
+    *,
+    soc_pct: float | None = None,
+    wind_mps: float | None = None,
+    payload_kg: float | None = None,
 ) -> dict:
     page.goto("/#/preflight")
     page.wait_for_selector("#pf-vehicle option", state="attached")
@@ -33,6 +38,8 @@ def _evaluate_in_page(
         page.fill("#pf-soc0", str(soc_pct))
     if wind_mps is not None:
         page.fill("#pf-wind", str(wind_mps))
+    if payload_kg is not None:
+        page.fill("#pf-payload", str(payload_kg))
     with page.expect_response(
         lambda r: r.request.method == "POST" and r.url.endswith("/evaluations")
     ) as answer:
@@ -71,6 +78,19 @@ def test_a_forecast_wind_is_sent_shown_and_checked(page, server):
     assert posts == []
     assert page.eval_on_selector("#pf-wind", "e => e.validity.rangeOverflow") is True
     assert page.eval_on_selector("#pf-wind", "e => e.validationMessage") != ""
+
+
+@pytest.mark.slow
+def test_a_payload_is_sent_shown_and_said_to_be_ignored_by_a_model_without_mass(page, server):
+    report = _evaluate_in_page(page, PYRAMIDS, payload_kg=0.5)
+    assert answer_payload(report) == 0.5
+    assert page.inner_text("#pf-payload-fig .v") == "0.50 kg"
+    assert page.inner_text("#pf-payload-fig .b") == "the power model takes no payload"
+    assert "the power model takes no payload" in page.inner_text("#pf-result")
+
+
+def answer_payload(report: dict) -> float:
+    return float(report["payload_kg"])
 
 
 @pytest.mark.slow

@@ -147,6 +147,7 @@ def create_evaluation(
         rested_voltage_v=body.rested_voltage_v,
         extra_hover_s=body.extra_hover_s,
         wind_mps=body.wind_mps,
+        payload_kg=body.payload_kg,
     )
     row = repo.create_evaluation(
         session,

@@ -282,13 +282,37 @@ def power_band_w(
                 f"no validation data in the power model: +/- {DEFAULT_RELATIVE_POWER_ERROR:.0%} "
                 "of the mean power (paper's worst reported error 2 % of mission time, widened)"
             )
-            return -d, d, how
+            return _with_payload_band(vehicle, -d / vehicle.power_model.mass_factor,
+                                      d / vehicle.power_model.mass_factor, how,
+                                      mean_power_w)  # fmt: skip
         r_t = float(sigma)
         how = (
             f"validation residuals (n={n}): bias {bias:+.1f} W, std {r_t:.1f} W, "
             f"offset bias +/- {BAND_K} std held over the whole mission"
         )
-    return min(0.0, bias - BAND_K * r_t), max(0.0, bias + BAND_K * r_t), how
+    lo, hi = min(0.0, bias - BAND_K * r_t), max(0.0, bias + BAND_K * r_t)
+    return _with_payload_band(vehicle, lo, hi, how, mean_power_w)
+
+
+def _with_payload_band(
+    vehicle: VehicleProfile, lo_w: float, hi_w: float, how: str, mean_power_w: float
+) -> tuple[float, float, str]:
+    """A mass model's validation is on the empty vehicle's power: scaled to the payload's;
+    a payload outside the trained ones widens the band by the mass law's uncertainty."""
+    model = vehicle.power_model
+    if model.mass is None:
+        return lo_w, hi_w, how
+    f = model.mass_factor
+    lo_w, hi_w = lo_w * f, hi_w * f
+    share = model.mass.extrapolation_share(model.payload_kg)
+    if share > 0:
+        extra = share * mean_power_w
+        lo_w, hi_w = lo_w - extra, hi_w + extra
+        how += (
+            f"; payload {model.payload_kg:g} kg outside the trained payloads: "
+            f"+/- {extra:.1f} W ({share:.1%}, mass exponent 1 to 2)"
+        )
+    return lo_w, hi_w, how
 
 
 def _time_band(vehicle: VehicleProfile) -> tuple[float, float, str]:

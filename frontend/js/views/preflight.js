@@ -3,7 +3,7 @@
 // of no return on the map, and energy and SoC at every waypoint (table and charts).
 //
 // API: GET /api/vehicles, GET /api/missions, POST /api/missions (multipart `file`),
-// POST /api/missions/{id}/evaluations {"vehicle_id", "soc0" | "rested_voltage_v", "extra_hover_s", "wind_mps"}.
+// POST /api/missions/{id}/evaluations {"vehicle_id", "soc0" | "rested_voltage_v", "extra_hover_s", "wind_mps", "payload_kg"}.
 
 import * as api from "../api.js";
 import { showError } from "../errors.js";
@@ -32,6 +32,8 @@ export async function mount(el) {
           <input type="number" id="pf-hover" min="0" step="1" value="0" style="width:6em"><span class="unit">s</span></div>
         <div class="field"><label for="pf-wind" title="checked against the winds the power model was trained in">Forecast wind (optional)</label>
           <input type="number" id="pf-wind" min="0" max="60" step="0.1" style="width:6em"><span class="unit">m/s</span></div>
+        <div class="field"><label for="pf-payload" title="an input of a power model trained with the vehicle's mass; flagged outside the payloads it was trained on">Payload (optional)</label>
+          <input type="number" id="pf-payload" min="0" max="1000" step="0.01" style="width:6em"><span class="unit">kg</span></div>
         <button class="primary" type="submit" id="pf-submit">Evaluate</button>
       </div>
     </form>
@@ -100,6 +102,7 @@ export async function mount(el) {
         voltage: parseFloat($("#pf-volt").value),
         hoverS: parseFloat($("#pf-hover").value),
         wind: $("#pf-wind").value,
+        payload: $("#pf-payload").value,
       });
       renderReport($("#pf-result"), report);
       history();
@@ -114,7 +117,7 @@ export async function mount(el) {
   return () => {};
 }
 
-async function evaluate({ file, missionId, vehicleId, mode, socPct, voltage, hoverS, wind }) {
+async function evaluate({ file, missionId, vehicleId, mode, socPct, voltage, hoverS, wind, payload }) {
   if (!vehicleId) throw new Error("pick a vehicle (none is defined: add one on the Profiles page)");
   let id = missionId;
   if (file) {
@@ -132,6 +135,7 @@ async function evaluate({ file, missionId, vehicleId, mode, socPct, voltage, hov
   // a number field's value is "" (empty, or not a number: "not given") or a valid number,
   // which is sent whatever its range; the server refuses one outside 0-60 m/s
   if (wind !== "") body.wind_mps = Number(wind);
+  if (payload !== undefined && payload !== "") body.payload_kg = Number(payload);
   return api.post(`/api/missions/${encodeURIComponent(id)}/evaluations`, { json: body });
 }
 
@@ -170,6 +174,7 @@ export function renderReport(out, r) {
       ${fig("Mean power P_m", watts(r.mean_power_w), `hover ${watts(r.hover_power_w)}`)}
       ${fig("Extra hover time", r.feasible ? mmss(r.extra_hover_time_s) : DASH, r.feasible ? `on the battery circuit ${mmss(r.extra_hover_time_direct_s)}` : "the mission does not fit")}
       ${fig("Point of no return", esc(pnrText), "")}
+      ${r.payload_kg == null ? "" : fig("Payload", `${Number(r.payload_kg).toFixed(2)} kg`, Array.isArray(r.training_payloads_kg) ? `trained on ${r.training_payloads_kg.map((x) => Number(x).toFixed(2)).join(", ")} kg` : "the power model takes no payload", "pf-payload-fig")}
       ${r.wind_mps == null ? "" : fig("Forecast wind", `${Number(r.wind_mps).toFixed(1)} m/s`, Array.isArray(r.training_wind_mps) ? `trained in ${r.training_wind_mps.map((x) => Number(x).toFixed(1)).join("–")} m/s` : "training winds unknown", "pf-wind-fig")}
     </div>
     ${Array.isArray(r.warnings) && r.warnings.length ? `<div class="card" style="margin-bottom:0.7rem"><b>Warnings</b><ul>${r.warnings.map((w) => `<li>${esc(w)}</li>`).join("")}</ul></div>` : ""}
