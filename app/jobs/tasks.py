@@ -220,12 +220,15 @@ def training_settings(values: dict[str, Any]) -> Any:
 def _train_power(
     params: dict[str, Any], files: list[tuple[str, str, bytes]], progress: ProgressWriter
 ) -> Store:
-    from app.services.power_models import train_power
+    from app.services.power_models import LogInput, train_power
 
     name = str(params.get("name") or "trained")
     settings = training_settings(params.get("settings") or {})
-    logs = [(fname, data) for role, fname, data in files if role == "log"]
-    validation = [(fname, data) for role, fname, data in files if role == "validation"]
+    payload = params.get("payload_kg")
+    logs = [LogInput(fname, data, payload_kg=payload) for role, fname, data in files
+            if role == "log"]  # fmt: skip
+    validation = [LogInput(fname, data, payload_kg=payload) for role, fname, data in files
+                  if role == "validation"]  # fmt: skip
     progress({"stage": "reading logs", "fraction": READING_LOGS}, force=True)
     report = train_power(
         logs,
@@ -233,6 +236,7 @@ def _train_power(
         seed=int(params.get("seed", 0)),
         validation_logs=validation,
         progress=progress.training_callback(),
+        vehicle_mass_kg=params.get("mass_kg"),
     )
 
     def store(session: Session, job_id: str) -> dict[str, Any]:

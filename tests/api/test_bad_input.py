@@ -410,6 +410,10 @@ def test_bad_logs_are_422_and_start_no_job(
         ({"e_p_lead_s": "nan"}, "e_p_lead_s"),
         ({"e_p_lead_s": "-5"}, "e_p_lead_s"),
         ({"maf_window": "0"}, "maf_window"),
+        ({"mass_kg": "0"}, "mass_kg"),
+        ({"mass_kg": "3", "payload_kg": "-1"}, "payload_kg"),
+        # a vehicle mass with a log that does not say what it carried
+        ({"mass_kg": "3"}, "does not say its payload"),
     ],
 )
 def test_bad_training_settings_are_422(

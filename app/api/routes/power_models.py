@@ -16,7 +16,7 @@ from app.db import repositories as repo
 from app.jobs.tasks import TRAIN_POWER, training_settings
 from app.services.documents import parse_power_model
 from app.services.errors import InvalidInput
-from app.services.power_models import load_log
+from app.services.power_models import LogInput, load_log
 
 router = APIRouter(prefix="/api/power-models", tags=["power models"])
 
@@ -80,6 +80,24 @@ async def train_power_model(
         float | None, Form(ge=0, le=3600, allow_inf_nan=False, description="e_p lead, s")
     ] = None,
     workers: Annotated[int, Form(ge=1, le=8, description="processes inside the job")] = 1,
+    mass_kg: Annotated[
+        float | None,
+        Form(
+            gt=0,
+            le=100_000,
+            allow_inf_nan=False,
+            description="take-off mass without payload, kg: the model takes the payload",
+        ),
+    ] = None,
+    payload_kg: Annotated[
+        float | None,
+        Form(
+            ge=0,
+            le=1000,
+            allow_inf_nan=False,
+            description="payload of every uploaded log, kg (default: what each log says)",
+        ),
+    ] = None,
 ) -> JobOut:
     limit = settings.upload_limit_bytes
     uploads = [("log", f) for f in file] + [("validation", f) for f in validation or []]
@@ -98,11 +116,22 @@ async def train_power_model(
     training_settings(values)  # bounds checked now, not minutes later in the job
     # read every log now, so that a bad one is a 422 and no job is stored
     for _role, fname, data in files:
-        await run_in_threadpool(load_log, (fname, data))
+        record = await run_in_threadpool(load_log, LogInput(fname, data, payload_kg=payload_kg))
+        if mass_kg is not None and record.metadata.get("payload_kg") is None:
+            raise InvalidInput(
+                "mass_kg is given but this log does not say its payload: give payload_kg",
+                location=[fname],
+            )
     job = repo.create_job(
         session,
         kind=TRAIN_POWER,
-        params={"name": name, "seed": seed, "settings": values},
+        params={
+            "name": name,
+            "seed": seed,
+            "settings": values,
+            "mass_kg": mass_kg,
+            "payload_kg": payload_kg,
+        },
         files=files,
         backend=runner.backend,
     )
