@@ -23,6 +23,7 @@ CASES = [
     (MISSIONS / "qgroundcontrol__PX4SITL-PX4-MultiRotor.plan", ["--soc0", "1"], {"soc0": 1.0}),
     (BOX_PLAN, ["--rested-voltage", "11.6", "--extra-hover-s", "45"],
      {"rested_voltage_v": 11.6, "extra_hover_s": 45.0}),
+    (BOX_PLAN, ["--soc0", "1", "--payload-kg", "0.5"], {"soc0": 1.0, "payload_kg": 0.5}),
 ]  # fmt: skip
 
 
