@@ -209,6 +209,11 @@ class MassModel:
         lo, hi = (ratio**k for k in MASS_EXPONENT_RANGE)
         return float(abs(hi - lo) / 2.0)
 
+    @property
+    def default_payload_kg(self) -> float:
+        """The heaviest trained payload: the pessimistic guess when none is given."""
+        return self.trained_payloads_kg[-1] if self.trained_payloads_kg else 0.0
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "form": "P = ((m0 + payload) / m0)^exponent x P_empty",
@@ -251,7 +256,10 @@ class PowerModel:
         The subsystems predict the empty vehicle's power, scaled by ``mass.factor``; None:
         they predict the power of the flights they were trained on, whatever they carried.
     payload_kg : float
-        The payload the predictions are for (:meth:`for_payload`; not stored).
+        The payload the predictions are for (:meth:`for_payload`; not stored). A model
+        loaded with a mass model predicts for the heaviest payload it was trained on until
+        told otherwise (:meth:`MassModel.default_payload_kg`): a payload nobody gave is taken
+        on the pessimistic side.
     """
 
     subsystem1: FuzzySubsystem
@@ -329,7 +337,8 @@ class PowerModel:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PowerModel:
-        mass = data.get("mass_model")
+        mass_doc = data.get("mass_model")
+        mass = None if mass_doc is None else MassModel.from_dict(mass_doc)
         return cls(
             subsystem1=FuzzySubsystem.from_dict(data["subsystem1"]),
             subsystem2=FuzzySubsystem.from_dict(data["subsystem2"]),
@@ -337,7 +346,8 @@ class PowerModel:
             sample_period_s=float(data.get("sample_period_s", 0.1)),
             validation=dict(data.get("validation", {})),
             training=dict(data.get("training", {})),
-            mass=None if mass is None else MassModel.from_dict(mass),
+            mass=mass,
+            payload_kg=0.0 if mass is None else mass.default_payload_kg,
         )
 
 

@@ -684,6 +684,15 @@ def parse_power_model(data: object, *, source: str) -> PowerModel:
 
 
 def _power_model_from_doc(doc: PowerModelDoc, *, source: str, prefix: str = "") -> PowerModel:
+    mass = (
+        None
+        if doc.mass_model is None
+        else MassModel(
+            vehicle_mass_kg=doc.mass_model.vehicle_mass_kg,
+            trained_payloads_kg=tuple(doc.mass_model.trained_payloads_kg),
+            exponent=doc.mass_model.exponent,
+        )
+    )
     model = PowerModel(
         subsystem1=_subsystem(doc.subsystem1, 1, source),
         subsystem2=_subsystem(doc.subsystem2, 2, source),
@@ -691,13 +700,9 @@ def _power_model_from_doc(doc: PowerModelDoc, *, source: str, prefix: str = "") 
         sample_period_s=doc.sample_period_s,
         validation=doc.validation.model_dump(exclude_none=True),
         training=dict(doc.training),
-        mass=None
-        if doc.mass_model is None
-        else MassModel(
-            vehicle_mass_kg=doc.mass_model.vehicle_mass_kg,
-            trained_payloads_kg=tuple(doc.mass_model.trained_payloads_kg),
-            exponent=doc.mass_model.exponent,
-        ),
+        mass=mass,
+        # a payload nobody gave is taken on the pessimistic side: the heaviest trained one
+        payload_kg=0.0 if mass is None else mass.default_payload_kg,
     )
     check_power_model(model, source=source, prefix=prefix)
     return model

@@ -150,6 +150,8 @@ class EvaluationReport:
     extra_hover_s: float
     wind_mps: float | None = None
     payload_kg: float | None = None
+    payload_assumed_kg: float | None = None
+    """The payload the power model predicted for (None without a mass model)."""
 
     @property
     def feasible(self) -> bool:
@@ -194,6 +196,7 @@ class EvaluationReport:
                 "extra_hover_s": self.extra_hover_s,
                 "wind_mps": self.wind_mps,
                 "payload_kg": self.payload_kg,
+                "payload_assumed_kg": self.payload_assumed_kg,
                 "training_payloads_kg": (
                     None
                     if self.vehicle.power_model.mass is None
@@ -298,6 +301,16 @@ def evaluate(
         _check_range(wind_mps, "wind_mps", "wind", units="m/s", unit="m/s",
                      high=MAX_WIND_MPS, note=" (a mean wind speed)")  # fmt: skip
     payload_notes: list[str] = []
+    if payload_kg is None and vehicle.power_model.mass is not None:
+        mass = vehicle.power_model.mass
+        payload_notes.append(
+            f"no payload given: the power model takes one, so the mission is predicted for "
+            f"the heaviest payload it was trained on, {mass.default_payload_kg:g} kg (the "
+            "pessimistic side); give the payload (--payload-kg, payload_kg) to predict for it"
+        )
+        vehicle = dataclasses.replace(
+            vehicle, power_model=vehicle.power_model.for_payload(mass.default_payload_kg)
+        )
     if payload_kg is not None:
         _check_range(payload_kg, "payload_kg", "payload", units="kg", unit="kg",
                      high=MAX_PAYLOAD_KG, note="")  # fmt: skip
@@ -357,6 +370,9 @@ def evaluate(
         extra_hover_s=float(extra_hover_s),
         wind_mps=None if wind_mps is None else float(wind_mps),
         payload_kg=None if payload_kg is None else float(payload_kg),
+        payload_assumed_kg=vehicle.power_model.payload_kg
+        if vehicle.power_model.mass is not None
+        else None,
     )
 
 

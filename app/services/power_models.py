@@ -327,7 +327,10 @@ def train_power(
     training["seed"] = seed
     training["selection_rule"] = SELECTION_RULE
     training["provenance"] = provenance
-    model = dataclasses.replace(model, training=json_safe(training), mass=mass)
+    model = dataclasses.replace(
+        model, training=json_safe(training), mass=mass,
+        payload_kg=0.0 if mass is None else mass.default_payload_kg,
+    )  # fmt: skip
     return TrainingReport(
         model=model,
         selections=tuple(selections),

@@ -62,5 +62,7 @@ def test_documents_with_and_without_mass_model_round_trip() -> None:
     new = dataclasses.replace(base, mass=MassModel(3.1, (0.5, 0.0))).to_dict()
     back = PowerModel.from_dict(new)
     assert back.mass == MassModel(3.1, (0.0, 0.5))
+    # a payload nobody gave is taken on the pessimistic side: the heaviest trained one
+    assert back.payload_kg == 0.5 and back.mass_factor == pytest.approx(MassModel(3.1).factor(0.5))
     with pytest.raises(ValueError, match="vehicle mass must be > 0"):
         MassModel(0.0)

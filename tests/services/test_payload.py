@@ -75,6 +75,11 @@ def test_evaluate_flags_a_payload_outside_the_trained_ones_and_widens_the_band()
     assert rel_width(outside) > rel_width(inside) + 0.1
     assert outside.to_json()["payload_kg"] == 0.9
     assert outside.to_json()["training_payloads_kg"] == [0.0, 0.3]
+    # no payload given: predicted for the heaviest trained payload, and said so
+    unsaid = evaluate(mission, vehicle, soc0=1.0)
+    assert unsaid.evaluation.energy_required_j == pytest.approx(inside.evaluation.energy_required_j)
+    assert any("no payload given" in w for w in unsaid.evaluation.warnings)
+    assert unsaid.to_json()["payload_assumed_kg"] == 0.3 and unsaid.to_json()["payload_kg"] is None
     # a model without a mass model says the payload is not an input
     plain = evaluate(mission, base, soc0=1.0, payload_kg=0.5)
     assert any("takes no payload" in w for w in plain.evaluation.warnings)
