@@ -24,6 +24,7 @@ FLAGS = {
     "maf_window": "--maf-window",
     "e_p_lead_s": "--e-p-lead-s",
     "workers": "--workers",
+    "mass_kg": "--mass-kg",
 }
 
 
@@ -70,6 +71,21 @@ def register(subparsers: Any) -> None:
         help="which model to write: the fuzzy cascade, the linear cascade (regression on "
         "v_v, v_h, v_h^2, plus e~_p for subsystem 2), or auto: the one with the lower "
         "held-out error (default)",
+    )
+    p.add_argument(
+        "--payload-kg",
+        type=float,
+        default=None,
+        help="payload carried in every training flight, kg (default: what each log or, for "
+        "DJI M100 CSVs, the parameters.csv beside them says)",
+    )
+    p.add_argument(
+        "--mass-kg",
+        type=float,
+        default=None,
+        help="the vehicle's take-off mass without payload, kg: the model then takes the "
+        "payload as an input (power ~ ((m + payload) / m)^1.5, trained on the empty "
+        "vehicle's power); every log must say its payload",
     )
     p.add_argument("--out", required=True, help="model JSON to write")
     p.add_argument("--no-progress", action="store_true", help="do not show progress")
@@ -129,7 +145,7 @@ class Progress:
             self.bar = None
 
 
-def _log_inputs(args_logs: list[str]) -> list[Any]:
+def _log_inputs(args_logs: list[str], payload_kg: float | None = None) -> list[Any]:
     from pathlib import Path
 
     from app.cli import UserError
@@ -146,7 +162,7 @@ def _log_inputs(args_logs: list[str]) -> list[Any]:
         if not Path(path).is_file():
             raise UserError(f"{path}: no such file" if not Path(path).exists() else
                             f"{path}: not a file")  # fmt: skip
-        out.append(LogInput(arg, Path(path), start, end))
+        out.append(LogInput(arg, Path(path), start, end, payload_kg))
     return out
 
 
@@ -230,14 +246,16 @@ def run(args: argparse.Namespace) -> int:
     check_settings(settings)
     label = f"--out {args.out}"
     check_writable(args.out, label=label)  # before minutes of training
-    logs = _log_inputs(args.logs)
-    validation = _log_inputs(args.validation or [])
+    if args.payload_kg is not None and not (0.0 <= args.payload_kg <= 1000.0):
+        raise UserError(f"--payload-kg must be 0-1000 kg, got {args.payload_kg}")
+    logs = _log_inputs(args.logs, args.payload_kg)
+    validation = _log_inputs(args.validation or [], args.payload_kg)
     progress = None if args.no_progress else Progress(sys.stderr)
     started = time.perf_counter()
     try:
         report = train_power(
             logs, settings=settings, progress=progress, validation_logs=validation,
-            seed=args.seed,
+            seed=args.seed, vehicle_mass_kg=args.mass_kg,
         )  # fmt: skip
     finally:
         if progress is not None:
@@ -268,6 +286,12 @@ def run(args: argparse.Namespace) -> int:
             f"max {s1['max_abs_error_w']:.2f} W"
         )
     lines += _baseline_lines(model.training["baselines"])
+    if model.mass is not None:
+        trained = ", ".join(f"{p:g}" for p in model.mass.trained_payloads_kg)
+        lines.append(
+            f"mass: trained on the empty vehicle's power ({model.mass.vehicle_mass_kg:g} kg, "
+            f"payloads {trained} kg); predicts x ((m + payload) / m)^{model.mass.exponent:g}"
+        )
     lines += _wind_lines(model)
     lines.append(f"trained in {time.perf_counter() - started:.1f} s; wrote {args.out}")
     emit("\n".join(lines))

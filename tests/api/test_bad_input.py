@@ -291,6 +291,8 @@ BAD_EVALUATIONS: list[tuple[str, dict[str, Any], str]] = [
     ("negative wind", {"soc0": 1.0, "wind_mps": -1.0}, "wind_mps"),
     ("a wind of 100 m/s", {"soc0": 1.0, "wind_mps": 100.0}, "wind_mps"),
     ("wind as a string", {"soc0": 1.0, "wind_mps": "calm"}, "wind_mps"),
+    ("negative payload", {"soc0": 1.0, "payload_kg": -0.5}, "payload_kg"),
+    ("a payload of 2 t", {"soc0": 1.0, "payload_kg": 2000.0}, "payload_kg"),
     ("soc0 as a string", {"soc0": "full"}, "soc0"),
 ]
 
@@ -408,6 +410,10 @@ def test_bad_logs_are_422_and_start_no_job(
         ({"e_p_lead_s": "nan"}, "e_p_lead_s"),
         ({"e_p_lead_s": "-5"}, "e_p_lead_s"),
         ({"maf_window": "0"}, "maf_window"),
+        ({"mass_kg": "0"}, "mass_kg"),
+        ({"mass_kg": "3", "payload_kg": "-1"}, "payload_kg"),
+        # a vehicle mass with a log that does not say what it carried
+        ({"mass_kg": "3"}, "does not say its payload"),
     ],
 )
 def test_bad_training_settings_are_422(
