@@ -29,6 +29,7 @@ from app.core.mission.legs import Leg, plan_legs
 from app.core.mission.model import Mission
 from app.core.mission.parse import MissionError, mission_to_native
 from app.core.mission.profile import velocity_profile
+from app.core.power import MassModel
 from app.core.vehicle import VehicleProfile
 from app.services.documents import TrainingWind, json_safe, training_wind
 from app.services.errors import InvalidInput, located
@@ -270,7 +271,8 @@ def evaluate(
         (``train-power --mass-kg``) it scales the power by ``((m + payload) / m)^1.5``; a
         payload outside the trained ones is flagged and widens the E_R band
         (:meth:`app.core.power.MassModel.extrapolation_share`). Without a mass model the
-        model predicts the power of its training flights, and a warning says so.
+        same law from the vehicle's ``mass_kg`` (its training flights taken as flown
+        without payload, so the band widens), and refused if the vehicle has no mass.
 
     Raises
     ------
@@ -382,17 +384,31 @@ MAX_PAYLOAD_KG = 1000.0
 def _with_payload(vehicle: VehicleProfile, payload_kg: float) -> tuple[VehicleProfile, list[str]]:
     """The vehicle with its power model predicting for ``payload_kg``, and what to say."""
     model = vehicle.power_model
-    if model.mass is None:
-        return vehicle, [
-            f"payload {payload_kg:g} kg given, but the power model takes no payload (trained "
-            "without train-power --mass-kg): it predicts the power of its training flights, "
-            "whatever they carried"
-        ]
     notes = []
-    outside = model.mass.outside_kg(payload_kg)
+    mass = model.mass
+    if mass is None:
+        # A payload must enter the prediction or be refused (a heavier vehicle predicted as
+        # the one the model was trained on errs on the unsafe side). Without a trained mass
+        # law, momentum theory from the vehicle's own mass, the model's flights taken as
+        # flown empty: any payload then lies outside them and widens the band.
+        if vehicle.mass_kg is None:
+            raise InvalidInput(
+                f"a payload of {payload_kg:g} kg cannot enter the prediction: the power model "
+                "was trained without a mass (train-power --mass-kg) and the vehicle states "
+                "none (make-vehicle --mass-kg)",
+                location=("payload_kg",),
+            )
+        mass = MassModel(vehicle.mass_kg, (0.0,))
+        model = dataclasses.replace(model, mass=mass)
+        notes.append(
+            f"the power model was trained without a mass: the payload scales its power by "
+            f"((m + payload) / m)^{mass.exponent:g} from the vehicle's {vehicle.mass_kg:g} kg, "
+            "its training flights taken as flown without payload"
+        )
+    outside = mass.outside_kg(payload_kg)
     if outside > 0:
-        trained = ", ".join(f"{p:g}" for p in model.mass.trained_payloads_kg)
-        share = model.mass.extrapolation_share(payload_kg)
+        trained = ", ".join(f"{p:g}" for p in mass.trained_payloads_kg)
+        share = mass.extrapolation_share(payload_kg)
         notes.append(
             f"payload {payload_kg:g} kg is {outside:g} kg outside the payloads the power "
             f"model was trained on ({trained} kg): the mass law extrapolates, and the E_R band "

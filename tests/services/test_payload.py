@@ -80,9 +80,21 @@ def test_evaluate_flags_a_payload_outside_the_trained_ones_and_widens_the_band()
     assert unsaid.evaluation.energy_required_j == pytest.approx(inside.evaluation.energy_required_j)
     assert any("no payload given" in w for w in unsaid.evaluation.warnings)
     assert unsaid.to_json()["payload_assumed_kg"] == 0.3 and unsaid.to_json()["payload_kg"] is None
-    # a model without a mass model says the payload is not an input
+    # a model without a mass model: the payload still enters (issue 19: a payload that
+    # changes nothing is a wrong GO), by the mass law from the vehicle's mass, widened
     plain = evaluate(mission, base, soc0=1.0, payload_kg=0.5)
-    assert any("takes no payload" in w for w in plain.evaluation.warnings)
+    bare = evaluate(mission, base, soc0=1.0)
+    assert any("trained without a mass" in w for w in plain.evaluation.warnings)
+    assert any("0.5 kg outside the payloads" in w for w in plain.evaluation.warnings)
+    ratio = plain.evaluation.energy_required_j / bare.evaluation.energy_required_j
+    assert ratio == pytest.approx(((1.8 + 0.5) / 1.8) ** 1.5, rel=1e-6)
+    assert plain.evaluation.flight_time_margin_s < bare.evaluation.flight_time_margin_s
+    lo, hi = plain.evaluation.energy_required_band_j
+    assert lo < plain.evaluation.energy_required_j < hi
+    # and is refused when neither the model nor the vehicle has a mass
+    with pytest.raises(InvalidInput, match="cannot enter the prediction") as no_mass:
+        evaluate(mission, dataclasses.replace(base, mass_kg=None), soc0=1.0, payload_kg=0.5)
+    assert no_mass.value.location == ("payload_kg",)
     with pytest.raises(InvalidInput) as bad:
         evaluate(mission, base, soc0=1.0, payload_kg=-1.0)
     assert bad.value.location == ("payload_kg",)
