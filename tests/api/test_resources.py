@@ -213,9 +213,11 @@ def test_rested_voltage_and_extra_hover(client: TestClient, builtin_vehicle_id: 
     assert w["energy_required_j"] == full["energy_required_j"]  # not an input to E_R
     assert any("forecast wind 12.0 m/s" in x for x in w["warnings"])
     assert client.get(f"/api/evaluations/{w['id']}").json()["wind_mps"] == 12.0
-    # a payload is taken and stored; the built-in model has no mass model and says so
+    # a payload is taken and stored; the built-in model has no mass model: the payload
+    # enters by the mass law from the vehicle's mass, and it says so
     loaded = client.post(url, json={"vehicle_id": builtin_vehicle_id, "soc0": 1.0,
                                     "payload_kg": 0.4})  # fmt: skip
     assert loaded.status_code == 201, loaded.text
     assert loaded.json()["payload_kg"] == 0.4
-    assert any("takes no payload" in x for x in loaded.json()["warnings"])
+    assert any("trained without a mass" in x for x in loaded.json()["warnings"])
+    assert loaded.json()["energy_required_j"] > full["energy_required_j"]

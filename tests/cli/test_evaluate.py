@@ -109,11 +109,12 @@ def test_a_forecast_wind_is_checked_against_the_training_flights(
 
 
 def test_a_payload_is_taken_and_checked(capsys: pytest.CaptureFixture[str]) -> None:
-    # the published paper model has no mass model: the payload is said not to be an input
+    # the published paper model has no mass model: the payload enters by the mass law from
+    # the vehicle's mass, its flights taken as flown without payload, and says so
     assert main(["evaluate", BOX, "--payload-kg", "0.5", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["payload_kg"] == 0.5 and report["training_payloads_kg"] is None
-    assert any("takes no payload" in w for w in report["warnings"])
+    assert report["payload_kg"] == 0.5 and report["training_payloads_kg"] == [0.0]
+    assert any("trained without a mass" in w for w in report["warnings"])
     assert main(["evaluate", BOX, "--payload-kg", "-1"]) == 2
     assert "--payload-kg payload must be 0-1000 kg" in capsys.readouterr().err
 

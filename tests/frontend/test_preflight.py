@@ -81,12 +81,12 @@ def test_a_forecast_wind_is_sent_shown_and_checked(page, server):
 
 
 @pytest.mark.slow
-def test_a_payload_is_sent_shown_and_said_to_be_ignored_by_a_model_without_mass(page, server):
+def test_a_payload_is_sent_shown_and_enters_a_model_without_mass(page, server):
     report = _evaluate_in_page(page, PYRAMIDS, payload_kg=0.5)
     assert answer_payload(report) == 0.5
     assert page.inner_text("#pf-payload-fig .v") == "0.50 kg"
-    assert page.inner_text("#pf-payload-fig .b") == "the power model takes no payload"
-    assert "the power model takes no payload" in page.inner_text("#pf-result")
+    assert page.inner_text("#pf-payload-fig .b") == "trained on 0.00 kg"
+    assert "trained without a mass" in page.inner_text("#pf-result")
 
 
 def answer_payload(report: dict) -> float:
