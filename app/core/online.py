@@ -43,8 +43,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from app.core.battery.ekf import EkfNoise, SocEkf, robust_noise
-from app.core.battery.initial import InitialSoc
+from app.core.battery.ekf import UNFITTED_MODEL_ERROR_TIME_S, EkfNoise, SocEkf, robust_noise
+from app.core.battery.health import PackEstimate, PackHealth
+from app.core.battery.initial import UNFITTED_R_I_REL_STD, InitialSoc
+from app.core.battery.model import BatteryModel
 from app.core.margin import (
     RecursiveLeastSquares,
     circuit_flight_time_margin,
@@ -58,9 +60,12 @@ FloatArray = NDArray[np.float64]
 MIN_RLS_UPDATES = 10
 RLS_FORGETTING_PERIOD_S = 0.1
 """The period ``OnlineSettings.rls_forgetting`` is given per (the paper's 10 Hz samples)."""
-STATE_VERSION = 3
-"""3: with e_p ahead, the disagreement window as flat lists; 2: moving averages over
+STATE_VERSION = 4
+"""4: with the pack's health (capacity, resistance; a state of version 3 loads with none
+counted yet); 3: with e_p ahead, the disagreement window as flat lists; 2: moving averages over
 seconds of the sample clock (1: over sample counts)."""
+PACK_MIN_CHANGE = 0.03
+"""A pack factor is used once it differs from the profile's by more than this (and 2 sigma)."""
 DISAGREEMENT_WINDOW_S = 60.0
 """EKF - coulomb counting is "growing" when it rose over this window ..."""
 DISAGREEMENT_GROWTH = 0.01
@@ -159,6 +164,10 @@ class OnlineSettings:
     e_p_ahead_s : float
         Window (s of the sample clock) of the e_p average fed to subsystem 2 for the rest
         of the mission (:attr:`OnlineState.e_p_ahead_w`); 0: Eq. (15)'s own window.
+    pack_health : bool
+        Use the pack's capacity and resistance estimated in flight
+        (:mod:`app.core.battery.health`) in the filter and the margin once determined
+        (they are estimated and reported either way).
     """
 
     rls_forgetting: float = 0.999
@@ -166,6 +175,7 @@ class OnlineSettings:
     rls_max_std_v: float = 0.2
     ekf_noise: EkfNoise | None = None
     e_p_ahead_s: float = 30.0
+    pack_health: bool = False
 
     def __post_init__(self) -> None:
         if self.rls_smoothing_s < 0:
@@ -208,6 +218,9 @@ class OnlineState:
         The EKF's innovations are far larger than its noise model allows
         (:data:`MODEL_MISMATCH_RATIO`): the voltage says little about the SoC, which then
         follows coulomb counting.
+    pack : PackEstimate
+        The pack's capacity and resistance over the profile's, estimated in flight, and
+        whether it is weaker than its profile (``pack_weaker``).
     """
 
     soc: float
@@ -219,6 +232,28 @@ class OnlineState:
     soc_cc: float = float("nan")
     soc_disagreement_growing: bool = False
     battery_model_mismatch: bool = False
+    pack: PackEstimate = dataclasses.field(default_factory=PackEstimate)
+
+    @property
+    def pack_weaker(self) -> bool:
+        """The pack is weaker than its profile (:mod:`app.core.battery.health`)."""
+        return self.pack.pack_weaker
+
+    @property
+    def capacity_factor(self) -> float:
+        return self.pack.capacity_factor
+
+    @property
+    def capacity_factor_std(self) -> float:
+        return self.pack.capacity_factor_std
+
+    @property
+    def resistance_factor(self) -> float:
+        return self.pack.resistance_factor
+
+    @property
+    def resistance_factor_std(self) -> float:
+        return self.pack.resistance_factor_std
 
 
 @dataclass(frozen=True, eq=False)
@@ -305,6 +340,10 @@ class OnlineEstimator:
         else:
             self._ekf = SocEkf(battery, noise, soc0=float(soc0))
             soc_start = float(soc0)
+        self._pack = self._new_pack_health(soc_start)
+        # Algorithm 1 as printed (EkfNoise()) keeps the profile's pack; the robust filter
+        # uses what the flight determined
+        self._apply_pack = self.settings.pack_health and noise != EkfNoise()
         self.soc_cc = soc_start
         self._disagreement: deque[tuple[float, float]] = deque()
         self.soc_disagreement_growing = False
@@ -328,6 +367,48 @@ class OnlineEstimator:
         self.alpha = np.full(2, np.nan)
         # Mission time corrected in flight (app.core.mission.timing); None: as predicted.
         self.timing = timing
+
+    def _new_pack_health(self, soc_start: float) -> PackHealth:
+        n = self._ekf.noise
+        return PackHealth(
+            self.vehicle.battery,
+            soc0=soc_start,
+            soc0_std=self.soc_std,
+            model_voltage_std_v=max(n.model_voltage_std_v, n.voltage_std_v),
+            resistance_rel_std=n.resistance_rel_std or UNFITTED_R_I_REL_STD,
+            error_time_s=n.model_error_time_s or UNFITTED_MODEL_ERROR_TIME_S,
+        )
+
+    @property
+    def pack(self) -> PackEstimate:
+        """The pack's health so far (:mod:`app.core.battery.health`)."""
+        return self._pack.estimate
+
+    def _track_pack(self, time_s: float, current_a: float, voltage_v: float) -> None:
+        ekf = self._ekf
+        p = ekf.covariance
+        est = self._pack.update(
+            time_s, current_a, voltage_v, soc=ekf.soc, v_d_v=ekf.v_d_v, v_d_var=float(p[1, 1]),
+            innovation_var_v2=ekf.innovation_var_v2,
+        )  # fmt: skip
+        if not self._apply_pack or self.battery_model_mismatch:
+            # a model that does not describe the pack says nothing of its capacity
+            return
+        # only a factor the flight shows to differ from the profile's (beyond 2 sigma)
+        cap = est.capacity_in_use
+        if abs(cap - 1.0) <= max(2.0 * est.capacity_factor_std, PACK_MIN_CHANGE):
+            cap = 1.0
+        res = est.resistance_in_use
+        if abs(res - 1.0) <= max(2.0 * est.resistance_factor_std, PACK_MIN_CHANGE):
+            res = 1.0
+        # re-discretise only when a factor moved by 1 %: a live link's samples stay cheap
+        if abs(cap - ekf.capacity_factor) > 0.01 * cap or abs(res - ekf.resistance_factor) > (
+            0.01 * res
+        ):
+            rel = None
+            if est.resistance_determined:
+                rel = max(est.resistance_factor_std / est.resistance_factor, 0.03)
+            ekf.set_pack(capacity_factor=cap, resistance_factor=res, resistance_rel_std=rel)
 
     @property
     def battery_model_mismatch(self) -> bool:
@@ -387,6 +468,7 @@ class OnlineEstimator:
             self._last_battery_time_s = float(time_s)
             self._last_current_a = float(current_a)
             self._track_disagreement(float(time_s))
+            self._track_pack(float(time_s), float(current_a), float(voltage_v))
         p_now = float(self.vehicle.power_model.power_now_w([v_v_mps], [v_h_mps])[0])
         t = float(time_s)
         e_p = float(power_w) - p_now  # Eq. (14)
@@ -434,6 +516,7 @@ class OnlineEstimator:
             soc_cc=self.soc_cc,
             soc_disagreement_growing=self.soc_disagreement_growing,
             battery_model_mismatch=self.battery_model_mismatch,
+            pack=self.pack,
         )
 
     def _consistent_with_eq32(self, theta: FloatArray, delta_max: float) -> bool:
@@ -500,8 +583,11 @@ class OnlineEstimator:
             fallback_power_w = hover_w
         p_m = e_r / rest if rest > 0 and e_r > 0 else fallback_power_w
         alpha = self.alpha if np.all(np.isfinite(self.alpha)) else None
+        # E_T (Eq. (38)) and the circuit with the pack's capacity and resistance once the
+        # flight has determined them weaker than the profile's (app.core.battery.health)
+        battery = self.margin_battery
         m = flight_time_margin(
-            battery=self.vehicle.battery,
+            battery=battery,
             settings=self.vehicle.margin,
             soc0=self.soc,
             energy_required_j=e_r,
@@ -511,7 +597,7 @@ class OnlineEstimator:
         # t_m as evaluate gives it before take-off: the rest drawn through the circuit at
         # P_m, then a hover to the first limit (ERRATA 8); Eq. (39) beside it.
         c = circuit_flight_time_margin(
-            battery=self.vehicle.battery, settings=self.vehicle.margin, soc0=self.soc,
+            battery=battery, settings=self.vehicle.margin, soc0=self.soc,
             energy_required_j=max(e_r, 0.0), mean_power_w=p_m,
             hover_power_w=hover_w if hover_w > 0 else p_m, v_b_min_v=float(m.v_b_min_v),
             v_d0_v=max(self._ekf.v_d_v, 0.0),  # the pack's polarisation now, from the filter
@@ -529,6 +615,13 @@ class OnlineEstimator:
             hover_power_w=hover_w if hover_w > 0 else p_m,
             v_b_min_v=float(m.v_b_min_v),
         )
+
+    @property
+    def margin_battery(self) -> BatteryModel:
+        """The profile's battery as the margin sees the pack (``PackEstimate.margin_battery``)."""
+        if not self._apply_pack or self.battery_model_mismatch:
+            return self.vehicle.battery
+        return self.pack.margin_battery(self.vehicle.battery)
 
     # ------------------------------------------------------------------ saved state
 
@@ -549,7 +642,9 @@ class OnlineEstimator:
                 "rls_max_std_v": self.settings.rls_max_std_v,
                 "ekf_noise": _noise_dict(self._ekf.noise),
                 "e_p_ahead_s": self.settings.e_p_ahead_s,
+                "pack_health": self.settings.pack_health,
             },
+            "pack_health": self._pack.state_dict(),
             "ekf": self._ekf.state_dict(),
             "e_p_mean": self._ep_mean.state_dict(),
             "thrust_mean": self._thrust_mean.state_dict(),
@@ -587,7 +682,7 @@ class OnlineEstimator:
         ValueError
             A state of another version or saved for a vehicle of another name.
         """
-        if state.get("version") != STATE_VERSION:
+        if state.get("version") not in (3, STATE_VERSION):
             raise ValueError(
                 f"online estimator state version {state.get('version')!r}, expected {STATE_VERSION}"
             )
@@ -603,6 +698,7 @@ class OnlineEstimator:
             rls_max_std_v=float(st["rls_max_std_v"]),
             ekf_noise=EkfNoise(**st["ekf_noise"]),
             e_p_ahead_s=float(st["e_p_ahead_s"]),
+            pack_health=bool(st.get("pack_health", False)),
         )
         est = cls(
             vehicle,
@@ -611,6 +707,10 @@ class OnlineEstimator:
             settings=settings,
         )
         est._ekf.load_state(state["ekf"])
+        if state.get("pack_health") is not None:
+            est._pack.load_state(state["pack_health"])
+        else:  # version 3: nothing counted yet; the capacity line starts from here
+            est._pack = est._new_pack_health(est._ekf.soc)
         est._ep_mean = TrailingMean.from_state(state["e_p_mean"])
         est._thrust_mean = TrailingMean.from_state(state["thrust_mean"])
         est._volt_mean = TrailingMean.from_state(state["voltage_mean"])

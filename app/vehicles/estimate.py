@@ -46,6 +46,9 @@ Message format (JSON text frame, one object per estimate; ``null`` for unknown n
 ``voltage_v``, ``current_a``, ``thrust``   last sample (V, A, 0..1)
 ``position``             ``{"lat_deg", "lon_deg", "alt_m"}`` (alt above home, m)
 ``in_air``               bool
+``pack_weaker``          the pack's capacity or resistance, estimated in flight, is worse
+                         than the profile's (:mod:`app.core.battery.health`); only in an
+                         estimate with a prediction
 """
 
 from __future__ import annotations
@@ -417,6 +420,7 @@ class LiveEstimator:
         return {
             "soc_ekf": _num(est.soc),
             "soc_cc": _num(self.soc_cc),
+            "pack_weaker": bool(est.pack.pack_weaker),  # app.core.battery.health
             "e_p_smoothed_w": _num(est.e_p_smoothed_w),
             "e_p_ahead_w": _num(est.e_p_ahead_w),
             "power_now_w": _num(self._power_now_w),

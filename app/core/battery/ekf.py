@@ -56,13 +56,32 @@ them on, and the online estimator uses it):
   towards zero on a long flight, the gain vanishes and the filter can no longer see that
   the capacity (an aged pack) is wrong.
 
+* ``monotone_ocv``: the OCV and its Jacobian from the model's increasing table
+  (:class:`app.core.battery.ocv.MonotoneOcv`) instead of the consequent slope of Eq. (25):
+  where the paper's curve dips or bends between rules the consequent slope has the wrong
+  size or sign, and the filter runs away (issue 18: 0.388 -> 0.484 while the pack fell from
+  0.35 to 0.28).
+* ``resistance_rel_std``: the model's R_i is known to this fraction (30 % for a model not
+  fitted to the pack, 10 % fitted, :mod:`app.core.battery.initial`), so its voltage error
+  under load is ``rel R_i I``: at take-off (25 A on the paper's 41.6 mOhm) 0.3 V, three times
+  the OCV error. It is part of the correlated model error. Without it the load sag at
+  take-off moved the SoC by 0.06 (a full pack read as 1.06).
+* ``clip_soc``: the SoC is kept in [0, 1] (P is left as it is, which is honest: the
+  truncated distribution is narrower). Leaving [0, 1] is still reported, by the
+  innovation ratio and the coulomb-counting disagreement.
+
+Pack health (:meth:`SocEkf.set_pack`): once the online estimator has determined that the
+pack's capacity or resistance is not the profile's (:mod:`app.core.battery.health`), the
+filter counts charge against ``C_T`` times the capacity factor, uses ``R_i`` and ``R_d``
+times the resistance factor, and the resistance's doubt becomes the estimate's.
+
 The covariance update uses the Joseph form and is symmetrised, so ``P`` stays symmetric
-positive semi-definite. SoC is not clamped: an estimate outside [0, 1] tells that the
-model or the capacity is wrong, and clamping would hide it.
+positive semi-definite. With :func:`EkfNoise` defaults (Algorithm 1) SoC is not clamped.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -70,8 +89,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from app.core.battery.ecm import DiscreteEcm, Hold, discretise
-from app.core.battery.initial import is_fitted, model_ocv_std_v
-from app.core.battery.model import BatteryModel
+from app.core.battery.initial import (
+    FITTED_R_I_REL_STD,
+    UNFITTED_R_I_REL_STD,
+    is_fitted,
+    model_ocv_std_v,
+)
+from app.core.battery.model import BatteryModel, EcmParameters
+from app.core.battery.ocv import MonotoneOcv
 from app.core.fuzzy import TrapezoidTS
 
 FloatArray = NDArray[np.float64]
@@ -101,6 +126,14 @@ class EkfNoise:
         Innovation gate in standard deviations (inf: off).
     soc_std_floor, capacity_rel_std : float
         Floor of the SoC variance (module docstring; 0: off).
+    model_error_time_s : float
+        Correlation time of the model error (0: white).
+    resistance_rel_std : float
+        Relative doubt of R_i: a model voltage error ``rel R_i I`` (0: off).
+    monotone_ocv : bool
+        OCV and Jacobian from the increasing table (False: Eq. (25) as printed).
+    clip_soc : bool
+        Keep the SoC in [0, 1].
     """
 
     current_std_a: float = 0.05
@@ -114,6 +147,9 @@ class EkfNoise:
     soc_std_floor: float = 0.0
     capacity_rel_std: float = 0.0
     model_error_time_s: float = 0.0
+    resistance_rel_std: float = 0.0
+    monotone_ocv: bool = False
+    clip_soc: bool = False
 
     def __post_init__(self) -> None:
         for name in (
@@ -127,6 +163,7 @@ class EkfNoise:
             "soc_std_floor",
             "capacity_rel_std",
             "model_error_time_s",
+            "resistance_rel_std",
         ):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
@@ -150,7 +187,9 @@ FITTED_CAPACITY_REL_STD = 0.03
 UNFITTED_CAPACITY_REL_STD = 0.15
 
 
-def robust_noise(battery: BatteryModel, base: EkfNoise | None = None) -> EkfNoise:
+def robust_noise(
+    battery: BatteryModel, base: EkfNoise | None = None, *, load_aware: bool = False
+) -> EkfNoise:
     """The noise model the online estimator uses for ``battery`` (module docstring).
 
     ``base``'s sensor noise is kept; model error from the battery's fit statistics
@@ -163,7 +202,13 @@ def robust_noise(battery: BatteryModel, base: EkfNoise | None = None) -> EkfNois
     fitted model, whose remaining error is the dynamics a 1-RC circuit misses (a LiPo's
     slow diffusion, minutes), 600 s (a whole flight) for one that was not fitted to this
     pack, whose error is its OCV curve and R_i: a function of SoC and current that
-    persists as long as the flight does. Checked across the test matrix of
+    persists as long as the flight does.
+
+    ``load_aware`` (issue 18, not yet the default: it changes three pinned figures of
+    ``tests/core`` that have not been re-derived): R_i known to 10 % fitted, 30 % not
+    (:data:`app.core.battery.initial.FITTED_R_I_REL_STD`), its voltage error under load part
+    of the model error, and the OCV and its Jacobian from the increasing table (the cause of
+    the run-away at SoC 0.35). Checked across the test matrix of
     ``bench/bench_soc_matrix.py`` (fresh and aged packs, SoC 0.4-1.0, fitted and paper
     models), not tuned to one flight.
     """
@@ -184,6 +229,15 @@ def robust_noise(battery: BatteryModel, base: EkfNoise | None = None) -> EkfNois
         capacity_rel_std=(
             FITTED_CAPACITY_REL_STD if is_fitted(battery) else UNFITTED_CAPACITY_REL_STD
         ),
+        resistance_rel_std=(
+            (FITTED_R_I_REL_STD if is_fitted(battery) else UNFITTED_R_I_REL_STD)
+            if load_aware
+            else 0.0
+        ),
+        monotone_ocv=load_aware,
+        # not clipped: with SoC held at 1, V_d absorbs a 4S pack read with a 3S model and
+        # the mismatch goes unflagged (tests/core/test_replay.py)
+        clip_soc=False,
     )
 
 
@@ -286,6 +340,13 @@ class SocEkf:
         self._p = p
         self._discrete: DiscreteEcm | None = None  # cached for the last dt (constant live)
         self._ocv_rules = _rules(battery.ocv_of_soc)
+        self._ocv_table = (
+            MonotoneOcv.from_model(battery.ocv_of_soc) if self.noise.monotone_ocv else None
+        )
+        self._ecm = battery.ecm  # the circuit in use: the profile's, or with set_pack's factors
+        self.capacity_factor = 1.0
+        self.resistance_factor = 1.0
+        self._resistance_rel_std = self.noise.resistance_rel_std
         self._innovation_var = 0.0  # adaptive R: weighted mean of nu^2
         self._n_updates = 0
         self._counted_soc = 0.0  # |charge| moved since the start over C_T
@@ -307,12 +368,66 @@ class SocEkf:
     def v_d_v(self) -> float:
         return float(self._x[1])
 
+    @property
+    def innovation_var_v2(self) -> float:
+        """Mean squared innovation over the adaptive-R window, V^2 (0 while it is off)."""
+        return float(self._innovation_var)
+
     def _discretised(self, dt_s: float) -> DiscreteEcm:
         """Eq. (24)'s A and B, rebuilt only when dt changes (a live link's dt is constant)."""
         d = self._discrete
         if d is None or d.dt_s != dt_s:
-            d = self._discrete = discretise(self.battery.ecm, dt_s)
+            d = self._discrete = discretise(self._ecm, dt_s)
         return d
+
+    def set_pack(
+        self,
+        *,
+        capacity_factor: float = 1.0,
+        resistance_factor: float = 1.0,
+        resistance_rel_std: float | None = None,
+    ) -> None:
+        """Count charge against ``C_T * capacity_factor``, use ``R_i, R_d * resistance_factor``.
+
+        The pack's capacity and resistance as estimated in flight
+        (:class:`app.core.battery.health.PackHealth`); ``R_d C_d`` is kept. A resistance
+        known from the flight has its own doubt (``resistance_rel_std``), which replaces the
+        profile's in the model error of R.
+        """
+        for name, value in (("capacity_factor", capacity_factor),
+                            ("resistance_factor", resistance_factor)):  # fmt: skip
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive and finite, got {value!r}")
+        e = self.battery.ecm
+        self._ecm = EcmParameters(
+            r_i_ohm=e.r_i_ohm * resistance_factor,
+            r_d_ohm=e.r_d_ohm * resistance_factor,
+            c_d_f=e.c_d_f / resistance_factor,
+            c_t_f=e.c_t_f * capacity_factor,
+        )
+        self.capacity_factor = float(capacity_factor)
+        self.resistance_factor = float(resistance_factor)
+        if resistance_rel_std is not None:
+            self._resistance_rel_std = float(resistance_rel_std)
+        self._discrete = None
+
+    def _ocv(self, soc: float) -> tuple[float, float]:
+        if self._ocv_table is not None:
+            # The model itself where it is increasing (its value, and its own derivative, not
+            # the consequent slope); the running maximum inside a dip (flat: no information).
+            v, _ = _ocv_and_slope(self._ocv_rules, soc)
+            env, env_slope = self._ocv_table.value_and_slope(soc)
+            if v >= env - 1e-9 or not 0.0 <= soc <= 1.0:
+                h = 1e-5
+                hi, _ = _ocv_and_slope(self._ocv_rules, soc + h)
+                lo, _ = _ocv_and_slope(self._ocv_rules, soc - h)
+                return v, max((hi - lo) / (2 * h), 0.0)
+            return env, env_slope
+        return _ocv_and_slope(self._ocv_rules, soc)
+
+    def _clip(self) -> None:
+        if self.noise.clip_soc:
+            self._x[0] = min(max(float(self._x[0]), 0.0), 1.0)
 
     def _resistance_factor(self, soc: float) -> tuple[float, float]:
         """The factor on R_i and R_d at ``soc`` and its slope (1, 0 without a table)."""
@@ -340,6 +455,7 @@ class SocEkf:
         q[1, 1] += self.noise.process_vd_std_v**2 * dt_s
         self._x = d.A @ self._x + b * input_current_a  # Eq. (26)
         self._p = a @ self._p @ a.T + q  # Eq. (27)
+        self._clip()
         self._counted_soc += abs(b[0] * input_current_a)
         n = self.noise
         if n.soc_std_floor > 0 or n.capacity_rel_std > 0:
@@ -359,15 +475,17 @@ class SocEkf:
         ``dt_s`` (time since the previous update) weights the adaptive R's mean.
         """
         soc, v_d = float(self._x[0]), float(self._x[1])
-        ocv, slope = _ocv_and_slope(self._ocv_rules, soc)
+        ocv, slope = self._ocv(soc)
         g, dg = self._resistance_factor(soc)
-        r_i = self.battery.ecm.r_i_ohm * g
+        r_i = self._ecm.r_i_ohm * g
         n = self.noise
         predicted = ocv - r_i * current_a - v_d  # y(x^-[k], u), nonlinear Eq. (23)
         # Eq. (25), with the slope of R_i(SoC) I when the resistance has a table
-        c = np.array([slope - self.battery.ecm.r_i_ohm * dg * current_a, -1.0])
+        c = np.array([slope - self._ecm.r_i_ohm * dg * current_a, -1.0])
         r_white = (r_i**2) * n.current_variance(current_a) + n.voltage_std_v**2
-        r_model = n.model_voltage_std_v**2
+        # the model's own error: its OCV, and its R_i under load (a bias that scales with I)
+        r_load = (self._resistance_rel_std * r_i * current_a) ** 2
+        r_model = n.model_voltage_std_v**2 + r_load
         pc = self._p @ c
         cpc = float(c @ pc)
         innovation = float(voltage_v) - predicted
@@ -379,6 +497,11 @@ class SocEkf:
             self.innovation_ratio = self._innovation_var / (
                 r_white + n.model_voltage_std_v**2 + cpc
             )
+            if n.resistance_rel_std > 0:
+                # what the noise model expects includes the R_i doubt under load
+                self.innovation_ratio = self._innovation_var / (
+                    r_white + n.model_voltage_std_v**2 + r_load + cpc
+                )
         if n.model_error_time_s > 0:
             # A model error correlated over tau_c carries the information of one sample per
             # tau_c, not one per dt: as white noise its variance is tau_c / dt times larger.
@@ -396,6 +519,7 @@ class SocEkf:
         self.last_r_v2 = r
         k = pc / s  # Eq. (28)
         self._x = self._x + k * innovation  # Eq. (29), from x^-[k] (ERRATA 3)
+        self._clip()
         ikc = np.eye(2) - np.outer(k, c)
         p = ikc @ self._p @ ikc.T + r * np.outer(k, k)  # Eq. (30), Joseph form
         self._p = 0.5 * (p + p.T)
@@ -420,6 +544,9 @@ class SocEkf:
             "innovation_ratio": (
                 None if not np.isfinite(self.innovation_ratio) else float(self.innovation_ratio)
             ),
+            "capacity_factor": self.capacity_factor,
+            "resistance_factor": self.resistance_factor,
+            "resistance_rel_std": self._resistance_rel_std,
         }
 
     def load_state(self, state: dict[str, Any]) -> None:
@@ -440,7 +567,14 @@ class SocEkf:
         self._last_dt_s = None if last is None else float(last)
         ratio = state.get("innovation_ratio")
         self.innovation_ratio = float("nan") if ratio is None else float(ratio)
-        self._discrete = None
+        # a state saved before the pack's factors (STATE_VERSION 3) has the profile's pack
+        self.set_pack(
+            capacity_factor=float(state.get("capacity_factor", 1.0)),
+            resistance_factor=float(state.get("resistance_factor", 1.0)),
+            resistance_rel_std=float(
+                state.get("resistance_rel_std", self.noise.resistance_rel_std)
+            ),
+        )
 
     def step(
         self,

@@ -527,6 +527,8 @@ def identify_battery(
         "hold": hold,
         "discretisation": "exact zero-order hold",
         "fit_time_s": float(_time.perf_counter() - started),
+        # the median ohmic step over R_i: what a step seen in flight is compared with
+        "step_resistance_ratio": float(r_i0 / ecm.r_i_ohm),
     }
     if scale is not None:
         stats["resistance_scale_method"] = (

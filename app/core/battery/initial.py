@@ -20,6 +20,13 @@ fuzzy consequent slope ignores the membership derivative and is wrong between ru
 Where the OCV is flat the same voltage error is a large SoC error: that is what makes the
 filter start cautious there. ``sigma_SoC`` is capped at 0.5 (nothing is known).
 
+Where the first-order propagation fails - a flat spot or a dip of the curve (the paper's
+Table 3 at SoC 0.375-0.41, where the central slope is about 0 and ``sigma_SoC`` would be
+the cap) - the doubt is the spread of SoC over the voltages within one ``sigma_ocv``: half
+the SoC interval between the points where the increasing table of the model
+(:class:`app.core.battery.ocv.MonotoneOcv`) reaches ``ocv -+ sigma_ocv``. That secant is
+used whenever the central slope is below half of it.
+
 ``sigma_model``: a model fitted to this pack has its fit RMSE (``fit_stats["rmse_v"]``, and
 the worst validation RMSE when there is one); a model that was not fitted to this pack (the
 paper's published tables) is given :data:`UNFITTED_OCV_STD_V_PER_CELL` per series cell.
@@ -35,6 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from app.core.battery.model import BatteryModel
+from app.core.battery.ocv import MonotoneOcv
 
 UNFITTED_OCV_STD_V_PER_CELL = 0.03
 """OCV error of a model not fitted to this pack, V per series cell (1 sigma). LiPo rest-
@@ -51,7 +59,7 @@ def model_ocv_std_v(battery: BatteryModel) -> float:
     """``sigma_model``: the OCV error to expect of ``battery`` on a pack, V (1 sigma)."""
     stats = battery.fit_stats or {}
     fit = stats.get("rmse_v")
-    if isinstance(fit, int | float) and math.isfinite(fit) and "capacity_source" in stats:
+    if isinstance(fit, int | float) and math.isfinite(fit) and is_fitted(battery):
         val = stats.get("validation", {})
         worst = val.get("worst_rmse_v", val.get("rmse_v")) if isinstance(val, dict) else None
         if isinstance(worst, int | float) and math.isfinite(worst):
@@ -61,8 +69,33 @@ def model_ocv_std_v(battery: BatteryModel) -> float:
 
 
 def is_fitted(battery: BatteryModel) -> bool:
-    """Whether ``battery`` was identified from a test (``identify_battery``'s statistics)."""
-    return "capacity_source" in (battery.fit_stats or {})
+    """Whether ``battery`` was identified from a test (``identify_battery``'s statistics).
+
+    A pack scaled from a tested cell (``fit-battery --series N``,
+    :func:`app.core.battery.pack.scale_to_pack`) keeps the cell's statistics under
+    ``cell_fit_stats``: it is fitted too (before issue 18 it was taken for the paper's
+    tables, and the user was told to run ``fit-battery`` on a pack that had been fitted).
+    """
+    stats = battery.fit_stats or {}
+    cell = stats.get("cell_fit_stats")
+    return "capacity_source" in stats or (isinstance(cell, dict) and "capacity_source" in cell)
+
+
+def step_resistance_ratio(battery: BatteryModel) -> float:
+    """Median ohmic step resistance of the battery's test over its fitted ``R_i`` (1 if unknown).
+
+    A 1-RC fit of a pack puts part of the fast polarisation into ``R_i``, so the step
+    resistance seen in flight (:mod:`app.core.battery.health`) is below ``R_i`` on the very
+    pack that was tested (0.84 on the simulator's pack); this is the reference it is judged
+    against.
+    """
+    stats = battery.fit_stats or {}
+    cell = stats.get("cell_fit_stats")
+    for src in (stats, cell if isinstance(cell, dict) else {}):
+        x = src.get("step_resistance_ratio")
+        if isinstance(x, int | float) and math.isfinite(x) and x > 0:
+            return float(x)
+    return 1.0
 
 
 def ocv_slope_v(battery: BatteryModel, soc: float) -> float:
@@ -149,7 +182,13 @@ def initial_soc(
     )
     soc = float(np.clip(battery.soc_of_ocv(ocv), 0.0, 1.0))
     slope = ocv_slope_v(battery, soc)
-    soc_std = MAX_SOC_STD if not slope > 0 else min(ocv_std / slope, MAX_SOC_STD)
+    table = MonotoneOcv.from_model(battery.ocv_of_soc)
+    spread = 0.5 * (table.soc_at(ocv + ocv_std) - table.soc_at(ocv - ocv_std))
+    secant = ocv_std / spread if spread > 0 else math.inf
+    if slope > 0 and (spread <= 0 or slope >= 0.5 * secant):  # spread 0: beyond the table
+        soc_std = min(ocv_std / slope, MAX_SOC_STD)
+    else:  # a flat spot or a dip: the first order does not hold (module docstring)
+        soc_std = min(spread, MAX_SOC_STD) if spread > 0 else MAX_SOC_STD
     return InitialSoc(
         soc=soc,
         soc_std=float(soc_std),

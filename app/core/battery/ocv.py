@@ -8,6 +8,7 @@ segments; the first and last rules are shoulders that extend past the data.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -202,3 +203,51 @@ def fit_ocv_models(
         round_trip_max_abs_soc=float(np.max(np.abs(inverse(forward(grid)) - grid))),
         monotone=bool(np.all(np.diff(forward(grid)) > 0)),
     )
+
+
+@dataclass(frozen=True, eq=False)
+class MonotoneOcv:
+    """The forward OCV(SoC) model as an increasing table, with the table's own slope.
+
+    Beyond the paper: the EKF linearises Eq. (23) with ``C = [dV_oc/dSoC, -1]`` (Eq. (25)),
+    and the paper takes the slope as the membership-weighted consequent slope. Where the
+    fuzzy curve is not increasing (the paper's Table 3 dips by 24 mV near SoC 0.10-0.17 and
+    by 9 mV near 0.35-0.41) or bends between rules, that slope is not the curve's: at SoC
+    0.375 of the paper's model it is +1.48 V while the curve falls. The filter then moves
+    the SoC the wrong way for the voltage it sees, and the innovation grows instead of
+    shrinking: the run-away of issue 18 (SoC 0.388 -> 0.484 while the pack went from 0.35 to
+    0.28). This table is the running maximum of the model on ``n`` + 1 points over [0, 1]
+    (the same "lowest SoC that reaches the voltage" as SoC(OCV), :func:`fit_inverse_ocv`),
+    linear between points, and its slope is the table's, so the prediction and its Jacobian
+    are of one function. Where the table is flat the voltage carries no SoC information and
+    the filter does not pretend otherwise. Beyond [0, 1] the end segments are extended.
+    """
+
+    ocv_v: tuple[float, ...]
+
+    @classmethod
+    def from_model(cls, ocv_of_soc: TrapezoidTS, n: int = 400) -> MonotoneOcv:
+        grid = np.linspace(0.0, 1.0, n + 1)
+        v = np.maximum.accumulate(np.asarray(ocv_of_soc(grid), dtype=float))
+        return cls(ocv_v=tuple(float(x) for x in v))
+
+    def value_and_slope(self, soc: float) -> tuple[float, float]:
+        """``V_oc(soc)`` and ``dV_oc/dSoC`` of the table (V, V per unit SoC)."""
+        v = self.ocv_v
+        n = len(v) - 1
+        x = soc * n
+        i = min(max(math.floor(x), 0), n - 1)
+        slope = (v[i + 1] - v[i]) * n
+        return v[i] + (x - i) * (v[i + 1] - v[i]), slope
+
+    def soc_at(self, ocv_v: float) -> float:
+        """The lowest SoC in [0, 1] whose table voltage reaches ``ocv_v`` (clipped)."""
+        v = np.asarray(self.ocv_v)
+        n = v.size - 1
+        if ocv_v <= v[0]:
+            return 0.0
+        if ocv_v >= v[-1]:
+            return 1.0
+        j = int(np.searchsorted(v, ocv_v, side="left"))  # v[j-1] < ocv_v <= v[j]
+        frac = (ocv_v - v[j - 1]) / (v[j] - v[j - 1])
+        return float((j - 1 + frac) / n)

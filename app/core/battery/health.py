@@ -1,0 +1,286 @@
+"""The pack's capacity and resistance estimated in flight, each with its uncertainty.
+
+Beyond the paper, whose E_T (Eq. (38)) and battery circuit (Eqs. (20)-(23)) are the
+profile's: a pack that has aged since it was tested (80-85 % of its capacity, 1.5 times its
+resistance) has less energy and sags more, and a margin computed with the profile's pack is
+optimistic by minutes (issue 18: sim ``--aged-pack`` gave t_m 515 s at landing against a
+true 235.5 s). Two estimates, fed one battery sample at a time by
+:class:`app.core.online.OnlineEstimator`:
+
+* **Resistance, from voltage sag against current steps** (as autopilots estimate it, e.g.
+  PX4's battery resistance estimate): between two samples at most ``STEP_MAX_DT_S`` apart
+  whose current changed by a step (at least ``STEP_MIN_C`` C), the OCV and the polarisation
+  have hardly moved, so ``-dV = R dI``. The factor is the least-squares slope through the
+  origin of ``-dV`` on ``rho R_i dI``, with ``R_i`` the model's at the present SoC (its
+  resistance table) and ``rho`` the step resistance of the battery's own test over its
+  fitted ``R_i`` (:func:`app.core.battery.initial.step_resistance_ratio`; 1 for the paper's
+  tables, whose test is not known): 1 on the pack that was tested. Its standard error is the
+  residual scatter over ``sqrt(sum (rho R_i dI)^2)``.
+* **Capacity, from coulomb counting against the OCV path.** At every sample the voltage
+  alone gives a SoC: ``OCV = V + R_i I + V_d`` (``R_i`` with the resistance factor once it is
+  determined, ``V_d`` the filter's) through the increasing OCV table
+  (:class:`app.core.battery.ocv.MonotoneOcv`). Against the charge counted ``q`` (Ah) it
+  falls as ``SoC_v = a - q / Q`` with ``Q`` the pack's capacity: a weighted least-squares
+  line. Its intercept is free: an R_i that is wrong by ``dR`` shifts every SoC_v at a
+  steady current by the same ``dR I / slope``, which moves the intercept, not the slope (the
+  rested start is therefore not a point of the line: it has no ``R_i I`` in it). The weight
+  of a sample is ``1 / sigma^2`` with ``sigma`` the model's voltage error (its OCV error, the
+  filter's doubt of V_d, and ``rel R_i (I - I_mean)``, the part of the R_i doubt that the
+  intercept does not absorb) over the OCV slope, and, because
+  that error is correlated over ``tau_c`` (120 s fitted, 600 s not,
+  :func:`app.core.battery.ekf.robust_noise`), a sample counts for ``dt / tau_c`` of one.
+  Samples where the table is flat (less than ``MIN_SLOPE_V_PER_CELL``) carry nothing.
+
+An estimate is *determined* once its relative standard error is at most
+``DETERMINED_REL_STD`` (and, for the capacity, ``MIN_COUNTED_FRACTION`` of the profile's
+capacity has been counted). The pack is *weaker than its profile* when a determined capacity
+is below ``1 - max(WEAKER_CAPACITY, 2 sigma)`` of the profile's or a determined resistance
+above ``1 + max(WEAKER_RESISTANCE, 2 sigma)`` of it.
+
+The estimates need a model of the pack's OCV shape: with a model not fitted to the pack
+(the paper's tables on another pack) the OCV error is 30 mV per cell, correlated over the
+whole flight, and the capacity is rarely determined in one flight; the resistance, which
+needs no OCV, is.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from app.core.battery.initial import step_resistance_ratio
+from app.core.battery.model import BatteryModel
+from app.core.battery.ocv import MonotoneOcv
+
+STEP_MAX_DT_S = 0.5
+STEP_MIN_C = 0.5
+"""A current step of at least half the capacity's 1C current (2 A on a 4 Ah pack)."""
+STEP_MIN_COUNT = 20
+DETERMINED_REL_STD = 0.05
+MIN_COUNTED_FRACTION = 0.1
+MIN_SLOPE_V_PER_CELL = 0.1
+WEAKER_CAPACITY = 0.05
+WEAKER_RESISTANCE = 0.15
+
+
+@dataclass(frozen=True)
+class PackEstimate:
+    """The pack as estimated so far.
+
+    Attributes
+    ----------
+    capacity_factor, capacity_factor_std : float
+        Capacity over the profile's (NaN before there is a line to fit).
+    capacity_determined : bool
+    resistance_factor, resistance_factor_std : float
+        Step resistance over the profile's ``R_i`` (NaN before the first step).
+    resistance_determined : bool
+    pack_weaker : bool
+        Weaker than its profile (module docstring).
+    """
+
+    capacity_factor: float = math.nan
+    capacity_factor_std: float = math.nan
+    capacity_determined: bool = False
+    resistance_factor: float = math.nan
+    resistance_factor_std: float = math.nan
+    resistance_determined: bool = False
+    pack_weaker: bool = False
+
+    @property
+    def capacity_in_use(self) -> float:
+        """The factor the filter counts charge with: the estimate once determined, else 1."""
+        return self.capacity_factor if self.capacity_determined else 1.0
+
+    @property
+    def resistance_in_use(self) -> float:
+        return self.resistance_factor if self.resistance_determined else 1.0
+
+    def margin_battery(self, battery: BatteryModel) -> BatteryModel:
+        """``battery`` as the margin should see the pack: never better than the profile.
+
+        A determined capacity below the profile's scales Q_B (E_T of Eq. (38)) and C_T; a
+        determined resistance above it scales R_i and R_d (V_b on the circuit, V_b,min).
+        A pack that looks better than its profile is left at the profile (the decision is at
+        the pessimistic edge).
+        """
+        c = min(self.capacity_in_use, 1.0)
+        r = max(self.resistance_in_use, 1.0)
+        if c == 1.0 and r == 1.0:
+            return battery
+        e = battery.ecm
+        ecm = type(e)(
+            r_i_ohm=e.r_i_ohm * r, r_d_ohm=e.r_d_ohm * r, c_d_f=e.c_d_f / r, c_t_f=e.c_t_f * c
+        )
+        return dataclasses.replace(battery, capacity_ah=battery.capacity_ah * c, ecm=ecm)
+
+
+class PackHealth:
+    """Capacity and resistance of the pack from the samples of one flight (module docstring).
+
+    Parameters
+    ----------
+    battery : BatteryModel
+        The profile's.
+    soc0, soc0_std : float
+        The start (rested voltage) and its doubt: the first point of the capacity line.
+    model_voltage_std_v : float
+        The model's OCV error (V, 1 sigma).
+    resistance_rel_std : float
+        The profile's R_i doubt (relative).
+    error_time_s : float
+        Correlation time of the model error.
+    """
+
+    def __init__(
+        self,
+        battery: BatteryModel,
+        *,
+        soc0: float,
+        soc0_std: float,
+        model_voltage_std_v: float,
+        resistance_rel_std: float,
+        error_time_s: float,
+    ) -> None:
+        self.battery = battery
+        self._table = MonotoneOcv.from_model(battery.ocv_of_soc)
+        self._rho = step_resistance_ratio(battery)
+        self.model_voltage_std_v = float(model_voltage_std_v)
+        self.resistance_rel_std = float(resistance_rel_std)
+        self.error_time_s = max(float(error_time_s), 1e-9)
+        # capacity line: sums of w, w q, w q^2, w y, w q y, and w I (the mean current)
+        self._c = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        self.soc0, self.soc0_std = float(soc0), float(soc0_std)
+        self._r = [0.0, 0.0, 0.0, 0]  # resistance: sum x^2, x y, y^2, n
+        self._last: tuple[float, float, float] | None = None  # time, current, voltage
+        self.charge_ah = 0.0
+        self.estimate = PackEstimate()
+
+    def update(
+        self, time_s: float, current_a: float, voltage_v: float, *, soc: float, v_d_v: float,
+        v_d_var: float, innovation_var_v2: float = 0.0,
+    ) -> PackEstimate:  # fmt: skip
+        """One battery sample (discharge positive), with the filter's SoC and ``V_d``.
+
+        ``innovation_var_v2``: the filter's mean squared innovation (its adaptive R's): the
+        model's voltage error as this flight shows it, when larger than its fit statistics
+        (a slow polarisation the 1-RC circuit misses drifts through a flight and would
+        otherwise read as a capacity).
+        """
+        b = self.battery
+        g = 1.0 if b.resistance_scale is None else float(b.resistance_scale(soc))
+        r_i = b.ecm.r_i_ohm * g
+        dt = 0.0
+        if self._last is not None:
+            t0, i0, v0 = self._last
+            dt = time_s - t0
+            self.charge_ah += i0 * max(dt, 0.0) / 3600.0
+            di = current_a - i0
+            if 0 < dt <= STEP_MAX_DT_S and abs(di) >= STEP_MIN_C * b.capacity_ah:
+                x, y = self._rho * r_i * di, -(voltage_v - v0)
+                r = self._r
+                r[0] += x * x
+                r[1] += x * y
+                r[2] += y * y
+                r[3] += 1
+        self._last = (float(time_s), float(current_a), float(voltage_v))
+        k_r = self._resistance()
+        if dt > 0:
+            rel = self.resistance_rel_std if not self.estimate.resistance_determined else (
+                self.estimate.resistance_factor_std / max(self.estimate.resistance_factor, 1e-9)
+            )  # fmt: skip
+            k_use = k_r if self.estimate.resistance_determined else 1.0
+            ocv = voltage_v + k_use * r_i * current_a + v_d_v
+            soc_v = self._table.soc_at(ocv)
+            _, slope = self._table.value_and_slope(soc_v)
+            if slope >= MIN_SLOPE_V_PER_CELL * b.cells_series and 0.0 < soc_v < 1.0:
+                c = self._c
+                i_mean = c[5] / c[0] if c[0] > 0 else current_a
+                di_mean = current_a - i_mean
+                model_v2 = max(self.model_voltage_std_v**2, innovation_var_v2)
+                var_v = model_v2 + (rel * r_i * di_mean) ** 2 + v_d_var
+                w = (min(dt, self.error_time_s) / self.error_time_s) * slope**2 / var_v
+                q = self.charge_ah
+                c[5] += w * current_a
+                c[0] += w
+                c[1] += w * q
+                c[2] += w * q * q
+                c[3] += w * soc_v
+                c[4] += w * q * soc_v
+        self._capacity()
+        return self.estimate
+
+    def _resistance(self) -> float:
+        sxx, sxy, syy, n = self._r
+        if n < 2 or sxx <= 0:
+            return math.nan
+        k = sxy / sxx
+        var = max(syy - sxy * sxy / sxx, 0.0) / (n - 1)
+        std = math.sqrt(var / sxx)
+        determined = n >= STEP_MIN_COUNT and k > 0 and std <= DETERMINED_REL_STD * k
+        self.estimate = _replace(
+            self.estimate, resistance_factor=k, resistance_factor_std=std,
+            resistance_determined=determined,
+        )  # fmt: skip
+        return k
+
+    def _capacity(self) -> None:
+        w, wq, wqq, wy, wqy, _ = self._c
+        # y = a - b q: normal equations [[w, -wq], [-wq, wqq]] [a, b] = [wy, -wqy]
+        det = w * wqq - wq * wq
+        q_model = self.battery.capacity_ah
+        if det <= 0 or self.charge_ah <= 0:
+            return
+        b = (w * -wqy + wq * wy) / det  # Cramer's rule for the second unknown
+        var_b = w / det
+        factor, std = math.nan, math.nan
+        if b > 0:
+            factor = 1.0 / (b * q_model)
+            std = factor * math.sqrt(var_b) / b
+        determined = (
+            math.isfinite(factor)
+            and self.charge_ah >= MIN_COUNTED_FRACTION * q_model
+            and std <= DETERMINED_REL_STD * factor
+        )
+        est = _replace(
+            self.estimate, capacity_factor=factor, capacity_factor_std=std,
+            capacity_determined=determined,
+        )  # fmt: skip
+        weaker = (
+            est.capacity_determined
+            and est.capacity_factor < 1.0 - max(WEAKER_CAPACITY, 2 * est.capacity_factor_std)
+        ) or (
+            est.resistance_determined
+            and est.resistance_factor > 1.0 + max(WEAKER_RESISTANCE, 2 * est.resistance_factor_std)
+        )
+        self.estimate = _replace(est, pack_weaker=bool(weaker))
+
+    def state_dict(self) -> dict[str, Any]:
+        e = self.estimate
+        return {
+            "c": list(self._c),
+            "r": [float(x) for x in self._r[:3]] + [int(self._r[3])],
+            "last": None if self._last is None else list(self._last),
+            "charge_ah": self.charge_ah,
+            "model_voltage_std_v": self.model_voltage_std_v,
+            "resistance_rel_std": self.resistance_rel_std,
+            "error_time_s": self.error_time_s,
+            "pack_weaker": e.pack_weaker,
+        }
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self._c = [float(x) for x in state["c"]]
+        r = state["r"]
+        self._r = [float(r[0]), float(r[1]), float(r[2]), int(r[3])]
+        last = state["last"]
+        self._last = None if last is None else (float(last[0]), float(last[1]), float(last[2]))
+        self.charge_ah = float(state["charge_ah"])
+        self.estimate = PackEstimate()
+        self._resistance()
+        self._capacity()
+
+
+def _replace(e: PackEstimate, **kw: Any) -> PackEstimate:
+    return dataclasses.replace(e, **kw)
