@@ -175,7 +175,7 @@ class OnlineSettings:
     rls_max_std_v: float = 0.2
     ekf_noise: EkfNoise | None = None
     e_p_ahead_s: float = 30.0
-    pack_health: bool = False
+    pack_health: bool = True
 
     def __post_init__(self) -> None:
         if self.rls_smoothing_s < 0:

@@ -130,12 +130,15 @@ def test_soc_ekf_tracks_coulomb_counting_and_margin_is_finite() -> None:
     # last point: V_b,min = V_b,s: V_oc,min = 9.6 + P_m / 9.6 (R_i + R_d) is below the
     # OCV curve's 10-% point, so SoC_s holds
     assert tl.soc_min[-1] == 0.10
-    # The default, model-error-aware filter (robust_noise) takes the 0.7 V the paper's
+    # The default, model-error-aware filter (robust_noise) takes most of the 0.7 V the paper's
     # 1-RC model cannot explain as model error, not as charge: it stays in [0, 1] and within
-    # a fifth of the paper filter's distance from coulomb counting (measured 0.096 vs 0.519).
+    # half the paper filter's distance from coulomb counting (measured 0.234 vs 0.519; 0.096
+    # before issue 18, when the Jacobian was the consequent slope, 1.9 V per unit SoC here,
+    # instead of the model's own derivative, 2.3-2.7 V: with the steeper, right slope and an
+    # SoC given without its doubt (P_0 = 0.3^2) the voltage pulls the SoC up to 0.99).
     robust = replay_flight(flight(), vehicle(), settings=ReplaySettings(soc0=0.9))
     assert 0.0 <= robust.traces.soc_ekf.min() and robust.traces.soc_ekf.max() <= 1.0
-    assert robust.soc_ekf_vs_cc_max_abs < 0.2 * r.soc_ekf_vs_cc_max_abs
+    assert robust.soc_ekf_vs_cc_max_abs < 0.5 * r.soc_ekf_vs_cc_max_abs
     assert not any("EKF SoC left [0, 1]" in w for w in robust.warnings)
     np.testing.assert_allclose(robust.traces.soc_cc, r.traces.soc_cc)  # same start, same I
 

@@ -62,7 +62,8 @@ them on, and the online estimator uses it):
   size or sign, and the filter runs away (issue 18: 0.388 -> 0.484 while the pack fell from
   0.35 to 0.28).
 * ``resistance_rel_std``: the model's R_i is known to this fraction (30 % for a model not
-  fitted to the pack, 10 % fitted, :mod:`app.core.battery.initial`), so its voltage error
+  fitted to the pack, the fit's own error but at least 3 % for a fitted one,
+  :func:`app.core.battery.initial.r_i_rel_std`), so its voltage error
   under load is ``rel R_i I``: at take-off (25 A on the paper's 41.6 mOhm) 0.3 V, three times
   the OCV error. It is part of the correlated model error. Without it the load sag at
   take-off moved the SoC by 0.06 (a full pack read as 1.06).
@@ -89,12 +90,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from app.core.battery.ecm import DiscreteEcm, Hold, discretise
-from app.core.battery.initial import (
-    FITTED_R_I_REL_STD,
-    UNFITTED_R_I_REL_STD,
-    is_fitted,
-    model_ocv_std_v,
-)
+from app.core.battery.initial import is_fitted, model_ocv_std_v, r_i_rel_std
 from app.core.battery.model import BatteryModel, EcmParameters
 from app.core.battery.ocv import MonotoneOcv
 from app.core.fuzzy import TrapezoidTS
@@ -187,9 +183,7 @@ FITTED_CAPACITY_REL_STD = 0.03
 UNFITTED_CAPACITY_REL_STD = 0.15
 
 
-def robust_noise(
-    battery: BatteryModel, base: EkfNoise | None = None, *, load_aware: bool = False
-) -> EkfNoise:
+def robust_noise(battery: BatteryModel, base: EkfNoise | None = None) -> EkfNoise:
     """The noise model the online estimator uses for ``battery`` (module docstring).
 
     ``base``'s sensor noise is kept; model error from the battery's fit statistics
@@ -204,11 +198,10 @@ def robust_noise(
     pack, whose error is its OCV curve and R_i: a function of SoC and current that
     persists as long as the flight does.
 
-    ``load_aware`` (issue 18, not yet the default: it changes three pinned figures of
-    ``tests/core`` that have not been re-derived): R_i known to 10 % fitted, 30 % not
-    (:data:`app.core.battery.initial.FITTED_R_I_REL_STD`), its voltage error under load part
-    of the model error, and the OCV and its Jacobian from the increasing table (the cause of
-    the run-away at SoC 0.35). Checked across the test matrix of
+    Issue 18: R_i known to 30 % when not fitted, to the fit's error (at least 3 %) when
+    fitted (:func:`app.core.battery.initial.r_i_rel_std`), its voltage error under load part
+    of the model error; the OCV and its Jacobian from the increasing table (the cause of the
+    run-away at SoC 0.35); SoC kept in [0, 1]. Checked across the test matrix of
     ``bench/bench_soc_matrix.py`` (fresh and aged packs, SoC 0.4-1.0, fitted and paper
     models), not tuned to one flight.
     """
@@ -229,15 +222,9 @@ def robust_noise(
         capacity_rel_std=(
             FITTED_CAPACITY_REL_STD if is_fitted(battery) else UNFITTED_CAPACITY_REL_STD
         ),
-        resistance_rel_std=(
-            (FITTED_R_I_REL_STD if is_fitted(battery) else UNFITTED_R_I_REL_STD)
-            if load_aware
-            else 0.0
-        ),
-        monotone_ocv=load_aware,
-        # not clipped: with SoC held at 1, V_d absorbs a 4S pack read with a 3S model and
-        # the mismatch goes unflagged (tests/core/test_replay.py)
-        clip_soc=False,
+        resistance_rel_std=r_i_rel_std(battery),
+        monotone_ocv=True,
+        clip_soc=True,
     )
 
 
@@ -416,13 +403,13 @@ class SocEkf:
             # The model itself where it is increasing (its value, and its own derivative, not
             # the consequent slope); the running maximum inside a dip (flat: no information).
             v, _ = _ocv_and_slope(self._ocv_rules, soc)
-            env, env_slope = self._ocv_table.value_and_slope(soc)
-            if v >= env - 1e-9 or not 0.0 <= soc <= 1.0:
-                h = 1e-5
+            top = self._ocv_table.running_max_below(soc)
+            if v >= top or not 0.0 <= soc <= 1.0:
+                h = 1e-6
                 hi, _ = _ocv_and_slope(self._ocv_rules, soc + h)
                 lo, _ = _ocv_and_slope(self._ocv_rules, soc - h)
                 return v, max((hi - lo) / (2 * h), 0.0)
-            return env, env_slope
+            return top, 0.0
         return _ocv_and_slope(self._ocv_rules, soc)
 
     def _clip(self) -> None:

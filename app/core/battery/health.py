@@ -31,8 +31,8 @@ true 235.5 s). Two estimates, fed one battery sample at a time by
   :func:`app.core.battery.ekf.robust_noise`), a sample counts for ``dt / tau_c`` of one.
   Samples where the table is flat (less than ``MIN_SLOPE_V_PER_CELL``) carry nothing.
 
-An estimate is *determined* once its relative standard error is at most
-``DETERMINED_REL_STD`` (and, for the capacity, ``MIN_COUNTED_FRACTION`` of the profile's
+An estimate is *determined* once its standard error is at most ``DETERMINED_STD`` of the
+profile's value (and, for the capacity, ``MIN_COUNTED_FRACTION`` of the profile's
 capacity has been counted). The pack is *weaker than its profile* when a determined capacity
 is below ``1 - max(WEAKER_CAPACITY, 2 sigma)`` of the profile's or a determined resistance
 above ``1 + max(WEAKER_RESISTANCE, 2 sigma)`` of it.
@@ -58,7 +58,8 @@ STEP_MAX_DT_S = 0.5
 STEP_MIN_C = 0.5
 """A current step of at least half the capacity's 1C current (2 A on a 4 Ah pack)."""
 STEP_MIN_COUNT = 20
-DETERMINED_REL_STD = 0.05
+DETERMINED_STD = 0.05
+"""A factor is determined once its standard error is at most this (5 % of the profile's)."""
 MIN_COUNTED_FRACTION = 0.1
 MIN_SLOPE_V_PER_CELL = 0.1
 WEAKER_CAPACITY = 0.05
@@ -150,8 +151,9 @@ class PackHealth:
         self.model_voltage_std_v = float(model_voltage_std_v)
         self.resistance_rel_std = float(resistance_rel_std)
         self.error_time_s = max(float(error_time_s), 1e-9)
-        # capacity line: sums of w, w q, w q^2, w y, w q y, and w I (the mean current)
-        self._c = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        # capacity line: sums of w, w q, w q^2, w y, w q y, w I (the mean current), w y^2 and
+        # the effective sample count (sum of dt / tau_c)
+        self._c = [0.0] * 8
         self.soc0, self.soc0_std = float(soc0), float(soc0_std)
         self._r = [0.0, 0.0, 0.0, 0]  # resistance: sum x^2, x y, y^2, n
         self._last: tuple[float, float, float] | None = None  # time, current, voltage
@@ -164,10 +166,9 @@ class PackHealth:
     ) -> PackEstimate:  # fmt: skip
         """One battery sample (discharge positive), with the filter's SoC and ``V_d``.
 
-        ``innovation_var_v2``: the filter's mean squared innovation (its adaptive R's): the
-        model's voltage error as this flight shows it, when larger than its fit statistics
-        (a slow polarisation the 1-RC circuit misses drifts through a flight and would
-        otherwise read as a capacity).
+        ``innovation_var_v2`` (the filter's mean squared innovation) is accepted for the
+        record but not used: it also grows when the capacity is wrong, which is what the
+        line is to find.
         """
         b = self.battery
         g = 1.0 if b.resistance_scale is None else float(b.resistance_scale(soc))
@@ -199,9 +200,9 @@ class PackHealth:
                 c = self._c
                 i_mean = c[5] / c[0] if c[0] > 0 else current_a
                 di_mean = current_a - i_mean
-                model_v2 = max(self.model_voltage_std_v**2, innovation_var_v2)
-                var_v = model_v2 + (rel * r_i * di_mean) ** 2 + v_d_var
-                w = (min(dt, self.error_time_s) / self.error_time_s) * slope**2 / var_v
+                var_v = self.model_voltage_std_v**2 + (rel * r_i * di_mean) ** 2 + v_d_var
+                share = min(dt, self.error_time_s) / self.error_time_s
+                w = share * slope**2 / var_v
                 q = self.charge_ah
                 c[5] += w * current_a
                 c[0] += w
@@ -209,6 +210,8 @@ class PackHealth:
                 c[2] += w * q * q
                 c[3] += w * soc_v
                 c[4] += w * q * soc_v
+                c[6] += w * soc_v * soc_v
+                c[7] += share
         self._capacity()
         return self.estimate
 
@@ -219,7 +222,7 @@ class PackHealth:
         k = sxy / sxx
         var = max(syy - sxy * sxy / sxx, 0.0) / (n - 1)
         std = math.sqrt(var / sxx)
-        determined = n >= STEP_MIN_COUNT and k > 0 and std <= DETERMINED_REL_STD * k
+        determined = n >= STEP_MIN_COUNT and k > 0 and std <= DETERMINED_STD
         self.estimate = _replace(
             self.estimate, resistance_factor=k, resistance_factor_std=std,
             resistance_determined=determined,
@@ -227,14 +230,19 @@ class PackHealth:
         return k
 
     def _capacity(self) -> None:
-        w, wq, wqq, wy, wqy, _ = self._c
+        w, wq, wqq, wy, wqy, _, wyy, n_eff = self._c
         # y = a - b q: normal equations [[w, -wq], [-wq, wqq]] [a, b] = [wy, -wqy]
         det = w * wqq - wq * wq
         q_model = self.battery.capacity_ah
         if det <= 0 or self.charge_ah <= 0:
             return
         b = (w * -wqy + wq * wy) / det  # Cramer's rule for the second unknown
-        var_b = w / det
+        a = (wy * wqq - wq * wqy) / det
+        # the scatter about the line beyond what the weights allow (reduced chi-square over
+        # the effective samples) widens the slope's doubt: a model error the fit statistics
+        # do not show
+        chi2 = wyy - 2 * a * wy + 2 * b * wqy + a * a * w - 2 * a * b * wq + b * b * wqq
+        var_b = (w / det) * max(1.0, max(chi2, 0.0) / max(n_eff - 2.0, 1.0))
         factor, std = math.nan, math.nan
         if b > 0:
             factor = 1.0 / (b * q_model)
@@ -242,7 +250,7 @@ class PackHealth:
         determined = (
             math.isfinite(factor)
             and self.charge_ah >= MIN_COUNTED_FRACTION * q_model
-            and std <= DETERMINED_REL_STD * factor
+            and std <= DETERMINED_STD
         )
         est = _replace(
             self.estimate, capacity_factor=factor, capacity_factor_std=std,

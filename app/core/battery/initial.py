@@ -51,6 +51,29 @@ voltage charts from different makers disagree by 20-50 mV per cell between 20 % 
 UNFITTED_R_I_REL_STD = 0.3
 """Relative error of R_i for a model not fitted to this pack (ageing raises it by 50 %)."""
 FITTED_R_I_REL_STD = 0.1
+"""Relative error of R_i for a model fitted to this pack, in the initial SoC (as before)."""
+FITTED_R_I_REL_STD_FLOOR = 0.03
+"""The least R_i doubt of a fitted model in flight (:func:`r_i_rel_std`)."""
+
+
+def r_i_rel_std(battery: BatteryModel) -> float:
+    """Relative doubt of ``battery``'s R_i for the filter: 30 % for a model not fitted to the
+    pack; for a fitted one the fit's own relative standard error
+    (``fit_stats["relative_std"]["r_i_ohm"]``), at least 3 %. A pack that aged since its test
+    is seen by the resistance estimated in flight (:mod:`app.core.battery.health`), which
+    then sets the doubt."""
+    if not is_fitted(battery):
+        return UNFITTED_R_I_REL_STD
+    stats = battery.fit_stats or {}
+    cell = stats.get("cell_fit_stats")
+    for src in (stats, cell if isinstance(cell, dict) else {}):
+        rel = src.get("relative_std")
+        x = rel.get("r_i_ohm") if isinstance(rel, dict) else None
+        if isinstance(x, int | float) and math.isfinite(x):
+            return max(float(x), FITTED_R_I_REL_STD_FLOOR)
+    return FITTED_R_I_REL_STD_FLOOR
+
+
 SLOPE_STEP_SOC = 0.02
 MAX_SOC_STD = 0.5
 

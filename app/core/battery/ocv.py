@@ -240,6 +240,12 @@ class MonotoneOcv:
         slope = (v[i + 1] - v[i]) * n
         return v[i] + (x - i) * (v[i + 1] - v[i]), slope
 
+    def running_max_below(self, soc: float) -> float:
+        """The highest table voltage at the grid points at or below ``soc``, V."""
+        v = self.ocv_v
+        n = len(v) - 1
+        return v[min(max(math.floor(soc * n), 0), n)]
+
     def soc_at(self, ocv_v: float) -> float:
         """The lowest SoC in [0, 1] whose table voltage reaches ``ocv_v`` (clipped)."""
         v = np.asarray(self.ocv_v)
