@@ -394,10 +394,12 @@ class OnlineEstimator:
         if not self._apply_pack or self.battery_model_mismatch:
             # a model that does not describe the pack says nothing of its capacity
             return
-        # only a factor the flight shows to differ from the profile's (beyond 2 sigma)
-        cap = est.capacity_in_use
-        if abs(cap - 1.0) <= max(2.0 * est.capacity_factor_std, PACK_MIN_CHANGE):
-            cap = 1.0
+        # Only the resistance, and only once the flight shows it to differ from the profile's
+        # (beyond 2 sigma). The capacity is not fed back: read through a 1-RC circuit the
+        # OCV path of a 2-RC pack drifts with the slow polarisation, and the line reads a
+        # fresh pack as 0.83-0.89 of its capacity (bench_soc_matrix --issue18); it goes to
+        # the margin, where only a smaller capacity is used (margin_battery).
+        cap = 1.0
         res = est.resistance_in_use
         if abs(res - 1.0) <= max(2.0 * est.resistance_factor_std, PACK_MIN_CHANGE):
             res = 1.0

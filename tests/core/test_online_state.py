@@ -121,3 +121,35 @@ def test_a_capacity_the_model_gets_wrong_is_flagged_as_growing_disagreement() ->
             k += 1
         assert flagged is expect
         assert abs(st.soc - soc) <= abs(st.soc_cc - soc) + 1e-3  # the EKF is the closer one
+
+
+def test_the_pack_estimate_is_saved_and_a_version_3_state_still_loads(flight) -> None:
+    rec = flight
+    n = len(rec["time_s"])
+    start = initial_soc(PAPER.battery, float(rec["voltage_v"][0]), float(rec["current_a"][0]))
+    a = OnlineEstimator(PAPER, sample_period_s=0.1, soc0=start)
+    _feed(a, rec, range(n // 2))
+    saved = json.loads(json.dumps(a.state_dict(), allow_nan=False))
+    assert saved["version"] == 4 and "pack_health" in saved
+    b = OnlineEstimator.from_state(PAPER, saved)
+    assert b.pack == a.pack
+    rest = range(n // 2, n)
+    for x, y in zip(_feed(a, rec, rest), _feed(b, rec, rest), strict=True):
+        assert x.pack == y.pack and x.pack_weaker == y.pack_weaker
+    assert np.isfinite(a.pack.resistance_factor)  # the take-off and manoeuvres are steps
+    # A state saved before issue 18 (version 3: no pack, no new noise fields) resumes with
+    # the noise it was saved with and a pack estimate that starts from there.
+    old = json.loads(json.dumps(saved))
+    old["version"] = 3
+    del old["pack_health"]
+    del old["settings"]["pack_health"]
+    for key in ("resistance_rel_std", "monotone_ocv", "clip_soc"):
+        del old["settings"]["ekf_noise"][key]
+    for key in ("capacity_factor", "resistance_factor", "resistance_rel_std"):
+        del old["ekf"][key]
+    c = OnlineEstimator.from_state(PAPER, old)
+    assert c.soc == pytest.approx(saved["soc"]) and c.pack == type(c.pack)()
+    assert not c._ekf.noise.monotone_ocv  # as it was saved
+    states = _feed(c, rec, rest)
+    assert all(np.isfinite(s.soc) for s in states)
+    assert np.isfinite(c.predict([0.0], [5.0], [60.0]).flight_time_margin_s)
