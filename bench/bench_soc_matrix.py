@@ -330,6 +330,9 @@ def issue18_matrix(
                     tr = r.traces.time_s
                     row["replay_err60"] = _after_60(tr, r.traces.soc_ekf - truth)
                     row["replay_start_err"] = float(r.traces.soc_ekf[0] - truth[0])
+                    row["tm_last_wp_s"] = float(r.timeline.margin_s[-1])
+                    complete = res.mission_complete_time_s is not None
+                    row["true_margin_s"] = float(res.true_margin_s) if complete else float("nan")
                 except ValueError as exc:
                     row["replay_err60"], row["replay_error"] = float("nan"), str(exc)
                 tl, sl, truth_l, pack_est = live_feed(rec, vehicle, ground_s, seed)
@@ -362,6 +365,7 @@ def issue18_table(rows: list[dict[str, Any]], base: list[dict[str, Any]] | None)
             "| live p90 / max, today | live p90 / max, new | capacity factor (new) | "
             "resistance factor (new) | pack_weaker (new) |")  # fmt: skip
     out = [head, "|" + "---|" * 11]
+    margins: list[str] = []
     for src in ("sim", "population"):
         for pack in ("fresh", "aged"):
             for model in ("fitted", "paper"):
@@ -374,6 +378,14 @@ def issue18_table(rows: list[dict[str, Any]], base: list[dict[str, Any]] | None)
                     vals = [r[key] for r in rs if np.isfinite(r.get(key, np.nan))]
                     return "-" if not vals else f"{_p90(vals):.3f} / {max(vals):.3f}"
 
+                for label, rs in (("today", old), ("new", new)):
+                    err = [r["tm_last_wp_s"] - r["true_margin_s"] for r in rs
+                           if np.isfinite(r.get("true_margin_s", np.nan))]  # fmt: skip
+                    if err:
+                        margins.append(
+                            f"| {src} | {pack} | {model} | {label} | {len(err)} | "
+                            f"{np.median(err):+.0f} | {max(err):+.0f} |"
+                        )
                 cf = [r["capacity_factor"] for r in new if "capacity_factor" in r]
                 rf = [r["resistance_factor"] for r in new if "resistance_factor" in r]
                 weak = [r["pack_weaker"] for r in new if "pack_weaker" in r]
@@ -388,6 +400,15 @@ def issue18_table(rows: list[dict[str, Any]], base: list[dict[str, Any]] | None)
                     + (f"{sum(weak)}/{len(weak)}" if weak else "-")
                     + " |"
                 )
+    if margins:
+        out += [
+            "",
+            "t_m at the last waypoint minus the true margin (completed flights; + optimistic):",
+            "",
+            "| vehicles | pack | model | code | flights | median [s] | max [s] |",
+            "|---|---|---|---|---|---|---|",
+            *margins,
+        ]
     return "\n".join(out)
 
 

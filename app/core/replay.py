@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.core.battery.ekf import EkfNoise
-from app.core.battery.initial import InitialSoc, initial_soc_at
+from app.core.battery.initial import InitialSoc, initial_soc_at, is_fitted
 from app.core.mission.ahead import MissionAhead
 from app.core.mission.timing import MissionTiming
 from app.core.online import OnlineEstimator, OnlineSettings, Prediction
@@ -475,13 +475,39 @@ def replay_flight(
             else:
                 ahead = mission.remaining(seq[k], seq_offset=seq_offset)
                 predictions.append(online.predict(ahead.v_v_mps, ahead.v_h_mps, ahead.duration_s))
+    # what to tell the user about a battery model that does not fit: a model fitted to a test
+    # of this pack is not to be fitted again (issue 18); the pack may have changed since
+    refit = (
+        "the profile's battery was fitted to a test, so the pack is not the one tested (aged, "
+        "another pack, another cell count?): test this pack and fit it with `flightmargin "
+        "fit-battery`"
+        if is_fitted(battery)
+        else "fit this pack with `flightmargin fit-battery`"
+    )
     soc_hi, soc_lo = float(np.max(soc_ekf)), float(np.min(soc_ekf))
+    pack = online.pack
+    if pack.pack_weaker:
+        parts = []
+        if pack.capacity_determined:
+            parts.append(
+                f"capacity {pack.capacity_factor:.2f} +- {pack.capacity_factor_std:.2f} of the "
+                "profile's"
+            )
+        if pack.resistance_determined:
+            parts.append(
+                f"resistance {pack.resistance_factor:.2f} +- {pack.resistance_factor_std:.2f} "
+                "of the profile's"
+            )
+        warnings.append(
+            "the pack is weaker than its profile (" + ", ".join(parts) + "): the margin uses "
+            f"the weaker pack once determined; {refit}"
+        )
     if soc_hi > 1.05 or soc_lo < -0.05:
         # The filter is not clamped on purpose: leaving [0, 1] is the clearest sign that the
         # profile's battery (OCV curve, resistances) is not this pack's.
         warnings.append(
             f"the EKF SoC left [0, 1] (range {soc_lo:.2f} to {soc_hi:.2f}): the profile's "
-            "battery model does not match this pack; fit it with `flightmargin fit-battery` "
+            f"battery model does not match this pack; {refit}, "
             "and compose a profile with `flightmargin make-vehicle`"
         )
     charge_c = np.concatenate([[0.0], np.cumsum(0.5 * (cur_f[1:] + cur_f[:-1]) * np.diff(t))])
@@ -492,7 +518,7 @@ def replay_flight(
             f"from t = {t[k]:.0f} s ({np.count_nonzero(mismatch)} samples) the measured voltage "
             "is far from what the profile's battery model predicts (EKF innovations more than "
             "5 times their expected size): the SoC follows coulomb counting and is only as "
-            "good as its start; fit this pack with `flightmargin fit-battery`"
+            f"good as its start; {refit}"
         )
     if growing.any():
         k = int(np.flatnonzero(growing)[0])

@@ -221,3 +221,22 @@ def test_replay_warns_when_the_battery_model_does_not_fit_the_pack():
     assert any("far from what the profile's battery model predicts" in w for w in robust.warnings)
     assert np.nanmax(robust.traces.soc_ekf) <= 1.01
     assert robust.soc_ekf_vs_cc_max_abs < 0.02
+
+
+def test_a_fitted_battery_that_does_not_fit_is_not_sent_back_to_fit_battery():
+    # Issue 18: a profile whose battery was fitted (here: a scaled cell, as `fit-battery
+    # --series` writes it) was told to run `fit-battery`, which had been done.
+    import dataclasses
+    from pathlib import Path
+
+    from app.logs import load_flight_log
+
+    log = Path(__file__).parents[1] / "data" / "logs" / "ardupilot-copter-mechanical_fail.log"
+    record = load_flight_log(log)
+    paper = load_vehicle("paper-hexarotor")
+    stats = {"rmse_v": 0.03, "cell_fit_stats": {"rmse_v": 0.01, "capacity_source": "test"}}
+    fitted = dataclasses.replace(paper, battery=dataclasses.replace(paper.battery, fit_stats=stats))
+    r = replay_flight(record, fitted)
+    mismatch = [w for w in r.warnings if "far from what the profile's battery model" in w]
+    assert mismatch and all("was fitted to a test" in w for w in mismatch)
+    assert not any("fit this pack with" in w for w in r.warnings)

@@ -57,7 +57,7 @@ from app.core.battery.ocv import MonotoneOcv
 STEP_MAX_DT_S = 0.5
 STEP_MIN_C = 0.5
 """A current step of at least half the capacity's 1C current (2 A on a 4 Ah pack)."""
-STEP_MIN_COUNT = 20
+STEP_MIN_COUNT = 10
 DETERMINED_STD = 0.05
 """A factor is determined once its standard error is at most this (5 % of the profile's)."""
 MIN_COUNTED_FRACTION = 0.1
