@@ -64,8 +64,6 @@ STATE_VERSION = 4
 """4: with the pack's health (capacity, resistance; a state of version 3 loads with none
 counted yet); 3: with e_p ahead, the disagreement window as flat lists; 2: moving averages over
 seconds of the sample clock (1: over sample counts)."""
-PACK_MIN_CHANGE = 0.03
-"""A pack factor is used once it differs from the profile's by more than this (and 2 sigma)."""
 DISAGREEMENT_WINDOW_S = 60.0
 """EKF - coulomb counting is "growing" when it rose over this window ..."""
 DISAGREEMENT_GROWTH = 0.01
@@ -166,8 +164,8 @@ class OnlineSettings:
         of the mission (:attr:`OnlineState.e_p_ahead_w`); 0: Eq. (15)'s own window.
     pack_health : bool
         Use the pack's capacity and resistance estimated in flight
-        (:mod:`app.core.battery.health`) in the filter and the margin once determined
-        (they are estimated and reported either way).
+        (:mod:`app.core.battery.health`) in the margin once determined and weaker than the
+        profile's (they are estimated and reported either way).
     """
 
     rls_forgetting: float = 0.999
@@ -341,8 +339,7 @@ class OnlineEstimator:
             self._ekf = SocEkf(battery, noise, soc0=float(soc0))
             soc_start = float(soc0)
         self._pack = self._new_pack_health(soc_start)
-        # Algorithm 1 as printed (EkfNoise()) keeps the profile's pack; the robust filter
-        # uses what the flight determined
+        # Algorithm 1 as printed (EkfNoise()) keeps the profile's pack in the margin
         self._apply_pack = self.settings.pack_health and noise != EkfNoise()
         self.soc_cc = soc_start
         self._disagreement: deque[tuple[float, float]] = deque()
@@ -385,32 +382,22 @@ class OnlineEstimator:
         return self._pack.estimate
 
     def _track_pack(self, time_s: float, current_a: float, voltage_v: float) -> None:
+        """The pack's health after this sample (:mod:`app.core.battery.health`).
+
+        Nothing is fed back into the filter (measured, ``bench_soc_matrix --issue18``): the
+        capacity read through a 1-RC circuit from the OCV path of a 2-RC pack drifts with the
+        slow polarisation (a fresh pack reads 0.83-0.89 of its capacity), and the filter with
+        the step resistance explains the load sag of an aged pack by its resistance and
+        counts charge with the profile's capacity, which made its SoC after 60 s worse on
+        aged packs (p90 0.053 -> 0.057 on the simulator) and on fresh ones (0.015 -> 0.024).
+        The estimates go to the margin (:attr:`margin_battery`, only a weaker pack) and to
+        :attr:`OnlineState.pack`.
+        """
         ekf = self._ekf
-        p = ekf.covariance
-        est = self._pack.update(
-            time_s, current_a, voltage_v, soc=ekf.soc, v_d_v=ekf.v_d_v, v_d_var=float(p[1, 1]),
-            innovation_var_v2=ekf.innovation_var_v2,
+        self._pack.update(
+            time_s, current_a, voltage_v, soc=ekf.soc, v_d_v=ekf.v_d_v,
+            v_d_var=float(ekf.covariance[1, 1]), innovation_var_v2=ekf.innovation_var_v2,
         )  # fmt: skip
-        if not self._apply_pack or self.battery_model_mismatch:
-            # a model that does not describe the pack says nothing of its capacity
-            return
-        # Only the resistance, and only once the flight shows it to differ from the profile's
-        # (beyond 2 sigma). The capacity is not fed back: read through a 1-RC circuit the
-        # OCV path of a 2-RC pack drifts with the slow polarisation, and the line reads a
-        # fresh pack as 0.83-0.89 of its capacity (bench_soc_matrix --issue18); it goes to
-        # the margin, where only a smaller capacity is used (margin_battery).
-        cap = 1.0
-        res = est.resistance_in_use
-        if abs(res - 1.0) <= max(2.0 * est.resistance_factor_std, PACK_MIN_CHANGE):
-            res = 1.0
-        # re-discretise only when a factor moved by 1 %: a live link's samples stay cheap
-        if abs(cap - ekf.capacity_factor) > 0.01 * cap or abs(res - ekf.resistance_factor) > (
-            0.01 * res
-        ):
-            rel = None
-            if est.resistance_determined:
-                rel = max(est.resistance_factor_std / est.resistance_factor, 0.03)
-            ekf.set_pack(capacity_factor=cap, resistance_factor=res, resistance_rel_std=rel)
 
     @property
     def battery_model_mismatch(self) -> bool:
@@ -622,6 +609,7 @@ class OnlineEstimator:
     def margin_battery(self) -> BatteryModel:
         """The profile's battery as the margin sees the pack (``PackEstimate.margin_battery``)."""
         if not self._apply_pack or self.battery_model_mismatch:
+            # a model that does not describe the pack says nothing of its capacity
             return self.vehicle.battery
         return self.pack.margin_battery(self.vehicle.battery)
 

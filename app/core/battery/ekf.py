@@ -71,10 +71,11 @@ them on, and the online estimator uses it):
   truncated distribution is narrower). Leaving [0, 1] is still reported, by the
   innovation ratio and the coulomb-counting disagreement.
 
-Pack health (:meth:`SocEkf.set_pack`): once the online estimator has determined that the
-pack's capacity or resistance is not the profile's (:mod:`app.core.battery.health`), the
-filter counts charge against ``C_T`` times the capacity factor, uses ``R_i`` and ``R_d``
-times the resistance factor, and the resistance's doubt becomes the estimate's.
+Another pack (:meth:`SocEkf.set_pack`): the filter can count charge against ``C_T`` times a
+capacity factor and use ``R_i`` and ``R_d`` times a resistance factor, with that
+resistance's own doubt. The online estimator does not feed its in-flight estimates
+(:mod:`app.core.battery.health`) back (measured worse, :class:`app.core.online.OnlineEstimator`);
+a resumed state carries the factors it was saved with.
 
 The covariance update uses the Joseph form and is symmetrised, so ``P`` stays symmetric
 positive semi-definite. With :func:`EkfNoise` defaults (Algorithm 1) SoC is not clamped.
