@@ -393,9 +393,17 @@ def issue18_table(rows: list[dict[str, Any]], base: list[dict[str, Any]] | None)
                     f"| {src} | {pack} | {model} | {len(new)} | {pm(old, 'replay_err60')} | "
                     f"{pm(new, 'replay_err60')} | {pm(old, 'live_err60')} | "
                     f"{pm(new, 'live_err60')} | "
-                    + (f"{np.median(cf):.2f} ({min(cf):.2f}-{max(cf):.2f})" if cf else "-")
+                    + (
+                        f"{np.nanmedian(cf):.2f} ({np.nanmin(cf):.2f}-{np.nanmax(cf):.2f})"
+                        if cf
+                        else "-"
+                    )
                     + " | "
-                    + (f"{np.median(rf):.2f} ({min(rf):.2f}-{max(rf):.2f})" if rf else "-")
+                    + (
+                        f"{np.nanmedian(rf):.2f} ({np.nanmin(rf):.2f}-{np.nanmax(rf):.2f})"
+                        if rf
+                        else "-"
+                    )
                     + " | "
                     + (f"{sum(weak)}/{len(weak)}" if weak else "-")
                     + " |"

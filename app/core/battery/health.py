@@ -33,9 +33,16 @@ true 235.5 s). Two estimates, fed one battery sample at a time by
 
 An estimate is *determined* once its standard error is at most ``DETERMINED_STD`` of the
 profile's value (and, for the capacity, ``MIN_COUNTED_FRACTION`` of the profile's
-capacity has been counted). The pack is *weaker than its profile* when a determined capacity
-is below ``1 - max(WEAKER_CAPACITY, 2 sigma)`` of the profile's or a determined resistance
-above ``1 + max(WEAKER_RESISTANCE, 2 sigma)`` of it.
+capacity has been counted). The pack is *weaker than its profile* when a determined resistance is
+above ``1 + max(WEAKER_RESISTANCE, 2 sigma)`` of the profile's.
+
+Only the resistance is acted on. The capacity line is biased where the circuit misses a
+slow polarisation: read through a fitted 1-RC model, the simulator's fresh 2-RC packs give
+0.84-1.01 of their capacity (median 0.86 on the paper hexarotor's pack, 0.92 on population
+vehicles, ``bench_soc_matrix --issue18``), as low as an aged pack's 0.85, and its standard
+error does not show that bias. It is reported (``capacity_factor``, ``capacity_determined``)
+and not used in E_T until a circuit that follows the slow polarisation removes the bias;
+``CAPACITY_IN_MARGIN`` says so in one place.
 
 The estimates need a model of the pack's OCV shape: with a model not fitted to the pack
 (the paper's tables on another pack) the OCV error is 30 mV per cell, correlated over the
@@ -63,6 +70,8 @@ DETERMINED_STD = 0.05
 MIN_COUNTED_FRACTION = 0.1
 MIN_SLOPE_V_PER_CELL = 0.1
 WEAKER_CAPACITY = 0.05
+CAPACITY_IN_MARGIN = False
+"""Whether a determined capacity is used in E_T and the flag (module docstring: not yet)."""
 WEAKER_RESISTANCE = 0.15
 
 
@@ -102,12 +111,13 @@ class PackEstimate:
     def margin_battery(self, battery: BatteryModel) -> BatteryModel:
         """``battery`` as the margin should see the pack: never better than the profile.
 
-        A determined capacity below the profile's scales Q_B (E_T of Eq. (38)) and C_T; a
-        determined resistance above it scales R_i and R_d (V_b on the circuit, V_b,min).
+        A determined resistance above the profile's scales R_i and R_d (V_b on the circuit,
+        V_b,min); with ``CAPACITY_IN_MARGIN`` a determined capacity below it would scale Q_B
+        (E_T of Eq. (38)) and C_T.
         A pack that looks better than its profile is left at the profile (the decision is at
         the pessimistic edge).
         """
-        c = min(self.capacity_in_use, 1.0)
+        c = min(self.capacity_in_use, 1.0) if CAPACITY_IN_MARGIN else 1.0
         r = max(self.resistance_in_use, 1.0)
         if c == 1.0 and r == 1.0:
             return battery
@@ -257,7 +267,8 @@ class PackHealth:
             capacity_determined=determined,
         )  # fmt: skip
         weaker = (
-            est.capacity_determined
+            CAPACITY_IN_MARGIN
+            and est.capacity_determined
             and est.capacity_factor < 1.0 - max(WEAKER_CAPACITY, 2 * est.capacity_factor_std)
         ) or (
             est.resistance_determined

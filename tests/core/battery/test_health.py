@@ -11,6 +11,7 @@ from app.core.battery.ekf import EkfNoise, SocEkf, robust_noise
 from app.core.battery.health import DETERMINED_STD, PackEstimate, PackHealth
 from app.core.battery.initial import initial_soc
 from app.core.battery.ocv import MonotoneOcv
+from app.core.margin import MarginSettings, circuit_flight_time_margin
 from app.sim.battery import cell_ocv_v
 
 
@@ -133,11 +134,17 @@ def test_the_margin_never_sees_a_pack_better_than_its_profile(paper) -> None:
     assert better.margin_battery(paper) is paper
     worse = dataclasses.replace(better, capacity_factor=0.8, resistance_factor=1.5)
     b = worse.margin_battery(paper)
-    assert b.capacity_ah == pytest.approx(0.8 * paper.capacity_ah)
-    assert b.ecm.c_t_f == pytest.approx(0.8 * paper.ecm.c_t_f)
     assert b.ecm.r_i_ohm == pytest.approx(1.5 * paper.ecm.r_i_ohm)
+    assert b.ecm.r_d_ohm == pytest.approx(1.5 * paper.ecm.r_d_ohm)
     assert b.ecm.tau_s == pytest.approx(paper.ecm.tau_s)
-    assert b.energy_total_j < paper.energy_total_j  # E_T, Eq. (38)
+    # the capacity is reported, not used (health.CAPACITY_IN_MARGIN: biased by the 1-RC read)
+    assert b.capacity_ah == paper.capacity_ah and b.ecm.c_t_f == paper.ecm.c_t_f
+    kw = dict(
+        settings=MarginSettings(delta_t_max=0.78, v_b_s_v=9.6, soc_s=0.10), soc0=0.6,
+        energy_required_j=20e3, mean_power_w=250.0, hover_power_w=240.0, v_b_min_v=9.6,
+    )  # fmt: skip
+    weak_tm = circuit_flight_time_margin(battery=b, **kw).flight_time_margin_s
+    assert weak_tm < circuit_flight_time_margin(battery=paper, **kw).flight_time_margin_s
     undetermined = dataclasses.replace(
         worse, capacity_determined=False, resistance_determined=False
     )
