@@ -503,8 +503,9 @@ def replay_flight(
             f"the weaker pack once determined; {refit}"
         )
     if soc_hi > 1.05 or soc_lo < -0.05:
-        # The filter is not clamped on purpose: leaving [0, 1] is the clearest sign that the
-        # profile's battery (OCV curve, resistances) is not this pack's.
+        # Algorithm 1 as printed (EkfNoise()) is not clamped: leaving [0, 1] is the clearest
+        # sign that the profile's battery is not this pack's. The default filter keeps the SoC
+        # in [0, 1]; it says the same through its innovations (the mismatch warning below).
         warnings.append(
             f"the EKF SoC left [0, 1] (range {soc_lo:.2f} to {soc_hi:.2f}): the profile's "
             f"battery model does not match this pack; {refit}, "
