@@ -130,12 +130,15 @@ def test_soc_ekf_tracks_coulomb_counting_and_margin_is_finite() -> None:
     # last point: V_b,min = V_b,s: V_oc,min = 9.6 + P_m / 9.6 (R_i + R_d) is below the
     # OCV curve's 10-% point, so SoC_s holds
     assert tl.soc_min[-1] == 0.10
-    # The default, model-error-aware filter (robust_noise) takes the 0.7 V the paper's
+    # The default, model-error-aware filter (robust_noise) takes most of the 0.7 V the paper's
     # 1-RC model cannot explain as model error, not as charge: it stays in [0, 1] and within
-    # a fifth of the paper filter's distance from coulomb counting (measured 0.096 vs 0.519).
+    # half the paper filter's distance from coulomb counting (measured 0.234 vs 0.519; 0.096
+    # before issue 18, when the Jacobian was the consequent slope, 1.9 V per unit SoC here,
+    # instead of the model's own derivative, 2.3-2.7 V: with the steeper, right slope and an
+    # SoC given without its doubt (P_0 = 0.3^2) the voltage pulls the SoC up to 0.99).
     robust = replay_flight(flight(), vehicle(), settings=ReplaySettings(soc0=0.9))
     assert 0.0 <= robust.traces.soc_ekf.min() and robust.traces.soc_ekf.max() <= 1.0
-    assert robust.soc_ekf_vs_cc_max_abs < 0.2 * r.soc_ekf_vs_cc_max_abs
+    assert robust.soc_ekf_vs_cc_max_abs < 0.5 * r.soc_ekf_vs_cc_max_abs
     assert not any("EKF SoC left [0, 1]" in w for w in robust.warnings)
     np.testing.assert_allclose(robust.traces.soc_cc, r.traces.soc_cc)  # same start, same I
 
@@ -218,3 +221,22 @@ def test_replay_warns_when_the_battery_model_does_not_fit_the_pack():
     assert any("far from what the profile's battery model predicts" in w for w in robust.warnings)
     assert np.nanmax(robust.traces.soc_ekf) <= 1.01
     assert robust.soc_ekf_vs_cc_max_abs < 0.02
+
+
+def test_a_fitted_battery_that_does_not_fit_is_not_sent_back_to_fit_battery():
+    # Issue 18: a profile whose battery was fitted (here: a scaled cell, as `fit-battery
+    # --series` writes it) was told to run `fit-battery`, which had been done.
+    import dataclasses
+    from pathlib import Path
+
+    from app.logs import load_flight_log
+
+    log = Path(__file__).parents[1] / "data" / "logs" / "ardupilot-copter-mechanical_fail.log"
+    record = load_flight_log(log)
+    paper = load_vehicle("paper-hexarotor")
+    stats = {"rmse_v": 0.03, "cell_fit_stats": {"rmse_v": 0.01, "capacity_source": "test"}}
+    fitted = dataclasses.replace(paper, battery=dataclasses.replace(paper.battery, fit_stats=stats))
+    r = replay_flight(record, fitted)
+    mismatch = [w for w in r.warnings if "far from what the profile's battery model" in w]
+    assert mismatch and all("was fitted to a test" in w for w in mismatch)
+    assert not any("fit this pack with" in w for w in r.warnings)
