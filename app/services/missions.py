@@ -98,6 +98,12 @@ def parse_mission(
                 f"is {what}, not a mission (.plan, .waypoints or native JSON)",
                 location=(filename,),
             )
+    # Counted on the bytes before any object is built: a 60 MB plan parsed in full took
+    # the server to 2.5 GB before its item count refused it. Every item of a plan, native
+    # or QGroundControl, simple or inside a complex item, has a "command" key.
+    n_commands = raw.count(b'"command"')
+    if n_commands > max_items:
+        raise _too_many(n_commands, max_items, filename)
     text = decode_text(raw, source=filename)
     body = text.lstrip("\ufeff \t\r\n")
     if not body:

@@ -200,3 +200,16 @@ def test_a_fit_on_a_test_with_time_times_1e300_stores_nothing(tmp_path: Path) ->
     with pytest.raises(InvalidInput, match="Ah is not a pack's") as info:
         fit_battery(f.read_bytes(), source="big.csv")
     assert info.value.location == ("big.csv", "field capacity_ah")
+
+
+def test_a_plan_with_too_many_items_is_refused_before_it_is_parsed() -> None:
+    """Counted on the bytes: a file that is not even valid JSON past its items is refused
+    for its size (413), not read in full first (a 60 MB plan took the server to 2.5 GB)."""
+    from app.services.errors import PayloadTooLarge
+
+    raw = b'{"mission": {"items": [' + b'{"command": 16, "params": [0]},' * 101 + b" cut"
+    with pytest.raises(PayloadTooLarge, match="more than the limit of 100") as info:
+        parse_mission(raw, filename="huge.plan", max_items=100)
+    assert info.value.location == ("huge.plan",)
+    with pytest.raises(InvalidInput, match="not JSON"):  # under the limit it is read, and fails
+        parse_mission(raw, filename="huge.plan", max_items=1000)
