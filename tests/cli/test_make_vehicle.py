@@ -321,7 +321,11 @@ def test_4s_log_replayed_with_4s_profiles(capsys: pytest.CaptureFixture[str], tm
     # the extra voltage as charge (it peaked at SoC ~1.28 before the filter took model error
     # into account): it starts at SoC(OCV) clipped to 1, flags the misfit and counts charge.
     assert soc.min() >= 0.0 and soc.max() <= 1.0
-    assert any(MISMATCH_WARNING in w for w in r4.warnings)
+    # Since the filter's voltage noise carries the doubt on an unfitted table's resistance
+    # (30 %, issue 18), this pack's lower resistance no longer reads as a misfit: the
+    # profile's higher resistance makes the margin the pessimistic one. (Before, the
+    # innovations flagged it; the 3S profile on this 4S pack above still is.)
+    assert not any(MISMATCH_WARNING in w for w in r4.warnings)
     assert r4.soc_ekf_vs_cc_max_abs < 0.02
 
     fitted = tmp_path / "leaf4s.json"
