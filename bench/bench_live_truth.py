@@ -14,8 +14,8 @@ as the vehicle would report it. The estimator is never told the start charge, th
 age or the fault.
 
 Matrix: initial true SoC {1.0, 0.8, 0.6, 0.4, 0.25} x {fresh, aged pack (85 % capacity,
-1.5x resistance)} x {none, rotor fault (efficiency 0.85 from 40 % of the mission), payload
-added (+15 % of the take-off mass, untold)} x 3 missions (QGC sample, PX4 box, the
+1.5x resistance)} x {none, rotor fault (one rotor at 50 % efficiency from 40 % of the
+mission), payload added (+15 % of the take-off mass, untold)} x 3 missions (QGC sample, PX4 box, the
 42-waypoint validation mission) x 3 seeds (wind, sensors) x 2 navigators: PX4's (the one
 the estimator's mission-time model follows) and the ArduPilot one (slows at corners,
 S-curves; :mod:`app.sim.navigator_ardupilot`), which is not the estimator's.
@@ -86,7 +86,7 @@ MISSION_FILES = {
     "qgc-sample": ROOT / "tests/data/missions/MAVSDK__qgroundcontrol_sample.plan",
     "px4-box": ROOT / "tests/data/missions/PX4-Autopilot__MC_mission_box.plan",
 }
-ROTOR_EFFICIENCY = 0.85
+ROTOR_EFFICIENCY = 0.5
 ROTOR_AT_MISSION_FRACTION = 0.4
 PAYLOAD_MASS_REL = 0.15
 ESTIMATE_EVERY_S = 1.0
@@ -251,6 +251,16 @@ def _pct(x: Sequence[float], q: float) -> float:
 
 
 def summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
+    """The figures of the module docstring, over all cases and per pack."""
+    out = _summarise(cases)
+    for pack in PACKS:
+        sub = _summarise([c for c in cases if c["pack"] == pack])
+        for key in ("optimistic_share", "go_true_negative", "landing_err_rel_p90"):
+            out[f"{key}_{pack}"] = sub[key]
+    return out
+
+
+def _summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
     n_est = {"ground": 0, "air": 0}
     n_opt = {"ground": 0, "air": 0}
     go_neg = 0
@@ -356,11 +366,19 @@ ROWS = (
     ("optimistic share, all (aim <= 2 %)", _pct_row("optimistic_share")),
     ("  on the ground", _pct_row("optimistic_share_ground")),
     ("  airborne", _pct_row("optimistic_share_air")),
+    ("  fresh pack", _pct_row("optimistic_share_fresh")),
+    ("  aged pack (untold)", _pct_row("optimistic_share_aged")),
     ("GO with true margin < 0: estimates (aim 0)", _s_row("go_true_negative", "d", "")),
     ("  flights with such a GO", _s_row("go_true_negative_flights", "d", "")),
+    (
+        "  estimates, fresh / aged pack",
+        _pair_row("go_true_negative_fresh", "go_true_negative_aged", "d"),
+    ),
     ("margin error at landing p50 (% of truth)", _pct_row("landing_err_rel_p50")),
     ("margin error at landing p90 (aim <= 10 %)", _pct_row("landing_err_rel_p90")),
     ("  p90 in s", _s_row("landing_err_abs_p90_s")),
+    ("  p90, fresh pack", _pct_row("landing_err_rel_p90_fresh")),
+    ("  p90, aged pack (untold)", _pct_row("landing_err_rel_p90_aged")),
     ("SoC error after 60 s airborne p90 (aim <= 0.03)", _s_row("soc_err_p90", ".3f", "")),
     ("  max", _s_row("soc_err_max", ".3f", "")),
     ("rotor fault -> not GO, p50 / max (s)", _pair_row("fault_delay_p50_s", "fault_delay_max_s")),

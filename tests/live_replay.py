@@ -2,17 +2,21 @@
 
 The live pipeline (MAVSDK threads, the bridge, the session loop, the recorder) must give
 exactly what the core estimator gives for the samples it recorded: this module replays
-them with nothing but :class:`app.core.online.OnlineEstimator` and the mission's velocity
-profile, and returns the expected values at given sample indices.
+them with nothing but :class:`app.core.online.OnlineEstimator`, the mission's velocity
+profile (what is left of it from the vehicle's position, :class:`MissionAhead`) and the
+phases of :mod:`app.core.verdict` (the pre-flight check on the ground, the hand-over cap,
+nothing ahead once landed), and returns the expected values at given sample indices.
 """
 
 import numpy as np
 
 from app.core.battery.initial import InitialSoc, initial_soc
-from app.core.mission.legs import plan_legs
+from app.core.mission.ahead import MissionAhead
+from app.core.mission.legs import local_ne_m, plan_legs
 from app.core.mission.profile import velocity_profile
 from app.core.mission.timing import MissionTiming
 from app.core.online import OnlineEstimator
+from app.core.verdict import HANDOVER_S, preflight_check
 
 KEYS = ("soc_ekf", "e_p_smoothed_w", "energy_required_j", "soc_final", "soc_min",
         "flight_time_margin_s", "hover_after_s")  # fmt: skip
@@ -53,11 +57,28 @@ def replay_samples(samples, vehicle, *, soc0, sample_period_s, mission, at):
             start = soc0  # the session was given its soc0
     # The in-flight time correction sees every mission item change (app.core.mission.timing).
     est = OnlineEstimator(vehicle, sample_period_s=sample_period_s, soc0=start, timing=timing)
+    ahead = (
+        None
+        if mission is None
+        else MissionAhead.from_mission(
+            mission, vehicle.navigation, flight=vehicle.flight_model, seq_offset=1
+        )
+    )
     want: dict[int, set[bool]] = {}
     for k, with_mission in at:
         want.setdefault(k, set()).add(with_mission)
     out = {}
+    airborne_since = rested = None
+    checks = {}
+    # the rested sample: the first battery sample, if the first known state is on the ground
+    first_v = (_f(first["voltage_v"]), _f(first["current_a"])) if first is not None else None
     for k, s in enumerate(samples):
+        known, armed = s.get("in_air_known", True), s.get("armed", True)
+        if airborne_since is None and (known or not armed):
+            if s["in_air"] and known:
+                airborne_since = s["time_s"]
+            elif rested is None:
+                rested = first_v if first is not None and samples.index(first) <= k else None
         est.update(
             time_s=s["time_s"], v_v_mps=s["v_v_mps"], v_h_mps=s["v_h_mps"],
             power_w=s["power_w"], voltage_v=_f(s["voltage_v"]), current_a=_f(s["current_a"]),
@@ -65,19 +86,51 @@ def replay_samples(samples, vehicle, *, soc0, sample_period_s, mission, at):
         )  # fmt: skip
         if s["mission_seq"] >= 0:
             est.observe_mission_item(s["time_s"], s["mission_seq"] + 1)  # PX4 numbering
+        landed = airborne_since is not None and known and not s["in_air"]
         for with_mission in want.get(k, ()):
-            if with_mission and prof is not None and s["mission_seq"] >= 0:
-                sel = item >= s["mission_seq"] + 1  # PX4: seq = item index - 1
-                p = est.predict(prof.v_v_mps[sel], prof.v_h_mps[sel], prof.duration_s[sel])
+            use = with_mission and ahead is not None and s["mission_seq"] >= 0 and not landed
+            if use:
+                pos = None
+                if all(np.isfinite(_f(s[c])) for c in ("lat_deg", "lon_deg", "alt_m")):
+                    h = mission.home
+                    n, e = local_ne_m(h.lat_deg, h.lon_deg, np.array([s["lat_deg"]]),
+                                      np.array([s["lon_deg"]]))  # fmt: skip
+                    pos = [n[0], e[0], -s["alt_m"]]
+                rest = ahead.remaining(s["mission_seq"], pos)
+                p = est.predict(rest.v_v_mps, rest.v_h_mps, rest.duration_s)
             else:
                 p = est.predict([], [], [])
-            out[k, with_mission] = {
+            row = {
                 "soc_ekf": est.soc, "e_p_smoothed_w": est.e_p_smoothed_w,
                 "energy_required_j": p.energy_required_j, "soc_final": p.soc_final,
                 "soc_min": p.soc_min, "flight_time_margin_s": p.flight_time_margin_s,
                 "hover_after_s": p.hover_after_s,
             }  # fmt: skip
+            pre = None
+            if with_mission and mission is not None and rested is not None:
+                if rested not in checks:
+                    checks[rested] = preflight_check(mission, vehicle, *rested)
+                pre = checks[rested]
+            if airborne_since is None:  # on the ground: the pre-flight check, or nothing
+                for key, value in _preflight_row(pre).items():
+                    row[key] = value
+            elif pre is not None and not landed and s["time_s"] - airborne_since < HANDOVER_S:
+                row["flight_time_margin_s"] = min(
+                    row["flight_time_margin_s"], pre.flight_time_margin_s
+                )
+            out[k, with_mission] = row
     return out
+
+
+def _preflight_row(pre):
+    keys = ("energy_required_j", "soc_final", "soc_min", "flight_time_margin_s", "hover_after_s")
+    if pre is None:
+        return dict.fromkeys(keys)
+    return {
+        "energy_required_j": pre.energy_required_j, "soc_final": pre.soc_final,
+        "soc_min": pre.soc_min, "flight_time_margin_s": pre.flight_time_margin_s,
+        "hover_after_s": pre.hover_after_s,
+    }  # fmt: skip
 
 
 def _f(x):
@@ -92,6 +145,9 @@ def assert_matches_replay(estimates, expected, *, rel=1e-9, abs_=1e-9):
             continue
         for key in KEYS:
             a, b = m[key], expected[k][key]
+            if b is None:  # on the ground with nothing to check: no figure
+                assert a is None, f"estimate at sample {k}: {key} {a!r}, expected none"
+                continue
             assert a is not None, f"estimate at sample {k}: {key} is null"
             assert abs(a - b) <= abs_ + rel * abs(b), (
                 f"estimate at sample {k}: {key} live {a!r} != replay {b!r}"

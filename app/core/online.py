@@ -243,9 +243,11 @@ class Prediction:
     soc_final_eq37, flight_time_margin_eq39_s : float
         The paper's Eqs. (37) and (39), reported beside (optimistic from a partly
         charged pack: the energy per unit SoC falls with the voltage).
-    hover_power_w, v_b_min_v : float
-        The hover power of the margin (subsystem 2 at rest with the current e~_p) and
-        V_b,min of Eq. (34): what a band around this prediction is computed with.
+    hover_power_w, v_b_min_v, v_d0_v : float
+        The hover power of the margin (subsystem 2 at rest with the current e~_p), V_b,min
+        of Eq. (34) and the filter's polarisation V_d (Eq. (22)) the circuit starts from:
+        what a band around this prediction is computed with
+        (:func:`app.core.mission.evaluate.circuit_margin_band`).
     """
 
     energy_required_j: float
@@ -259,6 +261,7 @@ class Prediction:
     flight_time_margin_eq39_s: float = math.nan
     hover_power_w: float = math.nan
     v_b_min_v: float = math.nan
+    v_d0_v: float = 0.0
 
 
 class OnlineEstimator:
@@ -510,11 +513,12 @@ class OnlineEstimator:
         )
         # t_m as evaluate gives it before take-off: the rest drawn through the circuit at
         # P_m, then a hover to the first limit (ERRATA 8); Eq. (39) beside it.
+        v_d0 = max(self._ekf.v_d_v, 0.0)  # the pack's polarisation now, from the filter
         c = circuit_flight_time_margin(
             battery=self.vehicle.battery, settings=self.vehicle.margin, soc0=self.soc,
             energy_required_j=max(e_r, 0.0), mean_power_w=p_m,
             hover_power_w=hover_w if hover_w > 0 else p_m, v_b_min_v=float(m.v_b_min_v),
-            v_d0_v=max(self._ekf.v_d_v, 0.0),  # the pack's polarisation now, from the filter
+            v_d0_v=v_d0,
         )  # fmt: skip
         return Prediction(
             hover_after_s=float(c.hover_time_s),
@@ -528,6 +532,7 @@ class OnlineEstimator:
             flight_time_margin_eq39_s=float(m.flight_time_margin_s),
             hover_power_w=hover_w if hover_w > 0 else p_m,
             v_b_min_v=float(m.v_b_min_v),
+            v_d0_v=float(v_d0),
         )
 
     # ------------------------------------------------------------------ saved state

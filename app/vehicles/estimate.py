@@ -29,16 +29,28 @@ Message format (JSON text frame, one object per estimate; ``null`` for unknown n
 ``energy_required_j``    E^_R over the remaining segments, Eq. (17) (J)
 ``energy_required_band_j``     ``[low, high]`` (J)
 ``mean_power_ahead_w``   P_m = E^_R / T_rest (W)
-``time_ahead_s``         T_rest, mission time still ahead (s)
+``time_ahead_s``         T_rest, mission time still ahead (s), from the position inside the
+                         current item
 ``soc_final``, ``soc_min``, ``soc_s``   Eqs. (37), (36) and the operator's SoC_s
 ``flight_time_margin_s``       t_m on the battery circuit, as ``evaluate`` (s; negative = time
                          missing); ``flight_time_margin_eq39_s``: the paper's Eq. (39)
-``flight_time_margin_band_s``  ``[pessimistic, optimistic]`` (s)
+``flight_time_margin_band_s``  ``[pessimistic, optimistic]`` (s), around the central value
+                         by construction (:func:`app.core.mission.evaluate.circuit_margin_band`
+                         from the EKF's SoC, its sigma and polarisation)
 ``hover_after_s``        hover time left after the mission on the battery circuit (s)
 ``feasible``             SoC_f >= SoC_min for the central estimate (bool)
 ``verdict``              ``"GO"`` (feasible over the whole band), ``"CAUTION"`` (feasible,
-                         but not at the band's pessimistic end), ``"NO-GO"`` or
-                         ``"UNKNOWN"`` (warming up, or the link is stale)
+                         but not at the band's pessimistic end), ``"NO-GO"``,
+                         ``"UNKNOWN"`` (warming up, on the ground with nothing to check,
+                         or the link is stale) or ``"LANDED"``
+``phase``                ``"pre-flight"`` (before the first take-off: the figures are the
+                         pre-flight check of the mission from the rested voltage),
+                         ``"hand-over"`` (the first ``HANDOVER_S`` airborne: no more
+                         optimistic than that check), ``"in flight"`` or ``"landed"``
+                         (nothing ahead: t_m is the hover margin left); see
+                         :mod:`app.core.verdict`
+``armed``                the vehicle's armed flag (``HEARTBEAT``)
+``flight_ended``         landed and disarmed: the flight is over
 ``reason``               one sentence saying why
 ``link``                 ``"live"`` or ``"stale"`` (no heartbeat for ``stale_after_s``)
 ``heartbeat_age_s``      wall seconds since the last heartbeat, ``null`` before the first
@@ -58,15 +70,22 @@ from typing import Any
 import numpy as np
 
 from app.core.battery.initial import InitialSoc, initial_soc
-from app.core.margin import circuit_flight_time_margin
-from app.core.mission.ahead import MissionAhead
-from app.core.mission.evaluate import power_band_w
+from app.core.mission.ahead import MissionAhead, SegmentsAhead
+from app.core.mission.evaluate import circuit_margin_band
+from app.core.mission.legs import local_ne_m
 from app.core.mission.model import Mission
 from app.core.mission.parse import mission_from_native, mission_to_native
 from app.core.mission.timing import MissionTiming
 from app.core.online import OnlineEstimator, OnlineSettings
 from app.core.serial import json_safe
 from app.core.vehicle import VehicleProfile
+from app.core.verdict import (
+    HANDOVER_S,
+    PreflightCheck,
+    hand_over,
+    preflight_check,
+    verdict_of,
+)
 from app.vehicles.telemetry import Sample
 
 STATE_VERSION = 1
@@ -149,15 +168,28 @@ class LiveEstimator:
         self._cc_last: tuple[float, float] | None = None
         self._power_now_w = math.nan
         self._seq_changes: list[tuple[float, int]] = []  # (time_s, mission_seq) as it changed
+        # The phases of app.core.verdict: the first take-off, the rested sample before it,
+        # and the pre-flight check of the mission from that sample.
+        self.airborne_since_s: float | None = None
+        self._rested: tuple[float, float] | None = None
+        self._rested_candidate: tuple[float, float] | None = None
+        self.preflight: PreflightCheck | None = None
+        self._preflight_done = False  # preflight is for self.mission (None: cannot be)
 
     # ------------------------------------------------------------------ inputs
 
     def set_mission(self, mission: Mission | None, n_items: int = 0) -> None:
         """The mission the vehicle flies (``None``: predict hover at the current state)."""
+        native = None if mission is None else json_safe(mission_to_native(mission))
+        if native != self.mission_native or mission is None:
+            # Before take-off: checked again lazily. In flight, a new mission has no
+            # pre-flight check (the rested pack was for another one): no hand-over cap.
+            self.preflight = None
+            self._preflight_done = self.airborne_since_s is not None
         self.mission = mission
         self.mission_items = n_items
         # saved with the state every batch: converted once
-        self.mission_native = None if mission is None else json_safe(mission_to_native(mission))
+        self.mission_native = native
         self.ahead = None if mission is None else mission_ahead(mission, self.vehicle)
         if self.online is not None:
             self.online.timing = self._timing()
@@ -182,6 +214,7 @@ class LiveEstimator:
         """One sample, in order (buffered until the warm-up is complete)."""
         self.n_samples += 1
         self.last = sample
+        self._track_phase(sample)
         if self.online is None:
             self._pending.append(sample)
             if len(self._pending) < self.warmup_samples:
@@ -192,6 +225,44 @@ class LiveEstimator:
                 self._update(s)
             return
         self._update(sample)
+
+    def _track_phase(self, s: Sample) -> None:
+        """The first take-off, and the first battery sample on the ground before it.
+
+        A link says whether the vehicle is in the air only with ``EXTENDED_SYS_STATE``:
+        until then no take-off is taken, and the first battery sample is kept as a
+        candidate, the rested one if the first landed state says "on the ground" (a
+        vehicle connected in flight has no rested sample).
+        """
+        if self.airborne_since_s is not None:
+            return
+        if s.battery_valid and self._rested_candidate is None:
+            self._rested_candidate = (float(s.voltage_v), float(s.current_a))
+        if not (s.in_air_known or not s.armed):
+            return
+        if s.in_air and s.in_air_known:
+            self.airborne_since_s = s.time_s
+        elif self._rested is None:
+            self._rested = self._rested_candidate
+
+    @property
+    def phase(self) -> str:
+        """One of :data:`app.core.verdict.PHASES` at the last sample."""
+        s = self.last
+        if s is None or self.airborne_since_s is None:
+            return "pre-flight"
+        if not s.in_air and s.in_air_known:
+            return "landed"
+        if self._preflight() is not None and s.time_s - self.airborne_since_s < HANDOVER_S:
+            return "hand-over"
+        return "in flight"
+
+    def _preflight(self) -> PreflightCheck | None:
+        """The pre-flight check of the mission from the rested sample (once per mission)."""
+        if not self._preflight_done and self.mission is not None and self._rested is not None:
+            self._preflight_done = True
+            self.preflight = preflight_check(self.mission, self.vehicle, *self._rested)
+        return self.preflight
 
     def _start(self) -> None:
         times = np.array([s.time_s for s in self._pending])
@@ -264,6 +335,13 @@ class LiveEstimator:
                 "cc_last": None if self._cc_last is None else list(self._cc_last),
                 "power_now_w": self._power_now_w,
                 "seq_changes": [[t, q] for t, q in self._seq_changes],
+                "airborne_since_s": self.airborne_since_s,
+                "rested": None if self._rested is None else list(self._rested),
+                "rested_candidate": (
+                    None if self._rested_candidate is None else list(self._rested_candidate)
+                ),
+                "preflight": None if self.preflight is None else self.preflight.to_dict(),
+                "preflight_done": self._preflight_done,
             }
         )
         state["mission"] = self.mission_native  # JSON-safe already (set_mission)
@@ -309,12 +387,20 @@ class LiveEstimator:
         est._seq_changes = [(float(t), int(q)) for t, q in state["seq_changes"]]
         if state["online"] is not None:
             est.online = OnlineEstimator.from_state(vehicle, state["online"])
+        est.airborne_since_s = _opt(state.get("airborne_since_s"))
+        rested = state.get("rested")
+        est._rested = None if rested is None else (float(rested[0]), float(rested[1]))
+        cand = state.get("rested_candidate")
+        est._rested_candidate = None if cand is None else (float(cand[0]), float(cand[1]))
         mission = state["mission"]
         # set_mission rebuilds the time correction from the item changes seen (as live)
         est.set_mission(
             None if mission is None else mission_from_native(mission, source="saved state"),
             int(state["mission_items"]),
         )
+        pre = state.get("preflight")
+        est.preflight = None if pre is None else PreflightCheck.from_dict(pre)
+        est._preflight_done = bool(state.get("preflight_done", est.airborne_since_s is not None))
         return est
 
     # ------------------------------------------------------------------ outputs
@@ -350,69 +436,118 @@ class LiveEstimator:
                 position={"lat_deg": _num(s.lat_deg), "lon_deg": _num(s.lon_deg),
                           "alt_m": _num(s.alt_m)},
             )  # fmt: skip
-        if self.online is None or s is None:
+        msg["phase"] = self.phase
+        if s is None:
             msg.update(_EMPTY)
-            msg["reason"] = "waiting for telemetry" if s is None else "estimator warming up"
+            msg["reason"] = "waiting for telemetry"
             return msg
-        msg.update(self._predict(s))
+        msg["armed"] = s.armed
+        msg["flight_ended"] = msg["phase"] == "landed" and not s.armed
+        if msg["phase"] == "pre-flight":
+            msg.update(_EMPTY if self.online is None else self._predict(s, "pre-flight"))
+            msg.update(self._on_the_ground())
+        elif self.online is None:
+            msg.update(_EMPTY)
+            msg["reason"] = "estimator warming up"
+            return msg
+        else:
+            msg.update(self._predict(s, msg["phase"]))
         if link.link == "stale":
             age = "?" if link.heartbeat_age_s is None else f"{link.heartbeat_age_s:.1f}"
             msg["verdict"] = "UNKNOWN"
             msg["reason"] = f"link stale: no heartbeat for {age} s; last estimate shown"
         return msg
 
-    def _predict(self, s: Sample) -> dict[str, Any]:
+    def _on_the_ground(self) -> dict[str, Any]:
+        """Before the first take-off: the pre-flight check, or no verdict (app.core.verdict)."""
+        pre = self._preflight()
+        if pre is None:
+            why = (
+                "no mission on the vehicle"
+                if self.mission is None
+                else "no rested battery sample before take-off"
+            )
+            return {
+                **{k: None for k in _FIGURES if k not in _STATE_FIGURES},
+                "energy_required_band_j": [None, None],
+                "flight_time_margin_band_s": [None, None],
+                "feasible": False,
+                "verdict": "UNKNOWN",
+                "reason": f"on the ground: {why}, nothing to judge before take-off",
+            }
+        return {
+            "energy_required_j": pre.energy_required_j,
+            "energy_required_band_j": list(pre.energy_required_band_j),
+            "mean_power_ahead_w": pre.mean_power_w,
+            "time_ahead_s": pre.mission_time_s,
+            "soc_final": pre.soc_final,
+            "soc_min": pre.soc_min,
+            "flight_time_margin_s": pre.flight_time_margin_s,
+            "flight_time_margin_eq39_s": pre.flight_time_margin_eq39_s,
+            "flight_time_margin_band_s": list(pre.band_s),
+            "hover_after_s": pre.hover_after_s,
+            "feasible": pre.verdict != "NO-GO",
+            "verdict": pre.verdict,
+            "reason": (
+                f"on the ground: the pre-flight check of the mission on the vehicle from the "
+                f"rested voltage {pre.voltage_v:.2f} V (SoC {pre.soc0:.3f} +/- "
+                f"{pre.soc0_std:.3f}): margin {pre.flight_time_margin_s:.0f} s (band "
+                f"{pre.band_s[0]:.0f} s to {pre.band_s[1]:.0f} s)"
+            ),
+        }
+
+    def _position_ned_m(self, s: Sample) -> list[float] | None:
+        """The vehicle's north, east, down at the mission's home (m), if known."""
+        if self.mission is None or not all(map(math.isfinite, (s.lat_deg, s.lon_deg, s.alt_m))):
+            return None
+        home = self.mission.home
+        north, east = local_ne_m(
+            home.lat_deg, home.lon_deg, np.array([s.lat_deg]), np.array([s.lon_deg])
+        )
+        return [float(north[0]), float(east[0]), -float(s.alt_m)]
+
+    def _segments_ahead(self, s: Sample, phase: str) -> SegmentsAhead:
+        """What is left to fly: from the position inside the current item (the core's
+        :meth:`MissionAhead.remaining`, as replay), nothing once landed."""
+        if phase == "landed" or self.ahead is None or s.mission_seq < 0:
+            return SegmentsAhead(np.zeros(0), np.zeros(0), np.zeros(0))
+        return self.ahead.remaining(s.mission_seq, self._position_ned_m(s))
+
+    def _predict(self, s: Sample, phase: str) -> dict[str, Any]:
         est = self.online
         assert est is not None
         v = self.vehicle
-        if self.ahead is not None and s.mission_seq >= 0:
-            rest = self.ahead.remaining(s.mission_seq)  # the core's choice, as in replay
-            vv, vh, dur = rest.v_v_mps, rest.v_h_mps, rest.duration_s
-        else:
-            vv = vh = dur = np.zeros(0)
+        seg = self._segments_ahead(s, phase)
+        vv, vh, dur = seg.v_v_mps, seg.v_h_mps, seg.duration_s
         p = est.predict(vv, vh, dur)
         # T_rest at the pace flown so far, as predict() used it
         t_rest = float(np.sum(dur if est.timing is None else est.timing.scale(vv, vh, dur)))
         e_r, p_m = p.energy_required_j, p.mean_power_ahead_w
-        if t_rest > 0:
-            lo_w, hi_w, _ = power_band_w(v, p_m, t_rest)
-        else:
-            lo_w = hi_w = 0.0
-        e_band = (e_r + lo_w * t_rest, e_r + hi_w * t_rest)
-        if t_rest > 0:
-            # the band's ends on the same circuit as the central t_m (as evaluate does)
-            p_hi, p_lo = max(e_band[1] / t_rest, 1e-6), max(e_band[0] / t_rest, 1e-6)
-            band = circuit_flight_time_margin(
-                battery=v.battery, settings=v.margin, soc0=est.soc,
-                energy_required_j=np.maximum([e_band[1], e_band[0]], 0.0),
-                mean_power_w=np.array([p_hi, p_lo]), hover_power_w=p.hover_power_w,
-                v_b_min_v=p.v_b_min_v,
-            )  # fmt: skip
-            tm_band = [float(band.flight_time_margin_s[0]), float(band.flight_time_margin_s[1])]
-            pessimistic_ok = bool(band.feasible[0])
-        else:
-            tm_band = [p.flight_time_margin_s, p.flight_time_margin_s]
-            pessimistic_ok = p.feasible
-        if not p.feasible:
-            verdict = "NO-GO"
-            reason = (
-                f"the battery reaches its limit (V_b,min {p.v_b_min_v:.2f} V or SoC_s "
-                f"{100 * v.margin.soc_s:.0f} %) before the mission ends: "
-                f"{-p.flight_time_margin_s:.0f} s of flight missing"
+        # t_m and its band from the one state (app.core.mission.evaluate.circuit_margin_band)
+        mb = circuit_margin_band(
+            v, soc0=est.soc, soc0_std=est.soc_std, energy_j=max(e_r, 0.0),
+            mission_time_s=t_rest, mean_power_w=p_m, hover_power_w=p.hover_power_w,
+            v_b_min_v=p.v_b_min_v, v_d0_v=p.v_d0_v,
+        )  # fmt: skip
+        live = (mb.band_s[0], mb.flight_time_margin_s, mb.band_s[1])
+        airborne_s = 0.0 if self.airborne_since_s is None else s.time_s - self.airborne_since_s
+        shown, held = (live, False)
+        if phase == "hand-over":
+            shown, held = hand_over(live, self._preflight(), airborne_s)
+        feasible = mb.feasible and shown[1] >= 0
+        verdict = verdict_of(shown, feasible)
+        reason = _reason(verdict, shown, p.v_b_min_v, v.margin.soc_s)
+        if held:
+            reason += (
+                f"; held at the pre-flight check until {HANDOVER_S:.0f} s airborne "
+                f"(live: {live[1]:.0f} s, band {live[0]:.0f} s to {live[2]:.0f} s)"
             )
-        elif not pessimistic_ok:
-            verdict = "CAUTION"
-            reason = (
-                f"margin {p.flight_time_margin_s:.0f} s, but the pessimistic end of the band "
-                f"is {tm_band[0]:.0f} s"
+        if phase == "landed":
+            verdict = "LANDED"
+            reason = f"landed: {shown[1]:.0f} s of hover margin left" + (
+                "; the flight has ended (disarmed)" if not s.armed else ""
             )
-        else:
-            verdict = "GO"
-            reason = (
-                f"margin {p.flight_time_margin_s:.0f} s "
-                f"(band {tm_band[0]:.0f} s to {tm_band[1]:.0f} s)"
-            )
-        if t_rest <= 0:
+        elif t_rest <= 0:
             reason += "; no mission segments ahead: hover assumed"
         return {
             "soc_ekf": _num(est.soc),
@@ -421,29 +556,46 @@ class LiveEstimator:
             "e_p_ahead_w": _num(est.e_p_ahead_w),
             "power_now_w": _num(self._power_now_w),
             "energy_required_j": _num(e_r),
-            "energy_required_band_j": [_num(e_band[0]), _num(e_band[1])],
+            "energy_required_band_j": [_num(x) for x in mb.energy_required_band_j],
             "mean_power_ahead_w": _num(p_m),
             "time_ahead_s": t_rest,
             "soc_final": _num(p.soc_final),
             "soc_min": _num(p.soc_min),
-            "flight_time_margin_s": _num(p.flight_time_margin_s),
+            "flight_time_margin_s": _num(shown[1]),
             "flight_time_margin_eq39_s": _num(p.flight_time_margin_eq39_s),
-            "flight_time_margin_band_s": [_num(tm_band[0]), _num(tm_band[1])],
+            "flight_time_margin_band_s": [_num(shown[0]), _num(shown[2])],
             "hover_after_s": _num(p.hover_after_s),
-            "feasible": bool(p.feasible),
+            "feasible": bool(feasible),
             "verdict": verdict,
             "reason": reason,
         }
 
 
-_EMPTY: dict[str, Any] = {
-    k: None
-    for k in (
-        "soc_ekf", "soc_cc", "e_p_smoothed_w", "e_p_ahead_w", "power_now_w", "energy_required_j",
-        "mean_power_ahead_w", "time_ahead_s", "soc_final", "soc_min",
-        "flight_time_margin_s", "flight_time_margin_eq39_s", "hover_after_s",
-    )
-}  # fmt: skip
+def _reason(
+    verdict: str, triple_s: tuple[float, float, float], v_b_min_v: float, soc_s: float
+) -> str:
+    """One sentence saying why ``verdict`` (of :func:`app.core.verdict.verdict_of`)."""
+    pess, t_m, opt = triple_s
+    if verdict == "NO-GO":
+        return (
+            f"the battery reaches its limit (V_b,min {v_b_min_v:.2f} V or SoC_s "
+            f"{100 * soc_s:.0f} %) before the mission ends: {-t_m:.0f} s of flight missing"
+        )
+    if verdict == "CAUTION":
+        return f"margin {t_m:.0f} s, but the pessimistic end of the band is {pess:.0f} s"
+    return f"margin {t_m:.0f} s (band {pess:.0f} s to {opt:.0f} s)"
+
+
+_FIGURES = (
+    "soc_ekf", "soc_cc", "e_p_smoothed_w", "e_p_ahead_w", "power_now_w", "energy_required_j",
+    "mean_power_ahead_w", "time_ahead_s", "soc_final", "soc_min",
+    "flight_time_margin_s", "flight_time_margin_eq39_s", "hover_after_s",
+)  # fmt: skip
+
+
+_STATE_FIGURES = ("soc_ekf", "soc_cc", "e_p_smoothed_w", "e_p_ahead_w", "power_now_w")
+"""What the estimator's state says whatever the phase (the rest are predictions)."""
+_EMPTY: dict[str, Any] = {k: None for k in _FIGURES}
 _EMPTY.update(
     energy_required_band_j=[None, None],
     flight_time_margin_band_s=[None, None],

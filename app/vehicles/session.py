@@ -45,6 +45,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from app.core.mission import commands as cmd
 from app.core.mission.model import HomePosition, Mission, MissionItem
 from app.core.mission.parse import MissionError, mission_from_items
@@ -465,8 +467,7 @@ class MavsdkLink:
     def _on_message(self, msg: Any, _user: Any) -> None:
         name = msg.message_name
         if name == "HEARTBEAT":
-            self.last_heartbeat = time.monotonic()
-            return
+            self.last_heartbeat = time.monotonic()  # then to the assembler: the armed flag
         try:
             fields = json.loads(msg.fields_json)
         except ValueError:
@@ -545,6 +546,8 @@ def record_samples(r: FlightRecord) -> list[Sample]:
     t = r["time_s"]
     volt, cur = r["voltage_v"], r["current_a"]
     vmask, cmask = r.valid.get("voltage_v"), r.valid.get("current_a")
+    # a record without the armed flag: armed throughout (the flight never "ends" early)
+    armed = r["armed"] if "armed" in r.data else np.ones(len(r))
     out = []
     last_v = (0.0, 0.0)
     last_p = math.nan
@@ -575,6 +578,7 @@ def record_samples(r: FlightRecord) -> list[Sample]:
                 lat_deg=float(r["lat_deg"][k]), lon_deg=float(r["lon_deg"][k]),
                 alt_m=float(r["alt_m"][k]), in_air=bool(r["in_air"][k] == 1),
                 degraded="; ".join(why), vehicle_time_s=float(t[k]),
+                armed=bool(armed[k] != 0) if math.isfinite(armed[k]) else True,
             )
         )  # fmt: skip
     return out

@@ -29,6 +29,8 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 UNKNOWN_CELL_MV = 65535
+MAV_AUTOPILOT_INVALID = 8
+MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAX_CLOCK_JUMP_S = 600.0
 """A vehicle clock jump beyond this (or backwards) is a reboot, not a gap."""
 
@@ -58,6 +60,10 @@ class Sample:
     in_air : bool
     degraded : str
         Empty, or why this sample holds values it did not measure.
+    armed : bool
+        ``HEARTBEAT``'s ``MAV_MODE_FLAG_SAFETY_ARMED`` (True until a heartbeat says).
+    in_air_known : bool
+        ``in_air`` was reported (``EXTENDED_SYS_STATE``); before that it is assumed True.
     vehicle_time_s : float
         The vehicle's own clock (``time_boot_ms`` / 1000), NaN for a replayed record.
     received_at : float
@@ -78,6 +84,8 @@ class Sample:
     alt_m: float = math.nan
     in_air: bool = True
     degraded: str = ""
+    armed: bool = True
+    in_air_known: bool = True
     vehicle_time_s: float = math.nan
     received_at: float = math.nan
 
@@ -147,6 +155,8 @@ class TelemetryAssembler:
         self.mission_total = 0
         self._lat = self._lon = self._alt = math.nan
         self._in_air = True
+        self._armed = True
+        self._in_air_known = False
         self._last_v = (0.0, 0.0)
         self._last_power_w = math.nan
         self.messages = 0
@@ -185,8 +195,14 @@ class TelemetryAssembler:
                 if (lat, lon) != (0.0, 0.0):
                     self._lat, self._lon = lat * 1e-7, lon * 1e-7
                 self._alt = _f(fields, "relative_alt") / 1000.0
+            elif name == "HEARTBEAT":
+                # the autopilot's, not a gimbal's or a camera's (MAV_AUTOPILOT_INVALID = 8)
+                if int(_f(fields, "autopilot") or 0) != MAV_AUTOPILOT_INVALID:
+                    base_mode = int(_f(fields, "base_mode") or 0)
+                    self._armed = bool(base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
             elif name == "EXTENDED_SYS_STATE":
                 self._in_air = int(_f(fields, "landed_state") or 0) in (2, 3, 4)
+                self._in_air_known = True
             return None
 
     def _sample(self, fields: dict[str, Any]) -> Sample:
@@ -217,6 +233,7 @@ class TelemetryAssembler:
             time_s=t, v_v_mps=float(v_v), v_h_mps=float(v_h), voltage_v=volt, current_a=cur,
             power_w=float(power), thrust=self._thrust, battery_valid=bool(valid),
             mission_seq=self._seq, lat_deg=self._lat, lon_deg=self._lon, alt_m=self._alt,
-            in_air=self._in_air, degraded="; ".join(why), vehicle_time_s=boot_s,
+            in_air=self._in_air, degraded="; ".join(why), armed=self._armed,
+            in_air_known=self._in_air_known, vehicle_time_s=boot_s,
             received_at=time.time(),
         )  # fmt: skip

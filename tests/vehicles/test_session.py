@@ -71,7 +71,16 @@ def test_live_estimates_equal_a_replay_of_the_samples_fed():
     assert times[-1] - times[0] > 2.0 * (wall - 1.0)
     assert live[-1]["mission_seq"] > live[0]["mission_seq"]
     assert all(0.8 <= m["soc_cc"] <= 1.0 for m in live)
-    assert all(m["verdict"] in ("GO", "CAUTION", "NO-GO") for m in live)
+    # on the ground, before the mission and a rested sample, there is nothing to judge (issue 18)
+    odd = [
+        (m["phase"], m["verdict"], m["reason"])
+        for m in live
+        if not (
+            m["verdict"] in ("GO", "CAUTION", "NO-GO")
+            or (m["verdict"] == "UNKNOWN" and m["phase"] == "pre-flight")
+        )
+    ]
+    assert not odd
     lo, hi = live[-1]["flight_time_margin_band_s"]
     assert lo <= live[-1]["flight_time_margin_s"] <= hi
     rows = [s for _, s in samples]

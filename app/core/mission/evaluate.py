@@ -35,7 +35,7 @@ Beyond the paper:
   :func:`app.core.margin.circuit_flight_time_margin` (the mission at P_m through the
   1-RC circuit, then a hover at subsystem 2's hover power to V_b,min or SoC_s), Eq. (39)
   beside it. The band propagates the stated error sources through the same circuit
-  (:func:`_circuit_margin_band`: power model, flight time, battery voltage, SoC_0;
+  (:func:`circuit_margin_band`: power model, flight time, battery voltage, SoC_0;
   quadrature), and the go/no-go is taken at its pessimistic edge.
 * **Return reserve.** From the end of every leg: the energy to RTL from there (climb to
   RTL_RETURN_ALT unless near home, fly home at the vehicle's cruise speed, descend and
@@ -354,7 +354,62 @@ def _battery_voltage_std_v(battery: BatteryModel) -> float:
     return model_ocv_std_v(battery)
 
 
-def _circuit_margin_band(
+@dataclass(frozen=True, eq=False)
+class MarginBand:
+    """t_m on the battery circuit and its band, from one state (:func:`circuit_margin_band`).
+
+    Attributes
+    ----------
+    circuit : CircuitMarginResult
+        Row 0 is the central estimate (the rows after it move one source each).
+    flight_time_margin_s : float
+        The central t_m (s).
+    band_s : (float, float)
+        ``(pessimistic, optimistic)`` t_m (s); ``band_s[0] <= flight_time_margin_s <=
+        band_s[1]`` by construction (the central value minus / plus root sums of squares).
+    sources_s : dict
+        ``{source: (down, up)}`` (s) per :data:`BAND_SOURCES`.
+    energy_required_band_j : (float, float)
+        The E_R band (:func:`energy_band_j`).
+    """
+
+    circuit: CircuitMarginResult
+    flight_time_margin_s: float
+    band_s: tuple[float, float]
+    sources_s: dict[str, tuple[float, float]]
+    energy_required_band_j: tuple[float, float]
+
+    @property
+    def feasible(self) -> bool:
+        """The central estimate ends the mission within the limits."""
+        return bool(self.circuit.feasible[0])
+
+    @property
+    def feasible_pessimistic(self) -> bool:
+        """The band's pessimistic edge is a margin >= 0: the go/no-go is taken here."""
+        return bool(self.band_s[0] >= 0.0)
+
+
+def energy_band_j(
+    energy_j: float,
+    time_s: float,
+    mean_power_w: float,
+    power_offsets_w: tuple[float, float],
+    time_band_rel: tuple[float, float],
+) -> tuple[float, float]:
+    """The E_R band (J) of Eq. (17) from the power model's and the flight time's errors.
+
+    The two are independent: their parts add in quadrature (each is already a 1.96-sigma
+    half-width).
+    """
+    (lo_w, hi_w), (t_lo, t_hi) = power_offsets_w, time_band_rel
+    return (
+        energy_j - float(np.hypot(lo_w * time_s, mean_power_w * t_lo * time_s)),
+        energy_j + float(np.hypot(hi_w * time_s, mean_power_w * t_hi * time_s)),
+    )
+
+
+def circuit_margin_band(
     vehicle: VehicleProfile,
     *,
     soc0: float,
@@ -364,10 +419,16 @@ def _circuit_margin_band(
     mean_power_w: float,
     hover_power_w: float,
     v_b_min_v: float,
-    power_offsets_w: tuple[float, float],
-    time_band_rel: tuple[float, float],
-) -> tuple[CircuitMarginResult, float, tuple[float, float], dict[str, tuple[float, float]]]:
+    v_d0_v: float = 0.0,
+    power_offsets_w: tuple[float, float] | None = None,
+    time_band_rel: tuple[float, float] | None = None,
+) -> MarginBand:
     """t_m on the battery circuit and its band from stated error sources (beyond the paper).
+
+    The one computation of t_m and its band, before take-off (:func:`evaluate_mission`)
+    and in flight (``app.vehicles.estimate``, from the EKF's SoC, its sigma and
+    polarisation ``v_d0_v``): the central value and every edge come from the same state
+    through the same circuit, so the central value lies inside its band.
 
     Each source is moved to its pessimistic and its optimistic end (already 1.96 sigma)
     and flown through :func:`app.core.margin.circuit_flight_time_margin` with the rest at
@@ -385,8 +446,15 @@ def _circuit_margin_band(
       Eq. (34) moves by ``+/- 1.96 dV``;
     * ``soc0``: the start charge's uncertainty, ``+/- 1.96 soc0_std``.
 
-    Returns ``(circuit result (row 0 central), t_m, (low, high), {source: (down, up)})``.
+    ``power_offsets_w`` and ``time_band_rel`` default to :func:`power_band_w` over
+    ``mission_time_s`` and :func:`_time_band` of the vehicle.
     """
+    if power_offsets_w is None:
+        lo, hi, _ = power_band_w(vehicle, mean_power_w, mission_time_s)
+        power_offsets_w = (lo, hi)
+    if time_band_rel is None:
+        t_lo_rel, t_hi_rel, _ = _time_band(vehicle)
+        time_band_rel = (t_lo_rel, t_hi_rel)
     lo_w, hi_w = power_offsets_w
     t_lo, t_hi = time_band_rel
     d_v = BAND_K * _battery_voltage_std_v(vehicle.battery)
@@ -406,6 +474,7 @@ def _circuit_margin_band(
             [min(soc0 + d_s, 1.0), e_t, p_m, p_h, vmin],
         ]
     )
+    rows[:, 1] = np.maximum(rows[:, 1], 0.0)  # no energy given back by the mission
     rows[:, 2:4] = np.maximum(rows[:, 2:4], 1e-6)  # a power offset larger than the power
     res = circuit_flight_time_margin(
         battery=vehicle.battery,
@@ -415,6 +484,7 @@ def _circuit_margin_band(
         mean_power_w=rows[:, 2],
         hover_power_w=rows[:, 3],
         v_b_min_v=rows[:, 4],
+        v_d0_v=v_d0_v,
     )
     t = res.flight_time_margin_s
     t_m = float(t[0])
@@ -423,7 +493,13 @@ def _circuit_margin_band(
     up = np.maximum(moves, 0.0).max(axis=1)
     band = (t_m - float(np.sqrt(np.sum(down**2))), t_m + float(np.sqrt(np.sum(up**2))))
     sources = {k: (float(down[i]), float(up[i])) for i, k in enumerate(BAND_SOURCES)}
-    return res, t_m, band, sources
+    return MarginBand(
+        circuit=res,
+        flight_time_margin_s=t_m,
+        band_s=band,
+        sources_s=sources,
+        energy_required_band_j=energy_band_j(e_t, t_tot, p_m, (lo_w, hi_w), (t_lo, t_hi)),
+    )
 
 
 def return_reserve(
@@ -548,12 +624,7 @@ def evaluate_mission(
 
     lo_w, hi_w, how = power_band_w(vehicle, p_m, t_total)
     t_lo, t_hi, time_note = _time_band(vehicle)
-    # The power model's error and the flight-time model's are independent: their parts
-    # of the E_R band add in quadrature (each is already a 1.96-sigma half-width).
-    e_band = (
-        e_r - float(np.hypot(lo_w * t_total, p_m * t_lo * t_total)),
-        e_r + float(np.hypot(hi_w * t_total, p_m * t_hi * t_total)),
-    )
+    e_band = energy_band_j(e_r, t_total, p_m, (lo_w, hi_w), (t_lo, t_hi))
     p_band = np.array([max(e_band[1] / t_total, 1e-6), p_m, max(e_band[0] / t_total, 1e-6)])
     alpha = vehicle.thrust_voltage_alpha
     res = flight_time_margin(
@@ -569,7 +640,7 @@ def evaluate_mission(
     t_m_eq39 = float(res.flight_time_margin_s[1])
     v_b_min = float(res.v_b_min_v[1])
     hover_w = float(vehicle.power_model.power_ahead_w(0.0, 0.0, 0.0)[0])
-    circuit, t_m, tm_band, sources = _circuit_margin_band(
+    margin_band = circuit_margin_band(
         vehicle,
         soc0=soc0,
         soc0_std=soc0_std,
@@ -581,10 +652,12 @@ def evaluate_mission(
         power_offsets_w=(lo_w, hi_w),
         time_band_rel=(t_lo, t_hi),
     )
-    feasible_central = bool(circuit.feasible[0])
+    circuit, t_m = margin_band.circuit, margin_band.flight_time_margin_s
+    tm_band, sources = margin_band.band_s, margin_band.sources_s
+    feasible_central = margin_band.feasible
     # The verdict at the band's pessimistic edge: an optimistic GO can put the vehicle down
     # short of home, a pessimistic NO-GO costs a flight (issue 9).
-    feasible = bool(tm_band[0] >= 0.0)
+    feasible = margin_band.feasible_pessimistic
 
     cum_e = np.cumsum(energy)
     soc_after = soc0 - cum_e / e_t
