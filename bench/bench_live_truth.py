@@ -9,7 +9,7 @@ Every case is flown on the project's simulator (:mod:`app.sim.simulator`, the of
 feed that ``flightmargin sim ... --offline --log`` writes) and its record is fed, sample by
 sample, through the live estimator exactly as ``monitor --replay`` and a recorded flight's
 session do (:func:`app.vehicles.session.record_samples` into
-:class:`app.vehicles.estimate.LiveEstimator`, one estimate a second), with the mission
+:class:`app.vehicles.estimate.LiveEstimator`, an estimate every 2 s of flight), with the mission
 as the vehicle would report it. The estimator is never told the start charge, the pack's
 age or the fault.
 
@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import itertools
 import json
 import math
@@ -89,7 +90,8 @@ MISSION_FILES = {
 ROTOR_EFFICIENCY = 0.5
 ROTOR_AT_MISSION_FRACTION = 0.4
 PAYLOAD_MASS_REL = 0.15
-ESTIMATE_EVERY_S = 1.0
+ESTIMATE_EVERY_S = 2.0
+"""The live path gives 2 estimates/s; every 4th is judged here (the full matrix in minutes)."""
 SOC_SETTLE_S = 60.0
 LIMIT_PERSISTENCE_S = 2.0
 AIM_OPTIMISTIC_SHARE = 0.02
@@ -109,6 +111,12 @@ class Group:
     faults: tuple[str, ...]
 
 
+@functools.cache
+def estimator_profile() -> Any:
+    """The estimator's vehicle profile (read once per process)."""
+    return load_vehicle(VEHICLE)
+
+
 def load_mission(name: str) -> Mission:
     if name == "validation-42wp":
         return validation_mission()
@@ -116,7 +124,7 @@ def load_mission(name: str) -> Mission:
 
 
 def fly(group: Group, soc0: float, faults: Sequence[Fault]) -> tuple[Simulator, Any]:
-    profile = load_vehicle(VEHICLE)
+    profile = estimator_profile()
     truth = truth_vehicle(VEHICLE)
     if group.pack == "aged":
         truth = dataclasses.replace(truth, battery=truth.battery.aged())
@@ -155,7 +163,7 @@ def first_limit_time_s(record: Any, v_b_s_v: float, soc_s: float) -> float | Non
 
 def true_margin_s(sim: Simulator, res: Any, full_complete_s: float | None) -> float:
     """The true margin on the profile's limits (module docstring); NaN if unknowable."""
-    m = load_vehicle(VEHICLE).margin
+    m = estimator_profile().margin
     t_lim = first_limit_time_s(res.record, m.v_b_s_v, m.soc_s)
     complete = res.mission_complete_time_s
     if t_lim is not None and (complete is None or t_lim < complete):
@@ -168,8 +176,9 @@ def true_margin_s(sim: Simulator, res: Any, full_complete_s: float | None) -> fl
 
 
 def run_estimator(res: Any, mission: Mission) -> list[dict[str, Any]]:
-    """The live estimator over the record, one estimate a second (and at mission end)."""
-    profile = load_vehicle(VEHICLE)
+    """The live estimator over the record, an estimate every ESTIMATE_EVERY_S (and at
+    mission end)."""
+    profile = estimator_profile()
     est = LiveEstimator(profile)
     est.set_mission(mission, len(mission.items))
     samples = record_samples(res.record)
@@ -205,7 +214,7 @@ def run_estimator(res: Any, mission: Mission) -> list[dict[str, Any]]:
 def run_group(group: Group) -> list[dict[str, Any]]:
     """Fly the group's flights and judge their estimates (one worker's job)."""
     mission = load_mission(group.mission)
-    profile = load_vehicle(VEHICLE)
+    profile = estimator_profile()
     cases: dict[tuple[float, str], dict[str, Any]] = {}
     full_complete: float | None = None
     for soc0 in sorted(group.soc0s, reverse=True):

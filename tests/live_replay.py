@@ -70,6 +70,7 @@ def replay_samples(samples, vehicle, *, soc0, sample_period_s, mission, at):
     out = {}
     airborne_since = rested = None
     checks = {}
+    touchdown = {}
     # the rested sample: the first battery sample, if the first known state is on the ground
     first_v = (_f(first["voltage_v"]), _f(first["current_a"])) if first is not None else None
     for k, s in enumerate(samples):
@@ -87,6 +88,8 @@ def replay_samples(samples, vehicle, *, soc0, sample_period_s, mission, at):
         if s["mission_seq"] >= 0:
             est.observe_mission_item(s["time_s"], s["mission_seq"] + 1)  # PX4 numbering
         landed = airborne_since is not None and known and not s["in_air"]
+        if s["in_air"] and known:
+            touchdown.clear()
         for with_mission in want.get(k, ()):
             use = with_mission and ahead is not None and s["mission_seq"] >= 0 and not landed
             if use:
@@ -118,6 +121,9 @@ def replay_samples(samples, vehicle, *, soc0, sample_period_s, mission, at):
                 row["flight_time_margin_s"] = min(
                     row["flight_time_margin_s"], pre.flight_time_margin_s
                 )
+            if landed:  # the prediction at touchdown is kept while landed
+                td = touchdown.setdefault(with_mission, row)
+                row = {**td, "soc_ekf": est.soc, "e_p_smoothed_w": est.e_p_smoothed_w}
             out[k, with_mission] = row
     return out
 

@@ -62,6 +62,12 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="if the mission ends in the air, hover there until the battery ends the flight",
     )
+    p.add_argument(
+        "--ground-s",
+        type=float,
+        default=2.0,
+        help="seconds armed on the ground before take-off (default 2)",
+    )
     p.add_argument("--log", type=Path, help="write the flight record CSV (with truth columns) here")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument(
@@ -165,7 +171,11 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if mission is None:
         raise UserError("give a MISSION_FILE (or 'validation'), or --training N")
-    config = SimConfig(soc0=args.soc0, hover_after_mission=args.hover_after_mission)
+    if not (math.isfinite(args.ground_s) and 0 <= args.ground_s <= 3600):
+        raise UserError(f"--ground-s must be 0 to 3600 seconds, got {args.ground_s}")
+    config = SimConfig(
+        soc0=args.soc0, hover_after_mission=args.hover_after_mission, ground_idle_s=args.ground_s
+    )
     try:
         sim = Simulator(
             mission,

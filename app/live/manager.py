@@ -130,7 +130,7 @@ class LiveManager:
 
         def on_estimate(msg: dict[str, Any]) -> None:
             self.hub.publish(msg)
-            if rec is None:
+            if rec is None or rec.closed:
                 return
             est = session.estimator
             if est.soc0 is not None:
@@ -139,6 +139,12 @@ class LiveManager:
                 mission_seen[0] = est.mission
                 rec.set_meta(mission=est.mission_native)
             rec.add_estimate(msg)
+            if msg.get("flight_ended") and not rec.closed:
+                # landed and disarmed: the flight is recorded to here and closed; the
+                # vehicle stays connected (its estimates still go to the dashboard)
+                if self.recorders.get(session.vehicle_id) is rec:
+                    self.recorders.pop(session.vehicle_id)
+                rec.end("ended")
 
         return on_estimate
 

@@ -306,12 +306,18 @@ class FlightRecorder:
         self.batches = 0
         self.n_samples = 0
         self.n_estimates = 0
+        self.closed = False  # ended: nothing more is taken
+        self._end_task: asyncio.Task[None] | None = None
 
     def add_sample(self, k: int, s: Sample) -> None:
+        if self.closed:
+            return
         self._samples.append(sample_row(self.flight_id, k, s))
         self.n_samples += 1
 
     def add_estimate(self, msg: dict[str, Any]) -> None:
+        if self.closed:
+            return
         self._estimates.append(
             {
                 "flight_id": self.flight_id, "seq": int(msg["seq"]),
@@ -363,8 +369,17 @@ class FlightRecorder:
                 raise
             self.batches += 1
 
+    def end(self, state: str = "ended") -> asyncio.Task[None]:
+        """The flight is over (landed and disarmed): take nothing more, write the last
+        batch with ``state`` on the running loop; the task is kept until it is done."""
+        self.closed = True
+        if self._end_task is None:
+            self._end_task = asyncio.get_running_loop().create_task(self.close(state))
+        return self._end_task
+
     async def close(self, state: str = "ended") -> None:
         """Write the last batch; ``state`` ``interrupted`` leaves the flight to resume."""
+        self.closed = True
         if self._task is not None:
             # Not in the middle of a write: a cancelled write may still land in its thread,
             # and its batch, put back, would then be written twice (UNIQUE (flight_id, k)).

@@ -115,6 +115,8 @@ class LegFollower:
     airborne : bool
         Start in the air (a mission uploaded in flight): takeoff legs are skipped.
     yaw_rad : float
+    idle_s : float
+        Seconds armed on the ground before take-off (a vehicle waiting for its operator).
     """
 
     def __init__(
@@ -127,6 +129,7 @@ class LegFollower:
         start_vel_ned: Sequence[float] = (0.0, 0.0, 0.0),
         airborne: bool = False,
         yaw_rad: float = 0.0,
+        idle_s: float = ARMED_IDLE_S,
     ) -> None:
         self.legs = tuple(legs)
         self.nav = nav
@@ -144,7 +147,7 @@ class LegFollower:
         self.in_air = airborne
         self.armed = True
         self.time_s = 0.0
-        self._idle_left = 0.0 if airborne else ARMED_IDLE_S
+        self._idle_left = 0.0 if airborne else float(idle_s)
         self._landed_at: float | None = None
         self.mission_complete_time_s: float | None = None if self.legs else 0.0
         self.last_seq = self.legs[0].item_index - 1 if self.legs else -1

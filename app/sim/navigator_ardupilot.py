@@ -38,7 +38,7 @@ import numpy as np
 
 from app.core.mission.legs import Leg
 from app.core.vehicle import NavigationLimits
-from app.sim.navigator import LegFollower
+from app.sim.navigator import ARMED_IDLE_S, LegFollower
 
 _STOP_KINDS = ("takeoff", "land", "hold")
 _STRAIGHT_RAD = math.radians(1.0)
@@ -114,10 +114,11 @@ class ArduPilotNavigator(LegFollower):
         airborne: bool = False,
         yaw_rad: float = 0.0,
         params: ArduPilotParams | None = None,
+        idle_s: float = ARMED_IDLE_S,
     ) -> None:
         super().__init__(
             legs, nav, dt_s, start_ned=start_ned, start_vel_ned=start_vel_ned,
-            airborne=airborne, yaw_rad=yaw_rad,
+            airborne=airborne, yaw_rad=yaw_rad, idle_s=idle_s,
         )  # fmt: skip
         self.params = params or ArduPilotParams()
         self._plan(np.asarray(start_ned, dtype=float))

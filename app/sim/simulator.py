@@ -37,7 +37,7 @@ from app.core.record import FlightRecord
 from app.core.vehicle import NavigationLimits
 from app.sim.battery import TruthBattery
 from app.sim.faults import Fault
-from app.sim.navigator import Navigator
+from app.sim.navigator import ARMED_IDLE_S, Navigator
 from app.sim.navigator_ardupilot import ArduPilotNavigator
 from app.sim.physics import flight_power
 from app.sim.sensors import PowerSensor, SensorSettings
@@ -88,6 +88,8 @@ class SimConfig:
         When the mission ends in the air, hover there until the battery ends the flight.
     compute_margin : bool
         Find the true margin by a hover continuation when the flight itself does not.
+    ground_idle_s : float
+        Seconds armed on the ground before take-off.
     """
 
     dt_s: float = 0.05
@@ -98,8 +100,11 @@ class SimConfig:
     hover_after_mission: bool = False
     compute_margin: bool = True
     sensors: SensorSettings = field(default_factory=SensorSettings)
+    ground_idle_s: float = ARMED_IDLE_S
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.ground_idle_s) and self.ground_idle_s >= 0):
+            raise ValueError("ground_idle_s must be a finite number of seconds >= 0")
         if not 0 < self.dt_s <= 0.5:
             raise ValueError("dt_s must be in (0, 0.5] s")
         ratio = 1.0 / (self.dt_s * self.record_hz)
@@ -186,7 +191,9 @@ class Simulator:
         if not self.legs:
             raise ValueError(f"{mission.source or 'mission'}: the mission never leaves the ground")
         dt = self.config.dt_s
-        self.navigator = make_navigator(navigator, self.legs, nav, dt)
+        self.navigator = make_navigator(
+            navigator, self.legs, nav, dt, idle_s=self.config.ground_idle_s
+        )
         self.battery = TruthBattery(vehicle.battery, soc0=self.config.soc0)
         self.wind_settings = wind
         self.wind = WindField(wind, dt, rng)

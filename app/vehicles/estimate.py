@@ -173,6 +173,10 @@ class LiveEstimator:
         self.airborne_since_s: float | None = None
         self._rested: tuple[float, float] | None = None
         self._rested_candidate: tuple[float, float] | None = None
+        # The prediction at touchdown, kept while landed: on the ground the power error of
+        # Eq. (14) is the idle draw against a model of flight, which would inflate the hover
+        # margin left by the minute (app.core.verdict).
+        self._touchdown: dict[str, Any] | None = None
         self.preflight: PreflightCheck | None = None
         self._preflight_done = False  # preflight is for self.mission (None: cannot be)
 
@@ -234,6 +238,8 @@ class LiveEstimator:
         candidate, the rested one if the first landed state says "on the ground" (a
         vehicle connected in flight has no rested sample).
         """
+        if s.in_air and s.in_air_known:
+            self._touchdown = None  # airborne (again): no landed figure
         if self.airborne_since_s is not None:
             return
         if s.battery_valid and self._rested_candidate is None:
@@ -342,6 +348,7 @@ class LiveEstimator:
                 ),
                 "preflight": None if self.preflight is None else self.preflight.to_dict(),
                 "preflight_done": self._preflight_done,
+                "touchdown": self._touchdown,
             }
         )
         state["mission"] = self.mission_native  # JSON-safe already (set_mission)
@@ -398,6 +405,7 @@ class LiveEstimator:
             None if mission is None else mission_from_native(mission, source="saved state"),
             int(state["mission_items"]),
         )
+        est._touchdown = state.get("touchdown")
         pre = state.get("preflight")
         est.preflight = None if pre is None else PreflightCheck.from_dict(pre)
         est._preflight_done = bool(state.get("preflight_done", est.airborne_since_s is not None))
@@ -454,8 +462,11 @@ class LiveEstimator:
             msg.update(self._predict(s, msg["phase"]))
         if link.link == "stale":
             age = "?" if link.heartbeat_age_s is None else f"{link.heartbeat_age_s:.1f}"
-            msg["verdict"] = "UNKNOWN"
-            msg["reason"] = f"link stale: no heartbeat for {age} s; last estimate shown"
+            if msg["verdict"] == "LANDED":  # it has landed, whatever the link does now
+                msg["reason"] += f"; link stale: no heartbeat for {age} s"
+            else:
+                msg["verdict"] = "UNKNOWN"
+                msg["reason"] = f"link stale: no heartbeat for {age} s; last estimate shown"
         return msg
 
     def _on_the_ground(self) -> dict[str, Any]:
@@ -516,6 +527,30 @@ class LiveEstimator:
     def _predict(self, s: Sample, phase: str) -> dict[str, Any]:
         est = self.online
         assert est is not None
+        if phase == "landed":
+            if self._touchdown is None:
+                self._touchdown = self._prediction(s, phase)
+            state = {k: _num(v) for k, v in self._state_figures().items()}
+            return {**self._touchdown, **state, "reason": self._landed_reason(s)}
+        return self._prediction(s, phase)
+
+    def _state_figures(self) -> dict[str, float]:
+        est = self.online
+        assert est is not None
+        return {
+            "soc_ekf": est.soc, "soc_cc": self.soc_cc, "e_p_smoothed_w": est.e_p_smoothed_w,
+            "e_p_ahead_w": est.e_p_ahead_w, "power_now_w": self._power_now_w,
+        }  # fmt: skip
+
+    def _landed_reason(self, s: Sample) -> str:
+        t_m = None if self._touchdown is None else self._touchdown["flight_time_margin_s"]
+        left = "?" if t_m is None else f"{t_m:.0f}"
+        ended = "; the flight has ended (disarmed)" if not s.armed else ""
+        return f"landed: {left} s of hover margin left at touchdown{ended}"
+
+    def _prediction(self, s: Sample, phase: str) -> dict[str, Any]:
+        est = self.online
+        assert est is not None
         v = self.vehicle
         seg = self._segments_ahead(s, phase)
         vv, vh, dur = seg.v_v_mps, seg.v_h_mps, seg.duration_s
@@ -544,17 +579,10 @@ class LiveEstimator:
             )
         if phase == "landed":
             verdict = "LANDED"
-            reason = f"landed: {shown[1]:.0f} s of hover margin left" + (
-                "; the flight has ended (disarmed)" if not s.armed else ""
-            )
         elif t_rest <= 0:
             reason += "; no mission segments ahead: hover assumed"
         return {
-            "soc_ekf": _num(est.soc),
-            "soc_cc": _num(self.soc_cc),
-            "e_p_smoothed_w": _num(est.e_p_smoothed_w),
-            "e_p_ahead_w": _num(est.e_p_ahead_w),
-            "power_now_w": _num(self._power_now_w),
+            **{k: _num(v) for k, v in self._state_figures().items()},
             "energy_required_j": _num(e_r),
             "energy_required_band_j": [_num(x) for x in mb.energy_required_band_j],
             "mean_power_ahead_w": _num(p_m),

@@ -9,11 +9,20 @@
 //                   it is degraded.
 // GREEN ("GO")      feasible with none of the above.
 // GREY  ("NO DATA") no estimate yet.
+// GREY  ("LANDED")  the server says the vehicle has landed: nothing is ahead.
 // Erring safe: any missing figure the rule needs counts against GO, never for it.
 
 import { isNum, mmss, pct } from "./format.js";
 
 export const AMBER_MARGIN_S = 60;
+
+/** What an estimate's ``phase`` means, in words for the cards and the banner. */
+export const PHASE_TEXT = {
+  "pre-flight": "on the ground: pre-flight check",
+  "hand-over": "taking off: held at the pre-flight check",
+  "in flight": "in flight",
+  landed: "landed",
+};
 export const AMBER_SOC_ABOVE_MIN = 0.05;
 
 export const THRESHOLDS_TEXT =
@@ -28,6 +37,7 @@ export const THRESHOLDS_TEXT =
  */
 export function classify(e, { live = false } = {}) {
   if (!e) return { level: "none", word: "NO DATA", reasons: ["no estimate yet"] };
+  if (e.verdict === "LANDED") return { level: "none", word: "LANDED", reasons: [e.reason || "landed"] };
   const red = [];
   const amber = [];
   const tm = e.flight_time_margin_s;

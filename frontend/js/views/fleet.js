@@ -6,7 +6,7 @@
 import * as api from "../api.js";
 import { showError } from "../errors.js";
 import { DASH, ago, esc, isNum, mmss, mmssBand, pct } from "../format.js";
-import { classify, THRESHOLDS_TEXT } from "../verdict.js";
+import { classify, PHASE_TEXT, THRESHOLDS_TEXT } from "../verdict.js";
 import { LiveSocket } from "../ws.js";
 
 const STALE_AFTER_S = 3;
@@ -86,6 +86,7 @@ function render(c) {
     <div class="rows">
       <span class="k">SoC (EKF)</span><span class="num" data-role="soc">${pct(soc)}</span>
       <span class="k">margin t_m</span><span class="num" data-role="margin">${mmss(e?.flight_time_margin_s)} <span class="muted small">${e ? mmssBand(e.flight_time_margin_band_s) : ""}</span></span>
+      <span class="k">phase</span><span data-role="phase">${esc(PHASE_TEXT[e?.phase] ?? DASH)}</span>
       <span class="k">link</span><span data-role="link" class="${link === "live" ? "link-live" : "link-stale"}">${esc(link)}${e && isNum(e.heartbeat_age_s) ? ` <span class="muted small">(heartbeat ${e.heartbeat_age_s.toFixed(1)} s)</span>` : ""}</span>
       <span class="k">mission item</span><span class="num">${isNum(e?.mission_seq) && e.mission_seq >= 0 ? `${e.mission_seq}${isNum(e.mission_items) ? ` of ${e.mission_items}` : ""}` : DASH}</span>
       <span class="k">updated</span><span class="num">${ageS === null ? "never" : ago(ageS)}</span>

@@ -8,7 +8,7 @@ import { showError } from "../errors.js";
 import { DASH, ago, esc, isNum, kJ, kJBand, mmss, mmssBand, pct, watts } from "../format.js";
 import { MissionMap, legendHtml } from "../map.js";
 import { TimeChart, pctFormat, socRange, wattFormat } from "../charts.js";
-import { classify, THRESHOLDS_TEXT } from "../verdict.js";
+import { classify, PHASE_TEXT, THRESHOLDS_TEXT } from "../verdict.js";
 import { LiveSocket } from "../ws.js";
 import { mapPoints } from "./preflight.js";
 
@@ -233,7 +233,7 @@ export async function mount(el, [rawId]) {
       f("Mission ahead", mmss(e.time_ahead_s), `item ${isNum(e.mission_seq) && e.mission_seq >= 0 ? e.mission_seq : DASH}${isNum(e.mission_items) ? ` of ${e.mission_items}` : ""}`),
       f("Power", watts(e.power_w), `predicted ${watts(e.power_now_w)} · e~_p ${watts(e.e_p_smoothed_w, 1)}`),
       f("Battery", isNum(e.voltage_v) ? `${e.voltage_v.toFixed(2)} V` : DASH, isNum(e.current_a) ? `${e.current_a.toFixed(1)} A` : ""),
-      f("Flight time", mmss(e.time_s), e.degraded ? `degraded: ${esc(e.degraded)}` : e.in_air ? "in the air" : "on the ground"),
+      f("Flight time", mmss(e.time_s), e.degraded ? `degraded: ${esc(e.degraded)}` : esc(PHASE_TEXT[e.phase] ?? (e.in_air ? "in the air" : "on the ground")), "phase"),
     ].join("");
   }
 
