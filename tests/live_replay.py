@@ -71,15 +71,11 @@ def replay_samples(samples, vehicle, *, soc0, sample_period_s, mission, at):
     airborne_since = rested = None
     checks = {}
     touchdown = {}
-    # the rested sample: the first battery sample, if the first known state is on the ground
-    first_v = (_f(first["voltage_v"]), _f(first["current_a"])) if first is not None else None
     for k, s in enumerate(samples):
-        known, armed = s.get("in_air_known", True), s.get("armed", True)
-        if airborne_since is None and (known or not armed):
-            if s["in_air"] and known:
-                airborne_since = s["time_s"]
-            elif rested is None:
-                rested = first_v if first is not None and samples.index(first) <= k else None
+        if s["in_air"]:
+            airborne_since = s["time_s"] if airborne_since is None else airborne_since
+        elif airborne_since is None and rested is None and s["battery_valid"]:
+            rested = (_f(s["voltage_v"]), _f(s["current_a"]))
         est.update(
             time_s=s["time_s"], v_v_mps=s["v_v_mps"], v_h_mps=s["v_h_mps"],
             power_w=s["power_w"], voltage_v=_f(s["voltage_v"]), current_a=_f(s["current_a"]),
@@ -87,8 +83,8 @@ def replay_samples(samples, vehicle, *, soc0, sample_period_s, mission, at):
         )  # fmt: skip
         if s["mission_seq"] >= 0:
             est.observe_mission_item(s["time_s"], s["mission_seq"] + 1)  # PX4 numbering
-        landed = airborne_since is not None and known and not s["in_air"]
-        if s["in_air"] and known:
+        landed = airborne_since is not None and not s["in_air"]
+        if s["in_air"]:
             touchdown.clear()
         for with_mission in want.get(k, ()):
             use = with_mission and ahead is not None and s["mission_seq"] >= 0 and not landed
@@ -147,9 +143,14 @@ def assert_matches_replay(estimates, expected, *, rel=1e-9, abs_=1e-9):
     """Every estimate with a replayed counterpart equals it, key by key."""
     checked = 0
     for m, k in zip(estimates, estimate_keys(estimates), strict=True):
-        if k not in expected or m["soc_ekf"] is None:
+        if k not in expected:
+            continue
+        warming_up = m["soc_ekf"] is None  # on the ground: the pre-flight figures only
+        if warming_up and m["flight_time_margin_s"] is None:
             continue
         for key in KEYS:
+            if warming_up and key in ("soc_ekf", "e_p_smoothed_w"):
+                continue
             a, b = m[key], expected[k][key]
             if b is None:  # on the ground with nothing to check: no figure
                 assert a is None, f"estimate at sample {k}: {key} {a!r}, expected none"

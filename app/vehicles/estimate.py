@@ -172,7 +172,6 @@ class LiveEstimator:
         # and the pre-flight check of the mission from that sample.
         self.airborne_since_s: float | None = None
         self._rested: tuple[float, float] | None = None
-        self._rested_candidate: tuple[float, float] | None = None
         # The prediction at touchdown, kept while landed: on the ground the power error of
         # Eq. (14) is the idle draw against a model of flight, which would inflate the hover
         # margin left by the minute (app.core.verdict).
@@ -233,23 +232,17 @@ class LiveEstimator:
     def _track_phase(self, s: Sample) -> None:
         """The first take-off, and the first battery sample on the ground before it.
 
-        A link says whether the vehicle is in the air only with ``EXTENDED_SYS_STATE``:
-        until then no take-off is taken, and the first battery sample is kept as a
-        candidate, the rested one if the first landed state says "on the ground" (a
-        vehicle connected in flight has no rested sample).
+        A link reports ``in_air`` from ``EXTENDED_SYS_STATE`` and says "not in the air"
+        until then; the rested sample is the first battery sample before the take-off (for
+        a vehicle connected in flight, a loaded one: initial_soc corrects it by R_i I, and
+        the hand-over only ever takes the lesser of that check and the live figure).
         """
-        if s.in_air and s.in_air_known:
+        if s.in_air:
             self._touchdown = None  # airborne (again): no landed figure
-        if self.airborne_since_s is not None:
-            return
-        if s.battery_valid and self._rested_candidate is None:
-            self._rested_candidate = (float(s.voltage_v), float(s.current_a))
-        if not (s.in_air_known or not s.armed):
-            return
-        if s.in_air and s.in_air_known:
-            self.airborne_since_s = s.time_s
-        elif self._rested is None:
-            self._rested = self._rested_candidate
+            if self.airborne_since_s is None:
+                self.airborne_since_s = s.time_s
+        elif self.airborne_since_s is None and self._rested is None and s.battery_valid:
+            self._rested = (float(s.voltage_v), float(s.current_a))
 
     @property
     def phase(self) -> str:
@@ -257,7 +250,7 @@ class LiveEstimator:
         s = self.last
         if s is None or self.airborne_since_s is None:
             return "pre-flight"
-        if not s.in_air and s.in_air_known:
+        if not s.in_air:
             return "landed"
         if self._preflight() is not None and s.time_s - self.airborne_since_s < HANDOVER_S:
             return "hand-over"
@@ -343,9 +336,6 @@ class LiveEstimator:
                 "seq_changes": [[t, q] for t, q in self._seq_changes],
                 "airborne_since_s": self.airborne_since_s,
                 "rested": None if self._rested is None else list(self._rested),
-                "rested_candidate": (
-                    None if self._rested_candidate is None else list(self._rested_candidate)
-                ),
                 "preflight": None if self.preflight is None else self.preflight.to_dict(),
                 "preflight_done": self._preflight_done,
                 "touchdown": self._touchdown,
@@ -397,8 +387,6 @@ class LiveEstimator:
         est.airborne_since_s = _opt(state.get("airborne_since_s"))
         rested = state.get("rested")
         est._rested = None if rested is None else (float(rested[0]), float(rested[1]))
-        cand = state.get("rested_candidate")
-        est._rested_candidate = None if cand is None else (float(cand[0]), float(cand[1]))
         mission = state["mission"]
         # set_mission rebuilds the time correction from the item changes seen (as live)
         est.set_mission(

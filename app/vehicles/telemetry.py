@@ -62,8 +62,6 @@ class Sample:
         Empty, or why this sample holds values it did not measure.
     armed : bool
         ``HEARTBEAT``'s ``MAV_MODE_FLAG_SAFETY_ARMED`` (True until a heartbeat says).
-    in_air_known : bool
-        ``in_air`` was reported (``EXTENDED_SYS_STATE``); before that it is assumed True.
     vehicle_time_s : float
         The vehicle's own clock (``time_boot_ms`` / 1000), NaN for a replayed record.
     received_at : float
@@ -85,7 +83,6 @@ class Sample:
     in_air: bool = True
     degraded: str = ""
     armed: bool = True
-    in_air_known: bool = True
     vehicle_time_s: float = math.nan
     received_at: float = math.nan
 
@@ -154,9 +151,10 @@ class TelemetryAssembler:
         self._seq = -1
         self.mission_total = 0
         self._lat = self._lon = self._alt = math.nan
-        self._in_air = True
+        # Not in the air until EXTENDED_SYS_STATE says so: a take-off is taken only from
+        # a reported landed state (app.core.verdict's phases), never from a default.
+        self._in_air = False
         self._armed = True
-        self._in_air_known = False
         self._last_v = (0.0, 0.0)
         self._last_power_w = math.nan
         self.messages = 0
@@ -202,7 +200,6 @@ class TelemetryAssembler:
                     self._armed = bool(base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
             elif name == "EXTENDED_SYS_STATE":
                 self._in_air = int(_f(fields, "landed_state") or 0) in (2, 3, 4)
-                self._in_air_known = True
             return None
 
     def _sample(self, fields: dict[str, Any]) -> Sample:
@@ -234,6 +231,6 @@ class TelemetryAssembler:
             power_w=float(power), thrust=self._thrust, battery_valid=bool(valid),
             mission_seq=self._seq, lat_deg=self._lat, lon_deg=self._lon, alt_m=self._alt,
             in_air=self._in_air, degraded="; ".join(why), armed=self._armed,
-            in_air_known=self._in_air_known, vehicle_time_s=boot_s,
+            vehicle_time_s=boot_s,
             received_at=time.time(),
         )  # fmt: skip

@@ -125,6 +125,10 @@ def test_rotor_fault_costs_margin_and_live_t_m_is_the_recorded_replay(server, tm
     # What the live path adds to the estimator is nothing: every live t_m (before and after
     # the fault) is the core estimator's t_m on the samples the server recorded.
     samples = client.get(f"/api/flights/{flight['id']}").json()["samples"]
+    # the recording ends when the vehicle has landed and disarmed (issue 18): the estimates
+    # after it, of a vehicle still connected, are not part of the flight
+    live = [m for m in live if m["sample_index"] < len(samples)]
+    assert live[-1]["flight_ended"] or live[-1]["sample_index"] == len(samples) - 1
     expected = replay_samples(
         samples, vehicle, soc0=flight["soc0"], sample_period_s=flight["sample_period_s"],
         mission=mission_from_native(flight["mission"]), at=estimate_keys(live),
