@@ -75,6 +75,11 @@ MAX_CELLS_PARALLEL = 1000
 MAX_CAPACITY_AH = 2000.0
 MAX_PACK_VOLTAGE_V = 1500.0
 MIN_CELL_R_I_OHM = 5e-5  # 0.05 mOhm: below any real cell's internal resistance
+MIN_CELL_R_D_OHM = 1e-5  # the diffusion branch of a real cell: 1-50 mOhm; 0.01 mOhm is none
+MAX_CELL_R_D_OHM = 2.0
+TAU_RANGE_S = (0.1, 3600.0)  # R_d C_d of a lithium cell: seconds to minutes
+MIN_MASS_KG = 0.01  # the lightest multirotors weigh about 20 g
+MIN_DELTA_T_MAX = 0.1  # a maximum thrust fraction below any hover: the vehicle cannot fly
 MAX_CELL_R_I_OHM = 2.0
 MIN_CELL_OCV_SPAN_V = 0.1  # full to empty changes a lithium cell's OCV by > 0.5 V
 CELL_OCV_RANGE_V = (1.0, 5.0)
@@ -330,7 +335,7 @@ class PowerModelDoc(_Doc):
 
 
 class MarginDoc(_Doc):
-    delta_t_max: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)]
+    delta_t_max: Annotated[float, Field(ge=MIN_DELTA_T_MAX, le=1.0, allow_inf_nan=False)]
     v_b_s_v: Annotated[float, Field(gt=0, le=MAX_PACK_VOLTAGE_V, allow_inf_nan=False)]
     soc_s: Annotated[float, Field(ge=0, lt=1.0, allow_inf_nan=False)]
 
@@ -384,7 +389,9 @@ class VehicleDoc(_Doc):
     version: int | None = None
     name: Annotated[str, Field(min_length=1, max_length=200)]
     description: Annotated[str, Field(max_length=10_000)] = ""
-    mass_kg: Annotated[float, Field(gt=0, le=MAX_MASS_KG, allow_inf_nan=False)] | None = None
+    mass_kg: Annotated[float, Field(ge=MIN_MASS_KG, le=MAX_MASS_KG, allow_inf_nan=False)] | None = (
+        None
+    )
     rotors: Annotated[int, Field(ge=1, le=MAX_ROTORS)] | None = None
     battery: BatteryDoc
     power_model: PowerModelDoc
@@ -611,6 +618,21 @@ def check_battery(battery: BatteryModel, *, source: str, prefix: str = "") -> No
         raise bad(
             "capacity_ah",
             f"capacity {battery.capacity_ah:.6g} Ah is not a pack's (0-{MAX_CAPACITY_AH:g} Ah)",
+        )
+    r_d_cell = battery.ecm.r_d_ohm * p / s
+    if not MIN_CELL_R_D_OHM <= r_d_cell <= MAX_CELL_R_D_OHM:
+        raise bad(
+            "ecm.r_d_ohm",
+            f"R_d {battery.ecm.r_d_ohm * 1e3:.4g} mOhm is {r_d_cell * 1e3:.4g} mOhm per cell "
+            f"({s}S{p}P), outside {MIN_CELL_R_D_OHM * 1e3:g}-{MAX_CELL_R_D_OHM * 1e3:g} mOhm: "
+            "not a real cell's diffusion resistance",
+        )
+    tau_s = battery.ecm.r_d_ohm * battery.ecm.c_d_f
+    if not TAU_RANGE_S[0] <= tau_s <= TAU_RANGE_S[1]:
+        raise bad(
+            "ecm.c_d_f",
+            f"C_d {battery.ecm.c_d_f:.6g} F gives tau = R_d C_d = {tau_s:.3g} s, outside a "
+            f"lithium cell's {TAU_RANGE_S[0]:g}-{TAU_RANGE_S[1]:g} s (Eq. (22))",
         )
     eta = battery.ecm.c_t_f / (3600.0 * battery.capacity_ah)
     if not ETA_RANGE[0] <= eta <= ETA_RANGE[1]:
