@@ -58,8 +58,8 @@ _DELETE = object()
 # --------------------------------------------------------------------- wrong GO: vehicles
 
 VEHICLE_NONSENSE = [
-    (("mass_kg",), 0.0, "field mass_kg: must be positive"),
-    (("mass_kg",), -1.8, "field mass_kg: must be positive"),
+    (("mass_kg",), 0.0, "field mass_kg: must be at least 0.01"),
+    (("mass_kg",), -1.8, "field mass_kg: must be at least 0.01"),
     (("battery", "cells_series"), 2.5, "field battery.cells_series: must be an integer"),
     (("battery", "capacity_ah"), "4", "field battery.capacity_ah: must be a number"),
     (("battery", "capacity_ah"), 1e12, "field battery.capacity_ah: must be at most"),
