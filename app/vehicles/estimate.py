@@ -67,7 +67,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -550,9 +550,11 @@ class LiveEstimator:
         # T_rest at the pace flown so far, as predict() used it
         t_rest = float(np.sum(dur if est.timing is None else est.timing.scale(vv, vh, dur)))
         e_r, p_m = p.energy_required_j, p.mean_power_ahead_w
-        # t_m and its band from the one state (app.core.mission.evaluate.circuit_margin_band)
+        # t_m and its band from the one state (app.core.mission.evaluate.circuit_margin_band),
+        # on the pack as the margin sees it (a weaker pack's resistance, as predict() used)
+        pack_v = replace(v, battery=est.margin_battery)
         mb = circuit_margin_band(
-            v, soc0=est.soc, soc0_std=est.soc_std, energy_j=max(e_r, 0.0),
+            pack_v, soc0=est.soc, soc0_std=est.soc_std, energy_j=max(e_r, 0.0),
             mission_time_s=t_rest, mean_power_w=p_m, hover_power_w=p.hover_power_w,
             v_b_min_v=p.v_b_min_v, v_d0_v=p.v_d0_v,
         )  # fmt: skip
