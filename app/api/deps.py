@@ -93,9 +93,6 @@ def require_credential(
     raise HTTPException(401, message, headers={"WWW-Authenticate": "Bearer"})
 
 
-require_write_token = require_credential  # the name before reads needed a token
-
-
 def page(
     limit: Annotated[int, Query(ge=1, le=1000, description="at most this many")] = 100,
     offset: Annotated[int, Query(ge=0, le=10_000_000, description="skip this many")] = 0,

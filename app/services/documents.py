@@ -606,26 +606,21 @@ def check_battery(battery: BatteryModel, *, source: str, prefix: str = "") -> No
             f"nominal voltage {battery.nominal_voltage_v:g} V does not fit the OCV range "
             f"{lo:.2f}-{hi:.2f} V",
         )
-    r_cell = battery.ecm.r_i_ohm * p / s
-    if not MIN_CELL_R_I_OHM <= r_cell <= MAX_CELL_R_I_OHM:
-        raise bad(
-            "ecm.r_i_ohm",
-            f"R_i {battery.ecm.r_i_ohm * 1e3:.4g} mOhm is {r_cell * 1e3:.4g} mOhm per cell "
-            f"({s}S{p}P), outside {MIN_CELL_R_I_OHM * 1e3:g}-{MAX_CELL_R_I_OHM * 1e3:g} mOhm: "
-            "not a real cell's internal resistance",
-        )
+    for field, name, ohm, (r_lo, r_hi), what in (
+        ("r_i_ohm", "R_i", battery.ecm.r_i_ohm, (MIN_CELL_R_I_OHM, MAX_CELL_R_I_OHM), "internal"),
+        ("r_d_ohm", "R_d", battery.ecm.r_d_ohm, (MIN_CELL_R_D_OHM, MAX_CELL_R_D_OHM), "diffusion"),
+    ):
+        r_cell = ohm * p / s
+        if not r_lo <= r_cell <= r_hi:
+            raise bad(
+                f"ecm.{field}",
+                f"{name} {ohm * 1e3:.4g} mOhm is {r_cell * 1e3:.4g} mOhm per cell ({s}S{p}P), "
+                f"outside {r_lo * 1e3:g}-{r_hi * 1e3:g} mOhm: not a real cell's {what} resistance",
+            )
     if not (math.isfinite(battery.capacity_ah) and 0 < battery.capacity_ah <= MAX_CAPACITY_AH):
         raise bad(
             "capacity_ah",
             f"capacity {battery.capacity_ah:.6g} Ah is not a pack's (0-{MAX_CAPACITY_AH:g} Ah)",
-        )
-    r_d_cell = battery.ecm.r_d_ohm * p / s
-    if not MIN_CELL_R_D_OHM <= r_d_cell <= MAX_CELL_R_D_OHM:
-        raise bad(
-            "ecm.r_d_ohm",
-            f"R_d {battery.ecm.r_d_ohm * 1e3:.4g} mOhm is {r_d_cell * 1e3:.4g} mOhm per cell "
-            f"({s}S{p}P), outside {MIN_CELL_R_D_OHM * 1e3:g}-{MAX_CELL_R_D_OHM * 1e3:g} mOhm: "
-            "not a real cell's diffusion resistance",
         )
     tau_s = battery.ecm.r_d_ohm * battery.ecm.c_d_f
     if not TAU_RANGE_S[0] <= tau_s <= TAU_RANGE_S[1]:

@@ -571,8 +571,9 @@ class LiveEstimator:
                 f"; held at the pre-flight check until {HANDOVER_S:.0f} s airborne "
                 f"(live: {live[1]:.0f} s, band {live[0]:.0f} s to {live[2]:.0f} s)"
             )
-        if capped_by_pack(verdict, est.pack.pack_weaker) != verdict:
-            verdict = capped_by_pack(verdict, est.pack.pack_weaker)
+        capped = capped_by_pack(verdict, est.pack.pack_weaker)
+        if capped != verdict:
+            verdict = capped
             reason += (
                 f"; the pack is weaker than its profile (resistance x"
                 f"{est.pack.resistance_factor:.2f} in flight): its capacity may be too, which "

@@ -9,11 +9,10 @@ from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import ListDep, PathId, RunnerDep, SessionDep, SettingsDep, paged
 from app.api.errors import CONFLICT, NOT_FOUND, QUEUE_FULL
-from app.api.routes.common import document_body
+from app.api.routes.common import document_body, queue_job
 from app.api.schemas import BatteryDetail, BatteryOut, JobOut
 from app.api.uploads import read_json_body, read_upload
 from app.db import repositories as repo
-from app.db.models import JobRow
 from app.jobs.tasks import FIT_BATTERY
 from app.services.batteries import read_test
 from app.services.documents import parse_battery
@@ -85,30 +84,14 @@ async def fit_battery(
             )
         )
 
-    def store() -> JobRow:
-        # read every file now, so that a bad one is a 422 and no job is stored
-        for _role, fname, data in files:
-            read_test(data, source=fname)
-        job = repo.create_job(
-            session,
-            kind=FIT_BATTERY,
-            params={
-                "name": name,
-                "n_rules": rules,
-                "cells_series": cells_series,
-                "cells_parallel": cells_parallel,
-            },
-            files=files,
-            backend=runner.backend,
-            max_unfinished=settings.max_pending_jobs,
-        )
-        session.commit()
-        return job
-
-    job = await run_in_threadpool(store)
-    runner.submit(job.id)
-    response.headers["Location"] = f"/api/jobs/{job.id}"
-    return JobOut.model_validate(job)
+    params = {
+        "name": name, "n_rules": rules, "cells_series": cells_series,
+        "cells_parallel": cells_parallel,
+    }  # fmt: skip
+    return await queue_job(
+        session, runner, settings, response, kind=FIT_BATTERY, params=params, files=files,
+        check=lambda fname, data: read_test(data, source=fname),
+    )  # fmt: skip
 
 
 @router.get("/{battery_id}", response_model=BatteryDetail, responses=NOT_FOUND)

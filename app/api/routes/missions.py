@@ -78,15 +78,17 @@ async def mission_from_log(
     filename, content = await read_upload(
         file, default_name="flight-log", limit=settings.upload_limit_bytes
     )
-    result = await run_in_threadpool(
-        plan_from_log, filename, content, tolerance_m=tolerance_m, speed_mps=speed_mps
-    )
-    row = repo.create_mission(
-        session, filename=result.filename, content=result.plan_bytes, mission=result.mission,
-        name=name,
-    )  # fmt: skip
-    session.commit()
-    return MissionDetail.model_validate(row)
+
+    def store() -> MissionDetail:  # off the event loop, as upload_mission
+        result = plan_from_log(filename, content, tolerance_m=tolerance_m, speed_mps=speed_mps)
+        row = repo.create_mission(
+            session, filename=result.filename, content=result.plan_bytes,
+            mission=result.mission, name=name,
+        )  # fmt: skip
+        session.commit()
+        return MissionDetail.model_validate(row)
+
+    return await run_in_threadpool(store)
 
 
 @router.get("/{mission_id}", response_model=MissionDetail, responses=NOT_FOUND)

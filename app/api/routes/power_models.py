@@ -9,11 +9,10 @@ from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import ListDep, PathId, RunnerDep, SessionDep, SettingsDep, paged
 from app.api.errors import CONFLICT, NOT_FOUND, QUEUE_FULL
-from app.api.routes.common import document_body
+from app.api.routes.common import document_body, queue_job
 from app.api.schemas import JobOut, PowerModelDetail, PowerModelOut
 from app.api.uploads import read_json_body, read_upload
 from app.db import repositories as repo
-from app.db.models import JobRow
 from app.jobs.tasks import TRAIN_POWER, training_settings
 from app.services.documents import parse_power_model
 from app.services.errors import InvalidInput
@@ -122,36 +121,20 @@ async def train_power_model(
     }
     training_settings(values)  # bounds checked now, not minutes later in the job
 
-    def store() -> JobRow:
-        # read every log now, so that a bad one is a 422 and no job is stored
-        for _role, fname, data in files:
-            record = load_log(LogInput(fname, data, payload_kg=payload_kg))
-            if mass_kg is not None and record.metadata.get("payload_kg") is None:
-                raise InvalidInput(
-                    "mass_kg is given but this log does not say its payload: give payload_kg",
-                    location=[fname],
-                )
-        job = repo.create_job(
-            session,
-            kind=TRAIN_POWER,
-            params={
-                "name": name,
-                "seed": seed,
-                "settings": values,
-                "mass_kg": mass_kg,
-                "payload_kg": payload_kg,
-            },
-            files=files,
-            backend=runner.backend,
-            max_unfinished=settings.max_pending_jobs,
-        )
-        session.commit()
-        return job
+    def check(fname: str, data: bytes) -> None:
+        record = load_log(LogInput(fname, data, payload_kg=payload_kg))
+        if mass_kg is not None and record.metadata.get("payload_kg") is None:
+            raise InvalidInput(
+                "mass_kg is given but this log does not say its payload: give payload_kg",
+                location=[fname],
+            )
 
-    job = await run_in_threadpool(store)
-    runner.submit(job.id)
-    response.headers["Location"] = f"/api/jobs/{job.id}"
-    return JobOut.model_validate(job)
+    params = {"name": name, "seed": seed, "settings": values, "mass_kg": mass_kg,
+              "payload_kg": payload_kg}  # fmt: skip
+    return await queue_job(
+        session, runner, settings, response, kind=TRAIN_POWER, params=params, files=files,
+        check=check,
+    )  # fmt: skip
 
 
 @router.get("/{power_model_id}", response_model=PowerModelDetail, responses=NOT_FOUND)
