@@ -138,7 +138,10 @@ def test_killing_the_simulator_is_stale_within_3_s_and_a_restart_resumes(server)
     assert marks["stale"] - marks["killed"] < 3.0
     assert stale["verdict"] == "UNKNOWN" and "stale" in stale["reason"]
     assert resumed["soc_ekf"] is not None and resumed["flight_id"] == stale["flight_id"]
-    assert resumed["verdict"] in ("GO", "CAUTION", "NO-GO")
+    # a decided verdict, not the stale UNKNOWN; the restarted simulator sits on the ground
+    # after the first one had flown, which the phases read as landed when it is seen first
+    # (a reboot starting a new flight is issue 18's, not done)
+    assert resumed["verdict"] in ("GO", "CAUTION", "NO-GO", "LANDED")
     status = client.get("/api/live").json()
     assert any(s["vehicle_id"] == str(vid) and s["connected"] for s in status["sessions"])
     print(
