@@ -182,6 +182,7 @@ class LiveEstimator:
         self._touchdown: dict[str, Any] | None = None
         self.preflight: PreflightCheck | None = None
         self._preflight_done = False  # preflight is for self.mission (None: cannot be)
+        self._mission_known = False  # a mission was set once (later ones replace it)
 
     # ------------------------------------------------------------------ inputs
 
@@ -189,10 +190,14 @@ class LiveEstimator:
         """The mission the vehicle flies (``None``: predict hover at the current state)."""
         native = None if mission is None else json_safe(mission_to_native(mission))
         if native != self.mission_native or mission is None:
-            # Before take-off: checked again lazily. In flight, a new mission has no
-            # pre-flight check (the rested pack was for another one): no hand-over cap.
+            # Before take-off: checked again lazily. The first mission known, even if its
+            # download ends after take-off, is the one the pack rested for: it is checked
+            # (the hand-over cap only ever lowers the live figure). A mission replaced in
+            # flight has no pre-flight check (the rested pack was for another one).
+            replaced = self._mission_known and native != self.mission_native
             self.preflight = None
-            self._preflight_done = self.airborne_since_s is not None
+            self._preflight_done = self.airborne_since_s is not None and replaced
+            self._mission_known = self._mission_known or mission is not None
         self.mission = mission
         self.mission_items = n_items
         # saved with the state every batch: converted once

@@ -1,6 +1,7 @@
 """The live estimate from the ground to touchdown (issue 18), on simulated flights fed as a
 recorded flight's session feeds them (``record_samples`` into ``LiveEstimator``)."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -99,3 +100,45 @@ def test_time_ahead_shrinks_inside_an_item_and_is_zero_once_landed(mid):
     assert all(m["time_ahead_s"] == 0.0 and m["verdict"] == "LANDED" for m in landed)
     assert landed[-1]["flight_ended"] and not landed[-1]["armed"]
     assert not any(m["flight_ended"] for m in out if m["phase"] != "landed")
+
+
+def test_a_mission_downloaded_after_take_off_is_still_held_at_its_check():
+    """A slow download (two vehicles behind one router) can end after take-off: the pack
+    rested for that mission, so the hand-over cap applies; a mission replaced in flight
+    has no pre-flight check (the rested pack was checked for another one)."""
+    mission = read_mission_file(QGC)
+    sim = Simulator(
+        mission, vehicle=truth_vehicle(VEHICLE.name), nav=VEHICLE.navigation,
+        wind=WindSettings(mean_kmh=5.0, gust_kmh=22.0, from_deg=270.0),
+        rng=np.random.default_rng(1), config=SimConfig(soc0=0.6),
+    )  # fmt: skip
+    samples = list(record_samples(sim.run().record))
+    late = LiveEstimator(VEHICLE)
+    fed = iter(samples)
+    for s in fed:
+        late.feed(s)
+        if s.in_air:
+            break
+    late.set_mission(mission, len(mission.items))
+    held = []
+    for s in fed:
+        late.feed(s)
+        m = late.estimate()
+        if m["phase"] == "hand-over":
+            held.append(m)
+    assert held, "a late first mission still has its hand-over"
+    pre = late.preflight
+    assert pre is not None
+    assert all(m["flight_time_margin_s"] <= pre.flight_time_margin_s for m in held)
+
+    replaced = LiveEstimator(VEHICLE)
+    replaced.set_mission(mission, len(mission.items))
+    fed = iter(samples)
+    for s in fed:
+        replaced.feed(s)
+        if s.in_air:
+            break
+    other = dataclasses.replace(mission, items=mission.items[:-1])  # another mission
+    replaced.set_mission(other, len(other.items))
+    replaced.feed(next(fed))
+    assert replaced.phase == "in flight" and replaced.preflight is None
