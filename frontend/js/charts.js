@@ -90,5 +90,6 @@ export const pctFormat = (v) => `${(v * 100).toFixed(0)} %`;
 export const wattFormat = (v) => `${v.toFixed(0)} W`;
 export const kJFormat = (v) => `${(v / 1000).toFixed(1)} kJ`;
 
-/** SoC axis: 0 to 100 %, widened when an estimate goes above (never clip a value off the chart). */
-export const socRange = (u, min, max) => [Math.min(0, min ?? 0), Math.max(1, max ?? 1)];
+/** SoC axis: from 0 (a charge below empty is not drawn: the report says "empty before item
+ * N" instead) to 100 %, widened when an estimate goes above. */
+export const socRange = (u, min, max) => [0, Math.max(1, max ?? 1)];

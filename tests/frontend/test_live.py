@@ -127,9 +127,9 @@ def test_fleet_and_vehicle_views_show_live_soc_and_margin(page, server):
         _wait(
             lambda: all(
                 int(page.get_attribute(c, "data-points") or 0) >= 10
-                for c in ("#vh-soc", "#vh-tm", "#vh-power")
+                for c in ("#vh-soc", "#vh-tm", "#vh-power", "#vh-alt")
             ),
-            60, "10 points on each live chart",
+            60, "10 points on each live chart (altitude included)",
         )  # fmt: skip
         shown = _shown(page, "#vh-banner")
         f = _frame(frames, ids[0], shown["seq"])

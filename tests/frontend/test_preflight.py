@@ -125,6 +125,9 @@ def test_upload_gives_the_verdict_margin_and_point_of_no_return(page, server):
     assert page.locator("#pf-map path.leaflet-interactive").count() >= 1
     assert page.locator("#pf-soc-chart canvas").count() == 1
     assert page.locator("#pf-energy-chart canvas").count() == 1
+    # the altitude profile under the map: home, then each leg's end at its planned altitude
+    assert page.get_attribute("#pf-alt-chart", "data-points") == str(1 + len(report["legs"]))
+    assert max(lg["to"]["alt_m"] for lg in report["legs"]) > 0
     page.wait_for_timeout(300)  # let the map fit and the charts draw
     screenshot(page, "preflight", doc=True, full_page=True)
     page.set_viewport_size({"width": 768, "height": 1024})
@@ -141,6 +144,12 @@ def test_a_low_pack_gives_no_go_in_red(page, server):
     assert page.get_attribute("#pf-banner", "data-level") == "red"
     assert page.inner_text("#pf-margin .v") == mmss(truth.flight_time_margin_s)
     assert page.inner_text("#pf-margin .v").startswith("-")
+    # a pack that runs out: "empty" where the model goes below 0, never a negative charge
+    empty = [w for w in report["waypoints"] if w["soc"] < 0]
+    assert empty, "the 20 % pack runs out on this mission"
+    first = empty[0]
+    assert f"empty before item {first['item_index']}" in page.inner_text("#pf-soc-end")
+    assert "-" not in "".join(page.locator("#pf-table tbody td:nth-child(7)").all_inner_texts())
 
 
 @pytest.mark.slow

@@ -118,8 +118,51 @@ def test_a_battery_fit_from_the_form_stores_a_battery(page, server):
     assert new["name"] == "browser-fitted cell"
     assert f"stored as #{new['id']}" in page.inner_text("#job-text")
     page.wait_for_selector(f"#pr-list tr[data-id='{new['id']}']")
-    # its document opens in the editor, and the capacity column carries its unit
+    # it opens as a form with units (no JSON), its OCV curve drawn; an edit is stored
     page.click(f"[data-edit='{new['id']}']")
-    page.wait_for_selector("#pr-edit-form #f-document")
-    assert '"kind"' in page.input_value("#f-document")
+    page.wait_for_selector("#pr-edit-form #f-capacity_ah")
+    assert page.inner_text("#pr-editor h2") == "Battery: browser-fitted cell"
+    assert page.locator("#pr-editor textarea").count() == 0
+    page.wait_for_selector("#pr-ocv canvas")
     assert " Ah" in page.inner_text(f"#pr-list tr[data-id='{new['id']}']")
+    fitted = float(page.input_value("#f-capacity_ah"))
+    page.fill("#f-capacity_ah", f"{fitted * 0.9:.4f}")
+    with page.expect_response(lambda r: r.request.method == "PUT") as answer:
+        page.click("#pr-edit-form button[type=submit]")
+    assert answer.value.status == 200, answer.value.text()
+    stored = server.api.get(f"/api/batteries/{new['id']}").json()
+    assert stored["capacity_ah"] == pytest.approx(fitted * 0.9, rel=1e-3)
+    assert stored["document"]["ocv_of_soc"] == answer.value.request.post_data_json["ocv_of_soc"]
+
+
+@pytest.mark.slow
+def test_profiles_read_as_names_and_forms(page, server):
+    """Names, not ids; forms, not JSON; the way to edit in sight at 1400 px."""
+    page.set_viewport_size({"width": 1400, "height": 900})
+    builtin = server.api.get(f"/api/vehicles/{server.vehicle_id()}").json()
+    battery = server.api.get(f"/api/batteries/{builtin['battery_id']}").json()
+    model = server.api.get(f"/api/power-models/{builtin['power_model_id']}").json()
+    page.goto("/#/profiles")
+    page.click("[data-tab='vehicles']")
+    row = page.wait_for_selector(f"#pr-list tr[data-id='{builtin['id']}']")
+    text = row.inner_text()
+    assert battery["name"] in text and model["name"] in text
+    button = page.locator(f"[data-edit='{builtin['id']}']")
+    box = button.bounding_box()
+    assert box is not None and box["x"] + box["width"] <= 1400, box
+    button.click()
+    page.wait_for_selector("#pr-edit-form #f-battery_id")
+    assert page.inner_text("#pr-editor h2") == f"Vehicle: {builtin['name']}"
+    chosen = page.eval_on_selector("#f-battery_id", "s => s.options[s.selectedIndex].text")
+    assert chosen.startswith(battery["name"])
+    # SoC_s and delta_T,max as percentages, each with its unit
+    assert float(page.input_value("#f-soc_s")) == pytest.approx(builtin["margin"]["soc_s"] * 100)
+    assert page.locator("#pr-editor textarea:not(#f-description)").count() == 0
+    submit = page.inner_text("#pr-edit-form button[type=submit]")
+    assert submit == "Save changes", submit
+    screenshot(page, "profiles-vehicle-form", doc=True, full_page=True)
+    page.click("[data-tab='power-models']")
+    page.click(f"[data-edit='{model['id']}']")
+    page.wait_for_selector("#pr-editor table.kv")
+    assert "clusters" in page.inner_text("#pr-editor table.kv")
+    assert page.locator("#pr-editor textarea").count() == 0

@@ -156,6 +156,9 @@ export function mapPoints(report) {
 export function renderReport(out, r) {
   const v = classify(r);
   const wps = Array.isArray(r.waypoints) ? r.waypoints : [];
+  // Where the pack runs out: the first waypoint the model reaches below 0 % (a charge the
+  // pack does not have; shown as "empty", never as a negative percentage).
+  const emptyAt = wps.find((w) => isNum(w.soc) && w.soc < 0) ?? null;
   const pnrLeg = r.point_of_no_return_leg;
   const pnrText = r.point_of_no_return_index === null || r.point_of_no_return_index === undefined
     ? "none (no waypoint allows a return)"
@@ -170,7 +173,7 @@ export function renderReport(out, r) {
       ${fig("Flight-time margin t_m", mmss(r.flight_time_margin_s), `band ${mmssBand(r.flight_time_margin_band_s)}`, "pf-margin")}
       ${fig("Energy required Ê_R", kJ(r.energy_required_j), `band ${kJBand(r.energy_required_band_j)}`)}
       ${fig("Battery energy E_T", kJ(r.energy_total_j), `start SoC ${pct(r.soc0)}${r.soc0_source ? ` (${esc(r.soc0_source)})` : ""}`)}
-      ${fig("SoC at the end / SoC_min", `${r.soc_final < 0 ? "empty" : pct(r.soc_final)}`, `SoC_min ${pct(r.soc_min)}`)}
+      ${fig("SoC at the end / SoC_min", socText(r.soc_final), `SoC_min ${pct(r.soc_min)}${emptyAt ? ` · empty before item ${emptyAt.item_index} (leg ${emptyAt.leg})` : ""}`, "pf-soc-end")}
       ${fig("Mission time", mmss(r.mission_time_s), `${metres(r.distance_m)} flown`)}
       ${fig("Mean power P_m", watts(r.mean_power_w), `hover ${watts(r.hover_power_w)}`)}
       ${fig("Extra hover time", r.feasible ? mmss(r.extra_hover_time_s) : DASH, r.feasible ? `on the battery circuit ${mmss(r.extra_hover_time_direct_s)}` : "the mission does not fit")}
@@ -181,7 +184,8 @@ export function renderReport(out, r) {
     ${Array.isArray(r.warnings) && r.warnings.length ? `<div class="card" style="margin-bottom:0.7rem"><b>Warnings</b><ul>${r.warnings.map((w) => `<li>${esc(w)}</li>`).join("")}</ul></div>` : ""}
     <div class="split">
       <div class="card"><h2>Mission ${esc(r.mission ?? "")}${r.vehicle ? ` on ${esc(r.vehicle)}` : ""}</h2>
-        <div class="map" id="pf-map"></div>${legendHtml()}</div>
+        <div class="map" id="pf-map"></div>${legendHtml()}
+        <div class="chart"><div class="title">Altitude above home (m) along the distance flown</div><div id="pf-alt-chart"></div></div></div>
       <div class="grid">
         <div class="card chart"><div class="title">SoC along the flight (%)</div><div id="pf-soc-chart"></div></div>
         <div class="card chart"><div class="title">Energy used and energy to return home (kJ)</div><div id="pf-energy-chart"></div></div>
@@ -195,13 +199,20 @@ export function renderReport(out, r) {
         <tbody>${wps.map((w) => `<tr class="${w.leg === pnrLeg ? "pnr" : ""} ${w.can_return === false ? "noreturn" : ""}">
           <td class="r num">${w.leg}</td><td class="r num">${w.item_index}</td><td>${esc(w.kind)}${w.leg === pnrLeg ? " · point of no return" : ""}</td>
           <td class="r num">${mmss(w.time_s)}</td><td class="r num">${metres(w.distance_m)}</td><td class="r num">${kJ(w.energy_j)}</td>
-          <td class="r num">${pct(w.soc)}</td><td class="r num">${kJ(w.return_energy_j)}</td><td class="r num">${mmss(w.return_time_s)}</td>
+          <td class="r num">${socText(w.soc)}</td><td class="r num">${kJ(w.return_energy_j)}</td><td class="r num">${mmss(w.return_time_s)}</td>
           <td>${w.can_return ? "yes" : "NO"}</td></tr>`).join("")}</tbody>
       </table></div></div>`;
 
   const map = new MissionMap(out.querySelector("#pf-map"));
   const { pts, pnr } = mapPoints(r);
   map.ready.then(() => map.setMission(pts, pnr));
+
+  const profile = altitudeProfile(r);
+  const alt = new TimeChart(out.querySelector("#pf-alt-chart"), {
+    xLabel: "distance flown", xFormat: metres, yLabel: "altitude (m)", yFormat: (v) => `${Math.round(v)} m`, height: 150,
+    series: [{ label: "planned altitude", stroke: "#1e8a4c", points: true }],
+  });
+  alt.set(profile.distances, [profile.altitudes]);
 
   const xs = [0, ...wps.map((w) => w.time_s)];
   const soc = new TimeChart(out.querySelector("#pf-soc-chart"), {
@@ -211,7 +222,7 @@ export function renderReport(out, r) {
       { label: "SoC_min", stroke: "#c0262d", dash: [6, 4] },
     ],
   });
-  soc.set(xs, [[r.soc0, ...wps.map((w) => w.soc)], xs.map(() => r.soc_min)]);
+  soc.set(xs, [[r.soc0, ...wps.map((w) => clip0(w.soc))], xs.map(() => r.soc_min)]);
   const energy = new TimeChart(out.querySelector("#pf-energy-chart"), {
     yLabel: "energy (kJ)", yFormat: kJFormat, height: 190,
     series: [
@@ -227,4 +238,29 @@ export function renderReport(out, r) {
 
 function fig(k, v, b, id) {
   return `<div class="figure"${id ? ` id="${id}"` : ""}><div class="k">${k}</div><div class="v">${v}</div><div class="b">${b}</div></div>`;
+}
+
+/** A state of charge as a percentage; below 0 the pack is empty (no negative charge). */
+function socText(soc) {
+  return isNum(soc) && soc < 0 ? "empty (0 %)" : pct(soc);
+}
+
+function clip0(x) {
+  return isNum(x) ? Math.max(0, x) : x;
+}
+
+/** The planned altitude above home at each leg's end, against the distance flown (m). */
+export function altitudeProfile(report) {
+  const legs = Array.isArray(report.legs) ? report.legs : [];
+  const wps = Array.isArray(report.waypoints) ? report.waypoints : [];
+  const distanceOf = new Map(wps.map((w) => [w.leg, w.distance_m]));
+  const distances = [0];
+  const altitudes = [0];
+  for (const lg of legs) {
+    const d = distanceOf.get(lg.leg);
+    if (!isNum(d) || !isNum(lg.to?.alt_m)) continue;
+    distances.push(d);
+    altitudes.push(lg.to.alt_m);
+  }
+  return { distances, altitudes };
 }

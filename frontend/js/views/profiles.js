@@ -1,33 +1,37 @@
 // Profiles: list and edit batteries, power models and vehicles; start a battery fit or a
 // power-model training run and follow it with a progress bar driven by GET /api/jobs/{id}.
 //
-// The edit and job forms are built from the request schemas in the server's /openapi.json
-// (see openapi.js), so a field the API adds shows up here without a copy of the contract.
+// The editors (profile_forms.js) are written per kind of profile, for people: names, units
+// and one input per field, parts chosen by name, documents as files, never JSON text. The
+// job forms are built from the request schemas in the server's /openapi.json (openapi.js),
+// so an option the API adds to a fit or a training run shows up without a copy of it.
 
 import * as api from "../api.js";
 import { showError } from "../errors.js";
 import { DASH, esc, isNum, mmss, unitOf, withUnit } from "../format.js";
 import * as oas from "../openapi.js";
+import { batteryEditor, fieldHtml as simpleField, powerModelEditor, readJsonFile, vehicleEditor } from "./profile_forms.js";
 
 const RESOURCES = {
   batteries: {
-    title: "Batteries", path: "/api/batteries",
-    columns: ["name", "capacity_ah", "nominal_voltage_v", "cells_series", "cells_parallel", "source"],
+    title: "Batteries", one: "battery", path: "/api/batteries",
+    columns: [["capacity_ah", "capacity"], ["nominal_voltage_v", "nominal voltage"], ["cells", "cells"], ["source", "from"]],
     job: { title: "Fit a battery from a pulse test", path: "/api/batteries/fit", resultKey: "battery_id" },
   },
   "power-models": {
-    title: "Power models", path: "/api/power-models",
-    columns: ["name", "source"],
+    title: "Power models", one: "power model", path: "/api/power-models",
+    columns: [["source", "from"], ["updated_at", "last changed"]],
     job: { title: "Train a power model from flight logs", path: "/api/power-models/train", resultKey: "power_model_id" },
   },
   vehicles: {
-    title: "Vehicles", path: "/api/vehicles",
-    columns: ["name", "battery_id", "power_model_id", "mass_kg", "rotors", "mavlink_url"],
+    title: "Vehicles", one: "vehicle", path: "/api/vehicles",
+    columns: [["battery", "battery"], ["power_model", "power model"], ["mass_kg", "take-off mass"], ["rotors", "rotors"], ["mavlink_url", "MAVLink address"]],
     job: null,
   },
 };
 
 const POLL_MS = 400;
+const LIST = "?limit=500";
 
 export async function mount(el) {
   el.innerHTML = `
@@ -37,8 +41,8 @@ export async function mount(el) {
     </div>
     <div class="split">
       <div class="card"><h2 id="pr-list-title"></h2><div class="table-wrap"><table id="pr-list"></table></div>
-        <div style="margin-top:0.6rem"><button type="button" id="pr-new">New…</button></div></div>
-      <div class="card" id="pr-editor"><p class="muted">Pick a row to see and edit it.</p></div>
+        <div style="margin-top:0.6rem"><button type="button" id="pr-new">Add…</button></div></div>
+      <div class="card" id="pr-editor"><p class="muted">Pick a name to see and edit it.</p></div>
     </div>
     <div class="card" id="pr-job" style="margin-top:0.8rem"></div>`;
   const state = { tab: "batteries", timers: new Set(), alive: true };
@@ -48,20 +52,38 @@ export async function mount(el) {
     state.tab = tab;
     el.querySelectorAll("[data-tab]").forEach((b) => b.classList.toggle("active", b.dataset.tab === tab));
     $("#pr-list-title").textContent = RESOURCES[tab].title;
-    $("#pr-editor").innerHTML = `<p class="muted">Pick a row to see and edit it.</p>`;
+    $("#pr-editor").innerHTML = `<p class="muted">Pick a name to see and edit it.</p>`;
     await Promise.all([refreshList(), renderJobForm()]);
+  }
+
+  /** The batteries and power models by id, so that a vehicle shows its parts' names. */
+  async function partsByName() {
+    const [batteries, powerModels] = await Promise.all([
+      api.get(`/api/batteries${LIST}`).then(api.items),
+      api.get(`/api/power-models${LIST}`).then(api.items),
+    ]);
+    return { batteries, powerModels };
   }
 
   async function refreshList() {
     const r = RESOURCES[state.tab];
     const table = $("#pr-list");
     try {
-      const rows = api.items(await api.get(r.path));
-      table.innerHTML = `<thead><tr><th class="r">id</th>${r.columns.slice(0).map((c) => `<th>${esc(label(c))}</th>`).join("")}<th></th></tr></thead>
+      const rows = api.items(await api.get(r.path + LIST));
+      const parts = state.tab === "vehicles" ? await partsByName() : null;
+      const nameOf = (list, id) => list?.find((x) => x.id === id)?.name ?? `#${id}`;
+      const value = (row, key) => {
+        if (key === "battery") return nameOf(parts?.batteries, row.battery_id);
+        if (key === "power_model") return nameOf(parts?.powerModels, row.power_model_id);
+        if (key === "cells") return `${row.cells_series}S${row.cells_parallel}P`;
+        if (key === "updated_at") return row.updated_at ? new Date(row.updated_at).toLocaleString() : DASH;
+        return cell(key, row[key]);
+      };
+      // The name opens the editor: the first column, never scrolled out of sight.
+      table.innerHTML = `<thead><tr><th>name</th>${r.columns.map(([, title]) => `<th>${esc(title)}</th>`).join("")}</tr></thead>
         <tbody>${rows.map((row) => `<tr data-id="${esc(row.id)}">
-          <td class="r num">${esc(row.id)}</td>
-          ${r.columns.map((c) => `<td class="num">${esc(cell(c, row[c]))}</td>`).join("")}
-          <td><button type="button" data-edit="${esc(row.id)}">Edit</button>${row.builtin ? ` <span class="badge none">built-in</span>` : ""}</td></tr>`).join("")}</tbody>`;
+          <td><button type="button" class="link" data-edit="${esc(row.id)}">${esc(row.name)}</button>${row.builtin ? ` <span class="badge none">built-in</span>` : ""}</td>
+          ${r.columns.map(([key]) => `<td class="num">${esc(value(row, key))}</td>`).join("")}</tr>`).join("")}</tbody>`;
       table.querySelectorAll("[data-edit]").forEach((b) => b.addEventListener("click", () => edit(b.dataset.edit)));
     } catch (err) {
       table.innerHTML = "";
@@ -69,94 +91,106 @@ export async function mount(el) {
     }
   }
 
+  function editorFor(tab, item, parts) {
+    if (tab === "vehicles") return vehicleEditor(item, parts);
+    if (tab === "batteries") return batteryEditor(item);
+    return powerModelEditor(item);
+  }
+
   async function edit(id) {
     const r = RESOURCES[state.tab];
+    const tab = state.tab;
     const box = $("#pr-editor");
     try {
       const item = await api.get(`${r.path}/${encodeURIComponent(id)}`);
-      const method = await oas.firstMethod(`${r.path}/{id}`, ["patch", "put"]) ??
-        (await oas.firstMethod(`${r.path}/{${singular(state.tab)}_id}`, ["patch", "put"]));
-      const template = method ? await templatePath(r.path) : null;
-      let { fields } = template ? await oas.bodyFields(template, method) : { fields: [] };
-      // A PUT whose body is the whole stored document (batteries, power models): edit that
-      // document as JSON; the server validates it as it validates an upload.
-      const wholeDocument = method === "PUT" && !fields.length && item.document !== undefined;
-      const nameInQuery = wholeDocument && (await oas.queryParams(template, "put")).includes("name");
-      if (wholeDocument) {
-        fields = [
-          ...(nameInQuery ? [{ name: "name", kind: "string", required: false, title: "name" }] : []),
-          { name: "document", kind: "json", required: true, title: "document (JSON, validated by the server)" },
-        ];
-      }
-      box.innerHTML = `<h2>${esc(r.title.replace(/s$/, ""))} #${esc(item.id)} ${esc(item.name ?? "")}</h2>
-        <form id="pr-edit-form">${fields.map((f) => fieldHtml(f, item[f.name], f.kind === "json" && wholeDocument ? 16 : 5)).join("") || `<p class="muted">This resource has no edit operation in the API.</p>`}
-          ${item.builtin ? `<p class="muted small">Built in: the server keeps it as shipped. Use “New…” to start a copy from it.</p>` : ""}
-          <div class="form-row">${fields.length ? `<button class="primary" type="submit"${item.builtin ? " disabled" : ""}>Save (${method})</button>` : ""}
-          <button type="button" id="pr-delete"${item.builtin ? " disabled" : ""}>Delete</button></div></form>
-        ${wholeDocument ? "" : `<h3>As stored</h3><textarea rows="12" readonly>${esc(JSON.stringify(item, null, 1))}</textarea>`}`;
+      const parts = tab === "vehicles" ? await partsByName() : null;
+      const ed = editorFor(tab, item, parts);
+      box.innerHTML = `<h2>${esc(cap(r.one))}: ${esc(item.name ?? "")}</h2>
+        <form id="pr-edit-form">${ed.html}
+          ${item.builtin ? `<p class="muted small">Built in: the server keeps it as shipped. Use “Add…” to start a copy from it.</p>` : ""}
+          <div class="form-row"><button class="primary" type="submit"${item.builtin ? " disabled" : ""}>Save changes</button>
+          <button type="button" id="pr-delete"${item.builtin ? " disabled" : ""}>Delete this ${esc(r.one)}</button></div></form>`;
+      ed.after?.(box);
       box.querySelector("#pr-edit-form").addEventListener("submit", async (ev) => {
         ev.preventDefault();
         try {
           const path = `${r.path}/${encodeURIComponent(id)}`;
-          if (wholeDocument) {
-            const body = readForm(ev.target, fields, null);
-            const q = nameInQuery && body.name && body.name !== item.name ? `?name=${encodeURIComponent(body.name)}` : "";
-            await api.put(path + q, { json: body.document });
+          if (tab === "vehicles") {
+            await api.patch(path, { json: ed.read(ev.target, item) });
+          } else if (tab === "batteries") {
+            await api.put(path, { json: ed.read(ev.target) });
           } else {
-            const body = readForm(ev.target, fields, method === "PATCH" ? item : null);
-            await api.request(method, path, { json: body });
+            const body = await ed.read(ev.target);
+            const q = body.name && body.name !== item.name ? `?name=${encodeURIComponent(body.name)}` : "";
+            await api.put(path + q, { json: body.document });
           }
           await refreshList();
           await edit(id);
           flash(box, "saved");
         } catch (err) {
-          showError(err, `saving ${r.title.toLowerCase()} #${id}`);
+          showError(err, `saving ${r.one} ${item.name ?? id}`);
         }
       });
       box.querySelector("#pr-delete").addEventListener("click", async () => {
         if (!confirm(`Delete ${item.name ?? `#${id}`}?`)) return;
         try {
           await api.del(`${r.path}/${encodeURIComponent(id)}`);
-          box.innerHTML = `<p class="muted">Deleted #${esc(id)}.</p>`;
+          box.innerHTML = `<p class="muted">Deleted ${esc(item.name ?? id)}.</p>`;
           await refreshList();
         } catch (err) {
-          showError(err, `deleting ${r.title.toLowerCase()} #${id}`);
+          showError(err, `deleting ${r.one} ${item.name ?? id}`);
         }
       });
     } catch (err) {
-      showError(err, `opening ${r.title.toLowerCase()} #${id}`);
+      showError(err, `opening ${r.one} #${id}`);
     }
   }
 
   async function create() {
     const r = RESOURCES[state.tab];
+    const tab = state.tab;
     const box = $("#pr-editor");
-    let { fields, multipart } = await oas.bodyFields(r.path, "post");
-    const wholeDocument = !fields.length && (await oas.has(r.path, "post"));
-    if (wholeDocument) {
-      // The body is the document itself (as fit-battery --json / train-power --out write it).
-      fields = [{ name: "document", kind: "json", required: true, title: "document (JSON, as the CLI writes it)" }];
-    } else if (!fields.length) {
-      box.innerHTML = `<p class="muted">The API offers no create operation for ${esc(r.title.toLowerCase())}.</p>`;
+    if (tab === "vehicles") {
+      // Start from the first stored vehicle (e.g. the built-in one's margins), never from nothing.
+      const first = api.items(await api.get(r.path + LIST))[0];
+      const template = first ? await api.get(`${r.path}/${encodeURIComponent(first.id)}`) : {};
+      const ed = vehicleEditor({ ...template, name: "", description: "" }, await partsByName());
+      box.innerHTML = `<h2>New vehicle</h2><form id="pr-new-form">${ed.html.replaceAll('id="f-', 'id="new-').replaceAll('for="f-', 'for="new-')}
+        <button class="primary" type="submit">Add this vehicle</button></form>`;
+      box.querySelector("#pr-new-form").addEventListener("submit", async (ev) => {
+        ev.preventDefault();
+        try {
+          const body = vehicleEditor(template, await partsByName()).read(withPrefix(ev.target), null);
+          const created = await api.post(r.path, { json: body });
+          await refreshList();
+          if (created?.id !== undefined) await edit(created.id);
+        } catch (err) {
+          showError(err, "adding a vehicle");
+        }
+      });
       return;
     }
-    // Start from the first stored one (e.g. the built-in vehicle's margins), never from nothing.
-    const template = api.items(await api.get(r.path))[0] ?? {};
-    const start = (f) => (f.default !== undefined ? f.default : f.name === "name" || f.kind === "file" ? undefined : template[f.name]);
-    box.innerHTML = `<h2>New ${esc(r.title.replace(/s$/, "").toLowerCase())}</h2><form id="pr-new-form">
-      ${fields.map((f) => fieldHtml(f, start(f), 5, "new")).join("")}<button class="primary" type="submit">Create</button></form>`;
+    // Batteries and power models come from a fit or a training run (below), or as a file.
+    const how = tab === "batteries" ? "fit-battery --json" : "train-power --out";
+    box.innerHTML = `<h2>Add a ${esc(r.one)}</h2><form id="pr-new-form">
+      ${simpleField({ key: "name", label: "name (empty: the file's own)", kind: "text" }, "", "new")}
+      <div class="field"><label for="new-file">file written by <code>flightmargin ${how}</code> *</label><input type="file" id="new-file" accept=".json,application/json" required></div>
+      <p class="muted small">Or make one from measurements with the form below.</p>
+      <button class="primary" type="submit">Add this ${esc(r.one)}</button></form>`;
     box.querySelector("#pr-new-form").addEventListener("submit", async (ev) => {
       ev.preventDefault();
       try {
-        const created = wholeDocument
-          ? await api.post(r.path, { json: readForm(ev.target, fields, null).document })
-          : multipart
-            ? await api.post(r.path, { form: readMultipart(ev.target, fields) })
-            : await api.post(r.path, { json: readForm(ev.target, fields, null) });
+        const file = ev.target.querySelector("#new-file").files[0];
+        if (!file) throw new Error("choose a file");
+        const document = await readJsonFile(file);
+        const name = ev.target.querySelector("#new-name").value.trim();
+        if (name && tab === "batteries") document.name = name;
+        const q = name && tab === "power-models" ? `?name=${encodeURIComponent(name)}` : "";
+        const created = await api.post(r.path + q, { json: document });
         await refreshList();
         if (created?.id !== undefined) await edit(created.id);
       } catch (err) {
-        showError(err, `creating a ${r.title.replace(/s$/, "").toLowerCase()}`);
+        showError(err, `adding a ${r.one}`);
       }
     });
   }
@@ -264,19 +298,8 @@ function renderJob(box, job, elapsedS, r) {
   box.querySelector("#job-cancel").hidden = !["queued", "running"].includes(job.state);
 }
 
-async function templatePath(prefix) {
-  const doc = await oas.spec();
-  return Object.keys(doc?.paths ?? {}).find((p) => p.startsWith(`${prefix}/{`) && p.split("/").length === prefix.split("/").length + 1) ?? null;
-}
 
-function singular(tab) {
-  return { batteries: "battery", "power-models": "power_model", vehicles: "vehicle" }[tab];
-}
 
-function label(name) {
-  const unit = unitOf(name);
-  return unit && unit !== "fraction 0-1" ? `${name} (${unit})` : name;
-}
 
 function cell(name, value) {
   if (value === null || value === undefined) return DASH;
@@ -305,31 +328,6 @@ function fieldHtml(f, value, rows = 5, prefix = "f") {
   return `<div class="field"${help}><label for="${id}">${esc(title)}${f.required ? " *" : ""}${f.description ? ` <span class="muted">(${esc(f.description)})</span>` : ""}</label>${input}${unit && unit !== "fraction 0-1" && !["file", "files", "json"].includes(f.kind) ? `<span class="unit">${esc(unit)}</span>` : ""}</div>`;
 }
 
-/** A JSON body from a form; with `original`, only the fields that changed (PATCH). */
-function readForm(form, fields, original) {
-  const body = {};
-  for (const f of fields) {
-    const input = form.elements[f.name];
-    if (!input || f.kind === "file" || f.kind === "files") continue;
-    let v;
-    if (f.kind === "boolean") v = input.checked;
-    else if (input.value === "") v = null;
-    else if (f.kind === "number" || f.kind === "integer") v = Number(input.value);
-    else if (f.kind === "json") {
-      try {
-        v = JSON.parse(input.value);
-      } catch (err) {
-        throw new Error(`${f.name}: not valid JSON (${err.message})`);
-      }
-    } else v = input.value;
-    if (v === null && !f.required && original === null) continue;
-    // Unchanged (an empty box is unchanged for a field stored as "" or null).
-    const was = original ? original[f.name] : undefined;
-    if (original && (JSON.stringify(was) === JSON.stringify(v) || (v === null && (was === "" || was === null)))) continue;
-    body[f.name] = v;
-  }
-  return body;
-}
 
 /** A multipart body: files as files, everything else as text fields (the server parses). */
 function readMultipart(form, fields) {
@@ -354,4 +352,13 @@ function flash(box, text) {
   s.textContent = text;
   box.prepend(s);
   setTimeout(() => s.remove(), 2500);
+}
+
+function cap(text) {
+  return text.charAt(0).toUpperCase() + text.slice(1);
+}
+
+/** The new-vehicle form's inputs are "new-*": read them as the editor's "f-*". */
+function withPrefix(form) {
+  return { querySelector: (sel) => form.querySelector(sel.replace(/^#f-/, "#new-")) };
 }

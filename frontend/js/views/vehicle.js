@@ -35,7 +35,8 @@ export async function mount(el, [rawId]) {
     <div class="figures" id="vh-figures" style="margin:0.7rem 0"></div>
     <div class="split">
       <div class="card"><div class="map" id="vh-map"></div>${legendHtml({ live: true })}
-        <div class="small muted" id="vh-map-note"></div></div>
+        <div class="small muted" id="vh-map-note"></div>
+        <div class="chart"><div class="title">Altitude above home (m), as flown</div><div id="vh-alt"></div></div></div>
       <div class="grid">
         <div class="card chart"><div class="title">SoC (%): EKF, coulomb counting, SoC_min, SoC_s</div><div id="vh-soc"></div></div>
         <div class="card chart"><div class="title">Flight-time margin t_m with its band (mm:ss)</div><div id="vh-tm"></div></div>
@@ -63,6 +64,10 @@ export async function mount(el, [rawId]) {
       { label: "pessimistic", stroke: "rgba(36,87,197,0.35)", width: 1 },
     ],
     bands: [[2, 3]],
+  });
+  const altChart = new TimeChart($("#vh-alt"), {
+    yLabel: "altitude (m)", yFormat: (v) => `${Math.round(v)} m`, height: 140,
+    series: [{ label: "altitude", stroke: "#1e8a4c" }],
   });
   const powerChart = new TimeChart($("#vh-power"), {
     yLabel: "power (W)", yFormat: wattFormat, height: 200,
@@ -99,6 +104,9 @@ export async function mount(el, [rawId]) {
     if (flight) {
       const track = (flight.samples ?? []).filter((r) => isNum(r.lat_deg) && isNum(r.lon_deg)).map((r) => [r.lat_deg, r.lon_deg]);
       map.setTrack(track);
+      const flown = (flight.samples ?? []).filter((r) => isNum(r.time_s) && isNum(r.alt_m));
+      const liveAlt = received.filter((x) => isNum(x.position?.alt_m) && x.time_s > (flown.length ? flown[flown.length - 1].time_s : -Infinity));
+      altChart.set([...flown.map((r) => r.time_s), ...liveAlt.map((x) => x.time_s)], [[...flown.map((r) => r.alt_m), ...liveAlt.map((x) => x.position.alt_m)]]);
       const recorded = (flight.estimates ?? []).filter((x) => isNum(x.time_s));
       // The recorder writes in batches, so the history stops a little before the live frames
       // this page already has: keep those, and break the lines where neither has data.
@@ -207,6 +215,7 @@ export async function mount(el, [rawId]) {
       socChart.push(e.time_s, [e.soc_ekf, e.soc_cc, e.soc_min, e.soc_s]);
       tmChart.push(e.time_s, [e.flight_time_margin_s, band[1], band[0]]);
       powerChart.push(e.time_s, [e.power_w, e.power_now_w, e.mean_power_ahead_w]);
+      if (isNum(p.alt_m)) altChart.push(e.time_s, [p.alt_m]);
     }
     render();
   }
