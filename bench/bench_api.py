@@ -10,6 +10,12 @@ with ``app.services.evaluation.evaluate`` (the mission parsed once), and the who
 what the endpoint computes in process (parse the stored file, evaluate, report JSON).
 
     python bench/bench_api.py [--requests 600] [--clients 20] [--database-url URL]
+
+``--mixed`` runs the mixed load of ``bench/api_mixed.py`` instead (readers, writers, a job
+flood, a 60 MB upload and a live vehicle at once) on each of ``--engines`` (a fresh SQLite
+file; a throw-away PostgreSQL cluster started from the Debian binaries):
+
+    python bench/bench_api.py --mixed [--engines sqlite,postgresql] [--duration-s 60]
 """
 
 from __future__ import annotations
@@ -37,8 +43,11 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def start_server(database_url: str, port: int, log: Path) -> subprocess.Popen[bytes]:
+def start_server(
+    database_url: str, port: int, log: Path, env_extra: dict[str, str] | None = None
+) -> subprocess.Popen[bytes]:
     env = {**os.environ, "DATABASE_URL": database_url, "FLIGHTMARGIN_API_TOKEN": ""}
+    env.update(env_extra or {})
     env.pop("REDIS_URL", None)
     cmd = [sys.executable, "-m", "app", "serve", "--host", "127.0.0.1", "--port", str(port),
            "--log-level", "warning"]  # fmt: skip
@@ -90,7 +99,13 @@ def main() -> None:
     parser.add_argument("--clients", type=int, default=20)
     parser.add_argument("--database-url", default=None, help="default: a fresh SQLite file")
     parser.add_argument("--repeat", type=int, default=50, help="in-process repetitions")
+    parser.add_argument("--mixed", action="store_true", help="the mixed load (api_mixed.py)")
+    parser.add_argument("--engines", default="sqlite,postgresql", help="with --mixed")
+    parser.add_argument("--duration-s", type=float, default=60.0, help="with --mixed")
     args = parser.parse_args()
+    if args.mixed:
+        mixed(args)
+        return
 
     with tempfile.TemporaryDirectory(prefix="flightmargin-bench-") as tmp:
         url = args.database_url or f"sqlite:///{tmp}/bench.db"
@@ -175,6 +190,32 @@ def main() -> None:
     if errors:
         print("first errors:", *errors[:3], sep="\n  ")
         print("server log (end):", server_log[-3000:], sep="\n")
+
+
+def mixed(args: argparse.Namespace) -> None:
+    sys.path.insert(0, str(ROOT))
+    from bench.api_mixed import run
+    from tests.servers import start_postgres
+
+    failed = False
+    for engine in args.engines.split(","):
+        with tempfile.TemporaryDirectory(prefix="flightmargin-bench-") as tmp:
+            pg = None
+            if engine == "sqlite":
+                url = f"sqlite:///{tmp}/bench.db"
+            elif engine == "postgresql":
+                pg = start_postgres()
+                url = pg.create_database("bench")
+            else:
+                raise SystemExit(f"--engines: {engine!r} is neither sqlite nor postgresql")
+            try:
+                out = run(url, duration_s=args.duration_s, start_server=start_server,
+                          free_port=free_port)  # fmt: skip
+            finally:
+                if pg is not None:
+                    pg.stop()
+        failed |= out["failures"] > 0 or out["untrue_jobs"] > 0
+    sys.exit(1 if failed else 0)
 
 
 if __name__ == "__main__":

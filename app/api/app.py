@@ -24,6 +24,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app.api import errors
 from app.api.auth import startup_warnings
+from app.api.compute import ComputePool
 from app.api.deps import require_credential
 from app.api.middleware import BodyLimitMiddleware, SettingsCORSMiddleware
 from app.api.routers import API_ROUTERS, LIFESPAN_HOOKS, PUBLIC_ROUTERS, WS_ROUTERS
@@ -93,6 +94,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     app.state.sessions = sessions
     app.state.read_sessions = make_read_session_factory(engine)
     app.state.runner = runner
+    app.state.compute = compute = ComputePool(settings.compute_workers)
     try:
         async with AsyncExitStack() as stack:
             for hook in LIFESPAN_HOOKS:
@@ -105,6 +107,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     finally:
         gc.unfreeze()  # collectable again (tests start many apps in one process)
         await run_in_threadpool(runner.shutdown)
+        await run_in_threadpool(compute.shutdown)
         engine.dispose()
         app.state.settings = None
 

@@ -17,6 +17,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
 from app.api.auth import Role, may_read, role_of
+from app.api.compute import ComputePool
 from app.api.settings import Settings
 from app.db.repositories import Listing
 from app.jobs.runner import JobRunner
@@ -61,7 +62,13 @@ def get_runner(request: Request) -> JobRunner:
     return runner
 
 
+def get_compute(request: Request) -> ComputePool:
+    compute: ComputePool = request.app.state.compute
+    return compute
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
+ComputeDep = Annotated[ComputePool, Depends(get_compute)]
 SessionDep = Annotated[Session, Depends(get_session)]
 WriteSessionDep = Annotated[Session, Depends(get_write_session)]
 RunnerDep = Annotated[JobRunner, Depends(get_runner)]

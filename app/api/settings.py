@@ -53,6 +53,9 @@ class Settings(BaseSettings):
     upload_limit_bytes: int = Field(default=DEFAULT_UPLOAD_LIMIT_BYTES, gt=0)
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
     job_workers: int = Field(default=2, ge=1, le=64)
+    # Processes that parse and evaluate missions for requests (app.api.compute); 0: in the
+    # server's own threads (the event loop and the reads then wait on that work).
+    compute_workers: int = Field(default=2, ge=0, le=64)
     max_pending_jobs: int = Field(default=16, ge=1, le=10_000)
     redis_url: str | None = Field(
         default=None, validation_alias=AliasChoices("REDIS_URL", "FLIGHTMARGIN_REDIS_URL")

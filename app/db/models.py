@@ -173,6 +173,9 @@ class EvaluationRow(Base):
     flight_time_margin_s: Mapped[float | None] = mapped_column(Float)
     energy_required_j: Mapped[float | None] = mapped_column(Float)
     report: Mapped[dict[str, Any]]
+    # What a list shows (repositories.EVALUATION_SUMMARY_KEYS of the report): a list reads
+    # this, not the whole report. None only for a row a failed migration left behind.
+    summary: Mapped[dict[str, Any] | None]
     vehicle_document: Mapped[dict[str, Any]]
     created_at: Mapped[datetime] = mapped_column(UtcDateTime(), default=utcnow)
 

@@ -19,7 +19,7 @@ from datetime import UTC, datetime
 from typing import Any, Generic, TypeVar
 
 from sqlalchemy import func, select, update
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, defer
 
 from app.core.battery.model import BatteryModel
 from app.core.margin import MarginSettings
@@ -90,7 +90,10 @@ def _listing(
 ) -> Listing[Any]:
     """Newest first (highest id); ``before``: only ids below it (the cursor of the page
     after one ending at that id: stable while rows are added, unlike an offset)."""
-    total = int(session.scalar(select(func.count()).select_from(stmt.subquery())) or 0)
+    # Count the ids only: the filters' rows, not their columns (a subquery of whole rows
+    # made SQLite read every report to count them).
+    counted = stmt.with_only_columns(id_col).order_by(None).subquery()
+    total = int(session.scalar(select(func.count()).select_from(counted)) or 0)
     if before is not None:
         stmt = stmt.where(id_col < before)
     rows = session.scalars(_page(stmt.order_by(id_col.desc()), limit=limit, offset=offset))
@@ -503,8 +506,36 @@ def seed_builtin(session: Session) -> bool:
 # --- missions -----------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class MissionRecord:
+    """What is stored of a parsed mission beside its file: its native JSON and a summary.
+
+    Small to send between processes (a 100,000-item :class:`Mission` pickles to 19 MB and
+    takes seconds; its native JSON is what is stored anyway).
+    """
+
+    native: dict[str, Any]
+    file_format: str
+    firmware: str
+    n_items: int
+    warnings: tuple[str, ...]
+
+    @classmethod
+    def of(cls, mission: Mission) -> MissionRecord:
+        return cls(
+            native=json_safe(mission_to_native(mission)), file_format=mission.file_format or "",
+            firmware=mission.firmware or "", n_items=len(mission.items),
+            warnings=tuple(mission.warnings),
+        )  # fmt: skip
+
+
 def create_mission(
-    session: Session, *, filename: str, content: bytes, mission: Mission, name: str | None = None
+    session: Session,
+    *,
+    filename: str,
+    content: bytes,
+    record: MissionRecord,
+    name: str | None = None,
 ) -> MissionRow:
     row = MissionRow(
         name=(name or filename)[:255],
@@ -512,11 +543,11 @@ def create_mission(
         content=content,
         size_bytes=len(content),
         sha256=hashlib.sha256(content).hexdigest(),
-        file_format=mission.file_format or "",
-        firmware=mission.firmware or "",
-        n_items=len(mission.items),
-        parsed=json_safe(mission_to_native(mission)),
-        warnings=list(mission.warnings),
+        file_format=record.file_format,
+        firmware=record.firmware,
+        n_items=record.n_items,
+        parsed=record.native,
+        warnings=list(record.warnings),
     )
     session.add(row)
     session.flush()
@@ -530,9 +561,10 @@ def get_mission(session: Session, *, mission_id: int) -> MissionRow:
 def list_missions(
     session: Session, *, limit: int = 100, offset: int = 0, before: int | None = None
 ) -> Listing[MissionRow]:
-    return _listing(
-        session, select(MissionRow), MissionRow.id, limit=limit, offset=offset, before=before
-    )
+    # The file and its parse stay on disk: a list shows neither (a 60 MB upload's bytes and
+    # its parsed JSON were decoded by every list that included it).
+    stmt = select(MissionRow).options(defer(MissionRow.content), defer(MissionRow.parsed))
+    return _listing(session, stmt, MissionRow.id, limit=limit, offset=offset, before=before)
 
 
 def delete_mission(session: Session, *, mission_id: int) -> None:
@@ -550,6 +582,20 @@ def delete_mission(session: Session, *, mission_id: int) -> None:
 
 
 # --- evaluations --------------------------------------------------------------------------
+
+
+EVALUATION_SUMMARY_KEYS = (
+    "feasible", "reason", "energy_required_j", "energy_required_band_j", "flight_time_margin_s",
+    "flight_time_margin_band_s", "mission_time_s", "point_of_no_return_index", "mission",
+    "vehicle", "soc0", "soc0_source", "soc_final", "soc_min", "mean_power_w",
+    "flight_time_margin_eq39_s", "extra_hover_time_s", "warnings", "wind_mps", "payload_kg",
+)  # fmt: skip
+"""Report keys an evaluation's summary keeps: the verdict and its figures, what a history
+table shows; the legs, segments and waypoints stay in the report."""
+
+
+def evaluation_summary(report: dict[str, Any]) -> dict[str, Any]:
+    return {k: report[k] for k in EVALUATION_SUMMARY_KEYS if k in report}
 
 
 def create_evaluation(
@@ -577,6 +623,7 @@ def create_evaluation(
         flight_time_margin_s=num("flight_time_margin_s"),
         energy_required_j=num("energy_required_j"),
         report=report,
+        summary=evaluation_summary(report),
         vehicle_document=vehicle_document,
     )
     session.add(row)
@@ -596,8 +643,13 @@ def list_evaluations(
     limit: int = 100,
     offset: int = 0,
     before: int | None = None,
+    whole: bool = False,
 ) -> Listing[EvaluationRow]:
+    """Newest first; the reports and vehicle documents are loaded only with ``whole``
+    (a summary list reads ``summary``)."""
     stmt = select(EvaluationRow)
+    if not whole:
+        stmt = stmt.options(defer(EvaluationRow.report), defer(EvaluationRow.vehicle_document))
     if mission_id is not None:
         stmt = stmt.where(EvaluationRow.mission_id == mission_id)
     if vehicle_id is not None:

@@ -20,7 +20,7 @@ from datetime import UTC, datetime, timedelta
 from typing import Any, cast
 
 from sqlalchemy import Table, bindparam, func, insert, or_, select, update
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import Session, defer, sessionmaker
 
 from app.db.engine import session_scope
 from app.db.models import FlightEstimateRow, FlightRow, FlightSampleRow
@@ -411,7 +411,15 @@ def flight_summary(row: FlightRow) -> dict[str, Any]:
 def list_flights(
     session: Session, *, vehicle_id: int | None, limit: int, offset: int
 ) -> list[dict[str, Any]]:
-    stmt = select(FlightRow).order_by(FlightRow.id.desc()).limit(limit).offset(offset)
+    # A summary: the mission and the estimator's state (tens of KB a flight) stay unread.
+    heavy = (FlightRow.mission, FlightRow.last_estimate, FlightRow.estimator_state)
+    stmt = (
+        select(FlightRow)
+        .options(*(defer(c) for c in heavy))
+        .order_by(FlightRow.id.desc())
+        .limit(limit)
+        .offset(offset)
+    )
     if vehicle_id is not None:
         stmt = stmt.where(FlightRow.vehicle_id == vehicle_id)
     return [flight_summary(r) for r in session.scalars(stmt)]

@@ -54,6 +54,11 @@ class ServiceError(Exception):
     def __str__(self) -> str:
         return f"{', '.join(self.location)}: {self.message}" if self.location else self.message
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Raised in a worker process (app.api.compute), it must arrive as itself: the
+        # default pickling keeps only str(self) and loses the location and the details.
+        return (_rebuild, (type(self), self.message, self.location, self.details, self.__dict__))
+
     def to_dict(self) -> dict[str, Any]:
         """JSON body of an API error response."""
         out: dict[str, Any] = {
@@ -122,3 +127,16 @@ def located(exc: Exception, *, source: str) -> InvalidInput:
     elif message.startswith(f"{source}: "):
         message = message[len(source) + 2 :]
     return InvalidInput(message, location=parts)
+
+
+def _rebuild(
+    cls: type[ServiceError],
+    message: str,
+    location: tuple[str, ...],
+    details: list[dict[str, Any]],
+    state: dict[str, Any],
+) -> ServiceError:
+    err = cls.__new__(cls)
+    ServiceError.__init__(err, message, location=location, details=details)
+    err.__dict__.update(state)
+    return err

@@ -33,6 +33,7 @@ from app.core.power import MassModel
 from app.core.vehicle import VehicleProfile
 from app.services.documents import TrainingWind, json_safe, training_wind
 from app.services.errors import InvalidInput, located
+from app.services.missions import parse_mission
 
 REPORT_SCHEMA_VERSION = 1
 MAX_EXTRA_HOVER_S = 24 * 3600.0
@@ -415,3 +416,25 @@ def _with_payload(vehicle: VehicleProfile, payload_kg: float) -> tuple[VehiclePr
             f"is widened by +/-{share:.1%} of the power (mass exponent 1 to 2)"
         )
     return dataclasses.replace(vehicle, power_model=model.for_payload(payload_kg)), notes
+
+
+def evaluate_file(
+    content: bytes,
+    vehicle: VehicleProfile,
+    *,
+    filename: str,
+    soc0: float | None = None,
+    rested_voltage_v: float | None = None,
+    extra_hover_s: float = 0.0,
+    wind_mps: float | None = None,
+    payload_kg: float | None = None,
+) -> dict[str, Any]:
+    """The report JSON of a stored mission file, parsed again exactly as the CLI parses a
+    file: what ``POST /api/missions/{id}/evaluations`` computes (in a worker process,
+    :mod:`app.api.compute`). Parameters as :func:`evaluate`."""
+    report = evaluate(
+        parse_mission(content, filename=filename), vehicle, soc0=soc0,
+        rested_voltage_v=rested_voltage_v, extra_hover_s=extra_hover_s, wind_mps=wind_mps,
+        payload_kg=payload_kg,
+    )  # fmt: skip
+    return report.to_json()

@@ -19,7 +19,13 @@ from app.core.mission.parse import (
     parse_qgc_plan,
     parse_wpl,
 )
-from app.services.documents import MAX_JSON_DEPTH, decode_text, json_depth, parse_json_text
+from app.db.repositories import MissionRecord
+from app.services.documents import (
+    MAX_JSON_DEPTH,
+    decode_text,
+    json_depth,
+    parse_json_text,
+)
 from app.services.errors import InvalidInput, PayloadTooLarge, located
 
 MAX_MISSION_BYTES = 64_000_000
@@ -140,3 +146,9 @@ def parse_mission(
         return parse_qgc_plan(data, filename)
     except MissionError as exc:
         raise located(exc, source=filename) from None
+
+
+def parse_for_storage(raw: bytes, *, filename: str) -> MissionRecord:
+    """What an upload stores of the file (:class:`app.db.repositories.MissionRecord`),
+    computed in a worker process (:mod:`app.api.compute`)."""
+    return MissionRecord.of(parse_mission(raw, filename=filename))

@@ -70,6 +70,7 @@ def settings(database_url: str, tmp_path_factory: pytest.TempPathFactory) -> Set
         upload_limit_bytes=4_000_000,
         redis_url=None,
         job_workers=1,
+        compute_workers=1,  # uploads and evaluations go through a worker process, as served
     )
 
 

@@ -32,13 +32,6 @@ def evaluation_out(row: EvaluationRow) -> EvaluationOut:
     )
 
 
-SUMMARY_KEYS = (
-    "mission", "vehicle", "soc0", "soc0_source", "soc_final", "soc_min", "mean_power_w",
-    "flight_time_margin_eq39_s", "extra_hover_time_s", "warnings", "wind_mps", "payload_kg",
-)  # fmt: skip
-"""Report keys a list item keeps beside :class:`EvaluationOut`'s own (``view=summary``):
-what a history table shows; the legs, segments and waypoints stay with the evaluation."""
-
 View = Literal["summary", "full"]
 ViewDep = Annotated[
     View,
@@ -47,16 +40,17 @@ ViewDep = Annotated[
 
 
 def evaluation_item(row: EvaluationRow, view: View) -> EvaluationOut:
-    """A list item: the summary (1000 full reports were 11.6 MB), or the whole report."""
+    """A list item: the summary (1000 full reports were 11.6 MB), or the whole report.
+
+    The summary is the row's ``summary`` column (``repo.EVALUATION_SUMMARY_KEYS`` of the
+    report): a summary list never loads a report.
+    """
     if view == "full":
         return evaluation_out(row)
-    report = row.report
-    declared = {k: report.get(k) for k in EvaluationOut.model_fields if k in report}
-    extra = {k: report[k] for k in SUMMARY_KEYS if k in report}
+    summary = row.summary if row.summary is not None else repo.evaluation_summary(row.report)
     return EvaluationOut(
         **{
-            **declared,
-            **extra,
+            **summary,
             "id": row.id,
             "mission_id": row.mission_id,
             "vehicle_id": row.vehicle_id,
@@ -79,7 +73,7 @@ def list_evaluations(
     to the next page in the headers."""
     listing = repo.list_evaluations(
         session, mission_id=mission_id, vehicle_id=vehicle_id, limit=q.limit,
-        offset=q.offset, before=q.before,
+        offset=q.offset, before=q.before, whole=view == "full",
     )  # fmt: skip
     return [evaluation_item(r, view) for r in paged(listing, q, request, response)]
 

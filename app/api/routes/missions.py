@@ -2,19 +2,20 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, File, Form, Request, Response, UploadFile, status
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import ListDep, PathId, SessionDep, SettingsDep, paged
+from app.api.deps import ComputeDep, ListDep, PathId, SessionDep, SettingsDep, paged
 from app.api.errors import CONFLICT, NOT_FOUND
 from app.api.routes.evaluations import ViewDep, evaluation_item, evaluation_out
 from app.api.schemas import EvaluationCreate, EvaluationOut, MissionDetail, MissionOut
 from app.api.uploads import read_upload
+from app.core.vehicle import VehicleProfile
 from app.db import repositories as repo
-from app.services.evaluation import evaluate
-from app.services.missions import parse_mission
+from app.services.evaluation import evaluate_file
+from app.services.missions import parse_for_storage
 from app.services.plan_from_log import plan_from_log
 
 router = APIRouter(prefix="/api/missions", tags=["missions"])
@@ -32,6 +33,7 @@ def list_missions(
 async def upload_mission(
     session: SessionDep,
     settings: SettingsDep,
+    compute: ComputeDep,
     file: Annotated[
         UploadFile,
         File(description="QGroundControl .plan, 'QGC WPL 110' .waypoints, or native JSON"),
@@ -41,12 +43,14 @@ async def upload_mission(
     filename, content = await read_upload(
         file, default_name="mission", limit=settings.upload_limit_bytes
     )
+    # parsed in a worker process: the server's interpreter stays free for the live
+    # sessions and the other requests (app.api.compute)
+    record = await compute.run(parse_for_storage, content, filename=filename)
 
     def store() -> MissionDetail:  # off the event loop, which also runs the live sessions
-        mission = parse_mission(content, filename=filename)
         row = repo.create_mission(
-            session, filename=filename, content=content, mission=mission, name=name
-        )
+            session, filename=filename, content=content, record=record, name=name
+        )  # fmt: skip
         session.commit()
         return MissionDetail.model_validate(row)
 
@@ -62,6 +66,7 @@ async def upload_mission(
 async def mission_from_log(
     session: SessionDep,
     settings: SettingsDep,
+    compute: ComputeDep,
     file: Annotated[
         UploadFile,
         File(description="a flight log: PX4 .ulg, ArduPilot .bin/.log, record CSV, DJI M100 CSV"),
@@ -79,11 +84,14 @@ async def mission_from_log(
         file, default_name="flight-log", limit=settings.upload_limit_bytes
     )
 
+    result = await compute.run(
+        plan_from_log, filename, content, tolerance_m=tolerance_m, speed_mps=speed_mps
+    )
+
     def store() -> MissionDetail:  # off the event loop, as upload_mission
-        result = plan_from_log(filename, content, tolerance_m=tolerance_m, speed_mps=speed_mps)
         row = repo.create_mission(
             session, filename=result.filename, content=result.plan_bytes,
-            mission=result.mission, name=name,
+            record=repo.MissionRecord.of(result.mission), name=name,
         )  # fmt: skip
         session.commit()
         return MissionDetail.model_validate(row)
@@ -130,42 +138,41 @@ def delete_mission(mission_id: PathId, session: SessionDep) -> Response:
     responses=NOT_FOUND,
     summary="Go/no-go: is there enough battery for this mission on this vehicle?",
 )
-def create_evaluation(
-    mission_id: PathId, body: EvaluationCreate, session: SessionDep
+async def create_evaluation(
+    mission_id: PathId, body: EvaluationCreate, session: SessionDep, compute: ComputeDep
 ) -> EvaluationOut:
-    mission_row = repo.get_mission(session, mission_id=mission_id)
-    vehicle_row = repo.referenced(
-        lambda: repo.get_vehicle(session, vehicle_id=body.vehicle_id), field="vehicle_id"
-    )
-    content, filename = mission_row.content, mission_row.filename
-    mission_key, vehicle_key = mission_row.id, vehicle_row.id
-    # end the read transaction before the computation: on SQLite it holds the lock
-    session.commit()
-    document = repo.vehicle_document(vehicle_row)  # loaded rows: no query
-    vehicle = repo.vehicle_profile(vehicle_row)
-    # the stored file is parsed again exactly as the CLI parses a file
-    mission = parse_mission(content, filename=filename)
-    report = evaluate(
-        mission,
-        vehicle,
-        soc0=body.soc0,
-        rested_voltage_v=body.rested_voltage_v,
-        extra_hover_s=body.extra_hover_s,
-        wind_mps=body.wind_mps,
-        payload_kg=body.payload_kg,
-    )
-    row = repo.create_evaluation(
-        session,
-        mission_id=mission_key,
-        vehicle_id=vehicle_key,
-        soc0=report.soc0,
-        rested_voltage_v=body.rested_voltage_v,
-        extra_hover_s=body.extra_hover_s,
-        report=report.to_json(),
-        vehicle_document=document,
-    )
-    session.commit()
-    return evaluation_out(row)
+    def read() -> tuple[bytes, str, int, int, dict[str, Any], VehicleProfile]:
+        mission_row = repo.get_mission(session, mission_id=mission_id)
+        vehicle_row = repo.referenced(
+            lambda: repo.get_vehicle(session, vehicle_id=body.vehicle_id), field="vehicle_id"
+        )
+        out = (
+            mission_row.content, mission_row.filename, mission_row.id, vehicle_row.id,
+            repo.vehicle_document(vehicle_row), repo.vehicle_profile(vehicle_row),
+        )  # fmt: skip
+        # end the read transaction before the computation: on SQLite it holds the lock
+        session.commit()
+        return out
+
+    content, filename, mission_key, vehicle_key, document, vehicle = await run_in_threadpool(read)
+    # the stored file is parsed again exactly as the CLI parses a file, and evaluated, in a
+    # worker process (app.api.compute)
+    report = await compute.run(
+        evaluate_file, content, vehicle, filename=filename, soc0=body.soc0,
+        rested_voltage_v=body.rested_voltage_v, extra_hover_s=body.extra_hover_s,
+        wind_mps=body.wind_mps, payload_kg=body.payload_kg,
+    )  # fmt: skip
+
+    def store() -> EvaluationOut:
+        row = repo.create_evaluation(
+            session, mission_id=mission_key, vehicle_id=vehicle_key,
+            soc0=float(report["soc0"]), rested_voltage_v=body.rested_voltage_v,
+            extra_hover_s=body.extra_hover_s, report=report, vehicle_document=document,
+        )  # fmt: skip
+        session.commit()
+        return evaluation_out(row)
+
+    return await run_in_threadpool(store)
 
 
 @router.get("/{mission_id}/evaluations", response_model=list[EvaluationOut], responses=NOT_FOUND)
@@ -179,6 +186,7 @@ def list_mission_evaluations(
 ) -> list[EvaluationOut]:
     repo.get_mission(session, mission_id=mission_id)
     listing = repo.list_evaluations(
-        session, mission_id=mission_id, limit=q.limit, offset=q.offset, before=q.before
-    )
+        session, mission_id=mission_id, limit=q.limit, offset=q.offset, before=q.before,
+        whole=view == "full",
+    )  # fmt: skip
     return [evaluation_item(r, view) for r in paged(listing, q, request, response)]

@@ -209,6 +209,7 @@ def list_vehicle_evaluations(
 ) -> list[EvaluationOut]:
     repo.get_vehicle(session, vehicle_id=vehicle_id)
     listing = repo.list_evaluations(
-        session, vehicle_id=vehicle_id, limit=q.limit, offset=q.offset, before=q.before
-    )
+        session, vehicle_id=vehicle_id, limit=q.limit, offset=q.offset, before=q.before,
+        whole=view == "full",
+    )  # fmt: skip
     return [evaluation_item(r, view) for r in paged(listing, q, request, response)]
