@@ -18,7 +18,16 @@ from contextlib import AbstractAsyncContextManager
 
 from fastapi import APIRouter, FastAPI
 
-from app.api.routes import batteries, evaluations, health, jobs, missions, power_models, vehicles
+from app.api.routes import (
+    batteries,
+    evaluations,
+    flights,
+    health,
+    jobs,
+    missions,
+    power_models,
+    vehicles,
+)
 from app.live import routes as live
 from app.live.manager import live_lifespan
 
@@ -33,6 +42,7 @@ API_ROUTERS: list[APIRouter] = [
     evaluations.router,
     jobs.router,
     live.router,
+    flights.router,
 ]
 
 WS_ROUTERS: list[APIRouter] = [live.ws_router]

@@ -167,6 +167,16 @@ def run(args: argparse.Namespace) -> int:
                 args.mission_obj = read_mission_file(args.mission)
         except (LogError, MissionError) as exc:
             raise UserError(str(exc)) from None
+        if args.mission_obj is None:
+            # an exported flight (export-flight, GET /api/flights/{id}/record.csv) carries
+            # the mission the vehicle flew
+            from app.services.errors import ServiceError
+            from app.services.replay import recorded_mission
+
+            try:
+                args.mission_obj, _ = recorded_mission(args.record)
+            except ServiceError as exc:
+                raise UserError(str(exc)) from None
         if not (math.isfinite(args.speed) and args.speed > 0):
             raise UserError(f"--speed must be positive, got {args.speed:g}")
     else:

@@ -16,6 +16,8 @@ if TYPE_CHECKING:
     from app.core.replay import ReplayResult
 
 FLAGS = {"interval_s": "--interval", "soc0": "--soc0"}
+SEQ_OFFSETS = {"px4": 1, "ardupilot": 0}
+"""``item_index - mission_seq`` by autopilot (:func:`app.core.replay.mission_seq_offset`)."""
 
 
 def register(subparsers: Any) -> None:
@@ -39,6 +41,13 @@ def register(subparsers: Any) -> None:
         help="seconds between evaluations when there is no mission (default 10)",
     )
     p.add_argument("--soc0", type=float, default=None, help="initial SoC (default: from voltage)")
+    p.add_argument(
+        "--mission-numbering",
+        choices=("px4", "ardupilot"),
+        default=None,
+        help="with a mission: how the record's mission_seq counts the items (px4: no home "
+        "item, seq = item - 1; ardupilot: home = 0); default what the record's metadata says",
+    )
     p.add_argument(
         "--no-time-correction",
         action="store_true",
@@ -69,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
     report = replay(
         record, vehicle, power_model=model, mission=mission, interval_s=args.interval,
         soc0=args.soc0, correct_time=not args.no_time_correction,
+        seq_offset=None if args.mission_numbering is None else SEQ_OFFSETS[args.mission_numbering],
     )  # fmt: skip
     if args.plot:
         plot_replay(report.result, args.plot, title=record.source)

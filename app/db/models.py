@@ -240,6 +240,11 @@ class FlightRow(Base):
         ForeignKey("vehicles.id", ondelete="SET NULL"), index=True
     )
     vehicle_name: Mapped[str] = mapped_column(String(200))
+    # The pre-flight evaluation this flight flew (named at connect, or the vehicle's
+    # latest of the downloaded mission): what the flight report compares with.
+    evaluation_id: Mapped[int | None] = mapped_column(
+        ForeignKey("evaluations.id", ondelete="SET NULL"), index=True
+    )
     source: Mapped[str] = mapped_column(String(500))
     state: Mapped[str] = mapped_column(String(16), default="recording")
     started_at: Mapped[datetime] = mapped_column(UtcDateTime(), default=utcnow)
@@ -278,6 +283,7 @@ class FlightSampleRow(Base):
     lon_deg: Mapped[float | None] = mapped_column(Float)
     alt_m: Mapped[float | None] = mapped_column(Float)
     in_air: Mapped[bool] = mapped_column(Boolean)
+    armed: Mapped[bool | None] = mapped_column(Boolean)  # None: recorded before it was kept
     degraded: Mapped[str] = mapped_column(String(500), default="")
 
     __table_args__ = (UniqueConstraint("flight_id", "k"),)

@@ -74,12 +74,14 @@ class LiveManager:
         *,
         db_vehicle_id: int | None = None,
         resume: ResumePoint | None = None,
+        evaluation_id: int | None = None,
     ) -> VehicleSession:
         """A new session for the vehicle (an existing one is stopped first).
 
         ``resume`` continues a claimed flight (:meth:`FlightStore.claim`) from its saved
         state; without it a new flight is recorded and the vehicle's interrupted ones are
-        no longer resumed.
+        no longer resumed. ``evaluation_id`` is the pre-flight evaluation the flight flies
+        (checked by the caller), kept with the new flight for its report.
         """
         vid = str(vehicle_id)
         session = VehicleSession(
@@ -100,7 +102,7 @@ class LiveManager:
                         await run_in_threadpool(self.store.forget, vehicle_id=db_vehicle_id)
                     flight_id = await run_in_threadpool(
                         self.store.create, vehicle_id=db_vehicle_id, vehicle_name=vehicle.name,
-                        source=url, owner=self.owner,
+                        source=url, owner=self.owner, evaluation_id=evaluation_id,
                     )  # fmt: skip
                 recorder = FlightRecorder(
                     self.store, flight_id, flush_interval_s=self.flush_interval_s,

@@ -23,6 +23,7 @@ from sqlalchemy import Table, bindparam, func, insert, or_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.engine import session_scope
+from app.db.flights import flight_summary
 from app.db.models import FlightEstimateRow, FlightRow, FlightSampleRow
 from app.vehicles.telemetry import Sample
 
@@ -43,13 +44,14 @@ def sample_row(flight_id: int, k: int, s: Sample) -> dict[str, Any]:
         "v_h_mps": s.v_h_mps, "voltage_v": _num(s.voltage_v), "current_a": _num(s.current_a),
         "power_w": s.power_w, "thrust": _num(s.thrust), "battery_valid": s.battery_valid,
         "mission_seq": s.mission_seq, "lat_deg": _num(s.lat_deg), "lon_deg": _num(s.lon_deg),
-        "alt_m": _num(s.alt_m), "in_air": s.in_air, "degraded": s.degraded[:500],
+        "alt_m": _num(s.alt_m), "in_air": s.in_air, "armed": s.armed,
+        "degraded": s.degraded[:500],
     }  # fmt: skip
 
 
 SAMPLE_FIELDS = (
     "k", "time_s", "v_v_mps", "v_h_mps", "voltage_v", "current_a", "power_w", "thrust",
-    "battery_valid", "mission_seq", "lat_deg", "lon_deg", "alt_m", "in_air", "degraded",
+    "battery_valid", "mission_seq", "lat_deg", "lon_deg", "alt_m", "in_air", "armed", "degraded",
 )  # fmt: skip
 
 
@@ -60,11 +62,18 @@ class FlightStore:
         self.sessions = sessions
 
     def create(
-        self, *, vehicle_id: int | None, vehicle_name: str, source: str, owner: str | None = None
+        self,
+        *,
+        vehicle_id: int | None,
+        vehicle_name: str,
+        source: str,
+        owner: str | None = None,
+        evaluation_id: int | None = None,
     ) -> int:
         with session_scope(self.sessions) as s:
             row = FlightRow(
                 vehicle_id=vehicle_id, vehicle_name=vehicle_name, source=source[:500],
+                evaluation_id=evaluation_id,
                 state="recording", n_samples=0, n_estimates=0, owner=owner,
                 updated_at=datetime.now(UTC),
             )  # fmt: skip
@@ -390,22 +399,6 @@ class FlightRecorder:
         self._meta.setdefault("state", state)
         self.set_meta(ended_at=datetime.now(UTC))
         await self.flush()
-
-
-def flight_summary(row: FlightRow) -> dict[str, Any]:
-    return {
-        "id": row.id,
-        "vehicle_id": row.vehicle_id,
-        "vehicle_name": row.vehicle_name,
-        "source": row.source,
-        "state": row.state,
-        "started_at": row.started_at.isoformat() if row.started_at else None,
-        "ended_at": row.ended_at.isoformat() if row.ended_at else None,
-        "soc0": row.soc0,
-        "sample_period_s": row.sample_period_s,
-        "n_samples": row.n_samples,
-        "n_estimates": row.n_estimates,
-    }
 
 
 def list_flights(

@@ -47,6 +47,13 @@ class ConnectBody(BaseModel):
         description="MAVLink URL overriding the vehicle's stored one, e.g. udpin://127.0.0.1:14550",
         max_length=200,
     )
+    evaluation_id: int | None = Field(
+        default=None,
+        ge=1,
+        le=MAX_ID,
+        description="the pre-flight evaluation (of this vehicle) the flight flies; without it "
+        "the flight report matches the vehicle's latest evaluation of the downloaded mission",
+    )
 
 
 def _manager(request: Request) -> LiveManager:
@@ -78,9 +85,22 @@ async def connect_vehicle(
     """Start monitoring the vehicle over MAVLink (loopback only) and record the flight."""
     manager = _manager(request)
 
+    evaluation_id = None if body is None else body.evaluation_id
+
     def load() -> tuple[Any, str | None]:
         with request.app.state.sessions() as session:
             row = repo.get_vehicle(session, vehicle_id=vehicle_id)
+            if evaluation_id is not None:
+                ev = repo.referenced(
+                    lambda: repo.get_evaluation(session, evaluation_id=evaluation_id),
+                    field="evaluation_id",
+                )
+                if ev.vehicle_id != vehicle_id:
+                    raise InvalidInput(
+                        f"evaluation {evaluation_id} was made for vehicle {ev.vehicle_id}, "
+                        f"not vehicle {vehicle_id}",
+                        location=["body", "evaluation_id"],
+                    )
             return repo.vehicle_profile(row), row.mavlink_url
 
     profile, stored_url = await run_in_threadpool(load)
@@ -95,7 +115,9 @@ async def connect_vehicle(
     except ValueError as exc:
         raise InvalidInput(str(exc), location=["body", "url"]) from None
     try:
-        await manager.connect(vehicle_id, profile, url, db_vehicle_id=vehicle_id)
+        await manager.connect(
+            vehicle_id, profile, url, db_vehicle_id=vehicle_id, evaluation_id=evaluation_id
+        )
     except LinkCapacityError as exc:
         raise Unavailable(str(exc)) from None
     except VehicleLinkError as exc:

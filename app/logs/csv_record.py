@@ -11,6 +11,8 @@ Format
   ``true_power_w``), then ``valid_<name>`` for every data column, in the same order.
 * One row per sample, comma separated. Numbers are decimal floats (``%.12g``);
   a missing value is ``nan`` (an empty field is read as NaN too). Masks are ``0``/``1``.
+  ``exact=True`` writes the shortest text that reads back to the same float instead
+  (an exported flight, so that its replay is bit for bit).
 * ``time_s`` is finite and strictly increasing (seconds from the start of the record).
 * A file without a ``valid_<name>`` column gets the mask ``isfinite(<name>)``.
 
@@ -21,11 +23,12 @@ Anything else (a missing standard column, a non-number, a ragged row) raises
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import warnings as _warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -39,8 +42,12 @@ def _fmt(x: float) -> str:
     return "nan" if math.isnan(x) else f"{x:.12g}"
 
 
+def _fmt_exact(x: float) -> str:
+    return "nan" if math.isnan(x) else repr(float(x))  # the shortest text that reads back
+
+
 def write_record_csv(
-    record: FlightRecord, path: str | Path, *, with_metadata: bool = False
+    record: FlightRecord, path: str | Path, *, with_metadata: bool = False, exact: bool = False
 ) -> None:
     """Write ``record`` to ``path`` in the format of the module docstring.
 
@@ -51,7 +58,28 @@ def write_record_csv(
     path : str or Path
     with_metadata : bool
         Also write source, warnings and metadata as leading ``#`` comment lines.
+    exact : bool
+        Numbers as the shortest text that reads back to the same float (``repr``) instead
+        of 12 significant digits: a recorded flight replays to the same bits.
     """
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        write_record_stream(record, fh, with_metadata=with_metadata, exact=exact)
+
+
+def record_csv_text(
+    record: FlightRecord, *, with_metadata: bool = False, exact: bool = False
+) -> str:
+    """:func:`write_record_csv` into a string (a download, ``GET /api/flights/{id}/record.csv``)."""
+    buf = io.StringIO(newline="")
+    write_record_stream(record, buf, with_metadata=with_metadata, exact=exact)
+    return buf.getvalue()
+
+
+def write_record_stream(
+    record: FlightRecord, fh: TextIO, *, with_metadata: bool = False, exact: bool = False
+) -> None:
+    """:func:`write_record_csv` to an open text stream."""
+    fmt = _fmt_exact if exact else _fmt
     names = list(COLUMNS) + [c for c in record.data if c not in COLUMNS]
     for name in names:
         if name.startswith(VALID_PREFIX) or "," in name or not name:
@@ -61,15 +89,14 @@ def write_record_csv(
     masks = np.column_stack(
         [np.asarray(record.valid.get(c, np.isfinite(record.data[c])), dtype=bool) for c in names]
     ).astype(int)
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        if with_metadata:
-            fh.write(f"# source: {record.source}\n")
-            for w in record.warnings:
-                fh.write(f"# warning: {' '.join(w.splitlines())}\n")
-            fh.write(f"# metadata: {json.dumps(record.metadata, default=str)}\n")
-        fh.write(",".join(names + [VALID_PREFIX + c for c in names]) + "\n")
-        for k in range(n):  # row-wise text output; formatting dominates, not the loop
-            fh.write(",".join([_fmt(v) for v in values[k]] + [str(b) for b in masks[k]]) + "\n")
+    if with_metadata:
+        fh.write(f"# source: {' '.join(record.source.splitlines())}\n")
+        for w in record.warnings:
+            fh.write(f"# warning: {' '.join(w.splitlines())}\n")
+        fh.write(f"# metadata: {json.dumps(record.metadata, default=str)}\n")
+    fh.write(",".join(names + [VALID_PREFIX + c for c in names]) + "\n")
+    for k in range(n):  # row-wise text output; formatting dominates, not the loop
+        fh.write(",".join([fmt(v) for v in values[k]] + [str(b) for b in masks[k]]) + "\n")
 
 
 def _column_floats(cells: list[str], name: str, col: int, first_line: int, path: str) -> Any:

@@ -18,7 +18,7 @@ import numpy as np
 
 from app.core.mission.ahead import MissionAhead
 from app.core.mission.model import Mission
-from app.core.mission.parse import MissionError
+from app.core.mission.parse import MissionError, mission_from_native
 from app.core.power import PowerModel
 from app.core.record import FlightRecord
 from app.core.replay import ReplayResult, ReplaySettings, replay_flight
@@ -67,8 +67,14 @@ def replay(
     interval_s: float = 10.0,
     soc0: float | None = None,
     correct_time: bool = True,
+    seq_offset: int | None = None,
 ) -> ReplayReport:
     """Replay ``record`` with ``vehicle`` (and ``power_model`` instead of the vehicle's).
+
+    Without ``mission``, the mission in the record's metadata (an exported flight's, see
+    :func:`recorded_mission`) if any. ``seq_offset`` is ``item_index - mission_seq``
+    (PX4 1, ArduPilot 0); by default what the record's metadata says
+    (:func:`app.core.replay.mission_seq_offset`).
 
     Raises
     ------
@@ -84,11 +90,18 @@ def replay(
             f"must be a number of seconds in (0, {MAX_INTERVAL_S:g}], got {interval_s!r}",
             location=("interval_s",),
         )
+    notes: list[str] = []
+    if mission is None:
+        mission, note = recorded_mission(record)
+        if note:
+            notes.append(note)
     if soc0 is not None:
         soc0 = check_soc0(soc0)
     if power_model is not None:
         vehicle = dataclasses.replace(vehicle, power_model=power_model)
     ahead = mission_ahead(mission, vehicle) if mission is not None else None
+    if ahead is not None and seq_offset is not None:
+        ahead = dataclasses.replace(ahead, seq_offset=int(seq_offset))
     try:
         settings = ReplaySettings(
             waypoint_interval_s=float(interval_s), soc0=soc0, correct_time=bool(correct_time)
@@ -98,4 +111,22 @@ def replay(
     except ValueError as exc:
         message = str(exc).removeprefix(f"{record.source}: ")
         raise InvalidInput(message, location=(record.source,)) from None
+    if notes:
+        result = dataclasses.replace(result, warnings=(*notes, *result.warnings))
     return ReplayReport(result=result, source=record.source, vehicle=vehicle)
+
+
+def recorded_mission(record: FlightRecord) -> tuple[Mission | None, str | None]:
+    """The mission a recorded flight flew, from its export's metadata (``export-flight``).
+
+    The mission is the one the live estimator predicted with; flown again by a replay
+    that was not told another (``--mission``).
+    """
+    native = (record.metadata or {}).get("mission")
+    if not isinstance(native, dict):
+        return None, None
+    try:
+        mission = mission_from_native(native, source=f"{record.source} (metadata)")
+    except MissionError as exc:
+        raise located(exc, source=record.source) from None
+    return mission, "the mission flown, from the record's metadata (--mission to use another)"
