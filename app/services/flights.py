@@ -258,6 +258,7 @@ def flight_report(
     flown = None if vehicle is None else flown_of(vehicle, samples, soc0=soc0)
     live = [{k: m.get(k) for k in LIVE_KEYS} for m in estimates]
     out: dict[str, Any] = {
+        "energy_used": energy_used_series(samples),
         "flight": dict(flight),
         "vehicle": None if vehicle is None else vehicle.name,
         "evaluation": None
@@ -292,6 +293,25 @@ def flight_report(
     elif not flight.get("ended_at"):
         out["notes"].append("the flight is still recording: what was flown is so far")
     return out
+
+
+def energy_used_series(
+    samples: Mapping[str, Sequence[Any]], *, max_points: int = 600
+) -> dict[str, list[float]]:
+    """Energy drawn so far, ``int V I dt`` over the battery samples (J), at up to
+    ``max_points`` times (s): what the report's energy chart plots against the predictions."""
+    if not samples.get("time_s"):
+        return {"time_s": [], "energy_j": []}
+    t, v, i = _col(samples, "time_s"), _col(samples, "voltage_v"), _col(samples, "current_a")
+    ok = np.asarray(samples["battery_valid"], dtype=bool) & np.isfinite(v) & np.isfinite(i)
+    k = np.flatnonzero(ok)
+    if k.size < 2:
+        return {"time_s": [], "energy_j": []}
+    p = v[k] * i[k]
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(t[k]))])
+    step = max(1, math.ceil(k.size / max_points))
+    pick = np.unique(np.concatenate([np.arange(0, k.size, step), [k.size - 1]]))
+    return {"time_s": t[k][pick].tolist(), "energy_j": cum[pick].tolist()}
 
 
 def calibration(vehicle_name: str, rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:

@@ -10,7 +10,8 @@ import { mmss } from "./format.js";
  * @param {object} o
  * @param {string} o.xLabel
  * @param {string} o.yLabel axis label with unit, e.g. "SoC (%)"
- * @param {{label:string, stroke:string, dash?:number[], width?:number, fill?:string}[]} o.series
+ * @param {{label:string, stroke:string, dash?:number[], width?:number, fill?:string, spanGaps?:boolean}[]} o.series
+ *   (spanGaps: draw a line across the nulls of a series sampled at other times than x)
  * @param {[number, number][]} [o.bands] pairs of series indices (1-based, as uPlot) to fill between
  * @param {(v:number)=>string} [o.yFormat] tick and legend text of a y value
  * @param {(v:number)=>string} [o.xFormat]
@@ -33,7 +34,7 @@ export class TimeChart {
         { label: o.xLabel ?? "time (mm:ss)", value: (u, v) => (v == null ? "—" : xFmt(v)) },
         ...o.series.map((s) => ({
           label: s.label, stroke: s.stroke, width: s.width ?? 2, dash: s.dash, fill: s.fill,
-          spanGaps: false, points: { show: s.points ?? false }, value: (u, v) => (v == null ? "—" : yFmt(v)),
+          spanGaps: s.spanGaps ?? false, points: { show: s.points ?? false }, value: (u, v) => (v == null ? "—" : yFmt(v)),
         })),
       ],
       bands: (o.bands ?? []).map(([hi, lo]) => ({ series: [hi, lo], fill: o.bandFill ?? "rgba(36,87,197,0.12)" })),

@@ -1,4 +1,5 @@
-// The dashboard's entry point: a hash router (#/fleet, #/vehicle/ID, #/preflight, #/profiles)
+// The dashboard's entry point: a hash router (#/fleet, #/vehicle/ID, #/flight/ID, #/preflight,
+// #/profiles)
 // so the static files need no server-side routes. Each view exports
 // `mount(el, params) -> unmount()`; the router calls unmount before the next mount, which is
 // where views close their WebSockets and timers.
@@ -9,10 +10,12 @@ import * as fleet from "./views/fleet.js";
 import * as vehicle from "./views/vehicle.js";
 import * as preflight from "./views/preflight.js";
 import * as profiles from "./views/profiles.js";
+import * as flight from "./views/flight.js";
 
 const routes = [
   [/^#?\/?(fleet)?$/, fleet, "fleet"],
   [/^#\/vehicle\/([^/]+)$/, vehicle, "fleet"],
+  [/^#\/flight\/([^/]+)$/, flight, "fleet"],
   [/^#\/preflight$/, preflight, "preflight"],
   [/^#\/profiles$/, profiles, "profiles"],
 ];

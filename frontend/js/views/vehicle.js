@@ -11,6 +11,7 @@ import { TimeChart, pctFormat, socRange, wattFormat } from "../charts.js";
 import { classify, PHASE_TEXT, THRESHOLDS_TEXT } from "../verdict.js";
 import { LiveSocket } from "../ws.js";
 import { mapPoints } from "./preflight.js";
+import { mountCalibration } from "./calibration.js";
 
 const STALE_AFTER_S = 3;
 const REFILL_AFTER_MS = 6000;
@@ -42,8 +43,10 @@ export async function mount(el, [rawId]) {
       </div>
     </div>
     <div class="card chart" style="margin-top:0.8rem"><div class="title">Power (W): measured, predicted (subsystem 1, Eq. 13), mean ahead P_m</div><div id="vh-power"></div></div>
-    <p class="muted small">Banner colours: ${esc(THRESHOLDS_TEXT)}. No estimate for ${STALE_AFTER_S} s counts as a stale link.</p>`;
+    <p class="muted small">Banner colours: ${esc(THRESHOLDS_TEXT)}. No estimate for ${STALE_AFTER_S} s counts as a stale link.</p>
+    <div id="vh-calibration" style="margin-top:0.8rem"></div>`;
   const $ = (s) => el.querySelector(s);
+  mountCalibration($("#vh-calibration"), id);
 
   const map = new MissionMap($("#vh-map"));
   const socChart = new TimeChart($("#vh-soc"), {
