@@ -5,8 +5,8 @@
   Eq. (17).
 * **Flight time**: first take-off to last touchdown (the mission time ``T`` of Eq. (17)).
 * **Margin left at landing**: the pack's state at touchdown is the start SoC less the
-  charge drawn (coulomb counting, Eq. (21)); from there a hover at the power model's hover
-  power on the battery circuit to the first limit (V_b,min of Eq. (34), SoC_s), as
+  charge drawn (coulomb counting, Eq. (21)); from there a hover on the battery circuit to
+  the first limit (V_b,min of Eq. (34), SoC_s), as
   :func:`app.core.margin.hover_time_to_limit_s` flies the margin of a pre-flight check
   (ERRATA 8). The polarisation at touchdown is taken at its steady state for the hover
   current, ``V_d = R_d I`` (the pack was just flying), not rested.
@@ -29,6 +29,10 @@ from numpy.typing import ArrayLike
 from app.core.margin import flight_time_margin, hover_time_to_limit_s
 from app.core.vehicle import VehicleProfile
 
+MIN_HOVER_SAMPLES = 10
+HOVER_H_MPS = 0.5
+HOVER_V_MPS = 0.3
+
 
 @dataclass(frozen=True)
 class Flown:
@@ -40,12 +44,16 @@ class Flown:
     soc0: float
     soc_landing: float
     hover_power_w: float
+    hover_power_source: str  # "measured hover", "power model + ...", "power model"
     margin_left_s: float
     takeoff_time_s: float
     landing_time_s: float
 
     def to_dict(self) -> dict[str, Any]:
-        return {k: _num(getattr(self, k)) for k in self.__dataclass_fields__}
+        return {
+            k: v if isinstance(v := getattr(self, k), str) else _num(v)
+            for k in self.__dataclass_fields__
+        }
 
 
 def _num(x: float) -> float | None:
@@ -61,6 +69,8 @@ def flown_summary(
     battery_valid: ArrayLike,
     in_air: ArrayLike,
     soc0: float,
+    v_v_mps: ArrayLike | None = None,
+    v_h_mps: ArrayLike | None = None,
 ) -> Flown | None:
     """What was flown (module docstring); ``None`` without an airborne stretch.
 
@@ -70,6 +80,8 @@ def flown_summary(
         Samples in order; NaN voltage/current or ``battery_valid`` false: no measurement.
     soc0 : float
         SoC at the first sample (the flight's start SoC).
+    v_v_mps, v_h_mps : array_like, shape (N,), optional
+        Velocities (NED) to find the hovering samples; without them the model's hover.
     """
     t = np.asarray(time_s, dtype=float).ravel()
     v = np.asarray(voltage_v, dtype=float).ravel()
@@ -99,6 +111,25 @@ def flown_summary(
     soc_landing = float(soc0) - charge_c / battery.ecm.c_t_f
     model = vehicle.power_model
     hover_w = float(model.power_ahead_w([0.0], [0.0], 0.0)[0])
+    source = "power model"
+    if v_v_mps is not None and v_h_mps is not None:
+        vv = np.asarray(v_v_mps, dtype=float).ravel()
+        vh = np.asarray(v_h_mps, dtype=float).ravel()
+        airborne = np.zeros(t.size, dtype=bool)
+        airborne[lo : hi + 1] = True
+        flying = ok & airborne & np.isfinite(vv) & np.isfinite(vh)
+        hovering = flying & (np.abs(vh) < HOVER_H_MPS) & (np.abs(vv) < HOVER_V_MPS)
+        if np.count_nonzero(hovering) >= MIN_HOVER_SAMPLES:
+            measured = float(np.median(v[hovering] * i[hovering]))
+            if measured > 0:
+                hover_w, source = measured, "measured hover"
+        elif np.count_nonzero(flying) >= MIN_HOVER_SAMPLES:
+            # too little hover flown: the model's hover with the flight's mean error
+            # (e_p of Eq. (14) averaged over the flight), as subsystem 2 predicts it
+            e_p = float(np.mean(v[flying] * i[flying] - model.power_now_w(vv[flying], vh[flying])))
+            corrected = float(model.power_ahead_w([0.0], [0.0], e_p)[0])
+            if corrected > 0:
+                hover_w, source = corrected, "power model + the flight's mean error"
     margin_left_s = math.nan
     if hover_w > 0 and math.isfinite(soc_landing):
         alpha = vehicle.thrust_voltage_alpha
@@ -121,6 +152,7 @@ def flown_summary(
         soc0=float(soc0),
         soc_landing=soc_landing,
         hover_power_w=hover_w,
+        hover_power_source=source,
         margin_left_s=margin_left_s,
         takeoff_time_s=t_off,
         landing_time_s=t_land,

@@ -198,6 +198,8 @@ def flown_of(
         battery_valid=np.asarray(samples["battery_valid"], dtype=bool),
         in_air=np.asarray(samples["in_air"], dtype=bool),
         soc0=float(start),
+        v_v_mps=_col(samples, "v_v_mps"),
+        v_h_mps=_col(samples, "v_h_mps"),
     )
 
 

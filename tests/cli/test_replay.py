@@ -114,3 +114,40 @@ def test_replay_energy_grid_matches_the_direct_sum(monkeypatch) -> None:
         grid.timeline.energy_predicted_j, direct.timeline.energy_predicted_j, rtol=2e-4
     )  # the grid's interpolation error (tests/core/test_power.py)
     assert grid.max_abs_error_s == pytest.approx(direct.max_abs_error_s, abs=0.05)
+
+
+def test_mission_numbering_for_a_record_that_does_not_say(tmp_path: Path, capsys) -> None:
+    """A PX4 record without the autopilot in its metadata (a hand-made export of live
+    samples) was read with ArduPilot's numbering, one item off at every waypoint;
+    ``--mission-numbering px4`` replays it as the record that says so."""
+    import dataclasses
+
+    from app.core.vehicle import NavigationLimits
+    from app.logs.csv_record import write_record_csv
+    from app.sim.simulator import Simulator
+    from app.sim.vehicle import TruthVehicle
+    from app.sim.wind import WindSettings
+
+    plan = ROOT / "tests" / "data" / "missions" / "MAVSDK__qgroundcontrol_sample.plan"
+    from app.core.mission.parse import read_mission_file
+
+    sim = Simulator(read_mission_file(plan), vehicle=TruthVehicle(), nav=NavigationLimits(),
+                    wind=WindSettings(), rng=np.random.default_rng(1))  # fmt: skip
+    record = sim.run().record
+    said, unsaid = tmp_path / "said.csv", tmp_path / "unsaid.csv"
+    write_record_csv(record, said, with_metadata=True)
+    write_record_csv(dataclasses.replace(record, metadata={}), unsaid, with_metadata=True)
+
+    def run(path: Path, *extra: str) -> dict:
+        argv = ["replay", str(path), "--vehicle", "paper-hexarotor", "--mission", str(plan)]
+        assert main([*argv, *extra, "--json"]) == 0
+        return json.loads(capsys.readouterr().out)
+
+    right = run(said)
+    wrong = run(unsaid)
+    fixed = run(unsaid, "--mission-numbering", "px4")
+    assert any("which autopilot" in w for w in wrong["warnings"])
+    assert not any("which autopilot" in w for w in fixed["warnings"])
+    assert fixed["timeline"] == right["timeline"]
+    assert wrong["timeline"] != right["timeline"]
+    assert wrong["max_abs_error_s"] > right["max_abs_error_s"]
