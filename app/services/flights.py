@@ -234,7 +234,7 @@ def compare(prediction: Mapping[str, Any], flown: Flown) -> dict[str, Any]:
 LIVE_KEYS = (
     "seq", "time_s", "sample_index", "phase", "verdict", "soc_ekf", "soc_cc",
     "energy_required_j", "energy_required_band_j", "time_ahead_s", "flight_time_margin_s",
-    "flight_time_margin_band_s", "power_w", "mission_seq",
+    "flight_time_margin_band_s", "power_w", "mission_seq", "mission_items",
 )  # fmt: skip
 
 

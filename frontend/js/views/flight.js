@@ -156,7 +156,9 @@ export async function mount(el, [rawId]) {
     ex.map((x) => {
       const m = at.get(x);
       const u = usedAt(x);
-      return m && isNum(m.energy_required_j) && isNum(u) && m.phase !== "pre-flight" ? u + m.energy_required_j : null;
+      // airborne estimates of the mission (before its download there is nothing ahead)
+      const known = m && m.phase !== "pre-flight" && m.mission_items > 0;
+      return known && isNum(m.energy_required_j) && isNum(u) ? u + m.energy_required_j : null;
     }),
     ex.map(() => (isNum(pred?.energy_required_j) ? usedOff + pred.energy_required_j : null)),
     ex.map(() => (isNum(eb[0]) ? usedOff + eb[0] : null)),
