@@ -231,6 +231,9 @@ def compare(prediction: Mapping[str, Any], flown: Flown) -> dict[str, Any]:
     return out
 
 
+MAX_LIVE_POINTS = 3000
+"""Live estimates a report carries at most (evenly thinned, the last one kept)."""
+
 LIVE_KEYS = (
     "seq", "time_s", "sample_index", "phase", "verdict", "soc_ekf", "soc_cc",
     "energy_required_j", "energy_required_band_j", "time_ahead_s", "flight_time_margin_s",
@@ -258,7 +261,12 @@ def flight_report(
     if soc0 is None and pred is not None:
         soc0 = pred.get("soc0")
     flown = None if vehicle is None else flown_of(vehicle, samples, soc0=soc0)
-    live = [{k: m.get(k) for k in LIVE_KEYS} for m in estimates]
+    # an hour at 2 estimates/s is 7200: every n-th, and always the last (the landing)
+    step = max(1, math.ceil(len(estimates) / MAX_LIVE_POINTS))
+    picked = list(estimates[::step])
+    if estimates and picked[-1] is not estimates[-1]:
+        picked.append(estimates[-1])
+    live = [{k: m.get(k) for k in LIVE_KEYS} for m in picked]
     out: dict[str, Any] = {
         "energy_used": energy_used_series(samples),
         "flight": dict(flight),
