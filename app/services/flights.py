@@ -16,9 +16,11 @@ sample per ``LOCAL_POSITION_NED``, on the vehicle's clock. It is written as a re
   the metadata says so (``autopilot``, ``mission_seq_convention``), so that ``replay``
   matches the mission's items as the live estimator did. Without it ``replay`` took the
   numbers as ArduPilot's (home = 0) and predicted one item too many at every waypoint.
-* ``soc0`` (the live start SoC), the sample period and the mission flown (native JSON)
-  go into the metadata; ``replay`` and ``monitor --replay`` use them when not told
-  otherwise, so the replay starts where the live estimate started.
+* The mission flown (native JSON) goes into the metadata, and ``replay`` and ``monitor
+  --replay`` fly it when not given ``--mission``; so do the live SoC_0 and sample period,
+  for the record: ``monitor --replay`` computes the same SoC_0 from the same first battery
+  sample, and ``replay`` reads its own start at take-off (the charge drawn on the ground
+  since the session's first sample is not in the live SoC_0).
 * Samples that share one time are written once, as the last of them (a simulator stops
   its clock once the mission is over and keeps streaming the same instant, in which the
   vehicle lands and disarms; the record format needs an increasing clock): the live
