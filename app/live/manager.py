@@ -96,8 +96,6 @@ class LiveManager:
                 if resume is not None:
                     flight_id = resume.flight_id
                 else:
-                    if db_vehicle_id is not None:
-                        await run_in_threadpool(self.store.forget, vehicle_id=db_vehicle_id)
                     flight_id = await run_in_threadpool(
                         self.store.create, vehicle_id=db_vehicle_id, vehicle_name=vehicle.name,
                         source=url, owner=self.owner,
@@ -119,7 +117,13 @@ class LiveManager:
                 if recorder is not None:
                     recorder.set_meta(state="failed")
                     await recorder.close()
+                    if resume is None and self.store is not None:
+                        # a refused connect stores nothing: no flight row of a link never open
+                        await run_in_threadpool(self.store.discard, recorder.flight_id)
                 raise
+            if resume is None and db_vehicle_id is not None and self.store is not None:
+                # a new flight of the vehicle has started: its interrupted ones are not resumed
+                await run_in_threadpool(self.store.forget, vehicle_id=db_vehicle_id)
             if recorder is not None:
                 recorder.start()
             self.sessions[vid] = session

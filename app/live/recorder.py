@@ -183,6 +183,13 @@ class FlightStore:
                 row.state, row.estimator_state = "interrupted", None
                 row.ended_at = row.ended_at or datetime.now(UTC)
 
+    def discard(self, flight_id: int) -> None:
+        """A flight whose link never opened (a refused connect): nothing of it is kept."""
+        with session_scope(self.sessions) as s:
+            row = s.get(FlightRow, flight_id)
+            if row is not None:
+                s.delete(row)
+
     def forget(self, *, vehicle_id: int) -> None:
         """A new flight of the vehicle starts: its interrupted ones are not resumed."""
         with session_scope(self.sessions) as s:

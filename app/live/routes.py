@@ -34,7 +34,12 @@ from app.live.hub import Hub
 from app.live.manager import LiveManager
 from app.live.recorder import flight_detail, list_flights
 from app.services.errors import InvalidInput, NotFound, Unavailable
-from app.vehicles.session import LinkCapacityError, VehicleLinkError, check_vehicle_url
+from app.vehicles.session import (
+    LinkCapacityError,
+    VehicleLinkError,
+    check_vehicle_url,
+    split_system_id,
+)
 
 router = APIRouter(tags=["live"])
 ws_router = APIRouter()
@@ -73,9 +78,19 @@ def _status(manager: LiveManager, vid: str) -> dict[str, Any]:
 
 @router.post("/api/vehicles/{vehicle_id}/connect", responses=NOT_FOUND)
 async def connect_vehicle(
-    vehicle_id: PathId, request: Request, body: ConnectBody | None = None
+    vehicle_id: PathId,
+    request: Request,
+    body: ConnectBody | None = None,
+    sysid: Annotated[
+        int | None,
+        Query(ge=1, le=255, description="the vehicle's MAVLink system id, behind a router"),
+    ] = None,
 ) -> dict[str, Any]:
-    """Start monitoring the vehicle over MAVLink (loopback only) and record the flight."""
+    """Start monitoring the vehicle over MAVLink (loopback only) and record the flight.
+
+    ``?sysid=N`` (or ``?sysid=N`` in the URL) picks one vehicle of several that share a
+    port (a MAVLink router): their sessions share one link. A connect that is refused
+    stores no flight."""
     manager = _manager(request)
 
     def load() -> tuple[Any, str | None]:
@@ -94,6 +109,14 @@ async def connect_vehicle(
         check_vehicle_url(url, allow_all_interfaces=manager.settings.allow_all_interfaces)
     except ValueError as exc:
         raise InvalidInput(str(exc), location=["body", "url"]) from None
+    if sysid is not None:
+        base, in_url = split_system_id(url)
+        if in_url is not None and in_url != sysid:
+            raise InvalidInput(
+                f"?sysid={sysid} and the URL's sysid={in_url} disagree: give one",
+                location=["query", "sysid"],
+            )
+        url = f"{base}?sysid={sysid}"
     try:
         await manager.connect(vehicle_id, profile, url, db_vehicle_id=vehicle_id)
     except LinkCapacityError as exc:

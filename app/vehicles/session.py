@@ -330,6 +330,9 @@ class _SharedConnection:
 
 _shared_lock = threading.Lock()
 _shared: dict[str, _SharedConnection] = {}
+# Ports a session without a system id holds alone: a vehicle of another id behind a router
+# on the same port cannot share them (and a sysid-less session cannot take a shared one).
+_alone: set[str] = set()
 
 
 def _open_mavsdk(url: str) -> Any:
@@ -358,6 +361,11 @@ def _close_mavsdk(mav: Any) -> None:
 
 def _acquire_shared(url: str) -> _SharedConnection:
     with _shared_lock:
+        if url in _alone:
+            raise VehicleLinkError(
+                f"{url} is held by a vehicle connected without a system id: connect that one "
+                "with ?sysid=N too to share the port"
+            )
         conn = _shared.get(url)
         if conn is None:
             conn = _SharedConnection(url, _open_mavsdk(url))
@@ -431,11 +439,27 @@ class MavsdkLink:
                 _release_shared(conn)
                 raise
             return
-        self._mav = _open_mavsdk(self.url)
+        with _shared_lock:
+            if self.url in _shared or self.url in _alone:
+                held = "vehicles share it by system id" if self.url in _shared else "in use"
+                raise VehicleLinkError(
+                    f"{self.url} is {held}: connect with ?sysid=N (the vehicle's MAVLink "
+                    "system id) to monitor one vehicle behind a router"
+                )
+            _alone.add(self.url)
+        try:
+            self._mav = _open_mavsdk(self.url)
+        except BaseException:
+            with _shared_lock:
+                _alone.discard(self.url)
+            raise
         self._wait = self._mav.first_autopilot_async(-1.0, self._on_system)
 
     def _on_system(self, system: Any) -> None:
         if system is not None:
+            # MAVSDK found the system from its HEARTBEAT: the vehicle is heard now (the
+            # HEARTBEAT subscription only starts at attach, up to a second later)
+            self.last_heartbeat = time.monotonic()
             self._post("system", system)
 
     def attach(self, system: Any) -> None:
@@ -539,6 +563,8 @@ class MavsdkLink:
             return
         _close_mavsdk(self._mav)
         self._mav = None
+        with _shared_lock:
+            _alone.discard(self.url)
 
 
 def record_samples(r: FlightRecord) -> list[Sample]:
@@ -853,8 +879,9 @@ class VehicleSession:
                     except Exception:  # a consumer's bug must not stop the estimate
                         log.exception("vehicle %s: on_sample failed", self.vehicle_id)
             age = self._heartbeat_age(now)
-            stale_for = now - self.started_at if age is None else age
-            link = "stale" if stale_for > self.settings.stale_after_s else "live"
+            # Live only once the vehicle has been heard (a HEARTBEAT): a resumed session's
+            # saved estimate, or a new one's first, is stale until then.
+            link = "stale" if age is None or age > self.settings.stale_after_s else "live"
             if link == "live" and self.link == "stale" and self.estimator.n_samples:
                 self.reconnects += 1
                 if isinstance(self._source, MavsdkLink):

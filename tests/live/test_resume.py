@@ -90,6 +90,9 @@ def test_a_restarted_server_resumes_the_flight_from_its_saved_state(tmp_path, ho
 
     resumed = _estimating(after)
     assert all(m["flight_id"] == flight_id for m in resumed)
+    # nothing is "live" before the vehicle is heard: a resumed estimate is stale until then
+    unheard = [m for m in before + after if m.get("heartbeat_age_s") is None]
+    assert all(m["link"] == "stale" for m in unheard), unheard[:2]
     assert [f["id"] for f in flights] == [flight_id], "a new flight was started"
     # left to resume: "recording" after a crash, "interrupted" after a clean shutdown
     n_samples, n_estimates, state, has_state = saved
