@@ -18,7 +18,16 @@ from contextlib import AbstractAsyncContextManager
 
 from fastapi import APIRouter, FastAPI
 
-from app.api.routes import batteries, evaluations, health, jobs, missions, power_models, vehicles
+from app.api.routes import (
+    batteries,
+    evaluations,
+    health,
+    jobs,
+    missions,
+    packs,
+    power_models,
+    vehicles,
+)
 from app.live import routes as live
 from app.live.manager import live_lifespan
 
@@ -27,6 +36,7 @@ PUBLIC_ROUTERS: list[APIRouter] = [health.router]
 
 API_ROUTERS: list[APIRouter] = [
     batteries.router,
+    packs.router,
     power_models.router,
     vehicles.router,
     missions.router,

@@ -251,9 +251,21 @@ class EvaluationCreate(Request):
         description="payload carried, kg: an input of a power model trained with a vehicle "
         "mass (a warning and a wider band outside its trained payloads)",
     )
+    pack_id: int | None = Field(
+        default=None,
+        ge=1,
+        le=MAX_ID,
+        description="the physical pack fitted (GET /api/packs): the check uses its estimated "
+        "capacity and resistance, with their doubt in the band, instead of the nominal profile",
+    )
+    pack: str | None = Field(
+        default=None, min_length=1, max_length=200, description="the pack by name (or id)"
+    )
 
     @model_validator(mode="after")
     def _one_charge(self) -> EvaluationCreate:
+        if self.pack_id is not None and self.pack is not None:
+            raise ValueError("give the pack by pack_id or by pack, not both")
         if (self.soc0 is None) == (self.rested_voltage_v is None):
             raise ValueError("give exactly one of soc0 and rested_voltage_v")
         return self
@@ -308,3 +320,18 @@ class Health(BaseModel):
     database: str
     jobs: str
     version: str
+
+
+# --- packs --------------------------------------------------------------------------------
+
+
+class PackCreate(Request):
+    """A physical pack: a thing of a battery model, fitted to a vehicle for each flight."""
+
+    name: str = Field(min_length=1, max_length=200, description="name or label on the pack")
+    serial: str = Field(default="", max_length=200, description="serial number, if any")
+    chemistry: str = Field(default="LiPo", max_length=32, description="LiPo, LiHV, Li-ion ...")
+    cells_series: int = Field(ge=1, le=400, description="cells in series (S)")
+    capacity_ah: float = Field(gt=0, le=1000, description="nominal (rated) capacity, Ah")
+    battery_id: int = Field(ge=1, le=MAX_ID, description="its battery model (GET /api/batteries)")
+    notes: str = Field(default="", max_length=2000)

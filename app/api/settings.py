@@ -62,6 +62,10 @@ class Settings(BaseSettings):
     resume_flights: bool = True
     resume_stale_s: float = Field(default=5.0, gt=0, le=600)
     migrate_on_start: bool = True
+    # A pack's health threshold (issue 20; app.core.battery.pack_history): flagged below this
+    # share of its nominal capacity, or above this multiple of its battery model's R_i.
+    pack_min_capacity_fraction: float = Field(default=0.8, gt=0, lt=1)
+    pack_max_resistance_ratio: float = Field(default=1.5, gt=1, le=10)
     seed_on_start: bool = True
 
     @field_validator("cors_origins", mode="before")

@@ -174,6 +174,10 @@ class EvaluationRow(Base):
     energy_required_j: Mapped[float | None] = mapped_column(Float)
     report: Mapped[dict[str, Any]]
     vehicle_document: Mapped[dict[str, Any]]
+    # the physical pack named for the check (its estimate is in report["pack"])
+    pack_id: Mapped[int | None] = mapped_column(
+        ForeignKey("packs.id", ondelete="SET NULL"), index=True
+    )
     created_at: Mapped[datetime] = mapped_column(UtcDateTime(), default=utcnow)
 
 
@@ -255,6 +259,10 @@ class FlightRow(Base):
     estimator_state: Mapped[dict[str, Any] | None]
     owner: Mapped[str | None] = mapped_column(String(100))
     updated_at: Mapped[datetime | None] = mapped_column(UtcDateTime())
+    # the physical pack fitted for the flight (POST /api/vehicles/{id}/connect "pack")
+    pack_id: Mapped[int | None] = mapped_column(
+        ForeignKey("packs.id", ondelete="SET NULL"), index=True
+    )
 
 
 class FlightSampleRow(Base):
@@ -296,3 +304,52 @@ class FlightEstimateRow(Base):
     data: Mapped[dict[str, Any]]
 
     __table_args__ = (UniqueConstraint("flight_id", "seq"),)
+
+
+class PackRow(TimestampMixin, Base):
+    """A physical pack (issue 20): a thing with a name or serial, of a battery model.
+
+    ``capacity_ah`` is its nominal (rated) capacity; its estimated capacity and resistance
+    are its flights' (:class:`PackFlightRow`), combined on read
+    (:func:`app.core.battery.pack_history.combine_flights`).
+    """
+
+    __tablename__ = "packs"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    serial: Mapped[str] = mapped_column(String(200), default="")
+    chemistry: Mapped[str] = mapped_column(String(32))
+    cells_series: Mapped[int] = mapped_column(Integer)
+    capacity_ah: Mapped[float] = mapped_column(Float)
+    battery_id: Mapped[int] = mapped_column(
+        ForeignKey("batteries.id", ondelete="RESTRICT"), index=True
+    )
+    notes: Mapped[str] = mapped_column(Text, default="")
+
+    battery: Mapped[BatteryRow] = relationship(lazy="joined")
+
+
+class PackFlightRow(Base):
+    """The pack re-estimated from one recorded flight (``cycle``: its flight count, from 1).
+
+    Capacity in Ah and resistance (the pack's R_i) in ohm, each with its one-sigma doubt;
+    ``None`` where the flight did not determine it.
+    """
+
+    __tablename__ = "pack_flights"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    pack_id: Mapped[int] = mapped_column(ForeignKey("packs.id", ondelete="CASCADE"), index=True)
+    flight_id: Mapped[int | None] = mapped_column(
+        ForeignKey("flights.id", ondelete="SET NULL"), unique=True
+    )
+    cycle: Mapped[int] = mapped_column(Integer)
+    capacity_ah: Mapped[float | None] = mapped_column(Float)
+    capacity_std_ah: Mapped[float | None] = mapped_column(Float)
+    capacity_determined: Mapped[bool] = mapped_column(Boolean, default=False)
+    resistance_ohm: Mapped[float | None] = mapped_column(Float)
+    resistance_std_ohm: Mapped[float | None] = mapped_column(Float)
+    resistance_determined: Mapped[bool] = mapped_column(Boolean, default=False)
+    n_samples: Mapped[int] = mapped_column(Integer, default=0)
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime(), default=utcnow)

@@ -17,9 +17,11 @@ from starlette.concurrency import run_in_threadpool
 
 from app.core.vehicle import VehicleProfile
 from app.db import repositories as repo
+from app.db.engine import session_scope
+from app.db.packs import reestimate_flight
 from app.live.hub import Hub
 from app.live.recorder import BatchWriter, FlightRecorder, FlightStore, ResumePoint
-from app.vehicles.estimate import LinkState
+from app.vehicles.estimate import LinkState, LivePack
 from app.vehicles.session import SessionSettings, VehicleSession, check_link_capacity
 from app.vehicles.telemetry import MAX_CLOCK_JUMP_S, Sample
 
@@ -51,6 +53,7 @@ class LiveManager:
         flush_interval_s: float = 1.0,
         profile_of: Callable[[int], VehicleProfile] | None = None,
         resume_stale_s: float = 5.0,
+        on_flight_ended: Callable[[int], Any] | None = None,
     ) -> None:
         self.hub = hub
         self.store = store
@@ -58,6 +61,10 @@ class LiveManager:
         self.flush_interval_s = flush_interval_s
         self.profile_of = profile_of
         self.resume_stale_s = resume_stale_s
+        # after a flight is recorded to its end (blocking, run off the loop): the pack's
+        # re-estimate from it (app.db.packs.reestimate_flight)
+        self.on_flight_ended = on_flight_ended
+        self._after_tasks: set[asyncio.Task[None]] = set()
         # every flight's batch of one moment in one transaction
         self.writer = None if store is None else BatchWriter(store)
         self.owner = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
@@ -74,8 +81,12 @@ class LiveManager:
         *,
         db_vehicle_id: int | None = None,
         resume: ResumePoint | None = None,
+        pack: LivePack | None = None,
     ) -> VehicleSession:
         """A new session for the vehicle (an existing one is stopped first).
+
+        ``pack``: the physical pack fitted; the flight is recorded as its, and re-estimates
+        it when it ends.
 
         ``resume`` continues a claimed flight (:meth:`FlightStore.claim`) from its saved
         state; without it a new flight is recorded and the vehicle's interrupted ones are
@@ -84,7 +95,7 @@ class LiveManager:
         vid = str(vehicle_id)
         session = VehicleSession(
             vid, vehicle, url=url, settings=self.settings,
-            resume_state=None if resume is None else resume.state,
+            resume_state=None if resume is None else resume.state, pack=pack,
         )  # fmt: skip
         async with self._lock:
             # refused before anything is stopped or stored (MAVSDK's links per process)
@@ -101,6 +112,7 @@ class LiveManager:
                     flight_id = await run_in_threadpool(
                         self.store.create, vehicle_id=db_vehicle_id, vehicle_name=vehicle.name,
                         source=url, owner=self.owner,
+                        pack_id=None if pack is None else pack.pack_id,
                     )  # fmt: skip
                 recorder = FlightRecorder(
                     self.store, flight_id, flush_interval_s=self.flush_interval_s,
@@ -144,9 +156,30 @@ class LiveManager:
                 # vehicle stays connected (its estimates still go to the dashboard)
                 if self.recorders.get(session.vehicle_id) is rec:
                     self.recorders.pop(session.vehicle_id)
-                rec.end("ended")
+                task = rec.end("ended")
+                task.add_done_callback(lambda t: self._ended(t, rec.flight_id))
 
         return on_estimate
+
+    def _ended(self, written: asyncio.Task[None], flight_id: int) -> None:
+        """The flight's last batch is written: what follows a recorded flight, off the loop."""
+        if self.on_flight_ended is None or written.cancelled() or written.exception():
+            return
+        task = asyncio.get_running_loop().create_task(self._after_flight(flight_id))
+        self._after_tasks.add(task)
+        task.add_done_callback(self._after_tasks.discard)
+
+    async def _after_flight(self, flight_id: int) -> None:
+        assert self.on_flight_ended is not None
+        try:
+            await run_in_threadpool(self.on_flight_ended, flight_id)
+        except Exception:  # the flight stays recorded; its pack is re-estimated on no read
+            log.exception("flight %d: the pack's re-estimate failed", flight_id)
+
+    async def wait_after_flights(self) -> None:
+        """Until every re-estimate started so far is done (tests, shutdown)."""
+        while self._after_tasks:
+            await asyncio.gather(*list(self._after_tasks), return_exceptions=True)
 
     @staticmethod
     def _on_sample(_session: VehicleSession, rec: FlightRecorder | None) -> Any:
@@ -222,6 +255,10 @@ class LiveManager:
                 await recorder.close(state)
             except Exception as exc:
                 log.warning("flight %d: final batch not written: %s", recorder.flight_id, exc)
+            else:
+                if state == "ended" and self.on_flight_ended is not None:
+                    # disconnected after a flight: it counts (one that never flew does not)
+                    await self._after_flight(recorder.flight_id)
         return session
 
     async def stop_all(self) -> None:
@@ -233,6 +270,7 @@ class LiveManager:
         async with self._lock:
             for vid in list(self.sessions):
                 await self._disconnect(vid, state="interrupted")
+        await self.wait_after_flights()
 
 
 @asynccontextmanager
@@ -251,9 +289,14 @@ async def live_lifespan(app: FastAPI) -> AsyncIterator[None]:
         with app.state.sessions() as session:
             return repo.vehicle_profile(repo.get_vehicle(session, vehicle_id=vehicle_id))
 
+    def flight_ended(flight_id: int) -> None:
+        with session_scope(app.state.sessions) as session:
+            reestimate_flight(session, flight_id=flight_id)
+
     manager = LiveManager(
         hub,
         store,
+        on_flight_ended=flight_ended,
         settings=SessionSettings(
             allow_all_interfaces=bool(getattr(settings, "live_allow_all_interfaces", False))
         ),

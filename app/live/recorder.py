@@ -60,13 +60,14 @@ class FlightStore:
         self.sessions = sessions
 
     def create(
-        self, *, vehicle_id: int | None, vehicle_name: str, source: str, owner: str | None = None
-    ) -> int:
+        self, *, vehicle_id: int | None, vehicle_name: str, source: str, owner: str | None = None,
+        pack_id: int | None = None,
+    ) -> int:  # fmt: skip
         with session_scope(self.sessions) as s:
             row = FlightRow(
                 vehicle_id=vehicle_id, vehicle_name=vehicle_name, source=source[:500],
                 state="recording", n_samples=0, n_estimates=0, owner=owner,
-                updated_at=datetime.now(UTC),
+                updated_at=datetime.now(UTC), pack_id=pack_id,
             )  # fmt: skip
             s.add(row)
             s.flush()
@@ -405,6 +406,7 @@ def flight_summary(row: FlightRow) -> dict[str, Any]:
         "sample_period_s": row.sample_period_s,
         "n_samples": row.n_samples,
         "n_estimates": row.n_estimates,
+        "pack_id": row.pack_id,
     }
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import json
 from typing import Annotated, Any
 
@@ -27,13 +28,18 @@ from starlette.concurrency import run_in_threadpool
 from app.api.auth import may_read, origin_allowed
 from app.api.deps import MAX_ID, PageDep, PathId, SessionDep
 from app.api.errors import NOT_FOUND
+from app.api.routes.packs import thresholds as pack_thresholds
+from app.core.battery.pack_history import pack_batteries
 from app.core.serial import json_safe
+from app.db import packs as packs_db
 from app.db import repositories as repo
 from app.db.models import FlightRow
 from app.live.hub import Hub
 from app.live.manager import LiveManager
 from app.live.recorder import flight_detail, list_flights
 from app.services.errors import InvalidInput, NotFound, Unavailable
+from app.services.packs import check_pack_fits, pack_summary
+from app.vehicles.estimate import LivePack
 from app.vehicles.session import LinkCapacityError, VehicleLinkError, check_vehicle_url
 
 router = APIRouter(tags=["live"])
@@ -46,6 +52,12 @@ class ConnectBody(BaseModel):
         default=None,
         description="MAVLink URL overriding the vehicle's stored one, e.g. udpin://127.0.0.1:14550",
         max_length=200,
+    )
+    pack: int | str | None = Field(
+        default=None,
+        description="the physical pack fitted for the flight, by id or name (GET /api/packs): "
+        "the live estimate uses its estimated capacity and resistance, and the flight, once "
+        "ended, re-estimates them",
     )
 
 
@@ -68,6 +80,7 @@ def _status(manager: LiveManager, vid: str) -> dict[str, Any]:
         "link": s.link,
         "samples": s.estimator.n_samples,
         "mission_items": s.estimator.mission_items,
+        "pack": None if s.pack is None else s.pack.summary,
     }
 
 
@@ -78,12 +91,28 @@ async def connect_vehicle(
     """Start monitoring the vehicle over MAVLink (loopback only) and record the flight."""
     manager = _manager(request)
 
-    def load() -> tuple[Any, str | None]:
+    pack_ref = None if body is None else body.pack
+
+    def load() -> tuple[Any, str | None, LivePack | None]:
         with request.app.state.sessions() as session:
             row = repo.get_vehicle(session, vehicle_id=vehicle_id)
-            return repo.vehicle_profile(row), row.mavlink_url
+            profile = repo.vehicle_profile(row)
+            if pack_ref is None or pack_ref == "":
+                return profile, row.mavlink_url, None
+            pack_row = packs_db.find_pack(session, pack_ref, location=("body", "pack"))
+            battery = packs_db.pack_battery(pack_row)
+            check_pack_fits(battery, profile.battery.cells_series, field="pack")
+            state = packs_db.pack_state(
+                session, pack_row, pack_thresholds(request.app.state.settings)
+            )
+            pack = LivePack(
+                pack_id=pack_row.id, name=pack_row.name,
+                batteries=pack_batteries(battery, state),
+                summary=pack_summary(pack_row.id, pack_row.name, state),
+            )  # fmt: skip
+            return dataclasses.replace(profile, battery=battery), row.mavlink_url, pack
 
-    profile, stored_url = await run_in_threadpool(load)
+    profile, stored_url, pack = await run_in_threadpool(load)
     url = body.url if body is not None and body.url else stored_url
     if not url:
         raise InvalidInput(
@@ -95,7 +124,7 @@ async def connect_vehicle(
     except ValueError as exc:
         raise InvalidInput(str(exc), location=["body", "url"]) from None
     try:
-        await manager.connect(vehicle_id, profile, url, db_vehicle_id=vehicle_id)
+        await manager.connect(vehicle_id, profile, url, db_vehicle_id=vehicle_id, pack=pack)
     except LinkCapacityError as exc:
         raise Unavailable(str(exc)) from None
     except VehicleLinkError as exc:

@@ -153,6 +153,9 @@ class EvaluationReport:
     payload_kg: float | None = None
     payload_assumed_kg: float | None = None
     """The payload the power model predicted for (None without a mass model)."""
+    pack: dict[str, Any] | None = None
+    """The physical pack named (:func:`app.services.packs.evaluate_on_pack`): its estimate
+    and ``pack_health``; None on the nominal profile."""
 
     @property
     def feasible(self) -> bool:
@@ -225,6 +228,9 @@ class EvaluationReport:
                 ),
             }
         )
+        if self.pack is not None:
+            out["pack"] = self.pack
+            out["pack_health"] = self.pack["pack_health"]
         return json_safe(out)
 
 

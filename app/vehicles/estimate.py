@@ -61,6 +61,11 @@ Message format (JSON text frame, one object per estimate; ``null`` for unknown n
 ``pack_weaker``          the pack's capacity or resistance, estimated in flight, is worse
                          than the profile's (:mod:`app.core.battery.health`); only in an
                          estimate with a prediction
+``pack``                 the physical pack named at connect (issue 20), ``null`` without:
+                         ``{"id", "name", "estimate", "pack_health"}``
+                         (:func:`app.services.packs.pack_summary`); the figures are then
+                         on its estimated capacity and resistance, and the t_m band is
+                         widened by their doubt
 """
 
 from __future__ import annotations
@@ -73,6 +78,7 @@ from typing import Any
 import numpy as np
 
 from app.core.battery.initial import InitialSoc, initial_soc
+from app.core.battery.pack_history import PackBatteries, widen_band
 from app.core.mission.ahead import MissionAhead, SegmentsAhead
 from app.core.mission.evaluate import circuit_margin_band
 from app.core.mission.legs import local_ne_m
@@ -123,6 +129,18 @@ def _sample(d: dict[str, Any]) -> Sample:
 
 
 @dataclass(frozen=True)
+class LivePack:
+    """The physical pack fitted for the flight (issue 20): its batteries (central and the
+    edges of its estimate, :func:`app.core.battery.pack_history.pack_batteries`) and what
+    the estimates say of it (``summary``, JSON)."""
+
+    pack_id: int
+    name: str
+    batteries: PackBatteries
+    summary: dict[str, Any]
+
+
+@dataclass(frozen=True)
 class LinkState:
     """What the link adds to an estimate."""
 
@@ -143,6 +161,9 @@ class LiveEstimator:
     soc0 : float, optional
         Initial SoC instead of SoC(V + R_i I).
     settings : OnlineSettings, optional
+    pack : LivePack, optional
+        The physical pack fitted: the vehicle flies on its central battery (the EKF, E_T
+        and the circuit), and the t_m band widens by the pack's estimate.
     """
 
     def __init__(
@@ -152,7 +173,11 @@ class LiveEstimator:
         warmup_samples: int = 5,
         soc0: float | None = None,
         settings: OnlineSettings | None = None,
+        pack: LivePack | None = None,
     ) -> None:
+        self.pack = pack
+        if pack is not None:
+            vehicle = replace(vehicle, battery=pack.batteries.central)
         self.vehicle = vehicle
         self.warmup_samples = max(2, warmup_samples)
         self.soc0_given = soc0
@@ -270,7 +295,29 @@ class LiveEstimator:
         if not self._preflight_done and self.mission is not None and self._rested is not None:
             self._preflight_done = True
             self.preflight = preflight_check(self.mission, self.vehicle, *self._rested)
+            if self.preflight is not None and self.pack is not None:
+                self.preflight = self._pack_preflight(self.mission, self.preflight)
         return self.preflight
+
+    def _pack_preflight(self, mission: Mission, pre: PreflightCheck) -> PreflightCheck:
+        """The check with its band widened by the pack's estimate (as ``evaluate --pack``)."""
+        assert self.pack is not None
+        b = self.pack.batteries
+        edges = [
+            preflight_check(mission, replace(self.vehicle, battery=x), *self._rested_or_nan())
+            for x in (b.pessimistic, b.optimistic)
+        ]
+        if any(e is None for e in edges):
+            return pre
+        p_s, o_s = (e.flight_time_margin_s for e in edges if e is not None)
+        band = widen_band(pre.flight_time_margin_s, pre.band_s, p_s, o_s)
+        verdict = pre.verdict
+        if verdict == "GO" and band[0] < 0:
+            verdict = "CAUTION"
+        return replace(pre, band_s=band, verdict=verdict)
+
+    def _rested_or_nan(self) -> tuple[float, float]:
+        return self._rested if self._rested is not None else (math.nan, math.nan)
 
     def _start(self) -> None:
         times = np.array([s.time_s for s in self._pending])
@@ -360,6 +407,7 @@ class LiveEstimator:
         state: dict[str, Any],
         *,
         settings: OnlineSettings | None = None,
+        pack: LivePack | None = None,
     ) -> LiveEstimator:
         """The estimator :meth:`state_dict` saved, for ``vehicle`` (of the same name).
 
@@ -379,6 +427,7 @@ class LiveEstimator:
             warmup_samples=int(state["warmup_samples"]),
             soc0=None if state["soc0_given"] is None else float(state["soc0_given"]),
             settings=settings,
+            pack=pack,
         )
         est.sample_period_s = _opt(state["sample_period_s"])
         est.soc0 = _opt(state["soc0"])
@@ -392,7 +441,7 @@ class LiveEstimator:
         est._power_now_w = _nan(state["power_now_w"])
         est._seq_changes = [(float(t), int(q)) for t, q in state["seq_changes"]]
         if state["online"] is not None:
-            est.online = OnlineEstimator.from_state(vehicle, state["online"])
+            est.online = OnlineEstimator.from_state(est.vehicle, state["online"])
         est.airborne_since_s = _opt(state.get("airborne_since_s"))
         rested = state.get("rested")
         est._rested = None if rested is None else (float(rested[0]), float(rested[1]))
@@ -431,6 +480,7 @@ class LiveEstimator:
             "degraded": link.degraded or ("" if s is None else s.degraded),
             "soc_s": self.vehicle.margin.soc_s,
             "soc0": self.soc0,
+            "pack": None if self.pack is None else self.pack.summary,
         }
         self.n_estimates += 1
         if s is not None:
@@ -564,6 +614,18 @@ class LiveEstimator:
             v_b_min_v=p.v_b_min_v, v_d0_v=p.v_d0_v,
         )  # fmt: skip
         live = (mb.band_s[0], mb.flight_time_margin_s, mb.band_s[1])
+        if self.pack is not None:
+            # the pack's estimate as one more source of the band (app.core.battery.pack_history)
+            edges = [
+                circuit_margin_band(
+                    replace(v, battery=x), soc0=est.soc, soc0_std=est.soc_std,
+                    energy_j=max(e_r, 0.0), mission_time_s=t_rest, mean_power_w=p_m,
+                    hover_power_w=p.hover_power_w, v_b_min_v=p.v_b_min_v, v_d0_v=p.v_d0_v,
+                ).flight_time_margin_s
+                for x in (self.pack.batteries.pessimistic, self.pack.batteries.optimistic)
+            ]  # fmt: skip
+            lo, hi = widen_band(live[1], (live[0], live[2]), edges[0], edges[1])
+            live = (lo, live[1], hi)
         airborne_s = 0.0 if self.airborne_since_s is None else s.time_s - self.airborne_since_s
         shown, held = (live, False)
         if phase == "hand-over":

@@ -53,7 +53,7 @@ from app.core.mission.parse import MissionError, mission_from_items
 from app.core.record import FlightRecord
 from app.core.vehicle import VehicleProfile
 from app.vehicles.bridge import ThreadBridge
-from app.vehicles.estimate import PX4_SEQ_OFFSET, LinkState, LiveEstimator
+from app.vehicles.estimate import PX4_SEQ_OFFSET, LinkState, LiveEstimator, LivePack
 from app.vehicles.telemetry import Sample, TelemetryAssembler
 
 log = logging.getLogger(__name__)
@@ -650,6 +650,8 @@ class VehicleSession:
         :meth:`state_dict` of a session that stopped (a server restart in flight): the
         estimator and the vehicle clock go on from it. If the vehicle rebooted since (its
         clock went back), the estimator starts again from the voltage, as for a new flight.
+    pack : LivePack, optional
+        The physical pack fitted for the flight (its estimate instead of the profile's).
     """
 
     def __init__(
@@ -666,6 +668,7 @@ class VehicleSession:
         on_estimate: EstimateCallback | None = None,
         on_sample: SampleCallback | None = None,
         resume_state: dict[str, Any] | None = None,
+        pack: LivePack | None = None,
     ) -> None:
         if (url is None) == (record is None):
             raise ValueError("a session needs exactly one of a MAVLink url and a record")
@@ -678,11 +681,12 @@ class VehicleSession:
         self.record = record
         self.replay_speed = replay_speed
         self.soc0 = soc0
-        self.estimator = LiveEstimator(vehicle, soc0=soc0)
+        self.pack = pack
+        self.estimator = LiveEstimator(vehicle, soc0=soc0, pack=pack)
         self._resume_clock: dict[str, Any] | None = None
         self.resumed = False
         if resume_state is not None:
-            self.estimator = LiveEstimator.from_state(vehicle, resume_state["estimator"])
+            self.estimator = LiveEstimator.from_state(vehicle, resume_state["estimator"], pack=pack)
             self._resume_clock = resume_state.get("clock")
             self.resumed = True
         if mission is not None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, File, Form, Request, Response, UploadFile, status
 from starlette.concurrency import run_in_threadpool
@@ -10,11 +10,14 @@ from starlette.concurrency import run_in_threadpool
 from app.api.deps import ListDep, PathId, SessionDep, SettingsDep, paged
 from app.api.errors import CONFLICT, NOT_FOUND
 from app.api.routes.evaluations import ViewDep, evaluation_item, evaluation_out
+from app.api.routes.packs import thresholds as pack_thresholds
 from app.api.schemas import EvaluationCreate, EvaluationOut, MissionDetail, MissionOut
 from app.api.uploads import read_upload
+from app.db import packs as packs_db
 from app.db import repositories as repo
 from app.services.evaluation import evaluate
 from app.services.missions import parse_mission
+from app.services.packs import check_pack_fits, evaluate_on_pack
 from app.services.plan_from_log import plan_from_log
 
 router = APIRouter(prefix="/api/missions", tags=["missions"])
@@ -131,12 +134,21 @@ def delete_mission(mission_id: PathId, session: SessionDep) -> Response:
     summary="Go/no-go: is there enough battery for this mission on this vehicle?",
 )
 def create_evaluation(
-    mission_id: PathId, body: EvaluationCreate, session: SessionDep
+    mission_id: PathId, body: EvaluationCreate, session: SessionDep, settings: SettingsDep
 ) -> EvaluationOut:
     mission_row = repo.get_mission(session, mission_id=mission_id)
     vehicle_row = repo.referenced(
         lambda: repo.get_vehicle(session, vehicle_id=body.vehicle_id), field="vehicle_id"
     )
+    pack_ref = body.pack_id if body.pack_id is not None else body.pack
+    pack_row = None
+    if pack_ref is not None:
+        field = "pack_id" if body.pack_id is not None else "pack"
+        pack_row = packs_db.find_pack(session, pack_ref, location=("body", field))
+        pack_battery = packs_db.pack_battery(pack_row)
+        check_pack_fits(pack_battery, vehicle_row.battery.cells_series, field=field)
+        pack_state = packs_db.pack_state(session, pack_row, pack_thresholds(settings))
+        pack_key, pack_name = pack_row.id, pack_row.name
     content, filename = mission_row.content, mission_row.filename
     mission_key, vehicle_key = mission_row.id, vehicle_row.id
     # end the read transaction before the computation: on SQLite it holds the lock
@@ -145,15 +157,18 @@ def create_evaluation(
     vehicle = repo.vehicle_profile(vehicle_row)
     # the stored file is parsed again exactly as the CLI parses a file
     mission = parse_mission(content, filename=filename)
-    report = evaluate(
-        mission,
-        vehicle,
-        soc0=body.soc0,
-        rested_voltage_v=body.rested_voltage_v,
-        extra_hover_s=body.extra_hover_s,
-        wind_mps=body.wind_mps,
-        payload_kg=body.payload_kg,
-    )
+    kwargs: dict[str, Any] = {
+        "soc0": body.soc0, "rested_voltage_v": body.rested_voltage_v,
+        "extra_hover_s": body.extra_hover_s, "wind_mps": body.wind_mps,
+        "payload_kg": body.payload_kg,
+    }  # fmt: skip
+    if pack_row is None:
+        report = evaluate(mission, vehicle, **kwargs)
+    else:
+        report = evaluate_on_pack(
+            mission, vehicle, pack_state, pack_battery=pack_battery, pack_id=pack_key,
+            pack_name=pack_name, **kwargs,
+        )  # fmt: skip
     row = repo.create_evaluation(
         session,
         mission_id=mission_key,
@@ -164,6 +179,7 @@ def create_evaluation(
         report=report.to_json(),
         vehicle_document=document,
     )
+    row.pack_id = None if pack_row is None else pack_key
     session.commit()
     return evaluation_out(row)
 
