@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import os
 import socket
 import uuid
@@ -15,6 +16,8 @@ from typing import Any
 from fastapi import FastAPI
 from starlette.concurrency import run_in_threadpool
 
+from app.core.mission.model import Mission
+from app.core.record import FlightRecord
 from app.core.vehicle import VehicleProfile
 from app.db import repositories as repo
 from app.db.engine import session_scope
@@ -77,16 +80,19 @@ class LiveManager:
         self,
         vehicle_id: int | str,
         vehicle: VehicleProfile,
-        url: str,
+        url: str | None,
         *,
         db_vehicle_id: int | None = None,
         resume: ResumePoint | None = None,
         pack: LivePack | None = None,
+        record: FlightRecord | None = None,
+        mission: Mission | None = None,
     ) -> VehicleSession:
         """A new session for the vehicle (an existing one is stopped first).
 
         ``pack``: the physical pack fitted; the flight is recorded as its, and re-estimates
-        it when it ends.
+        it when it ends. ``record`` (and its ``mission``) instead of ``url``: a recorded
+        flight replayed as fast as it is taken, through the same session and recorder.
 
         ``resume`` continues a claimed flight (:meth:`FlightStore.claim`) from its saved
         state; without it a new flight is recorded and the vehicle's interrupted ones are
@@ -95,12 +101,15 @@ class LiveManager:
         vid = str(vehicle_id)
         session = VehicleSession(
             vid, vehicle, url=url, settings=self.settings,
-            resume_state=None if resume is None else resume.state, pack=pack,
+            resume_state=None if resume is None else resume.state, pack=pack, record=record,
+            mission=mission, replay_speed=math.inf,
         )  # fmt: skip
+        source = url if url is not None else "replay"
         async with self._lock:
             # refused before anything is stopped or stored (MAVSDK's links per process)
             old = self.sessions.get(vid)
-            check_link_capacity(url, freed=int(old is not None and old.url is not None))
+            if url is not None:
+                check_link_capacity(url, freed=int(old is not None and old.url is not None))
             await self._disconnect(vid)
             recorder = None
             if self.store is not None:
@@ -111,7 +120,7 @@ class LiveManager:
                         await run_in_threadpool(self.store.forget, vehicle_id=db_vehicle_id)
                     flight_id = await run_in_threadpool(
                         self.store.create, vehicle_id=db_vehicle_id, vehicle_name=vehicle.name,
-                        source=url, owner=self.owner,
+                        source=source, owner=self.owner,
                         pack_id=None if pack is None else pack.pack_id,
                     )  # fmt: skip
                 recorder = FlightRecorder(

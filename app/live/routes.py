@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import dataclasses
 import json
 from typing import Annotated, Any
 
@@ -29,16 +28,14 @@ from app.api.auth import may_read, origin_allowed
 from app.api.deps import MAX_ID, PageDep, PathId, SessionDep
 from app.api.errors import NOT_FOUND
 from app.api.routes.packs import thresholds as pack_thresholds
-from app.core.battery.pack_history import pack_batteries
 from app.core.serial import json_safe
-from app.db import packs as packs_db
 from app.db import repositories as repo
 from app.db.models import FlightRow
 from app.live.hub import Hub
 from app.live.manager import LiveManager
+from app.live.packs import pack_for_flight
 from app.live.recorder import flight_detail, list_flights
 from app.services.errors import InvalidInput, NotFound, Unavailable
-from app.services.packs import check_pack_fits, pack_summary
 from app.vehicles.estimate import LivePack
 from app.vehicles.session import LinkCapacityError, VehicleLinkError, check_vehicle_url
 
@@ -99,18 +96,9 @@ async def connect_vehicle(
             profile = repo.vehicle_profile(row)
             if pack_ref is None or pack_ref == "":
                 return profile, row.mavlink_url, None
-            pack_row = packs_db.find_pack(session, pack_ref, location=("body", "pack"))
-            battery = packs_db.pack_battery(pack_row)
-            check_pack_fits(battery, profile.battery.cells_series, field="pack")
-            state = packs_db.pack_state(
-                session, pack_row, pack_thresholds(request.app.state.settings)
-            )
-            pack = LivePack(
-                pack_id=pack_row.id, name=pack_row.name,
-                batteries=pack_batteries(battery, state),
-                summary=pack_summary(pack_row.id, pack_row.name, state),
-            )  # fmt: skip
-            return dataclasses.replace(profile, battery=battery), row.mavlink_url, pack
+            th = pack_thresholds(request.app.state.settings)
+            profile, pack = pack_for_flight(session, pack_ref, profile, th)
+            return profile, row.mavlink_url, pack
 
     profile, stored_url, pack = await run_in_threadpool(load)
     url = body.url if body is not None and body.url else stored_url

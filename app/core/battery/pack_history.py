@@ -11,7 +11,12 @@ gives an optimistic E_T (Eq. (38)) and a too-high V_b on the circuit (Eqs. (20)-
   standard errors of one flight do not show the model's own bias (a 1-RC circuit read on a
   2-RC pack: :mod:`app.core.battery.health`), so each estimate's doubt is the root sum of
   squares of its standard error and a stated systematic part (``SYSTEMATIC_*_REL``,
-  measured on the simulator: ``tests/services/test_packs_ageing.py``).
+  measured on the simulator: ``tests/live/test_pack_ageing.py``). The capacity is fitted
+  on the whole flight on the circuit (:func:`fit_circuit`), not read through the filter:
+  the in-flight line of :mod:`app.core.battery.health` counts with the profile's capacity
+  and took the resistance's growth for capacity (on 2-minute flights of a pack ageing 1 %
+  and 2 % per flight it read 1.07 rising to 1.9 of the nominal while the truth fell to
+  0.83; the circuit fit reads 1.06 falling to 0.86).
 * :func:`combine_flights` gives the pack's current estimate: a weighted least-squares line
   over the cycles (the ageing is close to linear over tens of cycles), evaluated at the last
   cycle, with its doubt from the fit and the systematic part (which averaging does not
@@ -30,14 +35,22 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from app.core.battery.ekf import UNFITTED_MODEL_ERROR_TIME_S, SocEkf, robust_noise
-from app.core.battery.health import PackHealth
+from app.core.battery.health import DETERMINED_STD, PackHealth
 from app.core.battery.initial import UNFITTED_R_I_REL_STD, initial_soc
 from app.core.battery.model import BatteryModel
+from app.core.battery.ocv import MonotoneOcv
 
 SYSTEMATIC_CAPACITY_REL = 0.08
-"""The capacity's systematic doubt (relative, 1 sigma): the 1-RC read of a 2-RC pack."""
+"""The capacity's systematic doubt (relative, 1 sigma): the 1-RC read of a 2-RC pack (the
+simulator's fitted pack reads 4-6 % high on 3-minute flights, :data:`MIN_CHARGE_FRACTION`)."""
 SYSTEMATIC_RESISTANCE_REL = 0.07
-"""The step resistance's systematic doubt (relative, 1 sigma)."""
+"""The step resistance's systematic doubt (relative, 1 sigma): the simulator's fitted pack
+reads 5-7 % below its true resistance (the steps see R_0 and part of the fast RC pair)."""
+MIN_CHARGE_FRACTION = 0.2
+"""A flight gives a capacity only if it drew this share of Q_B: on shorter ones the charge
+against the OCV path is too short a line (measured on the simulator's fitted 3S pack: a
+108 s flight that drew 13 % read the capacity 28 % high, 182 s flights that drew ~23 % read
+it 4-6 % high, 252 s flights within 1 %; ``tests/live/test_pack_ageing.py``)."""
 BAND_K = 1.96
 """The pack's estimate moves the t_m band by +/- 1.96 sigma (as every other source)."""
 MIN_CAPACITY_FRACTION = 0.8
@@ -114,8 +127,16 @@ def estimate_flight(
         last_t, held = tk, ik
     e = health.estimate
     q0, r0 = battery.capacity_ah, battery.ecm.r_i_ohm
-    cap = q0 * e.capacity_factor
-    cap_std = math.hypot(q0 * e.capacity_factor_std, SYSTEMATIC_CAPACITY_REL * cap)
+    fit = fit_circuit(
+        battery, t[idx], i[idx], v[idx], soc0=start.soc,
+        soc0_std=math.sqrt(max(float(start.covariance[0, 0]), 0.0)),
+    )  # fmt: skip
+    if fit is not None:
+        cap = q0 * fit.capacity_factor
+        cap_std = math.hypot(q0 * fit.capacity_factor_std, SYSTEMATIC_CAPACITY_REL * cap)
+        cap_determined = fit.capacity_factor_std <= DETERMINED_STD
+    else:
+        cap, cap_std, cap_determined = math.nan, math.nan, False
     res = r0 * e.resistance_factor
     res_std = math.hypot(r0 * e.resistance_factor_std, SYSTEMATIC_RESISTANCE_REL * res)
     return FlightPackEstimate(
@@ -123,11 +144,115 @@ def estimate_flight(
         # flights together determine it (combine_flights weighs each by its doubt)
         capacity_ah=cap if math.isfinite(cap) and cap > 0 else math.nan,
         capacity_std_ah=cap_std if math.isfinite(cap) and cap > 0 else math.nan,
-        capacity_determined=bool(e.capacity_determined),
+        capacity_determined=bool(cap_determined),
         resistance_ohm=res if e.resistance_determined else math.nan,
         resistance_std_ohm=res_std if e.resistance_determined else math.nan,
         resistance_determined=bool(e.resistance_determined),
         n_samples=int(idx.size),
+    )
+
+
+@dataclass(frozen=True)
+class CircuitFit:
+    """The flight's voltage fitted on the battery circuit: ``Q = capacity_factor Q_B`` and
+    ``R_i, R_d`` times ``resistance_factor`` (one sigma each), from SoC ``soc0``."""
+
+    capacity_factor: float
+    capacity_factor_std: float
+    resistance_factor: float
+    resistance_factor_std: float
+    soc0: float
+    rmse_v: float
+
+
+def fit_circuit(
+    battery: BatteryModel,
+    time_s: np.ndarray,
+    current_a: np.ndarray,
+    voltage_v: np.ndarray,
+    *,
+    soc0: float,
+    soc0_std: float,
+) -> CircuitFit | None:
+    """Capacity and resistance factors from the whole flight on the circuit (Eqs. (20)-(23)).
+
+    After the flight every sample is known, so the capacity is not read sample by sample
+    through the filter (whose SoC counts with the profile's capacity): the terminal voltage
+    ``V = V_oc(SoC0 - q / (k_Q Q_B)) - k_R (R_i g(SoC) I + V_d)`` (``q`` the charge counted,
+    Eq. (21); ``V_d`` the RC pair of Eq. (22) with its time constant kept) is fitted in
+    ``(SoC0, k_Q, k_R)`` by least squares, ``SoC0`` held to the rested start by its prior.
+    The charge drawn against the OCV path gives ``k_Q``, the voltage's response to the
+    current ``k_R``: fitted together, a resistance error is not read as capacity. The
+    doubts are the fit's covariance with the residuals' scatter, on the effective number of
+    independent residuals (their lag-one autocorrelation, AR(1)). ``None`` if it fails.
+    """
+    from scipy.optimize import least_squares
+
+    n = time_s.size
+    if n < 20:
+        return None
+    dt = np.diff(time_s, prepend=time_s[0])
+    dt = np.clip(dt, 0.0, None)
+    held = np.concatenate([[current_a[0]], current_a[:-1]])  # Eq. (24): u[k-1]
+    q_ah = np.cumsum(held * dt) / 3600.0
+    if q_ah[-1] < MIN_CHARGE_FRACTION * battery.capacity_ah:
+        return None
+    e = battery.ecm
+    tau = e.r_d_ohm * e.c_d_f
+    vd_unit = np.empty(n)  # V_d with R_d of the model, exact for a held current
+    x = 0.0
+    decay = np.exp(-dt / tau)
+    drive = e.r_d_ohm * (1.0 - decay) * held
+    for k in range(n):
+        x = decay[k] * x + drive[k]
+        vd_unit[k] = x
+    table = np.asarray(MonotoneOcv.from_model(battery.ocv_of_soc).ocv_v)
+    grid = np.linspace(0.0, 1.0, table.size)
+    q0 = battery.capacity_ah
+    sigma_v = 0.01 * battery.cells_series
+
+    def model(p: np.ndarray) -> np.ndarray:
+        s0, kq, kr = p
+        soc = s0 - q_ah / (kq * q0)
+        g = battery.resistance_factor(np.clip(soc, 0.0, 1.0))
+        ocv = np.interp(soc, grid, table)
+        sag = kr * (e.r_i_ohm * g * current_a + g * vd_unit)
+        return np.asarray(ocv - sag, dtype=float)
+
+    prior_std = max(soc0_std, 1e-3)
+
+    def resid(p: np.ndarray) -> np.ndarray:
+        return np.concatenate([(model(p) - voltage_v) / sigma_v, [(p[0] - soc0) / prior_std]])
+
+    try:
+        with np.errstate(all="ignore"):
+            sol = least_squares(
+                resid, np.array([soc0, 1.0, 1.0]),
+                bounds=([0.0, 0.2, 0.2], [1.2, 3.0, 5.0]), x_scale=[0.05, 0.1, 0.1],
+            )  # fmt: skip
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    r = sol.fun[:-1]
+    if not np.all(np.isfinite(r)):
+        return None
+    j = sol.jac
+    try:
+        cov = np.linalg.inv(j.T @ j)
+    except np.linalg.LinAlgError:
+        return None
+    chi2 = float(np.sum(r**2)) / max(n - 3, 1)
+    rho = float(np.corrcoef(r[:-1], r[1:])[0, 1]) if n > 3 else 0.0
+    rho = min(max(rho, 0.0), 0.999) if math.isfinite(rho) else 0.999
+    inflate = max(chi2, 1.0) * (1.0 + rho) / (1.0 - rho)
+    cov = cov * inflate
+    s0, kq, kr = (float(v) for v in sol.x)
+    return CircuitFit(
+        capacity_factor=kq,
+        capacity_factor_std=math.sqrt(max(cov[1, 1], 0.0)),
+        resistance_factor=kr,
+        resistance_factor_std=math.sqrt(max(cov[2, 2], 0.0)),
+        soc0=s0,
+        rmse_v=float(np.sqrt(np.mean((r * sigma_v) ** 2))),
     )
 
 
