@@ -1,4 +1,5 @@
-// The dashboard's entry point: a hash router (#/fleet, #/vehicle/ID, #/preflight, #/profiles)
+// The dashboard's entry point: a hash router (#/fleet, #/vehicle/ID, #/preflight, #/profiles,
+// #/packs, #/pack/ID)
 // so the static files need no server-side routes. Each view exports
 // `mount(el, params) -> unmount()`; the router calls unmount before the next mount, which is
 // where views close their WebSockets and timers.
@@ -9,12 +10,15 @@ import * as fleet from "./views/fleet.js";
 import * as vehicle from "./views/vehicle.js";
 import * as preflight from "./views/preflight.js";
 import * as profiles from "./views/profiles.js";
+import * as packs from "./views/packs.js";
 
 const routes = [
   [/^#?\/?(fleet)?$/, fleet, "fleet"],
   [/^#\/vehicle\/([^/]+)$/, vehicle, "fleet"],
   [/^#\/preflight$/, preflight, "preflight"],
   [/^#\/profiles$/, profiles, "profiles"],
+  [/^#\/packs$/, packs, "packs"],
+  [/^#\/pack\/([^/]+)$/, packs, "packs"],
 ];
 
 let unmount = null;

@@ -3,7 +3,8 @@
 // of no return on the map, and energy and SoC at every waypoint (table and charts).
 //
 // API: GET /api/vehicles, GET /api/missions, POST /api/missions (multipart `file`),
-// POST /api/missions/{id}/evaluations {"vehicle_id", "soc0" | "rested_voltage_v", "extra_hover_s", "wind_mps", "payload_kg"}.
+// POST /api/missions/{id}/evaluations {"vehicle_id", "soc0" | "rested_voltage_v", "extra_hover_s", "wind_mps", "payload_kg",
+// "pack_id"}; GET /api/packs.
 
 import * as api from "../api.js";
 import { showError } from "../errors.js";
@@ -11,6 +12,7 @@ import { DASH, esc, isNum, kJ, kJBand, metres, mmss, mmssBand, pct, watts } from
 import { MissionMap, legendHtml } from "../map.js";
 import { TimeChart, kJFormat, pctFormat, socRange } from "../charts.js";
 import { classify, THRESHOLDS_TEXT } from "../verdict.js";
+import { healthBadge } from "./packs.js";
 
 export async function mount(el) {
   el.innerHTML = `
@@ -34,6 +36,8 @@ export async function mount(el) {
           <input type="number" id="pf-wind" min="0" max="60" step="0.1" style="width:6em"><span class="unit">m/s</span></div>
         <div class="field"><label for="pf-payload" title="an input of a power model trained with the vehicle's mass; flagged outside the payloads it was trained on">Payload (optional)</label>
           <input type="number" id="pf-payload" min="0" max="1000" step="0.01" style="width:6em"><span class="unit">kg</span></div>
+        <div class="field"><label for="pf-pack" title="the physical pack fitted: the check uses its estimated capacity and resistance (Packs page)">Pack (optional)</label>
+          <select id="pf-pack"><option value="">nominal profile</option></select></div>
         <button class="primary" type="submit" id="pf-submit">Evaluate</button>
       </div>
     </form>
@@ -60,6 +64,12 @@ export async function mount(el) {
       .map((m) => `<option value="${esc(m.id)}">#${esc(m.id)} ${esc(m.name ?? m.filename ?? "")}</option>`).join("");
   } catch (err) {
     showError(err, "loading vehicles");
+  }
+  try {
+    $("#pf-pack").innerHTML += api.items(await api.get("/api/packs?limit=200"))
+      .map((p) => `<option value="${esc(p.id)}">${esc(p.name)}${p.pack_health?.flag ? " (pack health!)" : ""}</option>`).join("");
+  } catch (err) {
+    showError(err, "loading packs");
   }
 
   async function history() {
@@ -104,6 +114,7 @@ export async function mount(el) {
         hoverS: parseFloat($("#pf-hover").value),
         wind: $("#pf-wind").value,
         payload: $("#pf-payload").value,
+        packId: $("#pf-pack").value,
       });
       renderReport($("#pf-result"), report);
       history();
@@ -118,7 +129,7 @@ export async function mount(el) {
   return () => {};
 }
 
-async function evaluate({ file, missionId, vehicleId, mode, socPct, voltage, hoverS, wind, payload }) {
+async function evaluate({ file, missionId, vehicleId, mode, socPct, voltage, hoverS, wind, payload, packId }) {
   if (!vehicleId) throw new Error("pick a vehicle (none is defined: add one on the Profiles page)");
   let id = missionId;
   if (file) {
@@ -137,6 +148,7 @@ async function evaluate({ file, missionId, vehicleId, mode, socPct, voltage, hov
   // which is sent whatever its range; the server refuses one outside 0-60 m/s
   if (wind !== "") body.wind_mps = Number(wind);
   if (payload !== undefined && payload !== "") body.payload_kg = Number(payload);
+  if (packId) body.pack_id = Number(packId);
   return api.post(`/api/missions/${encodeURIComponent(id)}/evaluations`, { json: body });
 }
 
@@ -176,6 +188,7 @@ export function renderReport(out, r) {
       ${fig("Extra hover time", r.feasible ? mmss(r.extra_hover_time_s) : DASH, r.feasible ? `on the battery circuit ${mmss(r.extra_hover_time_direct_s)}` : "the mission does not fit")}
       ${fig("Point of no return", esc(pnrText), "")}
       ${r.payload_kg == null ? "" : fig("Payload", `${Number(r.payload_kg).toFixed(2)} kg`, Array.isArray(r.training_payloads_kg) ? `trained on ${r.training_payloads_kg.map((x) => Number(x).toFixed(2)).join(", ")} kg` : "the power model takes no payload", "pf-payload-fig")}
+      ${r.pack ? fig("Pack", `${esc(r.pack.name)} ${healthBadge(r.pack_health)}`, `capacity ${isNum(r.pack.estimate.capacity_ah) ? `${r.pack.estimate.capacity_ah.toFixed(2)} ± ${r.pack.estimate.capacity_std_ah.toFixed(2)} Ah` : "nominal (not yet estimated)"}, resistance ${isNum(r.pack.estimate.resistance_ratio) ? `×${r.pack.estimate.resistance_ratio.toFixed(2)}` : "nominal"} the model's`, "pf-pack-fig") : ""}
       ${r.wind_mps == null ? "" : fig("Forecast wind", `${Number(r.wind_mps).toFixed(1)} m/s`, Array.isArray(r.training_wind_mps) ? `trained in ${r.training_wind_mps.map((x) => Number(x).toFixed(1)).join("–")} m/s` : "training winds unknown", "pf-wind-fig")}
     </div>
     ${Array.isArray(r.warnings) && r.warnings.length ? `<div class="card" style="margin-bottom:0.7rem"><b>Warnings</b><ul>${r.warnings.map((w) => `<li>${esc(w)}</li>`).join("")}</ul></div>` : ""}

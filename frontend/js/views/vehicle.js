@@ -5,6 +5,7 @@
 
 import * as api from "../api.js";
 import { showError } from "../errors.js";
+import { healthBadge } from "./packs.js";
 import { DASH, ago, esc, isNum, kJ, kJBand, mmss, mmssBand, pct, watts } from "../format.js";
 import { MissionMap, legendHtml } from "../map.js";
 import { TimeChart, pctFormat, socRange, wattFormat } from "../charts.js";
@@ -27,6 +28,8 @@ export async function mount(el, [rawId]) {
       <form class="form-row" id="vh-connect">
         <div class="field"><label for="vh-url">MAVLink URL</label>
           <input id="vh-url" size="28" placeholder="udpin://127.0.0.1:14550" value="${esc(vehicle.mavlink_url ?? "")}"></div>
+        <div class="field"><label for="vh-pack" title="the physical pack fitted for this flight (Packs page)">Pack</label>
+          <select id="vh-pack"><option value="">nominal profile</option></select></div>
         <button type="submit" class="primary">Connect</button>
         <button type="button" id="vh-disconnect">Disconnect</button>
       </form>
@@ -234,15 +237,24 @@ export async function mount(el, [rawId]) {
       f("Mission ahead", mmss(e.time_ahead_s), `item ${isNum(e.mission_seq) && e.mission_seq >= 0 ? e.mission_seq : DASH}${isNum(e.mission_items) ? ` of ${e.mission_items}` : ""}`),
       f("Power", watts(e.power_w), `predicted ${watts(e.power_now_w)} · e~_p ${watts(e.e_p_smoothed_w, 1)}`),
       f("Battery", isNum(e.voltage_v) ? `${e.voltage_v.toFixed(2)} V` : DASH, isNum(e.current_a) ? `${e.current_a.toFixed(1)} A` : ""),
+      ...(e.pack ? [f("Pack", `<a href="#/pack/${esc(e.pack.id)}">${esc(e.pack.name)}</a>`, healthBadge(e.pack.pack_health), "pack")] : []),
       f("Flight time", mmss(e.time_s), e.degraded ? `degraded: ${esc(e.degraded)}` : esc(PHASE_TEXT[e.phase] ?? (e.in_air ? "in the air" : "on the ground")), "phase"),
     ].join("");
   }
 
+  api.get("/api/packs?limit=200").then((rows) => {
+    $("#vh-pack").innerHTML += api.items(rows)
+      .map((p) => `<option value="${esc(p.id)}">${esc(p.name)}${p.pack_health?.flag ? " (pack health!)" : ""}</option>`).join("");
+  }).catch((err) => showError(err, "loading packs"));
+
   $("#vh-connect").addEventListener("submit", async (ev) => {
     ev.preventDefault();
     const url = $("#vh-url").value.trim();
+    const pack = $("#vh-pack").value;
     try {
-      await api.post(`/api/vehicles/${encodeURIComponent(id)}/connect`, { json: url ? { url } : {} });
+      const body = url ? { url } : {};
+      if (pack) body.pack = Number(pack);
+      await api.post(`/api/vehicles/${encodeURIComponent(id)}/connect`, { json: body });
     } catch (err) {
       showError(err, `connecting ${vehicle.name}`);
     }
