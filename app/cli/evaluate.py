@@ -73,6 +73,14 @@ def register(subparsers: Any) -> None:
         help="payload carried, kg: an input of a power model trained with --mass-kg "
         "(flagged, with a wider band, outside the payloads it was trained on)",
     )
+    p.add_argument(
+        "--pack",
+        default=None,
+        metavar="NAME_OR_ID",
+        help="a physical pack stored in the database (DATABASE_URL; the dashboard's Packs "
+        "page): the check uses its capacity and resistance estimated from its recorded flights, "
+        "with their doubt in the band, instead of the profile's battery",
+    )
     add_json_flags(p, "print one JSON object instead of tables")
     p.add_argument(
         "--plot",
@@ -91,22 +99,75 @@ def run(args: argparse.Namespace) -> int:
         check_png_path(args.plot)
     vehicle = load_vehicle_arg(args.vehicle)
     mission = load_mission_arg(args.mission_file)
-    report = evaluate(
-        mission,
-        vehicle,
-        soc0=args.soc0,
-        rested_voltage_v=args.rested_voltage,
-        extra_hover_s=args.extra_hover_s,
-        wind_mps=args.wind_mps,
-        payload_kg=args.payload_kg,
-    )
+    kwargs: dict[str, Any] = {
+        "soc0": args.soc0, "rested_voltage_v": args.rested_voltage,
+        "extra_hover_s": args.extra_hover_s, "wind_mps": args.wind_mps,
+        "payload_kg": args.payload_kg,
+    }  # fmt: skip
+    if args.pack is None:
+        report = evaluate(mission, vehicle, **kwargs)
+    else:
+        report = _evaluate_on_pack(mission, vehicle, args.pack, kwargs)
     if args.plot:
         plot_evaluation(report.evaluation, args.plot, vehicle_name=vehicle.name)
     if args.json:
         emit_json(report.to_json(), indent=args.indent)
     else:
         emit(format_report(report.evaluation, vehicle_name=vehicle.name))
+        if report.pack is not None:
+            emit(format_pack(report.pack))
     return 0 if report.feasible else 1
+
+
+def format_pack(pack: dict[str, Any]) -> str:
+    """The pack line of the table: its estimate (units) and its health."""
+    e, h = pack["estimate"], pack["pack_health"]
+
+    def pm(v: float | None, s: float | None, scale: float, unit: str) -> str:
+        if v is None:
+            return "nominal (no flight has estimated it)"
+        return f"{v * scale:.2f} +/- {(s or 0.0) * scale:.2f} {unit}"
+
+    health = "BELOW THRESHOLD: " + "; ".join(h["reasons"]) if h["flag"] else "OK"
+    return (
+        f"Pack {pack['name']!r} ({e['n_flights']} flights): capacity "
+        f"{pm(e['capacity_ah'], e['capacity_std_ah'], 1.0, 'Ah')}, resistance "
+        f"{pm(e['resistance_ohm'], e['resistance_std_ohm'], 1000.0, 'mOhm')}; pack health {health}"
+    )
+
+
+def _evaluate_on_pack(mission: Any, vehicle: Any, ref: str, kwargs: dict[str, Any]) -> Any:
+    """``evaluate --pack``: the pack from the database, as ``pack`` of the API's evaluation."""
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from app.api.settings import Settings
+    from app.cli import UserError
+    from app.db import packs as packs_db
+    from app.db.engine import make_engine, make_session_factory
+    from app.services.packs import check_pack_fits, evaluate_on_pack, thresholds_from
+
+    try:
+        settings = Settings()
+        url = settings.resolved_database_url()
+    except ValueError as exc:
+        raise UserError(f"bad setting in the environment: {exc}") from None
+    th = thresholds_from(settings.pack_min_capacity_fraction, settings.pack_max_resistance_ratio)
+    engine = make_engine(url, pool=False)
+    try:
+        with make_session_factory(engine)() as session:
+            row = packs_db.find_pack(session, ref, location=("--pack",))
+            battery = packs_db.pack_battery(row)
+            check_pack_fits(battery, vehicle.battery.cells_series, field="--pack")
+            state = packs_db.pack_state(session, row, th)
+            pack_id, name = row.id, row.name
+    except SQLAlchemyError as exc:
+        shown = url.split("@")[-1] if "@" in url else url  # never print a password
+        raise UserError(f"{shown}: cannot read the pack: {type(exc).__name__}") from None
+    finally:
+        engine.dispose()
+    return evaluate_on_pack(
+        mission, vehicle, state, pack_battery=battery, pack_id=pack_id, pack_name=name, **kwargs
+    )
 
 
 def format_report(r: MissionEvaluation, *, vehicle_name: str = "", max_rows: int = 60) -> str:

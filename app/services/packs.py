@@ -162,7 +162,7 @@ def check_pack_fits(pack_battery: BatteryModel, vehicle_cells: int, *, field: st
         raise InvalidInput(
             f"the pack is {pack_battery.cells_series}S but the vehicle's battery is "
             f"{vehicle_cells}S: it does not fit this vehicle",
-            location=("body", field),
+            location=(field,) if field.startswith("--") else ("body", field),
         )
 
 

@@ -163,3 +163,17 @@ def test_an_unknown_pack_is_refused_and_nothing_is_stored(
     assert r.status_code == 422, r.text
     assert "pack" in r.text
     assert row_counts(db_session) == before
+
+
+@pytest.mark.parametrize("pack", ["no such pack", 999_999])
+def test_a_connect_naming_an_unknown_pack_is_refused_before_anything_starts(
+    client: TestClient, db_session: Session, builtin_vehicle_id: int, pack: Any
+) -> None:
+    before = row_counts(db_session)
+    r = client.post(
+        f"/api/vehicles/{builtin_vehicle_id}/connect",
+        json={"url": "udpin://127.0.0.1:14999", "pack": pack},
+    )
+    assert r.status_code == 422, r.text
+    assert r.json()["location"][-1] == "pack"
+    assert row_counts(db_session) == before  # no flight recorded
