@@ -14,9 +14,9 @@ gives an optimistic E_T (Eq. (38)) and a too-high V_b on the circuit (Eqs. (20)-
   measured on the simulator: ``tests/live/test_pack_ageing.py``). The capacity is fitted
   on the whole flight on the circuit (:func:`fit_circuit`), not read through the filter:
   the in-flight line of :mod:`app.core.battery.health` counts with the profile's capacity
-  and took the resistance's growth for capacity (on 2-minute flights of a pack ageing 1 %
-  and 2 % per flight it read 1.07 rising to 1.9 of the nominal while the truth fell to
-  0.83; the circuit fit reads 1.06 falling to 0.86).
+  and took the resistance's growth for capacity (on 108 s flights of a pack ageing 1 % and
+  2 % per flight it read 1.25 rising to 1.92 of the nominal while the truth fell to 0.83; the
+  circuit fit read 1.30 falling to 1.06 on them, and 1.06 falling to 0.85 on 3-minute ones).
 * :func:`combine_flights` gives the pack's current estimate: a weighted least-squares line
   over the cycles (the ageing is close to linear over tens of cycles), evaluated at the last
   cycle, with its doubt from the fit and the systematic part (which averaging does not
