@@ -29,6 +29,7 @@ from app.db.repositories import Listing, _get, _listing, battery_from_row, get_b
 from app.services.errors import Conflict, InvalidInput, NotFound
 from app.services.packs import PackFields, check_pack, estimate_json
 
+MAX_PACK_ID = 2**31 - 1
 MAX_HISTORY = 1000
 """Flights a pack's history shows (the newest); the estimate uses the same ones."""
 
@@ -60,13 +61,14 @@ def get_pack(session: Session, *, pack_id: int) -> PackRow:
 
 def find_pack(session: Session, ref: int | str, *, location: Sequence[str]) -> PackRow:
     """A pack by id or by name (as a request names it); unknown: 422 at ``location``."""
-    row: PackRow | None
+    row: PackRow | None = None
     if isinstance(ref, int) and not isinstance(ref, bool):
-        row = session.get(PackRow, ref)
+        if 1 <= ref <= MAX_PACK_ID:  # beyond: no such row (and no integer overflow on PG)
+            row = session.get(PackRow, ref)
     else:
         text = str(ref).strip()
         row = session.scalar(select(PackRow).where(PackRow.name == text))
-        if row is None and text.isdigit():
+        if row is None and text.isdigit() and 1 <= int(text) <= MAX_PACK_ID:
             row = session.get(PackRow, int(text))
     if row is None:
         raise InvalidInput(f"refers to no pack {ref!r} (give its id or name)", location=location)

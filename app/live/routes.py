@@ -50,11 +50,13 @@ class ConnectBody(BaseModel):
         description="MAVLink URL overriding the vehicle's stored one, e.g. udpin://127.0.0.1:14550",
         max_length=200,
     )
-    pack: int | str | None = Field(
-        default=None,
-        description="the physical pack fitted for the flight, by id or name (GET /api/packs): "
-        "the live estimate uses its estimated capacity and resistance, and the flight, once "
-        "ended, re-estimates them",
+    pack: Annotated[int, Field(ge=1, le=MAX_ID)] | Annotated[str, Field(max_length=200)] | None = (
+        Field(
+            default=None,
+            description="the physical pack fitted for the flight, by id or name (GET /api/packs): "
+            "the live estimate uses its estimated capacity and resistance, and the flight, once "
+            "ended, re-estimates them",
+        )
     )
 
 
