@@ -42,7 +42,7 @@ from app.core.battery.ocv import MonotoneOcv
 
 SYSTEMATIC_CAPACITY_REL = 0.08
 """The capacity's systematic doubt (relative, 1 sigma): the 1-RC read of a 2-RC pack (the
-simulator's fitted pack reads 4-6 % high on 3-minute flights, :data:`MIN_CHARGE_FRACTION`)."""
+simulator's fitted pack reads 3-6 % high on 3-minute flights, :data:`MIN_CHARGE_FRACTION`)."""
 SYSTEMATIC_RESISTANCE_REL = 0.07
 """The step resistance's systematic doubt (relative, 1 sigma): the simulator's fitted pack
 reads 5-7 % below its true resistance (the steps see R_0 and part of the fast RC pair)."""
@@ -50,7 +50,7 @@ MIN_CHARGE_FRACTION = 0.2
 """A flight gives a capacity only if it drew this share of Q_B: on shorter ones the charge
 against the OCV path is too short a line (measured on the simulator's fitted 3S pack: a
 108 s flight that drew 13 % read the capacity 28 % high, 182 s flights that drew ~23 % read
-it 4-6 % high, 252 s flights within 1 %; ``tests/live/test_pack_ageing.py``)."""
+it 3-6 % high, 252 s flights within 1 %; ``tests/live/test_pack_ageing.py``)."""
 BAND_K = 1.96
 """The pack's estimate moves the t_m band by +/- 1.96 sigma (as every other source)."""
 MIN_CAPACITY_FRACTION = 0.8
