@@ -25,6 +25,7 @@ from app.api.routes import (
     health,
     jobs,
     missions,
+    packs,
     power_models,
     vehicles,
 )
@@ -36,6 +37,7 @@ PUBLIC_ROUTERS: list[APIRouter] = [health.router]
 
 API_ROUTERS: list[APIRouter] = [
     batteries.router,
+    packs.router,
     power_models.router,
     vehicles.router,
     missions.router,

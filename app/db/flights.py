@@ -56,6 +56,7 @@ def flight_summary(row: FlightRow) -> dict[str, Any]:
         "sample_period_s": row.sample_period_s,
         "n_samples": row.n_samples,
         "n_estimates": row.n_estimates,
+        "pack_id": row.pack_id,
     }
 
 

@@ -589,6 +589,7 @@ EVALUATION_SUMMARY_KEYS = (
     "flight_time_margin_band_s", "mission_time_s", "point_of_no_return_index", "mission",
     "vehicle", "soc0", "soc0_source", "soc_final", "soc_min", "mean_power_w",
     "flight_time_margin_eq39_s", "extra_hover_time_s", "warnings", "wind_mps", "payload_kg",
+    "pack",
 )  # fmt: skip
 """Report keys an evaluation's summary keeps: the verdict and its figures, what a history
 table shows; the legs, segments and waypoints stay in the report."""

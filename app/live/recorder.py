@@ -69,13 +69,14 @@ class FlightStore:
         source: str,
         owner: str | None = None,
         evaluation_id: int | None = None,
+        pack_id: int | None = None,
     ) -> int:
         with session_scope(self.sessions) as s:
             row = FlightRow(
                 vehicle_id=vehicle_id, vehicle_name=vehicle_name, source=source[:500],
                 evaluation_id=evaluation_id,
                 state="recording", n_samples=0, n_estimates=0, owner=owner,
-                updated_at=datetime.now(UTC),
+                updated_at=datetime.now(UTC), pack_id=pack_id,
             )  # fmt: skip
             s.add(row)
             s.flush()

@@ -27,13 +27,16 @@ from starlette.concurrency import run_in_threadpool
 from app.api.auth import may_read, origin_allowed
 from app.api.deps import MAX_ID, PageDep, PathId, SessionDep
 from app.api.errors import NOT_FOUND
+from app.api.routes.packs import thresholds as pack_thresholds
 from app.core.serial import json_safe
 from app.db import repositories as repo
 from app.db.models import FlightRow
 from app.live.hub import Hub
 from app.live.manager import LiveManager
+from app.live.packs import pack_for_flight
 from app.live.recorder import flight_detail, list_flights
 from app.services.errors import InvalidInput, NotFound, Unavailable
+from app.vehicles.estimate import LivePack
 from app.vehicles.session import (
     LinkCapacityError,
     VehicleLinkError,
@@ -59,6 +62,14 @@ class ConnectBody(BaseModel):
         description="the pre-flight evaluation (of this vehicle) the flight flies; without it "
         "the flight report matches the vehicle's latest evaluation of the downloaded mission",
     )
+    pack: Annotated[int, Field(ge=1, le=MAX_ID)] | Annotated[str, Field(max_length=200)] | None = (
+        Field(
+            default=None,
+            description="the physical pack fitted for the flight, by id or name (GET /api/packs): "
+            "the live estimate uses its estimated capacity and resistance, and the flight, once "
+            "ended, re-estimates them",
+        )
+    )
 
 
 def _manager(request: Request) -> LiveManager:
@@ -80,6 +91,7 @@ def _status(manager: LiveManager, vid: str) -> dict[str, Any]:
         "link": s.link,
         "samples": s.estimator.n_samples,
         "mission_items": s.estimator.mission_items,
+        "pack": None if s.pack is None else s.pack.summary,
     }
 
 
@@ -101,8 +113,9 @@ async def connect_vehicle(
     manager = _manager(request)
 
     evaluation_id = None if body is None else body.evaluation_id
+    pack_ref = None if body is None else body.pack
 
-    def load() -> tuple[Any, str | None]:
+    def load() -> tuple[Any, str | None, LivePack | None]:
         with request.app.state.sessions() as session:
             row = repo.get_vehicle(session, vehicle_id=vehicle_id)
             if evaluation_id is not None:
@@ -116,9 +129,14 @@ async def connect_vehicle(
                         f"not vehicle {vehicle_id}",
                         location=["body", "evaluation_id"],
                     )
-            return repo.vehicle_profile(row), row.mavlink_url
+            profile = repo.vehicle_profile(row)
+            if pack_ref is None or pack_ref == "":
+                return profile, row.mavlink_url, None
+            th = pack_thresholds(request.app.state.settings)
+            profile, pack = pack_for_flight(session, pack_ref, profile, th)
+            return profile, row.mavlink_url, pack
 
-    profile, stored_url = await run_in_threadpool(load)
+    profile, stored_url, pack = await run_in_threadpool(load)
     url = body.url if body is not None and body.url else stored_url
     if not url:
         raise InvalidInput(
@@ -139,8 +157,9 @@ async def connect_vehicle(
         url = f"{base}?sysid={sysid}"
     try:
         await manager.connect(
-            vehicle_id, profile, url, db_vehicle_id=vehicle_id, evaluation_id=evaluation_id
-        )
+            vehicle_id, profile, url, db_vehicle_id=vehicle_id, evaluation_id=evaluation_id,
+            pack=pack,
+        )  # fmt: skip
     except LinkCapacityError as exc:
         raise Unavailable(str(exc)) from None
     except VehicleLinkError as exc:

@@ -1,5 +1,5 @@
 // The dashboard's entry point: a hash router (#/fleet, #/vehicle/ID, #/flight/ID, #/preflight,
-// #/profiles)
+// #/profiles, #/packs, #/pack/ID)
 // so the static files need no server-side routes. Each view exports
 // `mount(el, params) -> unmount()`; the router calls unmount before the next mount, which is
 // where views close their WebSockets and timers.
@@ -11,6 +11,7 @@ import * as vehicle from "./views/vehicle.js";
 import * as preflight from "./views/preflight.js";
 import * as profiles from "./views/profiles.js";
 import * as flight from "./views/flight.js";
+import * as packs from "./views/packs.js";
 
 const routes = [
   [/^#?\/?(fleet)?$/, fleet, "fleet"],
@@ -18,6 +19,8 @@ const routes = [
   [/^#\/flight\/([^/]+)$/, flight, "fleet"],
   [/^#\/preflight$/, preflight, "preflight"],
   [/^#\/profiles$/, profiles, "profiles"],
+  [/^#\/packs$/, packs, "packs"],
+  [/^#\/pack\/([^/]+)$/, packs, "packs"],
 ];
 
 let unmount = null;

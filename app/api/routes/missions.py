@@ -10,12 +10,15 @@ from starlette.concurrency import run_in_threadpool
 from app.api.deps import ComputeDep, ListDep, PathId, SessionDep, SettingsDep, paged
 from app.api.errors import CONFLICT, NOT_FOUND
 from app.api.routes.evaluations import ViewDep, evaluation_item, evaluation_out
+from app.api.routes.packs import thresholds as pack_thresholds
 from app.api.schemas import EvaluationCreate, EvaluationOut, MissionDetail, MissionOut
 from app.api.uploads import read_upload
 from app.core.vehicle import VehicleProfile
+from app.db import packs as packs_db
 from app.db import repositories as repo
 from app.services.evaluation import evaluate_file
 from app.services.missions import parse_for_storage
+from app.services.packs import check_pack_fits, evaluate_file_on_pack
 from app.services.plan_from_log import plan_from_log
 
 router = APIRouter(prefix="/api/missions", tags=["missions"])
@@ -139,29 +142,51 @@ def delete_mission(mission_id: PathId, session: SessionDep) -> Response:
     summary="Go/no-go: is there enough battery for this mission on this vehicle?",
 )
 async def create_evaluation(
-    mission_id: PathId, body: EvaluationCreate, session: SessionDep, compute: ComputeDep
+    mission_id: PathId,
+    body: EvaluationCreate,
+    session: SessionDep,
+    settings: SettingsDep,
+    compute: ComputeDep,
 ) -> EvaluationOut:
-    def read() -> tuple[bytes, str, int, int, dict[str, Any], VehicleProfile]:
+    pack_ref = body.pack_id if body.pack_id is not None else body.pack
+
+    def read() -> tuple[bytes, str, int, int, dict[str, Any], VehicleProfile, dict[str, Any]]:
         mission_row = repo.get_mission(session, mission_id=mission_id)
         vehicle_row = repo.referenced(
             lambda: repo.get_vehicle(session, vehicle_id=body.vehicle_id), field="vehicle_id"
         )
+        pack: dict[str, Any] = {}
+        if pack_ref is not None:
+            field = "pack_id" if body.pack_id is not None else "pack"
+            pack_row = packs_db.find_pack(session, pack_ref, location=("body", field))
+            pack_battery = packs_db.pack_battery(pack_row)
+            check_pack_fits(pack_battery, vehicle_row.battery.cells_series, field=field)
+            pack = {
+                "state": packs_db.pack_state(session, pack_row, pack_thresholds(settings)),
+                "pack_battery": pack_battery, "pack_id": pack_row.id, "pack_name": pack_row.name,
+            }  # fmt: skip
         out = (
             mission_row.content, mission_row.filename, mission_row.id, vehicle_row.id,
-            repo.vehicle_document(vehicle_row), repo.vehicle_profile(vehicle_row),
+            repo.vehicle_document(vehicle_row), repo.vehicle_profile(vehicle_row), pack,
         )  # fmt: skip
         # end the read transaction before the computation: on SQLite it holds the lock
         session.commit()
         return out
 
-    content, filename, mission_key, vehicle_key, document, vehicle = await run_in_threadpool(read)
-    # the stored file is parsed again exactly as the CLI parses a file, and evaluated, in a
-    # worker process (app.api.compute)
-    report = await compute.run(
-        evaluate_file, content, vehicle, filename=filename, soc0=body.soc0,
-        rested_voltage_v=body.rested_voltage_v, extra_hover_s=body.extra_hover_s,
-        wind_mps=body.wind_mps, payload_kg=body.payload_kg,
-    )  # fmt: skip
+    content, filename, mission_key, vehicle_key, document, vehicle, pack = await run_in_threadpool(
+        read
+    )
+    # the stored file is parsed again exactly as the CLI parses a file, and evaluated (on
+    # the pack's estimate when one is named), in a worker process (app.api.compute)
+    kwargs: dict[str, Any] = {
+        "filename": filename, "soc0": body.soc0, "rested_voltage_v": body.rested_voltage_v,
+        "extra_hover_s": body.extra_hover_s, "wind_mps": body.wind_mps,
+        "payload_kg": body.payload_kg,
+    }  # fmt: skip
+    if pack:
+        report = await compute.run(evaluate_file_on_pack, content, vehicle, **pack, **kwargs)
+    else:
+        report = await compute.run(evaluate_file, content, vehicle, **kwargs)
 
     def store() -> EvaluationOut:
         row = repo.create_evaluation(
@@ -169,6 +194,7 @@ async def create_evaluation(
             soc0=float(report["soc0"]), rested_voltage_v=body.rested_voltage_v,
             extra_hover_s=body.extra_hover_s, report=report, vehicle_document=document,
         )  # fmt: skip
+        row.pack_id = pack["pack_id"] if pack else None
         session.commit()
         return evaluation_out(row)
 
