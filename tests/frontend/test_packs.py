@@ -36,6 +36,9 @@ def _record_flights(server: Any, pack_id: int, r_i_ohm: float, n: int) -> None:
 def test_the_pack_page_adds_lists_and_plots_a_pack(page: Any, server: Any) -> None:
     page.goto("/#/packs")
     page.wait_for_selector("#pk-battery option", state="attached")
+    # the built-in vehicle's battery (other tests on this server may have added others)
+    builtin = server.api.get(f"/api/vehicles/{server.vehicle_id()}").json()
+    page.select_option("#pk-battery", value=str(builtin["battery_id"]))
     page.fill("#pk-name", "browser pack 1")
     page.fill("#pk-serial", "SN-B1")
     page.select_option("#pk-chem", "LiPo")
