@@ -9,7 +9,13 @@ out (said in the output).
 
 Run::
 
-    python bench/bench_real_m100.py [--quick] [--jobs 2] [--no-mass] [--json out.json]
+    python bench/bench_real_m100.py [--quick] [--jobs 2] [--no-mass] [--no-flight-fit]
+        [--json out.json]
+
+The flight model (issue 21, "flight time from any log"): each fold fits one with ``fit-flight``
+on its training flights' tracks (no mission progress in these logs: the route read from each
+track, at its programmed speed) and predicts with it; the default navigation limits are
+printed beside (``--no-flight-fit``: without it, as before).
 
 Folds (each trains FlightMargin and the baselines on its training flights only):
 
@@ -126,8 +132,10 @@ def _suffix_metric(t: np.ndarray, p_meas: np.ndarray, p_pred: np.ndarray) -> flo
 
 def run_fold(job: dict[str, Any]) -> dict[str, Any]:
     """Train on ``job["train"]``, predict ``job["test"]`` (flight lists)."""
+    from app.core.mission.flight_model import fit_flight_model
     from app.core.mission.legs import plan_legs
     from app.core.mission.profile import velocity_profile
+    from app.core.mission.track_fit import flight_log_from_track
     from app.core.power_training import TrainingSettings
     from app.logs import load_flight_log
     from app.logs.training import power_samples
@@ -173,8 +181,22 @@ def run_fold(job: dict[str, Any]) -> dict[str, Any]:
         return float(np.mean(near)) * float(_factor(f.payload_kg, mass_kg))
 
     base = builtin_vehicle(builtin_names()[0])
+    # the flight model from the training flights' tracks (fit-flight on logs without
+    # mission progress), at their programmed speeds
+    flight_model = None
+    fit_s = 0.0
+    if job.get("fit_flight", True):
+        started = time.perf_counter()
+        flight_model = fit_flight_model(
+            [flight_log_from_track(load_flight_log(f.path), base.navigation,
+                                   speed_mps=f.speed_mps) for f in train],
+            base.navigation,
+        )  # fmt: skip
+        fit_s = time.perf_counter() - started
     vehicle = compose_vehicle(base=base, power_model=model, cells_series=6, capacity_ah=4.5,
-                              mass_kg=mass_kg, name="m100").vehicle  # fmt: skip
+                              mass_kg=mass_kg, name="m100",
+                              flight_model=flight_model).vehicle  # fmt: skip
+    default_vehicle = dataclasses.replace(vehicle, flight_model=None)
     rows = []
     for f in test:
         rec = load_flight_log(f.path, payload_kg=f.payload_kg)
@@ -192,6 +214,8 @@ def run_fold(job: dict[str, Any]) -> dict[str, Any]:
         e_hat = ev.evaluation.energy_required_j
         band = ev.evaluation.energy_required_band_j
         t_hat = ev.evaluation.mission_time_s
+        ev0 = evaluate(plan.mission, default_vehicle, soc0=1.0,
+                       payload_kg=f.payload_kg if mass_kg is not None else None)  # fmt: skip
         nav = vehicle.navigation
         prof = velocity_profile(plan_legs(plan.mission, nav), nav, vehicle.flight_model)
         fac = float(_factor(f.payload_kg, mass_kg))
@@ -211,6 +235,9 @@ def run_fold(job: dict[str, Any]) -> dict[str, Any]:
             "pre": {"fm": e_hat, "constant": const_w * fac * t_hat,
                     "mean_speed_payload": mean_power(f) * t_hat, "linear": lin_plan},
             "band_j": list(band), "plan_time_s": t_hat,
+            "default_flight_model": {"energy_j": ev0.evaluation.energy_required_j,
+                                     "band_j": list(ev0.evaluation.energy_required_band_j),
+                                     "plan_time_s": ev0.evaluation.mission_time_s},
             "inflight": {"fm": float(r.timeline.energy_predicted_j[0]),
                        "constant": const_w * fac * true_t,
                        "mean_speed_payload": mean_power(f) * true_t,
@@ -225,7 +252,9 @@ def run_fold(job: dict[str, Any]) -> dict[str, Any]:
             "e_p_median_w": float(np.median(e_p)),
         })  # fmt: skip
     return {
-        "fold": job["name"], "kind": job["kind"], "train_s": train_s,
+        "fold": job["name"], "kind": job["kind"], "train_s": train_s, "flight_fit_s": fit_s,
+        "flight_model": None if flight_model is None else {
+            k: v for k, v in flight_model.to_dict().items() if k not in ("residuals", "source")},
         "n_train_samples": report.n_samples, "model": model.training.get("baselines", {})
         .get("model", "fuzzy"),
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
@@ -270,10 +299,26 @@ def summarise(results: list[dict[str, Any]], kind: str) -> list[str]:
     out.append(f"  FlightMargin: truth inside the E_R band in {inside.mean():.0%} "
                f"({inside.sum()}/{inside.size}); optimistic misses (truth above the band) "
                f"{optimistic.sum()}, pessimistic {(~inside & ~optimistic).sum()}")  # fmt: skip
+    fitted = any(res.get("flight_model") for res in results if res["kind"] == kind)
     t_err = np.array([100 * (r["plan_time_s"] - r["true_time_s"]) / r["true_time_s"]
                       for r in rows])  # fmt: skip
-    out.append(f"  mission time (plan vs take-off to touchdown): {_pct(t_err)} %, signed "
-               f"median {np.median(t_err):+.1f} %")  # fmt: skip
+    out.append(f"  mission time (plan vs take-off to touchdown), "
+               f"{'flight model fitted on the training tracks' if fitted else 'default'}: "
+               f"{_pct(t_err)} %, signed median {np.median(t_err):+.1f} %")  # fmt: skip
+    if fitted:
+        d = [r["default_flight_model"] for r in rows]
+        t0 = np.array([100 * (x["plan_time_s"] - r["true_time_s"]) / r["true_time_s"]
+                       for x, r in zip(d, rows, strict=True)])  # fmt: skip
+        e0 = np.array([100 * (x["energy_j"] - r["true_energy_j"]) / r["true_energy_j"]
+                       for x, r in zip(d, rows, strict=True)])  # fmt: skip
+        b0 = np.array([x["band_j"] for x in d])
+        in0 = (truth >= b0[:, 0]) & (truth <= b0[:, 1])
+        out.append(f"  without the fitted flight model (default navigation): time {_pct(t0)} %, "
+                   f"signed {np.median(t0):+.1f} %; FlightMargin energy {_pct(e0)} %, signed "
+                   f"{np.median(e0):+.1f} %; band holds {in0.mean():.0%}, optimistic "
+                   f"{(truth > b0[:, 1]).sum()}")  # fmt: skip
+        fs = [res["flight_fit_s"] for res in results if res["kind"] == kind]
+        out.append(f"  flight model fit: {np.median(fs):.0f} s median per fold")
     ftruth = np.array([r["flight_truth_j"] for r in rows])
     out.append(line("in flight, own velocities: whole-flight energy at take-off", "inflight",
                     ftruth))  # fmt: skip
@@ -304,6 +349,11 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="2 dates and a small swarm")
     ap.add_argument("--jobs", type=int, default=1, help="folds trained in parallel")
     ap.add_argument("--no-mass", action="store_true", help="the tool without the mass model")
+    ap.add_argument(
+        "--no-flight-fit",
+        action="store_true",
+        help="the default navigation limits, no flight model fitted on the tracks",
+    )
     ap.add_argument("--particles", type=int, default=None)
     ap.add_argument("--iterations", type=int, default=None)
     ap.add_argument("--json", type=Path, default=None, help="write every row here")
@@ -323,11 +373,13 @@ def main() -> None:
     mass = None if args.no_mass else M100_MASS_KG
     jobs = [
         {"name": f"date {d}", "kind": "date", "mass_kg": mass, "settings": settings,
+         "fit_flight": not args.no_flight_fit,
          "train": [f for f in all_flights if f.date != d],
          "test": [f for f in all_flights if f.date == d]}
         for d in dates
     ]  # fmt: skip
     jobs.append({"name": "0 g -> 500 g", "kind": "payload", "mass_kg": mass, "settings": settings,
+                 "fit_flight": not args.no_flight_fit,
                  "train": [f for f in all_flights if f.payload_kg == 0.0],
                  "test": [f for f in all_flights if f.payload_kg > 0.0]})  # fmt: skip
     print(

@@ -6,15 +6,24 @@ angle, waypoint overhead) from flight logs with mission progress (PX4 ``mission_
 ArduPilot ``MISE``/``CMD``), and writes it as JSON for ``make-vehicle --flight-model``.
 ``--mission`` gives the missions flown (one for all logs, or one per log in order): it
 supplies the commanded speeds (without it the speed ratio is not fitted) and the holds.
+
+A log without mission progress (the DJI Matrice 100's CSVs, a ULog without
+``mission_result``) and without ``--mission`` is read as ``plan-from-log`` reads it: the route
+from its own track, its items marked where the track passes their targets
+(:mod:`app.core.mission.track_fit`), at the programmed speed (``--speed-mps``, else the
+log's ``parameters.csv``, else the speeds measured on the track).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 from typing import TYPE_CHECKING, Any
 
 from app.cli import UserError, add_json_flags, emit, emit_json
+
+MAX_SPEED_MPS = 100.0
 
 if TYPE_CHECKING:
     from app.core.mission.flight_model import FlightModel
@@ -27,10 +36,14 @@ def register(subparsers: Any) -> None:
         description=(
             "Fit a vehicle's flight-time model from logs with mission progress and write it "
             "as JSON (use it with make-vehicle --flight-model). Logs: PX4 .ulg, ArduPilot "
-            ".bin/.log, FlightMargin CSV; LOG@START:END for a window."
+            ".bin/.log, FlightMargin CSV, DJI M100 CSV; LOG@START:END for a window. A log "
+            "without mission progress is read along the route of its own track."
         ),
     )
-    p.add_argument("logs", nargs="+", metavar="LOG", help="flight logs with mission progress")
+    p.add_argument(
+        "logs", nargs="+", metavar="LOG",
+        help="flight logs (with mission progress, or a track along a route)",
+    )  # fmt: skip
     p.add_argument("--out", metavar="FLIGHT.json", help="write the flight model here")
     p.add_argument(
         "--mission",
@@ -38,6 +51,14 @@ def register(subparsers: Any) -> None:
         default=[],
         metavar="FILE",
         help="mission flown: once for all logs, or once per log in order (repeatable)",
+    )
+    p.add_argument(
+        "--speed-mps",
+        type=float,
+        default=None,
+        metavar="V",
+        help="programmed horizontal speed of the logs read along their track (m/s; default: "
+        "the log's parameters.csv, else the speeds measured on the track)",
     )
     p.add_argument(
         "--vehicle",
@@ -66,6 +87,7 @@ def _missions(args: argparse.Namespace, nav: Any) -> list[Any]:
 def run(args: argparse.Namespace) -> int:
     from app.cli._common import load_vehicle_arg
     from app.core.mission.flight_model import FlightLog, fit_flight_model
+    from app.core.mission.track_fit import flight_log_from_track, has_mission_progress
     from app.core.replay import mission_seq_offset
     from app.logs import LogError
     from app.logs.selection import load_log_argument
@@ -73,6 +95,10 @@ def run(args: argparse.Namespace) -> int:
 
     if args.out:
         resolve_output(args.out, label=f"--out {args.out}")  # before any work
+    if args.speed_mps is not None and not (
+        math.isfinite(args.speed_mps) and 0 < args.speed_mps <= MAX_SPEED_MPS
+    ):
+        raise UserError(f"--speed-mps must be in (0, {MAX_SPEED_MPS:g}] m/s, got {args.speed_mps}")
     nav = load_vehicle_arg(args.vehicle).navigation
     legs = _missions(args, nav)
     flights: list[FlightLog] = []
@@ -82,6 +108,24 @@ def run(args: argparse.Namespace) -> int:
             record = load_log_argument(path, require_current=False)  # time needs no battery
         except LogError as exc:
             raise UserError(str(exc)) from None
+        if lg is None and not has_mission_progress(record):
+            try:
+                track = flight_log_from_track(record, nav, speed_mps=args.speed_mps)
+            except ValueError as exc:
+                raise UserError(f"{path}: no mission progress, and {exc}") from None
+            speed = (
+                args.speed_mps
+                if args.speed_mps is not None
+                else record.metadata.get("programmed_speed_mps")
+            )
+            n_items = len({leg.item_index for leg in track.legs or ()})
+            notes.append(
+                f"{path}: no mission progress; {n_items} items read along the route of its "
+                "track, legs at "
+                + (f"{float(speed):g} m/s (programmed)" if speed else "the measured speeds")
+            )
+            flights.append(track)
+            continue
         offset, note = mission_seq_offset(record)
         if note:
             notes.append(f"{path}: {note}")
@@ -108,7 +152,13 @@ def format_model(m: FlightModel, out: str | None) -> str:
     src, res = m.source, m.residuals
     lines = [
         f"flight model from {src.get('n_flights')} flight(s)"
-        + (f" ({src.get('with_mission')} with their mission)" if src.get("with_mission") else "")
+        + (f" ({src.get('with_mission')} with their mission" if src.get("with_mission") else "")
+        + (
+            f", {src['from_track']} of them read along the route of their own track"
+            if src.get("from_track")
+            else ""
+        )
+        + (")" if src.get("with_mission") else "")
         + (
             f"; skipped (no mission progress): {', '.join(src['skipped'])}"
             if src.get("skipped")

@@ -214,6 +214,19 @@ def _baseline_lines(b: dict[str, Any]) -> list[str]:
     how = "chosen by --model auto" if b["model_setting"] == "auto" else "as asked by --model"
     kind = b["linear_model"] if b["model"] == "linear" else "fuzzy"
     out.append(f"model written: {kind} ({how})")
+    sel = b.get("selection")  # models trained before the selection margin lack it
+    if sel:
+        out.append(
+            "  held-out error per candidate (subsystem 2): "
+            + ", ".join(f"{k} {sel['held_out_w'][k]:.2f} W" for k in sel["ranking"])
+        )
+        if "margin_w" in sel:
+            verb = "won by" if sel["margin_w"] >= 0 else "LOST by"
+            out.append(
+                f"  {sel['chosen']} {verb} {abs(sel['margin_w']):.2f} W "
+                f"({100 * abs(sel['margin_rel']):.1f} % of the runner-up, {sel['runner_up']} "
+                f"{sel['runner_up_w']:.2f} W)"
+            )
     return out
 
 

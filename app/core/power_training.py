@@ -546,6 +546,11 @@ def train_power_model(
         chosen, candidate, err1, err2 = other, alt, alt_e1, alt_e2
     baselines["model"] = chosen
     baselines["refused"] = refused
+    baselines["selection"] = selection_margin(
+        {"fuzzy": fuzzy_mae, "linear": linear_mae, "constant": mae(base2.constant_w)},
+        chosen=chosen,
+        selectable=("fuzzy", "linear"),
+    )
     sub1_model, sub2_model = candidate.subsystem1, candidate.subsystem2
 
     fid2 = data.flight_id[later][held2]
@@ -590,3 +595,35 @@ def train_power_model(
             "seconds": time.perf_counter() - started,
         },
     )
+
+
+def selection_margin(
+    held_out_w: dict[str, float], *, chosen: str, selectable: tuple[str, ...]
+) -> dict[str, Any]:
+    """By how much the written model won: every candidate's held-out error and the margins.
+
+    ``held_out_w``: mean |measured - predicted| power on the same held-out samples (W) per
+    candidate (subsystem 2's targets: what a new flight shows). ``selectable``: the ones
+    ``--model`` can write (the constant is a reference, not a power model one would fly).
+    The margin is the runner-up's error less the chosen one's, in W and relative to the
+    runner-up; it is negative when the chosen model is not the best (``--model`` forced it,
+    or the best was refused as implausible).
+    """
+    others = {k: v for k, v in held_out_w.items() if k in selectable and k != chosen}
+    out: dict[str, Any] = {
+        "metric": "mean |measured - predicted| power on held-out samples, W (subsystem 2)",
+        "held_out_w": dict(held_out_w),
+        "chosen": chosen,
+        "chosen_w": held_out_w[chosen],
+        "ranking": sorted(held_out_w, key=lambda k: held_out_w[k]),
+    }
+    if others:
+        runner = min(others, key=lambda k: others[k])
+        margin = others[runner] - held_out_w[chosen]
+        out.update(
+            runner_up=runner,
+            runner_up_w=others[runner],
+            margin_w=margin,
+            margin_rel=margin / others[runner] if others[runner] > 0 else 0.0,
+        )
+    return out

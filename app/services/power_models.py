@@ -176,6 +176,8 @@ class TrainingReport:
                 "n_samples": self.n_samples,
                 "sample_period_s": self.sample_period_s,
                 "validation": self.model.validation,
+                # auto's choice: every candidate's held-out error and the winning margin
+                "selection": self.model.training.get("baselines", {}).get("selection"),
                 "seconds": self.seconds,
             }
         )

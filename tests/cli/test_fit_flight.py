@@ -67,11 +67,38 @@ def test_fit_make_vehicle_evaluate(ardupilot_logs: list[Path], tmp_path: Path) -
     assert a["mission_time_band_s"][0] < 463 < a["mission_time_band_s"][1]
 
 
-def test_log_without_mission_progress_is_refused(tmp_path: Path) -> None:
-    status, _, err = _run(["fit-flight", str(REAL_ULOG), "--out", str(tmp_path / "f.json")])
-    assert status == 2
-    assert "no flight with mission progress" in err
-    assert not (tmp_path / "f.json").exists()
+def test_log_without_mission_progress_is_read_along_its_track(tmp_path: Path) -> None:
+    # Until issue 21 this log was refused ("no flight with mission progress"): it has no
+    # mission_result, but its track holds a route (6 items: take-off, 4 corners, landing).
+    status, out, err = _run(["fit-flight", str(REAL_ULOG), "--out", str(tmp_path / "f.json")])
+    assert status == 0, err
+    assert "1 of them read along the route of their own track" in out
+    assert "no mission progress; 6 items read along the route of its track" in out
+    assert "legs at the measured speeds" in out
+    d = json.loads((tmp_path / "f.json").read_text())
+    assert d["source"]["from_track"] == 1
+
+
+def test_m100_flights_are_fitted_along_their_tracks(tmp_path: Path) -> None:
+    """Real DJI Matrice 100 flights (shared data, tests/m100.py): no mission progress, the
+    programmed speed from parameters.csv (12 m/s, reached at about 0.97 of it)."""
+    from tests.m100 import m100_file
+
+    logs = [str(m100_file(n)) for n in (83, 141)]
+    status, out, err = _run(["fit-flight", *logs, "--out", str(tmp_path / "m100.json")])
+    assert status == 0, err
+    assert out.count("legs at 12 m/s (programmed)") == 2
+    d = json.loads((tmp_path / "m100.json").read_text())
+    assert d["source"]["from_track"] == 2
+    # the M100 climbs at about 3 m/s (its own rate, measured on the track) and flies 12 m/s
+    # legs a little slower than programmed (83: 9.5-9.8 m/s, 141: 10.7-11.7 m/s)
+    first = d["source"]["first_estimates"]
+    assert 2.2 < first["takeoff_speed_mps"] < 3.6
+    assert 0.75 < d["speed_ratio"] < 1.02
+    # each flight's own route timed by the model within 10 %
+    assert max(abs(e) for e in d["residuals"]["flight_time_rel_errors"]) < 0.10
+    status, _, err = _run(["fit-flight", logs[0], "--speed-mps", "-1"])
+    assert status == 2 and "--speed-mps must be in (0, 100] m/s" in err
 
 
 def test_mission_count_must_match(ardupilot_logs: list[Path]) -> None:

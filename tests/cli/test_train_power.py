@@ -52,6 +52,11 @@ def test_train_power_prints_choice_and_validation(tmp_path: Path, capsys) -> Non
     assert t2["fuzzy_w"] == pytest.approx(v["mean_abs_error_w"], rel=1e-12)
     assert f"subsystem 2 targets   {t2['fuzzy_w']:7.2f}  {t2['constant_w']:8.2f}" in cap.out
     assert "model written: fuzzy (as asked by --model)" in cap.out
+    sel = b["selection"]
+    assert sel["chosen"] == "fuzzy" and sel["runner_up"] == "linear"
+    verb = "won by" if sel["margin_w"] >= 0 else "LOST by"
+    assert f"fuzzy {verb} {abs(sel['margin_w']):.2f} W" in cap.out
+    assert f"fuzzy {sel['held_out_w']['fuzzy']:.2f} W" in cap.out
     assert ("does NOT beat" in cap.out) == (not b["fuzzy_beats_linear"])
     # this old DataFlash log has no wind estimate (no XKF2/NKF2): stored and said as such
     assert [d["wind"] for d in data["training"]["provenance"]["logs"]] == [None, None]

@@ -96,6 +96,32 @@ def test_training_reports_baselines_on_the_same_held_out_flights() -> None:
     assert b["model"] in ("fuzzy", "linear")
     t2 = b["subsystem2_targets"]
     assert b["fuzzy_beats_linear"] == (t2["fuzzy_w"] < min(t2["linear_cascade_w"], t2["linear_w"]))
+    # by how much the written model won: each candidate's held-out error and the margin
+    sel = b["selection"]
+    linear = min(t2["linear_cascade_w"], t2["linear_w"])
+    assert sel["held_out_w"] == {
+        "fuzzy": t2["fuzzy_w"], "linear": linear, "constant": t2["constant_w"]
+    }  # fmt: skip
+    assert sel["chosen"] == b["model"] and sel["chosen_w"] == sel["held_out_w"][b["model"]]
+    other = "linear" if b["model"] == "fuzzy" else "fuzzy"
+    assert sel["runner_up"] == other
+    assert sel["margin_w"] == pytest.approx(sel["held_out_w"][other] - sel["chosen_w"])
+    assert sel["margin_w"] >= 0  # auto picked the lower held-out error
+    assert sel["margin_rel"] == pytest.approx(sel["margin_w"] / sel["held_out_w"][other])
+    assert sorted(sel["held_out_w"].values()) == [sel["held_out_w"][k] for k in sel["ranking"]]
+
+
+def test_selection_margin_is_negative_when_the_written_model_is_not_the_best() -> None:
+    from app.core.power_training import selection_margin
+
+    sel = selection_margin(
+        {"fuzzy": 30.0, "linear": 25.0, "constant": 40.0},
+        chosen="fuzzy",
+        selectable=("fuzzy", "linear"),
+    )
+    assert sel["runner_up"] == "linear" and sel["margin_w"] == pytest.approx(-5.0)
+    assert sel["margin_rel"] == pytest.approx(-0.2)
+    assert sel["ranking"] == ["linear", "fuzzy", "constant"]
 
 
 def test_linear_model_is_the_regression_and_serves_the_pipeline() -> None:

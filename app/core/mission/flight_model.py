@@ -226,31 +226,43 @@ def apply_flight_model(
 ) -> tuple[tuple[Leg, ...], NavigationLimits]:
     """Legs with the speeds this vehicle reaches, and its effective accelerations.
 
-    Horizontal speeds scale by ``speed_ratio``; takeoff legs climb at the fitted takeoff
-    rate; landing legs descend at the fitted descent rate, their slow part (commanded at
-    the profile's land speed) at the fitted land rate; other vertical limits scale by the
-    fitted rate over the profile's default (so a DO_CHANGE_SPEED keeps its proportion),
-    or are the fitted rates themselves for a vehicle that does not follow vertical speed
-    commands (``vertical_speed_commands``). Rates the model lacks keep the profile's.
+    Horizontal speeds scale by ``speed_ratio``. Vertical limits at the profile's defaults
+    become the fitted rates (takeoff legs the takeoff rate, landing legs the descent rate
+    and their slow part, commanded at the profile's land speed, the land rate); a rate the
+    plan commanded (DO_CHANGE_SPEED types 2 and 3, a ``plan-from-log`` route's measured
+    climb and descent steps) is flown as commanded by a vehicle that follows vertical speed
+    commands, and replaced by the fitted rate for one that does not
+    (``vertical_speed_commands``). Rates the model lacks keep the profile's. (Until issue 21
+    a commanded rate was scaled by the fitted rate over the profile's default, which flew a
+    route read from a track, whose commands are the vehicle's own rates, twice as fast down.)
     """
     if model is None:
         return tuple(legs), nav
 
+    def commanded(value: float, default: float) -> bool:
+        return model.vertical_speed_commands and abs(value - default) > 1e-9
+
     def scaled(value: float, fitted: float | None, default: float) -> float:
         if not model.vertical_speed_commands:
             return fitted or default
-        return value if fitted is None else value * fitted / default
+        if fitted is None or commanded(value, default):
+            return value  # a rate the plan commanded (DO_CHANGE_SPEED 2/3) is flown
+        return fitted
 
     out = []
     for lg in legs:
         climb = scaled(lg.climb_speed_mps, model.climb_speed_mps, nav.climb_speed_mps)
         descent = scaled(lg.descent_speed_mps, model.descent_speed_mps, nav.descent_speed_mps)
         if lg.kind == "takeoff" and model.takeoff_speed_mps is not None:
-            climb = model.takeoff_speed_mps
+            # the plan's own take-off rate (a DO_CHANGE_SPEED 2 before it), else the vehicle's
+            if not commanded(lg.climb_speed_mps, nav.takeoff_speed_mps):
+                climb = model.takeoff_speed_mps
         if lg.kind == "land":
             slow = lg.descent_speed_mps <= nav.land_speed_mps + 1e-9
             fitted = model.land_speed_mps if slow else model.descent_speed_mps
-            if fitted is not None:
+            if fitted is not None and (
+                slow or not commanded(lg.descent_speed_mps, nav.descent_speed_mps)
+            ):
                 descent = fitted
         out.append(
             replace(
@@ -297,11 +309,16 @@ class FlightLog:
         profile's navigation limits): commanded speeds and hold times per item.
     seq_offset : int
         ``item_index - mission_seq`` (1 for PX4 and the simulator, 0 for ArduPilot).
+    from_track : bool
+        The legs and progress were read from the record's own track
+        (:mod:`app.core.mission.track_fit`): their vertical rates are the vehicle's own, so
+        they say nothing about whether it follows vertical speed commands.
     """
 
     record: FlightRecord
     legs: tuple[Leg, ...] | None = None
     seq_offset: int = 1
+    from_track: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -566,7 +583,7 @@ def _follows_vertical_commands(
     peak: dict[bool, list[float]] = {True: [], False: []}  # climbing?
     cmd: dict[bool, list[float]] = {True: [], False: []}
     for f, ob in observed:
-        if not f.legs:
+        if not f.legs or f.from_track:
             continue
         by_item = {lg.item_index: lg for lg in f.legs if lg.kind == "waypoint"}
         h, v = ob.horizontal_m, ob.vertical_m
@@ -832,6 +849,7 @@ def fit_flight_model(
             "n_flights": len(observed),
             "skipped": skipped,
             "with_mission": sum(1 for f, _ in observed if f.legs),
+            "from_track": sum(1 for f, _ in observed if f.from_track),
             "n_level_legs_for_speed": len(ratios),
             "n_corners": len(corners),
             "n_legs_for_accel": n_accel_legs,
@@ -853,6 +871,8 @@ REFINE_SCALE_S = 1.0
 """Soft-L1 scale of the item-time residuals (s): beyond about a second an item's error
 counts linearly, so one odd item (a gust, a late switch) does not pull every parameter."""
 REFINE_MIN_ITEMS = 8
+REFINE_MAX_FLIGHTS = 12
+"""At most this many flights' item times are refined on (evenly chosen among those given)."""
 JERK_START_MPS3 = 2.0
 """Where the jerk-limited starts begin (between ArduCopter's 1 and PX4's 4 m/s^3)."""
 _RATES = ("takeoff_speed_mps", "climb_speed_mps", "descent_speed_mps", "land_speed_mps")
@@ -912,7 +932,7 @@ def refine_on_missions(
     estimates and the profile's own navigation limits (PX4-like corners), each with
     constant accelerations and with :data:`JERK_START_MPS3`; the best end is kept.
     Nothing changes with fewer than two flights with legs or :data:`REFINE_MIN_ITEMS`
-    items.
+    items; beyond :data:`REFINE_MAX_FLIGHTS` flights, that many evenly chosen are used.
 
     Returns
     -------
@@ -927,12 +947,22 @@ def refine_on_missions(
             continue
         items, durations = _observed_items(f, ob)
         flights.append((tuple(f.legs), items, durations))
+    if len(flights) > REFINE_MAX_FLIGHTS:
+        # evenly through the given order: the cost grows with every flight, and this many
+        # flights' items already pin the dozen numbers (a fleet's logs, dates in order)
+        pick = np.unique(np.linspace(0, len(flights) - 1, REFINE_MAX_FLIGHTS).round())
+        flights = [flights[int(k)] for k in pick]
     n_items = sum(fl[1].size for fl in flights)
-    summary: dict[str, Any] = {"refined": False, "items": n_items}
+    summary: dict[str, Any] = {"refined": False, "items": n_items, "flights": len(flights)}
     if len(flights) < 2 or n_items < REFINE_MIN_ITEMS:
         return model, summary
 
-    names = ["speed_ratio", *(r for r in _RATES if getattr(model, r) is not None)]
+    # Routes read from tracks command every climb and descent (the vehicle's own rates, flown
+    # as commanded): only the landing's slow part flies a fitted rate, so the others are not
+    # free (nothing in those flights would hold them; a plan without commands flies them).
+    track_only = all(f.from_track for f, _ in observed if f.legs)
+    rates = ("land_speed_mps",) if track_only else _RATES
+    names = ["speed_ratio", *(r for r in rates if getattr(model, r) is not None)]
     names += [a for a in ("horizontal_accel_mps2", "vertical_accel_mps2") if getattr(model, a)]
     corners = model.corner_speed_ratio is not None
     base_ratio = np.asarray(model.corner_speed_ratio or (), dtype=float)

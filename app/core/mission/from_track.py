@@ -34,13 +34,14 @@ DO_CHANGE_SPEED (type 3, descent), and LAND.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from app.core.mission import commands as cmd
-from app.core.mission.legs import local_ne_m
+from app.core.mission.legs import Leg, local_ne_m
 
 FloatArray = NDArray[np.float64]
 
@@ -333,3 +334,97 @@ def route_to_qgc_plan(
             "items": items,
         },
     }
+
+
+PROGRESS_ALT_TOLERANCE_M = 2.0
+"""Vertical distance within which a target counts as reached (the altitude steps of a
+``plan-from-log`` descent differ by more: :data:`DEFAULT_ALT_TOLERANCE_M`)."""
+
+
+def progress_from_track(
+    time_s: FloatArray,
+    lat_deg: FloatArray,
+    lon_deg: FloatArray,
+    alt_m: FloatArray,
+    v_h_mps: FloatArray,
+    in_air: NDArray[np.bool_],
+    legs: Sequence[Leg],
+    *,
+    tolerance_m: float = DEFAULT_TOLERANCE_M,
+    alt_tolerance_m: float = PROGRESS_ALT_TOLERANCE_M,
+) -> NDArray[np.float64]:
+    """The mission item the vehicle was flying at each sample, read from its track.
+
+    For logs without mission progress (the M100's CSVs, a ULog without ``mission_result``):
+    the items of ``legs`` (planned from the route the same track gives,
+    :func:`route_from_track`, so their targets lie on it) are passed in order. An item ends
+    where the vehicle passes closest to its last leg's target (3-D distance), within the first
+    stretch after the previous item's end that comes within ``tolerance_m`` horizontally and
+    ``alt_tolerance_m`` vertically of it, and after the dwell there (ground speed below
+    :data:`STOPPED_MPS` within that distance): the moment an autopilot that flies through its
+    waypoints switches to the next. The last item (the landing) ends at the touchdown.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        ``item_index`` of the item flown (``mission_seq`` with offset 0), -1 outside the
+        airborne span, as :func:`app.core.mission.flight_model.observe_legs` reads it. Items
+        whose targets the vehicle reaches only at the touchdown (a descent step a metre above
+        the ground) are not marked: the item reached last takes the landing.
+
+    Raises
+    ------
+    ValueError
+        No airborne samples, no legs, or a target the track never comes near (a route from
+        another flight).
+    """
+    if not legs:
+        raise ValueError("no mission legs to follow along the track")
+    a, b = _airborne_span(np.asarray(in_air, dtype=bool))
+    seq = np.full(np.asarray(time_s).size, -1.0)
+    lat, lon = np.asarray(lat_deg[a:b], dtype=float), np.asarray(lon_deg[a:b], dtype=float)
+    alt = np.asarray(alt_m[a:b], dtype=float)
+    vh = np.nan_to_num(np.asarray(v_h_mps[a:b], dtype=float))
+    ok = np.isfinite(lat) & np.isfinite(lon) & np.isfinite(alt)
+    if ok.sum() < 3:
+        raise ValueError("the airborne track has fewer than 3 samples with position and altitude")
+    t = np.asarray(time_s[a:b], dtype=float)
+    lat, lon, alt = (np.interp(t, t[ok], x[ok]) for x in (lat, lon, alt))
+    alt = alt - alt[0]  # above the point it took off from, as the route's altitudes
+    home = legs[0]
+    # The legs' frame: north/east at home, which the first leg (the take-off column) is over.
+    h_lat = home.lat_deg
+    h_lon = home.lon_deg
+    north, east = local_ne_m(h_lat, h_lon, lat, lon)
+    last_leg: dict[int, Leg] = {}
+    for lg in legs:
+        last_leg[lg.item_index] = lg  # an item's end is its last leg's target
+    items = list(dict.fromkeys(lg.item_index for lg in legs))
+    start = 0
+    for k, item in enumerate(items):
+        if k == len(items) - 1:
+            seq[a + start : b] = item
+            break
+        lg = last_leg[item]
+        t_n, t_e = local_ne_m(h_lat, h_lon, np.array([lg.lat_deg]), np.array([lg.lon_deg]))
+        dh = np.hypot(north[start:] - t_n[0], east[start:] - t_e[0])
+        dz = np.abs(alt[start:] - lg.alt_rel_m)
+        near = (dh <= tolerance_m) & (dz <= alt_tolerance_m)
+        if not near.any():
+            raise ValueError(
+                f"the track never comes within {tolerance_m:g} m (and {alt_tolerance_m:g} m of "
+                f"altitude) of mission item {item}'s target: the route is not this flight's"
+            )
+        i0 = int(np.argmax(near))
+        run_end = i0 + (int(np.argmin(near[i0:])) if not near[i0:].all() else near.size - i0)
+        end = i0 + int(np.argmin(np.hypot(dh, dz)[i0:run_end]))
+        while end + 1 < run_end and vh[start + end + 1] < STOPPED_MPS:
+            end += 1  # the dwell belongs to the item
+        seq[a + start : a + start + end + 1] = item
+        start = start + end + 1
+        if start >= t.size - 1:
+            # the last targets are at the touchdown (a descent step a metre above the
+            # ground): the item reached last takes the landing
+            seq[a + start : b] = item
+            break
+    return seq
