@@ -7,6 +7,7 @@ ArduPilot ``MISE``/``CMD``), and writes it as JSON for ``make-vehicle --flight-m
 ``--mission`` gives the missions flown (one for all logs, or one per log in order): it
 supplies the commanded speeds (without it the speed ratio is not fitted) and the holds.
 
+Without ``--mission``, an ArduPilot DataFlash log's own mission (its CMD messages) is used.
 A log without mission progress (the DJI Matrice 100's CSVs, a ULog without
 ``mission_result``) and without ``--mission`` is read as ``plan-from-log`` reads it: the route
 from its own track, its items marked where the track passes their targets
@@ -87,6 +88,8 @@ def _missions(args: argparse.Namespace, nav: Any) -> list[Any]:
 def run(args: argparse.Namespace) -> int:
     from app.cli._common import load_vehicle_arg
     from app.core.mission.flight_model import FlightLog, fit_flight_model
+    from app.core.mission.legs import plan_legs
+    from app.core.mission.parse import MissionError, mission_from_dataflash_cmd
     from app.core.mission.track_fit import flight_log_from_track, has_mission_progress
     from app.core.replay import mission_seq_offset
     from app.logs import LogError
@@ -108,6 +111,20 @@ def run(args: argparse.Namespace) -> int:
             record = load_log_argument(path, require_current=False)  # time needs no battery
         except LogError as exc:
             raise UserError(str(exc)) from None
+        if lg is None and record.metadata.get("mission_cmd"):
+            try:
+                mission = mission_from_dataflash_cmd(record.metadata["mission_cmd"], path)
+            except MissionError as exc:
+                raise UserError(f"{path}: the mission in its CMD messages: {exc}") from None
+            lg = plan_legs(mission, nav)
+            notes.append(f"{path}: mission read from its CMD messages ({len(mission.items)} items)")
+        if lg is not None and not has_mission_progress(record):
+            try:  # the mission known, its progress read where the track passes its targets
+                flights.append(flight_log_from_track(record, nav, legs=lg))
+            except ValueError as exc:
+                raise UserError(f"{path}: no mission progress, and {exc}") from None
+            notes.append(f"{path}: no mission progress; read where the track passes the items")
+            continue
         if lg is None and not has_mission_progress(record):
             try:
                 track = flight_log_from_track(record, nav, speed_mps=args.speed_mps)

@@ -38,6 +38,9 @@ logged.
   take-off event the vehicle is taken as disarmed and on the ground.
 * Mission: ``MISE.CNum`` (command started), else ``CMD.CNum`` logged while armed and
   not part of an upload burst (several CMD at one instant); item 0 (home) is ignored.
+  The mission itself, as the log's CMD messages give it (the last row of each item), in
+  ``metadata["mission_cmd"]`` (:func:`app.core.mission.parse.mission_from_dataflash_cmd`
+  reads it; ``fit-flight`` uses it when no ``--mission`` is given).
 """
 
 from __future__ import annotations
@@ -309,12 +312,48 @@ def load_dataflash(path: str, *, binary: bool, require_current: bool = True) -> 
             if np.any(keep):
                 put("mission_seq", t[keep], cnum[keep], "hold", "CMD.CNum (while armed)")
 
+    cmd_rows = _cmd_mission(msgs, by.get("CMD", []))
+    if cmd_rows:
+        metadata["mission_cmd"] = cmd_rows
+
     record = build_record(
         sig, source=path, warnings=warnings, metadata=metadata, require_current=require_current
     )
     yaw = record.data["yaw_rad"]
     record.data["yaw_rad"] = np.where(np.isfinite(yaw), np.angle(np.exp(1j * yaw)), np.nan)
     return record
+
+
+def _cmd_mission(
+    msgs: list[tuple[int, str, dict[str, Any]]], ks: list[int]
+) -> list[dict[str, Any]]:
+    """The mission the log carries as CMD messages: one row per ``CNum``, the last logged.
+
+    ArduPilot logs every item of an uploaded mission (and each command as it starts) as
+    ``CMD``: ``CNum`` the item (0 = home), ``CId`` the MAV_CMD, ``Prm1``-``Prm4`` where the
+    firmware logs them (3.x logs ``Prm1`` only), ``Lat``/``Lng`` (deg), ``Alt`` (m: AMSL for
+    home, else in ``Frame``, relative to home when the log has no frame). Empty without at
+    least one item beyond home.
+    """
+    rows: dict[int, dict[str, Any]] = {}
+    for k in ks:
+        d = msgs[k][2]
+        n, cid = _num(d.get("CNum")), _num(d.get("CId"))
+        if not (np.isfinite(n) and np.isfinite(cid)) or n < 0:
+            continue
+        frame = _num(d.get("Frame"))
+        rows[int(n)] = {
+            "seq": int(n),
+            "command": int(cid),
+            "params": [_num(d.get(f"Prm{i}", 0.0)) for i in range(1, 5)],
+            "lat_deg": _num(d.get("Lat")),
+            "lon_deg": _num(d.get("Lng")),
+            "alt_m": _num(d.get("Alt")),
+            "frame": int(frame) if np.isfinite(frame) else None,
+        }
+    if not any(n > 0 for n in rows):
+        return []
+    return [rows[n] for n in sorted(rows)]
 
 
 def _num(x: Any) -> float:

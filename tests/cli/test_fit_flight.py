@@ -7,6 +7,7 @@ import io
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from app.cli import main
@@ -117,3 +118,58 @@ def test_make_vehicle_refuses_a_bad_flight_model(tmp_path: Path) -> None:
     )
     assert status == 2 and "speed_ratio" in err
     assert not (tmp_path / "v.json").exists()
+
+
+def _with_cmd_mission(tmp_path: Path) -> tuple[Path, list[tuple[float, float, float]]]:
+    """The mechanical-failure DataFlash log (ArduCopter 3.1, text) with a mission in its CMD
+    messages, as ArduPilot logs an upload (one burst, before arming): take-off, the turning
+    points of its own track (so that the flight flew it), land. The original log carries
+    only the home item."""
+    from app.core.mission.from_track import route_from_track
+    from app.logs import load_flight_log
+
+    src = REPO / "tests" / "data" / "logs" / "ardupilot-copter-mechanical_fail.log"
+    rec = load_flight_log(src)
+    r = route_from_track(rec["time_s"], rec["lat_deg"], rec["lon_deg"], rec["alt_m"],
+                         rec["v_h_mps"], rec["in_air"] == 1)  # fmt: skip
+    points = [(w.lat_deg, w.lon_deg, w.alt_rel_m) for w in r.waypoints]
+    # FMT CMD: BBBBBeLL CTot,CNum,CId,COpt,Prm1,Alt,Lat,Lng
+    tot = len(points) + 3
+    rows = [f"CMD, {tot}, 0, 16, 0, 0, 0.00, {r.home_lat_deg:.7f}, {r.home_lon_deg:.7f}",
+            f"CMD, {tot}, 1, 22, 0, 0, {r.takeoff_alt_m:.2f}, 0.0000000, 0.0000000"]  # fmt: skip
+    for k, (lat, lon, alt) in enumerate(points, start=2):
+        rows.append(f"CMD, {tot}, {k}, 16, 0, 0, {alt:.2f}, {lat:.7f}, {lon:.7f}")
+    rows.append(f"CMD, {tot}, {tot - 1}, 21, 0, 0, 0.00, {r.land_lat_deg:.7f}, "
+                f"{r.land_lon_deg:.7f}")  # fmt: skip
+    lines = src.read_text().splitlines()
+    at = next(i for i, ln in enumerate(lines) if ln.startswith("CMD,"))
+    lines[at : at + 1] = rows
+    out = tmp_path / "with-mission.log"
+    out.write_text("\n".join(lines) + "\n")
+    return out, points
+
+
+def test_fit_flight_reads_the_mission_in_ardupilot_cmd_messages(tmp_path: Path) -> None:
+    from app.core.mission.parse import mission_from_dataflash_cmd
+    from app.logs import load_flight_log
+
+    log, points = _with_cmd_mission(tmp_path)
+    rec = load_flight_log(log)
+    rows = rec.metadata["mission_cmd"]
+    assert [r["command"] for r in rows] == [16, 22, *[16] * len(points), 21]
+    mission = mission_from_dataflash_cmd(rows, log.name)
+    wps = [it for it in mission.items if it.command == 16]
+    assert len(wps) == len(points)
+    for it, (lat, lon, alt) in zip(wps, points, strict=True):
+        assert it.lat_deg == pytest.approx(lat, abs=1e-6)
+        assert it.lon_deg == pytest.approx(lon, abs=1e-6)
+        assert it.alt_rel_m == pytest.approx(alt, abs=0.01)
+    # no MISE and the CMD rows are an upload burst before arming: no mission progress, so the
+    # progress is read where the track passes the mission's items
+    assert not np.any(rec["mission_seq"] >= 0)
+    status, out, err = _run(["fit-flight", str(log), "--out", str(tmp_path / "f.json")])
+    assert status == 0, err
+    assert f"mission read from its CMD messages ({len(points) + 2} items)" in out
+    assert "no mission progress; read where the track passes the items" in out
+    d = json.loads((tmp_path / "f.json").read_text())
+    assert d["source"]["with_mission"] == 1 and d["source"]["from_track"] == 0

@@ -605,6 +605,35 @@ _WPL_COLUMNS = (
 )
 
 
+def mission_from_dataflash_cmd(rows: Sequence[Mapping[str, Any]], filename: str) -> Mission:
+    """The mission an ArduPilot DataFlash log carries as CMD messages.
+
+    ``rows``: ``metadata["mission_cmd"]`` of :func:`app.logs.dataflash.load_dataflash` (``seq``,
+    ``command``, ``params`` (4), ``lat_deg``, ``lon_deg``, ``alt_m``, ``frame``), item 0 home
+    (altitude AMSL). Written as the ``QGC WPL 110`` rows they are and read by
+    :func:`parse_wpl`, so every check of a waypoint file applies; a missing parameter (3.x
+    logs ``Prm1`` only) is 0, an item without a frame is relative to home (frame 3), the
+    frame ArduPilot's ground stations upload.
+    """
+
+    def num(x: Any) -> float:
+        v = float(x) if x is not None else math.nan
+        return v if math.isfinite(v) else 0.0
+
+    lines = ["QGC WPL 110"]
+    for r in rows:
+        seq = int(r["seq"])
+        params = [num(p) for p in list(r.get("params") or [])[:4]]
+        params += [0.0] * (4 - len(params))
+        frame = r.get("frame")
+        frame = 0 if seq == 0 else (3 if frame is None else int(frame))
+        lines.append("\t".join(str(v) for v in (
+            seq, 0, frame, int(r["command"]), *params,
+            num(r.get("lat_deg")), num(r.get("lon_deg")), num(r.get("alt_m")), 1,
+        )))  # fmt: skip
+    return parse_wpl("\n".join(lines) + "\n", filename)
+
+
 def parse_wpl(text: str, filename: str) -> Mission:
     """Parse Mission Planner / MAVLink ``QGC WPL 110`` text.
 

@@ -16,6 +16,7 @@ it reached against the programmed one, its slowing at the corners and its settli
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -27,7 +28,7 @@ from app.core.mission.from_track import (
     route_from_track,
     route_to_qgc_plan,
 )
-from app.core.mission.legs import plan_legs
+from app.core.mission.legs import Leg, plan_legs
 from app.core.mission.parse import parse_qgc_plan
 from app.core.record import FlightRecord
 from app.core.vehicle import NavigationLimits
@@ -45,18 +46,35 @@ def flight_log_from_track(
     *,
     speed_mps: float | None = None,
     tolerance_m: float = DEFAULT_TOLERANCE_M,
+    legs: Sequence[Leg] | None = None,
 ) -> FlightLog:
     """A :class:`FlightLog` with the route and progress read from the record's track.
 
     ``speed_mps`` is the programmed horizontal speed of every leg; by default the record's
     ``metadata["programmed_speed_mps"]`` (the M100 reader takes it from ``parameters.csv``),
-    else the speeds measured on the track.
+    else the speeds measured on the track. ``legs``: the mission flown when it is known
+    (an ArduPilot log's CMD messages) but its progress is not: only the progress is read
+    from the track (the legs' rates are then commands, not the track's).
 
     Raises
     ------
     ValueError
         No route in the track (never airborne, never away from the take-off point).
     """
+    if legs is not None:
+        seq = progress_from_track(
+            record["time_s"], record["lat_deg"], record["lon_deg"], record["alt_m"],
+            record["v_h_mps"], record["in_air"] == 1, legs, tolerance_m=tolerance_m,
+        )  # fmt: skip
+        return FlightLog(
+            record=replace(
+                record,
+                data={**record.data, "mission_seq": seq},
+                valid={**record.valid, "mission_seq": seq >= 0},
+            ),
+            legs=tuple(legs),
+            seq_offset=0,
+        )
     if speed_mps is None:
         meta = record.metadata.get("programmed_speed_mps")
         if isinstance(meta, int | float) and math.isfinite(meta) and meta > 0:
