@@ -25,6 +25,10 @@ Model (each rule physical, none fitted to a data set):
   at ``alt_tolerance_m`` of altitude (:func:`rdp_profile`) so that a descent that slows down
   near the ground (a DJI lands that way) becomes a few vertical steps, each at its own mean rate.
 
+:func:`progress_from_track` marks, for a log without mission progress, the item of such a
+route flown at each sample (where the track passes its targets), so that ``fit-flight`` can
+learn the vehicle's flight model from the track alone (:mod:`app.core.mission.track_fit`).
+
 :func:`route_to_qgc_plan` writes the route as a QGroundControl plan: TAKEOFF to the cruise
 altitude after DO_CHANGE_SPEED (type 2, climb), per leg DO_CHANGE_SPEED (type 1, ground
 speed) and WAYPOINT (hold time), the descent steps as waypoints above the touchdown after
