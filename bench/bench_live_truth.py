@@ -97,6 +97,8 @@ LIMIT_PERSISTENCE_S = 2.0
 AIM_OPTIMISTIC_SHARE = 0.02
 AIM_LANDING_P90_REL = 0.10
 AIM_SOC_P90 = 0.03
+AMPLE_MARGIN_S = 60.0
+"""A NO-GO while the true margin is at least this (a minute) is a false NO-GO."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -264,7 +266,10 @@ def summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
     out = _summarise(cases)
     for pack in PACKS:
         sub = _summarise([c for c in cases if c["pack"] == pack])
-        for key in ("optimistic_share", "go_true_negative", "landing_err_rel_p90"):
+        for key in (
+            "optimistic_share", "go_true_negative", "landing_err_rel_p90", "false_nogo_share",
+            "soc_err_p90",
+        ):  # fmt: skip
             out[f"{key}_{pack}"] = sub[key]
     return out
 
@@ -272,6 +277,8 @@ def summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
 def _summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
     n_est = {"ground": 0, "air": 0}
     n_opt = {"ground": 0, "air": 0}
+    n_settled = n_opt_settled = 0
+    n_ample = n_false_nogo = 0
     go_neg = 0
     go_neg_flights = 0
     unknown_truth = 0
@@ -296,8 +303,14 @@ def _summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
                 if math.isfinite(truth):
                     n_est[phase] += 1
                     n_opt[phase] += bool(e["pess"] > truth)
+                    if airborne_since is not None and e["t"] - airborne_since >= SOC_SETTLE_S:
+                        n_settled += 1
+                        n_opt_settled += bool(e["pess"] > truth)
                 else:
                     unknown_truth += 1
+            if math.isfinite(truth) and truth >= AMPLE_MARGIN_S and e["verdict"] != "LANDED":
+                n_ample += 1
+                n_false_nogo += e["verdict"] == "NO-GO"
             if e["verdict"] == "GO" and (not math.isfinite(truth) or truth < 0):
                 go_neg += 1
                 flight_go_neg = True
@@ -335,6 +348,8 @@ def _summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
         "optimistic_share": (n_opt["ground"] + n_opt["air"]) / n_all if n_all else math.nan,
         "optimistic_share_ground": n_opt["ground"] / n_est["ground"] if n_est["ground"] else 0,
         "optimistic_share_air": n_opt["air"] / n_est["air"] if n_est["air"] else math.nan,
+        "optimistic_share_settled": n_opt_settled / n_settled if n_settled else math.nan,
+        "false_nogo_share": n_false_nogo / n_ample if n_ample else math.nan,
         "unknown_truth_estimates": unknown_truth,
         "go_true_negative": go_neg,
         "go_true_negative_flights": go_neg_flights,
@@ -375,6 +390,7 @@ ROWS = (
     ("optimistic share, all (aim <= 2 %)", _pct_row("optimistic_share")),
     ("  on the ground", _pct_row("optimistic_share_ground")),
     ("  airborne", _pct_row("optimistic_share_air")),
+    ("  airborne 60 s or more", _pct_row("optimistic_share_settled")),
     ("  fresh pack", _pct_row("optimistic_share_fresh")),
     ("  aged pack (untold)", _pct_row("optimistic_share_aged")),
     ("GO with true margin < 0: estimates (aim 0)", _s_row("go_true_negative", "d", "")),
@@ -383,6 +399,9 @@ ROWS = (
         "  estimates, fresh / aged pack",
         _pair_row("go_true_negative_fresh", "go_true_negative_aged", "d"),
     ),
+    ("false NO-GO (true margin >= 60 s), all", _pct_row("false_nogo_share")),
+    ("  fresh pack", _pct_row("false_nogo_share_fresh")),
+    ("  aged pack (untold)", _pct_row("false_nogo_share_aged")),
     ("margin error at landing p50 (% of truth)", _pct_row("landing_err_rel_p50")),
     ("margin error at landing p90 (aim <= 10 %)", _pct_row("landing_err_rel_p90")),
     ("  p90 in s", _s_row("landing_err_abs_p90_s")),
@@ -390,6 +409,7 @@ ROWS = (
     ("  p90, aged pack (untold)", _pct_row("landing_err_rel_p90_aged")),
     ("SoC error after 60 s airborne p90 (aim <= 0.03)", _s_row("soc_err_p90", ".3f", "")),
     ("  max", _s_row("soc_err_max", ".3f", "")),
+    ("  p90, fresh / aged pack", _pair_row("soc_err_p90_fresh", "soc_err_p90_aged", ".3f")),
     ("rotor fault -> not GO, p50 / max (s)", _pair_row("fault_delay_p50_s", "fault_delay_max_s")),
     ("  faults that must change it / never did", _pair_row("fault_cases", "fault_never", "d")),
     ("first airborne t_m p90 (s)", _s_row("first_air_tm_p90_s")),

@@ -278,9 +278,12 @@ class Prediction:
         charged pack: the energy per unit SoC falls with the voltage).
     hover_power_w, v_b_min_v, v_d0_v : float
         The hover power of the margin (subsystem 2 at rest with the current e~_p), V_b,min
-        of Eq. (34) and the filter's polarisation V_d (Eq. (22)) the circuit starts from:
-        what a band around this prediction is computed with
-        (:func:`app.core.mission.evaluate.circuit_margin_band`).
+        of Eq. (34) (raised by ``voltage_deficit_v``) and the filter's polarisation V_d
+        (Eq. (22)) the circuit starts from: what a band around this prediction is computed
+        with (:func:`app.core.mission.evaluate.circuit_margin_band`).
+    voltage_deficit_v : float
+        The pack's voltage deficit V_b,min was raised by (V; 0: none,
+        :mod:`app.core.battery.health`).
     """
 
     energy_required_j: float
@@ -295,6 +298,7 @@ class Prediction:
     hover_power_w: float = math.nan
     v_b_min_v: float = math.nan
     v_d0_v: float = 0.0
+    voltage_deficit_v: float = 0.0
 
 
 class OnlineEstimator:
@@ -372,6 +376,7 @@ class OnlineEstimator:
         n = self._ekf.noise
         return PackHealth(
             self.vehicle.battery,
+            v_d0_v=self._ekf.v_d_v,
             soc0=soc_start,
             soc0_std=self.soc_std,
             model_voltage_std_v=max(n.model_voltage_std_v, n.voltage_std_v),
@@ -578,9 +583,18 @@ class OnlineEstimator:
         # E_T (Eq. (38)) and the circuit with the pack's capacity and resistance once the
         # flight has determined them weaker than the profile's (app.core.battery.health)
         battery = self.margin_battery
+        # V_b,min of Eq. (34) raised by the pack's voltage deficit (app.core.battery.health):
+        # the pack reaches the true limit while the profile's circuit still reads the
+        # deficit above it, so the model-side limit is max(V_b,s, V_b,delta) + deficit
+        deficit = self.margin_voltage_deficit_v
+        settings = self.vehicle.margin
+        if deficit > 0:
+            settings = dataclasses.replace(settings, v_b_s_v=settings.v_b_s_v + deficit)
+            if alpha is not None:
+                alpha = np.asarray(alpha, dtype=float) + np.array([0.0, deficit])
         m = flight_time_margin(
             battery=battery,
-            settings=self.vehicle.margin,
+            settings=settings,
             soc0=self.soc,
             energy_required_j=e_r,
             mean_power_w=p_m,
@@ -608,7 +622,16 @@ class OnlineEstimator:
             hover_power_w=hover_w if hover_w > 0 else p_m,
             v_b_min_v=float(m.v_b_min_v),
             v_d0_v=float(v_d0),
+            voltage_deficit_v=float(deficit),
         )
+
+    @property
+    def margin_voltage_deficit_v(self) -> float:
+        """How far the margin raises V_b,min (V): ``PackEstimate.deficit_in_use``, 0 when the
+        pack is not acted on (as :attr:`margin_battery`)."""
+        if not self._apply_pack or self.battery_model_mismatch:
+            return 0.0
+        return self.pack.deficit_in_use
 
     @property
     def margin_battery(self) -> BatteryModel:

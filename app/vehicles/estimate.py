@@ -61,6 +61,10 @@ Message format (JSON text frame, one object per estimate; ``null`` for unknown n
 ``pack_weaker``          the pack's capacity or resistance, estimated in flight, is worse
                          than the profile's (:mod:`app.core.battery.health`); only in an
                          estimate with a prediction
+``voltage_deficit_v``    the profile's circuit voltage along the coulomb path minus the
+                         measured one (V, positive: the pack is lower; ``null`` before a
+                         sample under load); a determined positive one raises V_b,min
+                         (:mod:`app.core.battery.health`); only with a prediction
 """
 
 from __future__ import annotations
@@ -581,9 +585,11 @@ class LiveEstimator:
             verdict = capped
             reason += (
                 f"; the pack is weaker than its profile (resistance x"
-                f"{est.pack.resistance_factor:.2f} in flight): its capacity may be too, which "
-                "this margin does not count"
+                f"{est.pack.resistance_factor:.2f}, voltage "
+                f"{est.pack.voltage_deficit_v:.2f} V below the profile's in flight)"
             )
+        if p.voltage_deficit_v > 0:
+            reason += f"; V_b,min raised by the pack's voltage deficit {p.voltage_deficit_v:.2f} V"
         if phase == "landed":
             verdict = "LANDED"
         elif t_rest <= 0:
@@ -591,6 +597,7 @@ class LiveEstimator:
         return {
             **{k: _num(v) for k, v in self._state_figures().items()},
             "pack_weaker": bool(est.pack.pack_weaker),  # app.core.battery.health
+            "voltage_deficit_v": _num(est.pack.voltage_deficit_v),
             "energy_required_j": _num(e_r),
             "energy_required_band_j": [_num(x) for x in mb.energy_required_band_j],
             "mean_power_ahead_w": _num(p_m),

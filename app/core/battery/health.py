@@ -31,18 +31,40 @@ true 235.5 s). Two estimates, fed one battery sample at a time by
   :func:`app.core.battery.ekf.robust_noise`), a sample counts for ``dt / tau_c`` of one.
   Samples where the table is flat (less than ``MIN_SLOPE_V_PER_CELL``) carry nothing.
 
+* **Voltage deficit along the coulomb path from the start** (what the margin acts on). From
+  the start (the rested voltage, ``soc0`` and the polarisation ``v_d0_v``) the charge counted
+  gives ``SoC_cc = soc0 - q / C_T`` (Eq. (21)) and the profile's own circuit, driven by the
+  measured current, predicts ``V_model = OCV(SoC_cc) - R_i I - V_d`` (Eqs. (20)-(23), its
+  ``V_d`` integrated here, not the filter's, which absorbs model errors). The deficit is
+  ``V_model - V``, averaged over ``DEFICIT_WINDOW_S`` (an exponential mean) of samples under
+  load (at least ``DEFICIT_MIN_C`` C). It starts at 0 by construction (the start is read from
+  the same table) and grows when the pack has less capacity (its OCV falls faster than the
+  charge counted says) or more resistance, fast or slow (it sags more than the circuit
+  says), whichever it is: both bring V_b,min closer. Measured on the simulator with the
+  paper's tables (``bench_live_truth``): a fresh pack -0.15 to -0.28 V (it sags less than the
+  paper's circuit), the aged one (85 % capacity, 1.5x resistance) +0.10 V at take-off, +0.25 V
+  after 60 s, +0.45 V after 240 s. It is *determined* after ``DEFICIT_MIN_S`` s under load.
+
 An estimate is *determined* once its standard error is at most ``DETERMINED_STD`` of the
 profile's value (and, for the capacity, ``MIN_COUNTED_FRACTION`` of the profile's
 capacity has been counted). The pack is *weaker than its profile* when a determined resistance is
-above ``1 + max(WEAKER_RESISTANCE, 2 sigma)`` of the profile's.
+above ``1 + max(WEAKER_RESISTANCE, 2 sigma)`` of the profile's, or a determined voltage deficit
+is above ``max(WEAKER_DEFICIT_V_PER_CELL per cell, 2 sigma)`` of the model's voltage error.
 
-Only the resistance is acted on. The capacity line is biased where the circuit misses a
+In the margin (:meth:`PackEstimate.margin_battery`, :attr:`PackEstimate.deficit_in_use`): a
+determined resistance above the profile's scales R_i and R_d, and a determined positive
+deficit raises V_b,min by itself (the pack reaches the true V_b,min when the profile's
+circuit still reads the deficit above it; the ``battery_voltage`` source of the band is the
+doubt around it). A pack that reads better than its profile is left at the profile.
+
+The capacity *factor* is not acted on. The capacity line is biased where the circuit misses a
 slow polarisation: read through a fitted 1-RC model, the simulator's fresh 2-RC packs give
 0.84-1.01 of their capacity (median 0.86 on the paper hexarotor's pack, 0.92 on population
 vehicles, ``bench_soc_matrix --issue18``), as low as an aged pack's 0.85, and its standard
 error does not show that bias. It is reported (``capacity_factor``, ``capacity_determined``)
 and not used in E_T until a circuit that follows the slow polarisation removes the bias;
-``CAPACITY_IN_MARGIN`` says so in one place.
+``CAPACITY_IN_MARGIN`` says so in one place. A capacity fade still reaches the margin
+through the deficit, which needs no slope fitted.
 
 The estimates need a model of the pack's OCV shape: with a model not fitted to the pack
 (the paper's tables on another pack) the OCV error is 30 mV per cell, correlated over the
@@ -73,6 +95,14 @@ WEAKER_CAPACITY = 0.05
 CAPACITY_IN_MARGIN = False
 """Whether a determined capacity is used in E_T and the flag (module docstring: not yet)."""
 WEAKER_RESISTANCE = 0.15
+DEFICIT_WINDOW_S = 30.0
+"""Time constant of the deficit's exponential mean (s of loaded samples)."""
+DEFICIT_MIN_C = 1.0
+"""A sample is under load from 1C (4 A on a 4 Ah pack; a multirotor hovers at several C)."""
+DEFICIT_MIN_S = 10.0
+DEFICIT_MAX_DT_S = 5.0
+"""A gap in the samples counts for at most this in the mean and the loaded time."""
+WEAKER_DEFICIT_V_PER_CELL = 0.03
 
 
 @dataclass(frozen=True)
@@ -87,6 +117,10 @@ class PackEstimate:
     resistance_factor, resistance_factor_std : float
         Step resistance over the profile's ``R_i`` (NaN before the first step).
     resistance_determined : bool
+    voltage_deficit_v : float
+        The profile's circuit voltage along the coulomb path minus the measured one (V;
+        positive: the pack is lower than the profile says; NaN before a sample under load).
+    voltage_deficit_determined : bool
     pack_weaker : bool
         Weaker than its profile (module docstring).
     """
@@ -97,6 +131,8 @@ class PackEstimate:
     resistance_factor: float = math.nan
     resistance_factor_std: float = math.nan
     resistance_determined: bool = False
+    voltage_deficit_v: float = math.nan
+    voltage_deficit_determined: bool = False
     pack_weaker: bool = False
 
     @property
@@ -107,6 +143,12 @@ class PackEstimate:
     @property
     def resistance_in_use(self) -> float:
         return self.resistance_factor if self.resistance_determined else 1.0
+
+    @property
+    def deficit_in_use(self) -> float:
+        """How far (V) the margin raises V_b,min: a determined positive deficit, else 0."""
+        d = self.voltage_deficit_v
+        return max(d, 0.0) if self.voltage_deficit_determined and math.isfinite(d) else 0.0
 
     def margin_battery(self, battery: BatteryModel) -> BatteryModel:
         """``battery`` as the margin should see the pack: never better than the profile.
@@ -143,6 +185,8 @@ class PackHealth:
         The profile's R_i doubt (relative).
     error_time_s : float
         Correlation time of the model error.
+    v_d0_v : float
+        The polarisation at the start (the deficit's circuit starts there).
     """
 
     def __init__(
@@ -154,6 +198,7 @@ class PackHealth:
         model_voltage_std_v: float,
         resistance_rel_std: float,
         error_time_s: float,
+        v_d0_v: float = 0.0,
     ) -> None:
         self.battery = battery
         self._table = MonotoneOcv.from_model(battery.ocv_of_soc)
@@ -168,6 +213,10 @@ class PackHealth:
         self._r = [0.0, 0.0, 0.0, 0]  # resistance: sum x^2, x y, y^2, n
         self._last: tuple[float, float, float] | None = None  # time, current, voltage
         self.charge_ah = 0.0
+        # the deficit: the profile's V_d along the path, its exponential mean, loaded seconds
+        self._vd_model = float(v_d0_v)
+        self._c_t_f = battery.ecm.c_t_f
+        self._deficit = [math.nan, 0.0]
         self.estimate = PackEstimate()
 
     def update(
@@ -196,6 +245,7 @@ class PackHealth:
                 r[1] += x * y
                 r[2] += y * y
                 r[3] += 1
+        self._track_deficit(dt, current_a, voltage_v)
         self._last = (float(time_s), float(current_a), float(voltage_v))
         k_r = self._resistance()
         if dt > 0:
@@ -225,6 +275,29 @@ class PackHealth:
         self._capacity()
         return self.estimate
 
+    def _track_deficit(self, dt: float, current_a: float, voltage_v: float) -> None:
+        """The deficit after this sample (module docstring); ``dt`` since the previous one."""
+        b, e = self.battery, self.battery.ecm
+        soc_cc = min(max(self.soc0 - self.charge_ah * 3600.0 / self._c_t_f, 0.0), 1.0)  # Eq. (21)
+        g = 1.0 if b.resistance_scale is None else float(b.resistance_scale(soc_cc))
+        if dt > 0 and self._last is not None:
+            # Eq. (22) discretised exactly, with the previous sample's current (Eq. (24))
+            a = math.exp(-dt / max(e.r_d_ohm * e.c_d_f, 1e-9))
+            self._vd_model = self._vd_model * a + e.r_d_ohm * g * self._last[1] * (1.0 - a)
+        if current_a < DEFICIT_MIN_C * b.capacity_ah or not dt > 0:
+            return
+        v_model = float(b.ocv_of_soc(soc_cc)) - e.r_i_ohm * g * current_a - self._vd_model
+        d = v_model - voltage_v
+        mean, loaded_s = self._deficit
+        step_s = min(dt, DEFICIT_MAX_DT_S)
+        w = 1.0 - math.exp(-step_s / DEFICIT_WINDOW_S)
+        mean = d if not math.isfinite(mean) else mean + w * (d - mean)
+        self._deficit = [mean, loaded_s + step_s]
+        self.estimate = _replace(
+            self.estimate, voltage_deficit_v=mean,
+            voltage_deficit_determined=bool(loaded_s + step_s >= DEFICIT_MIN_S),
+        )  # fmt: skip
+
     def _resistance(self) -> float:
         sxx, sxy, syy, n = self._r
         if n < 2 or sxx <= 0:
@@ -245,6 +318,7 @@ class PackHealth:
         det = w * wqq - wq * wq
         q_model = self.battery.capacity_ah
         if det <= 0 or self.charge_ah <= 0:
+            self._flag(self.estimate)
             return
         b = (w * -wqy + wq * wy) / det  # Cramer's rule for the second unknown
         a = (wy * wqq - wq * wqy) / det
@@ -266,13 +340,27 @@ class PackHealth:
             self.estimate, capacity_factor=factor, capacity_factor_std=std,
             capacity_determined=determined,
         )  # fmt: skip
+        self._flag(est)
+
+    def _flag(self, est: PackEstimate) -> None:
+        """``est`` with ``pack_weaker`` set (module docstring) becomes the estimate."""
+        cells = self.battery.cells_series
         weaker = (
-            CAPACITY_IN_MARGIN
-            and est.capacity_determined
-            and est.capacity_factor < 1.0 - max(WEAKER_CAPACITY, 2 * est.capacity_factor_std)
-        ) or (
-            est.resistance_determined
-            and est.resistance_factor > 1.0 + max(WEAKER_RESISTANCE, 2 * est.resistance_factor_std)
+            (
+                CAPACITY_IN_MARGIN
+                and est.capacity_determined
+                and est.capacity_factor < 1.0 - max(WEAKER_CAPACITY, 2 * est.capacity_factor_std)
+            )
+            or (
+                est.resistance_determined
+                and est.resistance_factor
+                > 1.0 + max(WEAKER_RESISTANCE, 2 * est.resistance_factor_std)
+            )
+            or (
+                est.voltage_deficit_determined
+                and est.voltage_deficit_v
+                > max(WEAKER_DEFICIT_V_PER_CELL * cells, 2 * self.model_voltage_std_v)
+            )
         )
         self.estimate = _replace(est, pack_weaker=bool(weaker))
 
@@ -287,6 +375,9 @@ class PackHealth:
             "resistance_rel_std": self.resistance_rel_std,
             "error_time_s": self.error_time_s,
             "pack_weaker": e.pack_weaker,
+            "soc0": self.soc0,
+            "vd_model": self._vd_model,
+            "deficit": [None if not math.isfinite(x) else float(x) for x in self._deficit],
         }
 
     def load_state(self, state: dict[str, Any]) -> None:
@@ -296,7 +387,15 @@ class PackHealth:
         last = state["last"]
         self._last = None if last is None else (float(last[0]), float(last[1]), float(last[2]))
         self.charge_ah = float(state["charge_ah"])
-        self.estimate = PackEstimate()
+        # a state saved before the deficit: it starts from this sample's charge at V_d = 0
+        self.soc0 = float(state.get("soc0", self.soc0 + self.charge_ah * 3600.0 / self._c_t_f))
+        self._vd_model = float(state.get("vd_model", 0.0))
+        mean, loaded_s = state.get("deficit", [None, 0.0])
+        self._deficit = [math.nan if mean is None else float(mean), float(loaded_s)]
+        self.estimate = PackEstimate(
+            voltage_deficit_v=self._deficit[0],
+            voltage_deficit_determined=bool(self._deficit[1] >= DEFICIT_MIN_S),
+        )
         self._resistance()
         self._capacity()
 
