@@ -284,6 +284,10 @@ class Prediction:
     voltage_deficit_v : float
         The pack's voltage deficit V_b,min was raised by (V; 0: none,
         :mod:`app.core.battery.health`).
+    voltage_deficit_growth_v : float
+        How much more the deficit is expected to be at SoC_min (V, >= 0,
+        ``PackEstimate.deficit_growth_v``): the band's pessimistic edge raises V_b,min by it
+        (the ``pack`` source of :func:`app.core.mission.evaluate.circuit_margin_band`).
     """
 
     energy_required_j: float
@@ -299,6 +303,7 @@ class Prediction:
     v_b_min_v: float = math.nan
     v_d0_v: float = 0.0
     voltage_deficit_v: float = 0.0
+    voltage_deficit_growth_v: float = 0.0
 
 
 class OnlineEstimator:
@@ -623,13 +628,22 @@ class OnlineEstimator:
             v_b_min_v=float(m.v_b_min_v),
             v_d0_v=float(v_d0),
             voltage_deficit_v=float(deficit),
+            voltage_deficit_growth_v=float(
+                self.pack.deficit_growth_v(self.soc, float(m.soc_min)) if self._apply_pack else 0.0
+            ),
         )
 
     @property
     def margin_voltage_deficit_v(self) -> float:
-        """How far the margin raises V_b,min (V): ``PackEstimate.deficit_in_use``, 0 when the
-        pack is not acted on (as :attr:`margin_battery`)."""
-        if not self._apply_pack or self.battery_model_mismatch:
+        """How far the margin raises V_b,min (V): ``PackEstimate.deficit_in_use``; 0 with
+        Algorithm 1 as printed or ``pack_health`` off.
+
+        Unlike :attr:`margin_battery`, a battery model that does not describe the pack
+        (:attr:`battery_model_mismatch`) does not switch it off: an aged pack under a
+        tightly fitted model is such a mismatch (its innovations are many times the fit's
+        noise), and a deficit only ever lowers the margin.
+        """
+        if not self._apply_pack:
             return 0.0
         return self.pack.deficit_in_use
 

@@ -566,6 +566,7 @@ class LiveEstimator:
             pack_v, soc0=est.soc, soc0_std=est.soc_std, energy_j=max(e_r, 0.0),
             mission_time_s=t_rest, mean_power_w=p_m, hover_power_w=p.hover_power_w,
             v_b_min_v=p.v_b_min_v, v_d0_v=p.v_d0_v,
+            pack_v_b_min_shift_v=p.voltage_deficit_growth_v,
         )  # fmt: skip
         live = (mb.band_s[0], mb.flight_time_margin_s, mb.band_s[1])
         airborne_s = 0.0 if self.airborne_since_s is None else s.time_s - self.airborne_since_s

@@ -114,3 +114,21 @@ def test_a_pack_weaker_than_its_profile_is_never_go() -> None:
         assert capped_by_pack(verdict, pack_weaker=True) == verdict
     for verdict in ("GO", "CAUTION", "NO-GO"):
         assert capped_by_pack(verdict, pack_weaker=False) == verdict
+
+
+def test_the_pack_source_lowers_only_the_pessimistic_edge() -> None:
+    kw = dict(
+        soc0=0.7, soc0_std=0.02, energy_j=60e3, mission_time_s=300.0, mean_power_w=200.0,
+        hover_power_w=190.0, v_b_min_v=9.6, v_d0_v=0.1,
+    )  # fmt: skip
+    base = circuit_margin_band(VEHICLE, **kw)
+    for shift in (0.1, 0.3, 0.6, 1.0):
+        mb = circuit_margin_band(VEHICLE, **kw, pack_v_b_min_shift_v=shift)
+        assert mb.flight_time_margin_s == base.flight_time_margin_s
+        assert mb.band_s[1] == base.band_s[1]
+        assert mb.band_s[0] <= base.band_s[0]
+        assert mb.band_s[0] <= mb.flight_time_margin_s <= mb.band_s[1]
+        assert mb.sources_s["pack"][1] == 0.0
+        if shift >= 0.6:  # V_b,min binds before SoC_s
+            assert mb.band_s[0] < base.band_s[0] and mb.sources_s["pack"][0] > 0
+    assert "pack" not in circuit_margin_band(VEHICLE, **kw, pack_v_b_min_shift_v=0.0).sources_s

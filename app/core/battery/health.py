@@ -44,6 +44,12 @@ true 235.5 s). Two estimates, fed one battery sample at a time by
   paper's tables (``bench_live_truth``): a fresh pack -0.15 to -0.28 V (it sags less than the
   paper's circuit), the aged one (85 % capacity, 1.5x resistance) +0.10 V at take-off, +0.25 V
   after 60 s, +0.45 V after 240 s. It is *determined* after ``DEFICIT_MIN_S`` s under load.
+  It grows as a weaker pack drains (the capacity part with the charge drawn, the slow
+  polarisation as it builds, the resistance toward empty), so its growth per unit of SoC
+  drawn, the slope of a least-squares line of the loaded samples' deficit on
+  ``soc0 - SoC_cc``, is kept too (``voltage_deficit_slope_v``, once ``DEFICIT_MIN_SPAN``
+  of SoC has been drawn under load): the pessimistic edge of the margin extrapolates the
+  deficit along it to where the margin ends (:meth:`PackEstimate.deficit_growth_v`).
 
 An estimate is *determined* once its standard error is at most ``DETERMINED_STD`` of the
 profile's value (and, for the capacity, ``MIN_COUNTED_FRACTION`` of the profile's
@@ -103,6 +109,8 @@ DEFICIT_MIN_S = 10.0
 DEFICIT_MAX_DT_S = 5.0
 """A gap in the samples counts for at most this in the mean and the loaded time."""
 WEAKER_DEFICIT_V_PER_CELL = 0.03
+DEFICIT_MIN_SPAN = 0.05
+"""The deficit's slope is used once this much SoC has been drawn under load."""
 
 
 @dataclass(frozen=True)
@@ -121,6 +129,8 @@ class PackEstimate:
         The profile's circuit voltage along the coulomb path minus the measured one (V;
         positive: the pack is lower than the profile says; NaN before a sample under load).
     voltage_deficit_determined : bool
+    voltage_deficit_slope_v : float
+        The deficit's growth per unit of SoC drawn (V; NaN until ``DEFICIT_MIN_SPAN``).
     pack_weaker : bool
         Weaker than its profile (module docstring).
     """
@@ -133,6 +143,7 @@ class PackEstimate:
     resistance_determined: bool = False
     voltage_deficit_v: float = math.nan
     voltage_deficit_determined: bool = False
+    voltage_deficit_slope_v: float = math.nan
     pack_weaker: bool = False
 
     @property
@@ -149,6 +160,23 @@ class PackEstimate:
         """How far (V) the margin raises V_b,min: a determined positive deficit, else 0."""
         d = self.voltage_deficit_v
         return max(d, 0.0) if self.voltage_deficit_determined and math.isfinite(d) else 0.0
+
+    def deficit_growth_v(self, soc_now: float, soc_end: float) -> float:
+        """How much more the margin's deficit is expected to be at ``soc_end`` (V, >= 0).
+
+        The deficit now extrapolated along its slope (module docstring) over the SoC still
+        to be drawn, less what is in use now (:attr:`deficit_in_use`), for a pack already
+        seen below its profile (a determined positive deficit): a fresh pack that sags less
+        than the profile's circuit while its slow polarisation builds adds nothing (the
+        first minute's slope of the paper hexarotor's fresh pack, extrapolated, took the
+        pessimistic edge from 321 s to 163 s); what the pessimistic edge of the margin adds
+        to V_b,min.
+        """
+        k, d = self.voltage_deficit_slope_v, self.voltage_deficit_v
+        if not (self.deficit_in_use > 0 and math.isfinite(k) and k > 0):
+            return 0.0
+        at_end = d + k * max(soc_now - soc_end, 0.0)
+        return max(at_end, 0.0) - self.deficit_in_use
 
     def margin_battery(self, battery: BatteryModel) -> BatteryModel:
         """``battery`` as the margin should see the pack: never better than the profile.
@@ -217,6 +245,8 @@ class PackHealth:
         self._vd_model = float(v_d0_v)
         self._c_t_f = battery.ecm.c_t_f
         self._deficit = [math.nan, 0.0]
+        # the deficit's line on the SoC drawn: sums of w, w x, w x^2, w d, w x d (w = dt)
+        self._dl = [0.0] * 5
         self.estimate = PackEstimate()
 
     def update(
@@ -293,10 +323,29 @@ class PackHealth:
         w = 1.0 - math.exp(-step_s / DEFICIT_WINDOW_S)
         mean = d if not math.isfinite(mean) else mean + w * (d - mean)
         self._deficit = [mean, loaded_s + step_s]
+        x = self.soc0 - soc_cc
+        dl = self._dl
+        dl[0] += step_s
+        dl[1] += step_s * x
+        dl[2] += step_s * x * x
+        dl[3] += step_s * d
+        dl[4] += step_s * x * d
         self.estimate = _replace(
             self.estimate, voltage_deficit_v=mean,
             voltage_deficit_determined=bool(loaded_s + step_s >= DEFICIT_MIN_S),
+            voltage_deficit_slope_v=self._deficit_slope(),
         )  # fmt: skip
+
+    def _deficit_slope(self) -> float:
+        """The slope of the deficit on the SoC drawn (V per unit SoC), NaN while too short."""
+        w, wx, wxx, wd, wxd = self._dl
+        if w <= 0:
+            return math.nan
+        var_x = wxx / w - (wx / w) ** 2
+        # the span drawn under load: a uniform draw over a span L has a variance L^2 / 12
+        if var_x <= DEFICIT_MIN_SPAN**2 / 12.0:
+            return math.nan
+        return (wxd / w - (wx / w) * (wd / w)) / var_x
 
     def _resistance(self) -> float:
         sxx, sxy, syy, n = self._r
@@ -378,6 +427,7 @@ class PackHealth:
             "soc0": self.soc0,
             "vd_model": self._vd_model,
             "deficit": [None if not math.isfinite(x) else float(x) for x in self._deficit],
+            "deficit_line": list(self._dl),
         }
 
     def load_state(self, state: dict[str, Any]) -> None:
@@ -392,9 +442,11 @@ class PackHealth:
         self._vd_model = float(state.get("vd_model", 0.0))
         mean, loaded_s = state.get("deficit", [None, 0.0])
         self._deficit = [math.nan if mean is None else float(mean), float(loaded_s)]
+        self._dl = [float(x) for x in state.get("deficit_line", [0.0] * 5)]
         self.estimate = PackEstimate(
             voltage_deficit_v=self._deficit[0],
             voltage_deficit_determined=bool(self._deficit[1] >= DEFICIT_MIN_S),
+            voltage_deficit_slope_v=self._deficit_slope(),
         )
         self._resistance()
         self._capacity()

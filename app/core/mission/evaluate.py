@@ -446,6 +446,7 @@ def circuit_margin_band(
     v_d0_v: float = 0.0,
     power_offsets_w: tuple[float, float] | None = None,
     time_band_rel: tuple[float, float] | None = None,
+    pack_v_b_min_shift_v: float = 0.0,
 ) -> MarginBand:
     """t_m on the battery circuit and its band from stated error sources (beyond the paper).
 
@@ -468,7 +469,10 @@ def circuit_margin_band(
       (:func:`_battery_voltage_std_v`, its fit and validation RMSE): a
       model that reads ``dV`` high reaches the true V_b,min ``dV`` later, so V_b,min of
       Eq. (34) moves by ``+/- 1.96 dV``;
-    * ``soc0``: the start charge's uncertainty, ``+/- 1.96 soc0_std``.
+    * ``soc0``: the start charge's uncertainty, ``+/- 1.96 soc0_std``;
+    * ``pack`` (in flight, only when ``pack_v_b_min_shift_v`` > 0): a pack weaker than its
+      profile whose voltage deficit grows as it drains (``PackEstimate.deficit_growth_v``):
+      the pessimistic end raises V_b,min by that growth, the optimistic end leaves it.
 
     ``power_offsets_w`` and ``time_band_rel`` default to :func:`power_band_w` over
     ``mission_time_s`` and :func:`_time_band` of the vehicle.
@@ -498,6 +502,10 @@ def circuit_margin_band(
             [min(soc0 + d_s, 1.0), e_t, p_m, p_h, vmin],
         ]
     )
+    pack_shift = float(pack_v_b_min_shift_v) if pack_v_b_min_shift_v > 0 else 0.0
+    sources_used = BAND_SOURCES + (("pack",) if pack_shift > 0 else ())
+    if pack_shift > 0:
+        rows = np.vstack([rows, [soc0, e_t, p_m, p_h, vmin + pack_shift], rows[0]])
     rows[:, 1] = np.maximum(rows[:, 1], 0.0)  # no energy given back by the mission
     rows[:, 2:4] = np.maximum(rows[:, 2:4], 1e-6)  # a power offset larger than the power
     res = circuit_flight_time_margin(
@@ -512,11 +520,11 @@ def circuit_margin_band(
     )
     t = res.flight_time_margin_s
     t_m = float(t[0])
-    moves = t[1:].reshape(len(BAND_SOURCES), 2) - t_m
+    moves = t[1:].reshape(len(sources_used), 2) - t_m
     down = np.maximum(-moves, 0.0).max(axis=1)
     up = np.maximum(moves, 0.0).max(axis=1)
     band = (t_m - float(np.sqrt(np.sum(down**2))), t_m + float(np.sqrt(np.sum(up**2))))
-    sources = {k: (float(down[i]), float(up[i])) for i, k in enumerate(BAND_SOURCES)}
+    sources = {k: (float(down[i]), float(up[i])) for i, k in enumerate(sources_used)}
     return MarginBand(
         circuit=res,
         flight_time_margin_s=t_m,

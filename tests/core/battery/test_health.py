@@ -161,3 +161,53 @@ def test_health_state_round_trip(paper) -> None:
     assert b.estimate == a.estimate
     ea, eb = _steps(a, paper, 1.3, n=100), _steps(b, paper, 1.3, n=100)
     assert ea == eb
+
+
+def _deficit_flight(battery, *, volts_low_v: float, n: int = 3000, dt: float = 0.1):
+    """A pack on the profile's own circuit at 20 A from a rest, its voltage ``volts_low_v``
+    below it from take-off, and by as much again for every 0.1 of SoC drawn."""
+    e = battery.ecm
+    health = PackHealth(
+        battery, soc0=0.9, soc0_std=0.02, model_voltage_std_v=0.03,
+        resistance_rel_std=0.1, error_time_s=120.0,
+    )  # fmt: skip
+    soc, v_d = 0.9, 0.0
+    health.update(0.0, 0.0, float(battery.ocv_of_soc(soc)), soc=soc, v_d_v=0.0, v_d_var=0.0)
+    for k in range(1, n):
+        i = 20.0
+        a = np.exp(-dt / (e.r_d_ohm * e.c_d_f))
+        v_d = v_d * a + e.r_d_ohm * i * (1 - a)
+        soc -= i * dt / e.c_t_f
+        low = volts_low_v * (1.0 + (0.9 - soc) / 0.1)
+        v = float(battery.ocv_of_soc(soc)) - e.r_i_ohm * i - v_d - low
+        est = health.update(k * dt, i, v, soc=soc, v_d_v=v_d, v_d_var=0.0)
+    return health, est, soc
+
+
+def test_the_voltage_deficit_is_the_circuit_minus_the_pack_and_grows_as_it_drains(paper) -> None:
+    _, est, soc = _deficit_flight(paper, volts_low_v=0.1)
+    # after 300 s at 20 A (0.42 of SoC drawn) the pack is 0.1 V x (1 + 4.2) below the circuit
+    # (the exponential mean lags the rise by its 30 s: 20 A x 30 s is 0.042 of SoC, 0.04 V)
+    assert est.voltage_deficit_determined
+    assert est.voltage_deficit_v == pytest.approx(0.1 * (1 + (0.9 - soc) / 0.1) - 0.04, abs=0.02)
+    assert est.voltage_deficit_slope_v == pytest.approx(1.0, rel=0.02)  # 0.1 V per 0.1 SoC
+    assert est.pack_weaker  # above 2 x 30 mV and 3 x 30 mV per cell
+    assert est.deficit_in_use == est.voltage_deficit_v
+    # the pessimistic edge: at SoC 0.1 it will be 0.1 V x 9 below (the slope's extrapolation)
+    growth = est.deficit_growth_v(soc, 0.1)
+    assert est.deficit_in_use + growth == pytest.approx(0.1 * 9 - 0.04, abs=0.03)
+    assert est.deficit_growth_v(soc, soc + 0.1) == 0.0  # nothing drawn: nothing more
+
+
+def test_a_pack_above_its_profile_adds_nothing_to_the_margin(paper) -> None:
+    health, est, soc = _deficit_flight(paper, volts_low_v=-0.05)
+    assert est.voltage_deficit_v < 0 and est.voltage_deficit_slope_v < 0
+    assert est.deficit_in_use == 0.0 and est.deficit_growth_v(soc, 0.1) == 0.0
+    assert not est.pack_weaker
+    # and a state saved before the deficit existed still loads (no deficit counted yet)
+    state = health.state_dict()
+    for key in ("soc0", "vd_model", "deficit", "deficit_line"):
+        state.pop(key)
+    health.load_state(state)
+    assert not health.estimate.voltage_deficit_determined
+    assert health.estimate.deficit_in_use == 0.0
