@@ -38,7 +38,16 @@ Printed, for the branch and (``--ref-worktree``) for main in the same run:
   ``|t_m - truth|`` as % of ``|truth|`` (aim p90 <= 10 %) and in s;
 * SoC error after 60 s airborne, p90/max of ``|SoC_ekf - SoC_true|`` (aim <= 0.03);
 * time from a rotor fault to the first verdict that is not GO, over the faults that make
-  a feasible mission infeasible, and how many never changed it.
+  a feasible mission infeasible, and how many never changed it;
+* false NO-GO: estimates with verdict NO-GO while the true margin is at least a minute.
+
+Population vehicles (``--population N``, :mod:`app.sim.population`, drawn fresh and flown
+with the ArduPilot navigator, not the estimator's): each gets the profile a user would make
+for it, as ``bench_population.py`` does (a simulated pulse test of one cell ->
+``fit-battery``, five training flights -> ``train-power`` with a small PSO ->
+``make-vehicle``), and flies its own 42-waypoint validation plan over the same soc0 x pack
+x fault cases (one seed): a fitted battery and a trained power model, where the simulator
+cases have the paper's.
 """
 
 from __future__ import annotations
@@ -111,6 +120,8 @@ class Group:
     navigator: str
     soc0s: tuple[float, ...]
     faults: tuple[str, ...]
+    vehicle: int = -1
+    """-1: the paper hexarotor; k >= 0: population vehicle k (module docstring)."""
 
 
 @functools.cache
@@ -119,13 +130,88 @@ def estimator_profile() -> Any:
     return load_vehicle(VEHICLE)
 
 
-def load_mission(name: str) -> Mission:
+POPULATION_SEED = 2026
+
+
+@functools.cache
+def population_vehicle(index: int) -> Any:
+    """Population vehicle ``index``: fresh pack, the ArduPilot navigator."""
+    from app.sim.population import PopulationRanges, draw_population
+
+    ranges = PopulationRanges(aged_probability=0.0, navigators=("ardupilot",))
+    pop = draw_population(index + 1, np.random.default_rng(POPULATION_SEED), ranges)
+    return pop[index]
+
+
+@functools.cache
+def population_profile(index: int) -> Any:
+    """The profile a user makes for population vehicle ``index`` (module docstring)."""
+    import tempfile
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import bench_population as bp
+
+    pv = population_vehicle(index)
+    rng = np.random.default_rng([POPULATION_SEED, index])
+    cells = pv.cells_series
+    with tempfile.TemporaryDirectory(prefix="fm-live-truth-") as tmp:
+        work = Path(tmp)
+        cell = dataclasses.replace(
+            pv.truth.battery, cells_series=1,
+            nominal_voltage_v=pv.truth.battery.nominal_voltage_v / cells,
+        )  # fmt: skip
+        bp.write_hppc_csv(work / "cell.csv", bp.simulate_hppc(cell, bp.HppcSettings(), rng=rng))
+        battery = bp.cli_ok(["fit-battery", str(work / "cell.csv"), "--series", str(cells),
+                             "--json", "--name", f"pop-{index}-pack"])  # fmt: skip
+        (work / "battery.json").write_text(battery, encoding="utf-8")
+        duration = min(300.0, 0.45 * pv.plausibility.hover_endurance_s)
+        paths = []
+        for k in range(5):
+            m = bp.training_mission(
+                rng, bp.PATTERNS[k % len(bp.PATTERNS)], duration_s=duration, home=pv.home
+            )
+            res = bp.make_simulator(pv, m, rng, compute_margin=False).run()
+            bp.write_record_csv(res.record, work / f"train-{k}.csv", with_metadata=True)
+            paths.append(str(work / f"train-{k}.csv"))
+        bp.cli_ok(["train-power", *paths, "--out", str(work / "model.json"), "--particles",
+                   "8", "--iterations", "6", "--workers", "1", "--seed", "0",
+                   "--no-progress"])  # fmt: skip
+        bp.cli_ok(["make-vehicle", "--out", str(work / "vehicle.json"), "--battery",
+                   str(work / "battery.json"), "--power-model", str(work / "model.json"),
+                   "--cruise-speed-mps", f"{pv.nav.cruise_speed_mps:.3f}",
+                   "--mass-kg", f"{pv.truth.mass_kg:.3f}"])  # fmt: skip
+        return load_vehicle(work / "vehicle.json")
+
+
+def profile_of(group: Group) -> Any:
+    return estimator_profile() if group.vehicle < 0 else population_profile(group.vehicle)
+
+
+def load_mission(name: str, vehicle: int = -1) -> Mission:
+    if name == "validation-42wp" and vehicle >= 0:
+        from app.core.mission.parse import parse_mission_text
+        from app.sim.training import validation_plan
+
+        plan = validation_plan(population_vehicle(vehicle).home)
+        return parse_mission_text(json.dumps(plan), f"pop-{vehicle}-validation.plan")
     if name == "validation-42wp":
         return validation_mission()
     return read_mission_file(MISSION_FILES[name])
 
 
 def fly(group: Group, soc0: float, faults: Sequence[Fault]) -> tuple[Simulator, Any]:
+    if group.vehicle >= 0:
+        pv = population_vehicle(group.vehicle)
+        truth = pv.truth
+        if group.pack == "aged":
+            truth = dataclasses.replace(truth, battery=truth.battery.aged())
+        rng = np.random.default_rng([group.seed, group.vehicle, round(100 * soc0)])
+        sim = Simulator(
+            load_mission(group.mission, group.vehicle), vehicle=truth, nav=pv.nav,
+            wind=pv.flight_wind(rng), rng=rng, faults=faults,
+            config=SimConfig(soc0=soc0, sensors=pv.sensors), navigator=group.navigator,
+        )  # fmt: skip
+        return sim, sim.run()
     profile = estimator_profile()
     truth = truth_vehicle(VEHICLE)
     if group.pack == "aged":
@@ -163,9 +249,11 @@ def first_limit_time_s(record: Any, v_b_s_v: float, soc_s: float) -> float | Non
     return min(cands) if cands else None
 
 
-def true_margin_s(sim: Simulator, res: Any, full_complete_s: float | None) -> float:
+def true_margin_s(
+    sim: Simulator, res: Any, full_complete_s: float | None, profile: Any = None
+) -> float:
     """The true margin on the profile's limits (module docstring); NaN if unknowable."""
-    m = estimator_profile().margin
+    m = (profile or estimator_profile()).margin
     t_lim = first_limit_time_s(res.record, m.v_b_s_v, m.soc_s)
     complete = res.mission_complete_time_s
     if t_lim is not None and (complete is None or t_lim < complete):
@@ -177,10 +265,10 @@ def true_margin_s(sim: Simulator, res: Any, full_complete_s: float | None) -> fl
     return float(hm.margin_s)
 
 
-def run_estimator(res: Any, mission: Mission) -> list[dict[str, Any]]:
+def run_estimator(res: Any, mission: Mission, profile: Any = None) -> list[dict[str, Any]]:
     """The live estimator over the record, an estimate every ESTIMATE_EVERY_S (and at
     mission end)."""
-    profile = estimator_profile()
+    profile = profile or estimator_profile()
     est = LiveEstimator(profile)
     est.set_mission(mission, len(mission.items))
     samples = record_samples(res.record)
@@ -215,15 +303,18 @@ def run_estimator(res: Any, mission: Mission) -> list[dict[str, Any]]:
 
 def run_group(group: Group) -> list[dict[str, Any]]:
     """Fly the group's flights and judge their estimates (one worker's job)."""
-    mission = load_mission(group.mission)
-    profile = estimator_profile()
+    mission = load_mission(group.mission, group.vehicle)
+    profile = profile_of(group)
+    mass_kg = (
+        truth_vehicle(VEHICLE) if group.vehicle < 0 else population_vehicle(group.vehicle).truth
+    ).mass_kg
     cases: dict[tuple[float, str], dict[str, Any]] = {}
     full_complete: float | None = None
     for soc0 in sorted(group.soc0s, reverse=True):
         base_sim, base = fly(group, soc0, ())
         if soc0 == max(group.soc0s):
             full_complete = base.mission_complete_time_s
-        twin_truth = true_margin_s(base_sim, base, full_complete)
+        twin_truth = true_margin_s(base_sim, base, full_complete, profile)
         duration = base.mission_complete_time_s or base.end_time_s
         for fault in group.faults:
             if fault == "none":
@@ -233,13 +324,14 @@ def run_group(group: Group) -> list[dict[str, Any]]:
                 sim, res = fly(group, soc0, [Fault("rotor-efficiency", ROTOR_EFFICIENCY, fault_at)])
             else:
                 fault_at = None
-                payload = PAYLOAD_MASS_REL * truth_vehicle(VEHICLE).mass_kg
+                payload = PAYLOAD_MASS_REL * mass_kg
                 sim, res = fly(group, soc0, [Fault("payload", payload, 0.0)])
-            truth = true_margin_s(sim, res, full_complete)
-            ests = run_estimator(res, mission)
+            truth = true_margin_s(sim, res, full_complete, profile)
+            ests = run_estimator(res, mission, profile)
             for e in ests:
                 e["truth"] = twin_truth if fault_at is not None and e["t"] < fault_at else truth
             cases[soc0, fault] = {
+                "vehicle": "paper-hexarotor" if group.vehicle < 0 else f"pop-{group.vehicle}",
                 "mission": group.mission,
                 "pack": group.pack,
                 "seed": group.seed,
@@ -253,7 +345,6 @@ def run_group(group: Group) -> list[dict[str, Any]]:
                 "mission_complete_s": res.mission_complete_time_s,
                 "estimates": ests,
             }
-    del profile
     return list(cases.values())
 
 
@@ -264,6 +355,12 @@ def _pct(x: Sequence[float], q: float) -> float:
 def summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
     """The figures of the module docstring, over all cases and per pack."""
     out = _summarise(cases)
+    pop = [c for c in cases if c.get("vehicle", "paper-hexarotor") != "paper-hexarotor"]
+    for key, sub_cases in (("sim", [c for c in cases if c not in pop]), ("pop", pop)):
+        sub = _summarise(sub_cases)
+        for k in ("flights", "optimistic_share", "go_true_negative", "false_nogo_share",
+                  "landing_err_rel_p90", "soc_err_p90"):  # fmt: skip
+            out[f"{k}_{key}"] = sub[k]
     for pack in PACKS:
         sub = _summarise([c for c in cases if c["pack"] == pack])
         for key in (
@@ -413,6 +510,17 @@ ROWS = (
     ("rotor fault -> not GO, p50 / max (s)", _pair_row("fault_delay_p50_s", "fault_delay_max_s")),
     ("  faults that must change it / never did", _pair_row("fault_cases", "fault_never", "d")),
     ("first airborne t_m p90 (s)", _s_row("first_air_tm_p90_s")),
+    ("population vehicles: flights", _s_row("flights_pop", "d", "")),
+    ("  optimistic share", _pct_row("optimistic_share_pop")),
+    ("  GO with true margin < 0", _s_row("go_true_negative_pop", "d", "")),
+    ("  false NO-GO", _pct_row("false_nogo_share_pop")),
+    ("  landing error p90", _pct_row("landing_err_rel_p90_pop")),
+    ("  SoC error p90", _s_row("soc_err_p90_pop", ".3f", "")),
+    ("simulator (paper hexarotor): optimistic", _pct_row("optimistic_share_sim")),
+    ("  GO with true margin < 0", _s_row("go_true_negative_sim", "d", "")),
+    ("  false NO-GO", _pct_row("false_nogo_share_sim")),
+    ("  landing error p90", _pct_row("landing_err_rel_p90_sim")),
+    ("  SoC error p90", _s_row("soc_err_p90_sim", ".3f", "")),
 )
 
 
@@ -425,20 +533,27 @@ def format_table(columns: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def groups(quick: bool, navigators: Sequence[str]) -> list[Group]:
+def groups(quick: bool, navigators: Sequence[str], population: int = 0) -> list[Group]:
+    pop = [
+        Group("validation-42wp", p, 0, "ardupilot", (1.0, 0.6, 0.25) if quick else SOC0,
+              ("none", "rotor") if quick else FAULTS, vehicle=k)
+        for k in range(population) for p in PACKS
+    ]  # fmt: skip
     if quick:
-        return [
+        return pop + [
             Group(m, p, 0, "px4", (1.0, 0.6, 0.25), ("none", "rotor"))
             for m, p in itertools.product(("qgc-sample", "px4-box"), PACKS)
         ]
-    return [
+    return pop + [
         Group(m, p, s, n, SOC0, FAULTS)
         for m, p, s, n in itertools.product(MISSIONS, PACKS, SEEDS, navigators)
     ]
 
 
-def run(quick: bool, jobs: int, navigators: Sequence[str]) -> list[dict[str, Any]]:
-    todo = groups(quick, navigators)
+def run(
+    quick: bool, jobs: int, navigators: Sequence[str], population: int = 0
+) -> list[dict[str, Any]]:
+    todo = groups(quick, navigators, population)
     if jobs <= 1:
         return [c for g in todo for c in run_group(g)]
     with ProcessPoolExecutor(jobs) as pool:
@@ -475,6 +590,10 @@ def main(argv: list[str] | None = None) -> int:
         type=Path,
         help="a checkout of main: run this bench there too and print its figures beside",
     )
+    ap.add_argument(
+        "--population", type=int, default=0,
+        help="population vehicles (fitted battery, trained power model, ArduPilot navigator)",
+    )  # fmt: skip
     ap.add_argument("--json", type=Path, help="write the summary (and per-flight cases) here")
     ap.add_argument("--label", default="this branch", help="column name of this run")
     args = ap.parse_args(argv)
@@ -486,12 +605,13 @@ def main(argv: list[str] | None = None) -> int:
         ref_json = Path(f"/tmp/bench_live_truth_ref_{os.getpid()}.json")
         cmd = [sys.executable, __file__, "--jobs", "1", "--json", str(ref_json)]
         cmd += ["--navigators", ",".join(navigators)] + (["--quick"] if args.quick else [])
+        cmd += ["--population", str(args.population)]
         env = dict(os.environ, PYTHONPATH=str(args.ref_worktree.resolve()))
         # the reference runs beside this one: one job each keeps within --jobs
         ref_proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL)
     jobs = max(1, args.jobs - (1 if ref_proc is not None else 0))
     t0 = time.perf_counter()
-    cases = run(args.quick, jobs, navigators)
+    cases = run(args.quick, jobs, navigators, args.population)
     columns[args.label] = summarise(cases)
     elapsed = time.perf_counter() - t0
     if ref_proc is not None and ref_json is not None:
@@ -503,7 +623,8 @@ def main(argv: list[str] | None = None) -> int:
         ref_json.unlink()
     print(
         f"bench_live_truth: {len(cases)} flights ({'quick' if args.quick else 'full'} matrix, "
-        f"navigators {', '.join(navigators)}), {elapsed:.0f} s"
+        f"navigators {', '.join(navigators)}, {args.population} population vehicles), "
+        f"{elapsed:.0f} s"
     )
     print(format_table(columns))
     if args.json is not None:
