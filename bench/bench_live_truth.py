@@ -148,8 +148,13 @@ def population_profile(index: int) -> Any:
     """The profile a user makes for population vehicle ``index`` (module docstring)."""
     import tempfile
 
+    # bench_population puts its own checkout first on sys.path; a reference run
+    # (--ref-worktree) must keep importing the reference's app, so the path is restored
+    saved = list(sys.path)
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import bench_population as bp
+
+    sys.path[:] = saved
 
     pv = population_vehicle(index)
     rng = np.random.default_rng([POPULATION_SEED, index])
@@ -533,7 +538,9 @@ def format_table(columns: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def groups(quick: bool, navigators: Sequence[str], population: int = 0) -> list[Group]:
+def groups(
+    quick: bool, navigators: Sequence[str], population: int = 0, seeds: Sequence[int] = SEEDS
+) -> list[Group]:
     pop = [
         Group("validation-42wp", p, 0, "ardupilot", (1.0, 0.6, 0.25) if quick else SOC0,
               ("none", "rotor") if quick else FAULTS, vehicle=k)
@@ -546,14 +553,18 @@ def groups(quick: bool, navigators: Sequence[str], population: int = 0) -> list[
         ]
     return pop + [
         Group(m, p, s, n, SOC0, FAULTS)
-        for m, p, s, n in itertools.product(MISSIONS, PACKS, SEEDS, navigators)
+        for m, p, s, n in itertools.product(MISSIONS, PACKS, seeds, navigators)
     ]
 
 
 def run(
-    quick: bool, jobs: int, navigators: Sequence[str], population: int = 0
+    quick: bool,
+    jobs: int,
+    navigators: Sequence[str],
+    population: int = 0,
+    seeds: Sequence[int] = SEEDS,
 ) -> list[dict[str, Any]]:
-    todo = groups(quick, navigators, population)
+    todo = groups(quick, navigators, population, seeds)
     if jobs <= 1:
         return [c for g in todo for c in run_group(g)]
     with ProcessPoolExecutor(jobs) as pool:
@@ -594,6 +605,9 @@ def main(argv: list[str] | None = None) -> int:
         "--population", type=int, default=0,
         help="population vehicles (fitted battery, trained power model, ArduPilot navigator)",
     )  # fmt: skip
+    ap.add_argument(
+        "--seeds", default=",".join(map(str, SEEDS)), help="comma-separated (default 0,1,2)"
+    )
     ap.add_argument("--json", type=Path, help="write the summary (and per-flight cases) here")
     ap.add_argument("--label", default="this branch", help="column name of this run")
     args = ap.parse_args(argv)
@@ -605,13 +619,14 @@ def main(argv: list[str] | None = None) -> int:
         ref_json = Path(f"/tmp/bench_live_truth_ref_{os.getpid()}.json")
         cmd = [sys.executable, __file__, "--jobs", "1", "--json", str(ref_json)]
         cmd += ["--navigators", ",".join(navigators)] + (["--quick"] if args.quick else [])
-        cmd += ["--population", str(args.population)]
+        cmd += ["--population", str(args.population), "--seeds", args.seeds]
         env = dict(os.environ, PYTHONPATH=str(args.ref_worktree.resolve()))
         # the reference runs beside this one: one job each keeps within --jobs
         ref_proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL)
     jobs = max(1, args.jobs - (1 if ref_proc is not None else 0))
     t0 = time.perf_counter()
-    cases = run(args.quick, jobs, navigators, args.population)
+    seeds = tuple(int(x) for x in args.seeds.split(",") if x.strip())
+    cases = run(args.quick, jobs, navigators, args.population, seeds)
     columns[args.label] = summarise(cases)
     elapsed = time.perf_counter() - t0
     if ref_proc is not None and ref_json is not None:
@@ -623,7 +638,8 @@ def main(argv: list[str] | None = None) -> int:
         ref_json.unlink()
     print(
         f"bench_live_truth: {len(cases)} flights ({'quick' if args.quick else 'full'} matrix, "
-        f"navigators {', '.join(navigators)}, {args.population} population vehicles), "
+        f"navigators {', '.join(navigators)}, seeds {args.seeds}, "
+        f"{args.population} population vehicles), "
         f"{elapsed:.0f} s"
     )
     print(format_table(columns))

@@ -498,6 +498,11 @@ def replay_flight(
                 f"resistance {pack.resistance_factor:.2f} +- {pack.resistance_factor_std:.2f} "
                 "of the profile's"
             )
+        if pack.voltage_deficit_determined:
+            parts.append(
+                f"voltage {pack.voltage_deficit_v:.2f} V below the profile's circuit along the "
+                "charge counted"
+            )
         warnings.append(
             "the pack is weaker than its profile (" + ", ".join(parts) + "): the margin uses "
             f"the weaker pack once determined; {refit}"
