@@ -66,6 +66,10 @@ Message format (JSON text frame, one object per estimate; ``null`` for unknown n
                          (:func:`app.services.packs.pack_summary`); the figures are then
                          on its estimated capacity and resistance, and the t_m band is
                          widened by their doubt
+``voltage_deficit_v``    the profile's circuit voltage along the coulomb path minus the
+                         measured one (V, positive: the pack is lower; ``null`` before a
+                         sample under load); a determined positive one raises V_b,min
+                         (:mod:`app.core.battery.health`); only with a prediction
 """
 
 from __future__ import annotations
@@ -612,6 +616,7 @@ class LiveEstimator:
             pack_v, soc0=est.soc, soc0_std=est.soc_std, energy_j=max(e_r, 0.0),
             mission_time_s=t_rest, mean_power_w=p_m, hover_power_w=p.hover_power_w,
             v_b_min_v=p.v_b_min_v, v_d0_v=p.v_d0_v,
+            pack_v_b_min_shift_v=p.voltage_deficit_growth_v,
         )  # fmt: skip
         live = (mb.band_s[0], mb.flight_time_margin_s, mb.band_s[1])
         if self.pack is not None:
@@ -643,9 +648,11 @@ class LiveEstimator:
             verdict = capped
             reason += (
                 f"; the pack is weaker than its profile (resistance x"
-                f"{est.pack.resistance_factor:.2f} in flight): its capacity may be too, which "
-                "this margin does not count"
+                f"{est.pack.resistance_factor:.2f}, voltage "
+                f"{est.pack.voltage_deficit_v:.2f} V below the profile's in flight)"
             )
+        if p.voltage_deficit_v > 0:
+            reason += f"; V_b,min raised by the pack's voltage deficit {p.voltage_deficit_v:.2f} V"
         if phase == "landed":
             verdict = "LANDED"
         elif t_rest <= 0:
@@ -653,6 +660,7 @@ class LiveEstimator:
         return {
             **{k: _num(v) for k, v in self._state_figures().items()},
             "pack_weaker": bool(est.pack.pack_weaker),  # app.core.battery.health
+            "voltage_deficit_v": _num(est.pack.voltage_deficit_v),
             "energy_required_j": _num(e_r),
             "energy_required_band_j": [_num(x) for x in mb.energy_required_band_j],
             "mean_power_ahead_w": _num(p_m),
