@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from functools import cache
 from importlib.metadata import PackageNotFoundError, version
 
 from fastapi import APIRouter
@@ -13,6 +14,7 @@ from app.api.schemas import Health
 router = APIRouter(prefix="/api", tags=["health"])
 
 
+@cache  # the installed version does not change while the process runs (1 ms a lookup)
 def _version() -> str:
     try:
         return version("flightmargin")
