@@ -13,12 +13,14 @@ from pathlib import Path
 import pytest
 
 from app.cli import main
-from app.core.mission.parse import read_mission_file
+from app.core.mission.parse import mission_from_native, read_mission_file
 from app.db.engine import make_engine, make_session_factory
 from app.db.migrate import upgrade
+from app.logs.csv_record import read_record_csv
 from app.profiles import load_vehicle
+from app.vehicles.session import record_samples
 from tests.flight_record import REPEATS, fly_and_record
-from tests.live_replay import KEYS
+from tests.live_replay import KEYS, assert_matches_replay, estimate_keys, replay_samples
 
 ROOT = Path(__file__).resolve().parents[2]
 PLAN = ROOT / "tests" / "data" / "missions" / "MAVSDK__qgroundcontrol_sample.plan"
@@ -69,7 +71,19 @@ def test_export_then_monitor_replay_gives_the_live_figures(recorded, tmp_path, c
                 if a is not None:
                     assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9), (k, key, a, b)
             same += 1
-    assert same >= 1, "no replayed estimate fell on a recorded one's sample"
+    # Which samples monitor --replay estimates at depends on the machine's pace: besides
+    # those that fell on a recorded estimate's sample, every replayed estimate before the
+    # stopped clock must equal the core estimator fed the export up to its sample.
+    record = read_record_csv(out)
+    meta = record.metadata
+    before = [m for m in replayed if 0 <= m["sample_index"] < n - REPEATS - 1]
+    assert before, "monitor --replay gave no estimate before the simulator's clock stopped"
+    expected = replay_samples(
+        [x.to_dict() for x in record_samples(record)], load_vehicle("paper-hexarotor"),
+        soc0=float(meta["soc0"]), sample_period_s=float(meta["sample_period_s"]),
+        mission=mission_from_native(meta["mission"]), at=estimate_keys(before),
+    )  # fmt: skip
+    assert assert_matches_replay(before, expected) >= 1, (same, len(before))
     # replay: PX4 numbering and the mission from the metadata, no numbering warning
     assert main(["replay", str(out), "--vehicle", "paper-hexarotor", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
