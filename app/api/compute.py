@@ -5,7 +5,7 @@ large mission or evaluating one holds the interpreter lock for as long as it com
 threadpool does not help): under a mixed load, ``/api/health`` took seconds while a 60 MB
 upload was parsed beside five clients evaluating. :class:`ComputePool` sends that work to
 ``FLIGHTMARGIN_COMPUTE_WORKERS`` processes (spawned on first use, ended with the server,
-see :func:`app.jobs.runner.exit_with_parent`); with 0 workers it computes in the calling
+see :func:`app.jobs.runner.spawn_pool`); with 0 workers it computes in the calling
 thread, as before.
 
 The functions sent are the services' own (picklable, top-level): what a worker computes is
@@ -16,8 +16,6 @@ worker reaches the route as itself, with its location.
 from __future__ import annotations
 
 import asyncio
-import multiprocessing
-import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -27,7 +25,7 @@ from typing import Any, TypeVar
 
 from starlette.concurrency import run_in_threadpool
 
-from app.jobs.runner import exit_with_parent
+from app.jobs.runner import spawn_pool
 
 T = TypeVar("T")
 
@@ -43,13 +41,7 @@ class ComputePool:
     def _executor(self) -> ProcessPoolExecutor:
         with self._lock:
             if self._pool is None:
-                # spawn, not fork: the server has threads (uvicorn's, the job runner's)
-                self._pool = ProcessPoolExecutor(
-                    max_workers=self.workers,
-                    mp_context=multiprocessing.get_context("spawn"),
-                    initializer=_start_worker,
-                    initargs=(os.getpid(),),
-                )
+                self._pool = spawn_pool(self.workers, warm=_warm)
             return self._pool
 
     async def run(self, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
@@ -75,8 +67,7 @@ class ComputePool:
             pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _start_worker(parent_pid: int) -> None:
-    exit_with_parent(parent_pid)
+def _warm() -> None:
     # What every request needs, imported once per worker rather than at its first request.
     import app.services.evaluation
     import app.services.missions  # noqa: F401

@@ -28,6 +28,7 @@ import multiprocessing
 import os
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Protocol
 
@@ -79,6 +80,26 @@ def exit_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
+def spawn_pool(workers: int, *, warm: Callable[[], None] | None = None) -> ProcessPoolExecutor:
+    """A pool of ``spawn``ed worker processes that end with this process (:func:`exit_with_parent`).
+
+    Spawn, not fork: the server process has threads (uvicorn's, the pools' own). ``warm``
+    runs once in each worker after it starts (imports a request needs, say).
+    """
+    return ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_start_worker,
+        initargs=(os.getpid(), warm),
+    )
+
+
+def _start_worker(parent_pid: int, warm: Callable[[], None] | None) -> None:
+    exit_with_parent(parent_pid)
+    if warm is not None:
+        warm()
+
+
 class EmbeddedRunner:
     """A local pool of worker processes; no broker."""
 
@@ -94,13 +115,7 @@ class EmbeddedRunner:
     def _executor(self) -> ProcessPoolExecutor:
         with self._lock:
             if self._pool is None:
-                # spawn, not fork: the server process has threads (uvicorn, the pool's own)
-                self._pool = ProcessPoolExecutor(
-                    max_workers=self.workers,
-                    mp_context=multiprocessing.get_context("spawn"),
-                    initializer=exit_with_parent,
-                    initargs=(os.getpid(),),
-                )
+                self._pool = spawn_pool(self.workers)
             return self._pool
 
     def submit(self, job_id: str) -> None:

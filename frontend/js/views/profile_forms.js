@@ -76,8 +76,9 @@ const MARGIN_FIELDS = [
   { key: "soc_s", label: "reserve state of charge SoC_s", kind: "percent", help: "Section 3.4: the charge that must be left (paper 10 %)" },
 ];
 
-/** A vehicle's form. `parts` = {batteries: [...], powerModels: [...]} from the lists. */
-export function vehicleEditor(item, parts) {
+/** A vehicle's form. `parts` = {batteries: [...], powerModels: [...]} from the lists; its
+ * inputs are `#${prefix}-field` (the edit form "f", the new-vehicle form "new"). */
+export function vehicleEditor(item, parts, prefix = "f") {
   const batteryOptions = parts.batteries.map((b) => [b.id, `${b.name} · ${fmtNum(b.capacity_ah)} Ah ${b.cells_series}S${b.cells_parallel}P`]);
   const modelOptions = parts.powerModels.map((m) => [m.id, m.name]);
   const ident = [
@@ -100,18 +101,18 @@ export function vehicleEditor(item, parts) {
   ];
   const fm = item.flight_model;
   const html = `
-    ${section("Vehicle", ident, item, "f")}
-    ${section("Parts", partsFields, item, "f")}
-    ${section("Airframe and link", airframe, item, "f")}
-    ${section("Safety margins", MARGIN_FIELDS, item.margin ?? {}, "f")}
-    ${section("How it flies a mission", NAV_FIELDS, item.navigation ?? {}, "f")}
-    ${section("Voltage against thrust (optional)", alphaFields, { alpha_1: alpha[0], alpha_2: alpha[1] }, "f")}
+    ${section("Vehicle", ident, item, prefix)}
+    ${section("Parts", partsFields, item, prefix)}
+    ${section("Airframe and link", airframe, item, prefix)}
+    ${section("Safety margins", MARGIN_FIELDS, item.margin ?? {}, prefix)}
+    ${section("How it flies a mission", NAV_FIELDS, item.navigation ?? {}, prefix)}
+    ${section("Voltage against thrust (optional)", alphaFields, { alpha_1: alpha[0], alpha_2: alpha[1] }, prefix)}
     <p class="muted small">Flight model: ${fm ? `fitted (${esc(fm.source ?? fm.kind ?? "fit-flight")})` : "none (the navigation above is used as given)"}.</p>`;
   const all = [...ident, ...partsFields, ...airframe];
   function read(form, original) {
     const body = {};
     for (const f of all) {
-      const v = readField(form, f);
+      const v = readField(form, f, prefix);
       if (original && (same(v, original[f.key]) || (v === null && original[f.key] === ""))) continue;
       if (v === null && !original) continue;
       body[f.key] = v;
@@ -120,13 +121,13 @@ export function vehicleEditor(item, parts) {
       const was = original?.[group] ?? {};
       const part = {};
       for (const f of fields) {
-        const v = readField(form, f);
+        const v = readField(form, f, prefix);
         if (v === null || (original && same(v, was[f.key]))) continue;
         part[f.key] = v;
       }
       if (Object.keys(part).length) body[group] = part;
     }
-    const a = [readField(form, alphaFields[0]), readField(form, alphaFields[1])];
+    const a = [readField(form, alphaFields[0], prefix), readField(form, alphaFields[1], prefix)];
     const aNew = a[0] === null && a[1] === null ? null : a;
     if (!original ? aNew !== null : !same(aNew, original.thrust_voltage_alpha)) {
       if (aNew !== null && (a[0] === null || a[1] === null)) throw new Error("α1 and α2: give both, or neither");

@@ -154,13 +154,13 @@ export async function mount(el) {
       // Start from the first stored vehicle (e.g. the built-in one's margins), never from nothing.
       const first = api.items(await api.get(r.path + LIST))[0];
       const template = first ? await api.get(`${r.path}/${encodeURIComponent(first.id)}`) : {};
-      const ed = vehicleEditor({ ...template, name: "", description: "" }, await partsByName());
-      box.innerHTML = `<h2>New vehicle</h2><form id="pr-new-form">${ed.html.replaceAll('id="f-', 'id="new-').replaceAll('for="f-', 'for="new-')}
+      const ed = vehicleEditor({ ...template, name: "", description: "" }, await partsByName(), "new");
+      box.innerHTML = `<h2>New vehicle</h2><form id="pr-new-form">${ed.html}
         <button class="primary" type="submit">Add this vehicle</button></form>`;
       box.querySelector("#pr-new-form").addEventListener("submit", async (ev) => {
         ev.preventDefault();
         try {
-          const body = vehicleEditor(template, await partsByName()).read(withPrefix(ev.target), null);
+          const body = ed.read(ev.target, null);
           const created = await api.post(r.path, { json: body });
           await refreshList();
           if (created?.id !== undefined) await edit(created.id);
@@ -356,9 +356,4 @@ function flash(box, text) {
 
 function cap(text) {
   return text.charAt(0).toUpperCase() + text.slice(1);
-}
-
-/** The new-vehicle form's inputs are "new-*": read them as the editor's "f-*". */
-function withPrefix(form) {
-  return { querySelector: (sel) => form.querySelector(sel.replace(/^#f-/, "#new-")) };
 }
